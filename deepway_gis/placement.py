@@ -4,8 +4,7 @@
 ones, along the local row direction: paper = followup + (s / 2) u, with s the row spacing and u
 the unit row direction at the waypoint pointing into the field. ``convert_placement`` applies
 that one geometric step to any waypoints on any mask; it is the same for every field, derived
-from the two definitions, never fitted to a test set. It models the straight-row follow-up rule;
-on curved rows the follow-up's lane-entrance points sit up to another half spacing shallower.
+from the two definitions, never fitted to a test set.
 
 Measured on the 100 satellite masks, which carry both public annotations: the median distance
 from each paper label to the nearest follow-up label is 5.0 px; after converting the paper
@@ -188,11 +187,75 @@ def annotation_gap(directory, src_csv: str, dst_csv: str, src: str, dst: str) ->
     return np.concatenate(raw), np.concatenate(converted)
 
 
+def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
+    """(N, 2) depth of each label past the drawn ends of its two adjacent rows, in row spacings
+    along the local row direction into the field: (past the shorter row's end, past the
+    longer's); NaN where a side has no row. None for fewer than 4 labels.
+
+    Measured from the mask alone, so any annotation can be compared with any generator: the
+    rows are the occupied pixels 0.2 to 0.8 spacings to either side of the label (across the
+    rows), from 3 spacings outside to 6 inside, and a row's end is its outermost pixel.
+    """
+    mask = np.asarray(mask, bool)
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if len(xy) < 4 or not mask.any():
+        return None
+    integrals = tensor_integrals(mask)
+    spacing = spacing_from_waypoints(xy, row_directions(integrals, xy, 30.0))
+    if spacing is None:
+        return None
+    u = row_directions(integrals, xy, TENSOR_WINDOW_SPACINGS * spacing)
+    u = u * inward_sign(mask, xy, u, spacing)[:, None]
+    normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    rows, cols = np.nonzero(mask)
+    pix = np.stack([cols + 0.5, rows + 0.5], axis=1)
+    out = np.full((len(xy), 2), np.nan)
+    for i in range(len(xy)):
+        d = pix - xy[i]
+        t, s = d @ u[i], d @ normal[i]
+        near = (t > -3 * spacing) & (t < 6 * spacing)
+        ends = []
+        for sign in (1.0, -1.0):
+            side = near & (sign * s > 0.2 * spacing) & (sign * s < 0.8 * spacing)
+            ends.append(t[side].min() if side.sum() >= 3 else np.nan)
+        out[i] = -max(ends) / spacing, -min(ends) / spacing
+    return out
+
+
+def dataset_label_depths(directory, csv: str = "waypoints.csv", limit: int | None = None) -> np.ndarray:
+    """``label_depths`` of every label of a dataset, stacked (rows with NaN dropped)."""
+    from .dataset import read_dataset
+
+    parts = []
+    for k, rec in enumerate(read_dataset(directory, csv)):
+        if limit is not None and k >= limit:
+            break
+        depth = label_depths(rec.mask, rec.xy)
+        if depth is not None:
+            parts.append(depth)
+    out = np.concatenate(parts) if parts else np.zeros((0, 2))
+    return out[np.isfinite(out).all(axis=1)]
+
+
+def _main(argv: list[str]) -> None:
+    import sys
+
+    if argv[:1] == ["depth"] and len(argv) in (2, 3):
+        depth = dataset_label_depths(*argv[1:])
+        if len(depth) == 0:
+            sys.exit("no labels to measure")
+        print(f"{len(depth)} labels; depth past the shorter row's end: median {np.median(depth[:, 0]):.3f}"
+              f" spacings; past the longer row's end: median {np.median(depth[:, 1]):.3f}")
+        return
+    if len(argv) != 5:
+        sys.exit("usage: python -m deepway_gis.placement DATASET SRC.csv DST.csv SRC DST\n"
+                 "       python -m deepway_gis.placement depth DATASET [CSV]")
+    gap_raw, gap_conv = annotation_gap(*argv)
+    for label, gap in (("as annotated", gap_raw), ("converted", gap_conv)):
+        print(f"{label:13s} median {np.median(gap):.2f} px, 90th percentile {np.percentile(gap, 90):.2f} px")
+
+
 if __name__ == "__main__":
     import sys
 
-    if len(sys.argv) != 6:
-        sys.exit("usage: python -m deepway_gis.placement DATASET SRC.csv DST.csv SRC DST")
-    gap_raw, gap_conv = annotation_gap(*sys.argv[1:])
-    for label, gap in (("as annotated", gap_raw), ("converted", gap_conv)):
-        print(f"{label:13s} median {np.median(gap):.2f} px, 90th percentile {np.percentile(gap, 90):.2f} px")
+    _main(sys.argv[1:])

@@ -27,23 +27,22 @@ rows' starts, B = at their ends; ``classes`` 0 = A, 1 = B). Let a and b be the e
 two adjacent rows on one side, m = (a + b) / 2 their midpoint, d = |a - b|, and u the mean of
 the two rows' directions at that end, pointing into the field:
 
-- ``"followup"`` (Salvetti et al. 2022, arXiv:2206.11623, as its two published generators
-  place them; its synthetic test sets were made with them). Straight rows: w = m + (d / 2) u,
-  the point of the circle of radius d / 2 around m in the direction of the rows (the same
-  rule as DeepWay's generator); u is measured at the row ends (over the last few row spacings
-  of each row). Depth inside the field: about half a row spacing. Curved rows (its curved
-  generator): the lane entrance, i.e. of a and b the end that is closer to the other row, and
-  w = the midpoint between that end and its nearest point on the other row: level with the
-  end of the shorter row, a smaller depth (median 0.28 spacings inside the convex hull on the
-  curved test set against 0.68 on the straight one; ours: 0.44 and 0.68, our row ends being
-  more ragged). ``placement.convert_placement`` models the straight-row rule.
-- ``"paper"`` (DeepWay's published annotation, the one its figures were computed on): the
-  circle point above (on curved rows too) pushed a further half lane width s / 2 along u (s = distance between the two rows
-  across u), i.e. about one row spacing deep. The paper's text states the circle rule above;
-  its annotation of the 100 satellite masks sits deeper than the follow-up's (median depth
-  inside the field's convex hull 12.3 px vs 6.7 px at a 10.7 px mean spacing: a difference of
-  half a spacing), and it is that annotation the paper's numbers come from. For straight rows
-  meeting a square border, this equals w = m + d u.
+- ``"followup"`` (Salvetti et al. 2022, arXiv:2206.11623; its synthetic test sets and its
+  re-annotation of the satellite masks): the lane entrance, i.e. of a and b the end that is
+  closer to the other row (the shorter row's end), and w = the midpoint between that end and
+  its nearest point on the other row: level with the end of the shorter row, in the middle of
+  the lane. Measured from the masks alone (median label depth along the rows past the shorter of
+  the two adjacent rows' drawn ends, in row spacings: ``python -m deepway_gis.placement depth
+  DATASET [CSV]``): public straight test 0.077, curved test 0.075, satellite re-annotation
+  0.109, whatever the step between the two row ends; ours 0.08 on both kinds.
+  (Session 1 used the circle rule w = m + (d / 2) u for straight rows, which the papers' text
+  describes: measured on the public straight set it does not hold, its labels sit 0.3
+  spacings shallower than that rule, so it was dropped.)
+- ``"paper"`` (DeepWay's published annotation of the 100 satellite masks, the one its figures
+  were computed on): the follow-up point pushed a further half lane width s / 2 along u
+  (s = distance between the two rows across u), i.e. about half a row spacing deeper: its
+  labels sit 0.50 spacings past the shorter row's end on the satellite masks, against 0.11 for
+  the follow-up's labels of the same masks.
 
 ``deepway_gis.placement.convert_placement`` converts one into the other on any mask.
 
@@ -207,7 +206,7 @@ def _try_field(rng, height, width, curved, placement) -> SynthField | None:
     if rng.random() < P_ROUGH and free_gap >= ROUGH_MIN_GAP_PX:
         mask = _roughen(rng, mask, rng.uniform(0, ROUGH_FRAC))
 
-    wp, cls, lane = lane_waypoints(rows, spacing, placement, curved)
+    wp, cls, lane = lane_waypoints(rows, spacing, placement)
     return SynthField(
         mask=mask,
         waypoints=wp,
@@ -223,12 +222,11 @@ def _try_field(rng, height, width, curved, placement) -> SynthField | None:
 
 
 def lane_waypoints(
-    rows: list[np.ndarray], spacing: float, placement: str, curved: bool = False
+    rows: list[np.ndarray], spacing: float, placement: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Waypoints of every lane between adjacent row polylines (px), by ``placement``.
 
     rows: centre-line polylines in field order, each from its start (A) to its end (B).
-    curved: the follow-up's rule for curved rows (lane entrance, module docstring).
     Returns (xy (2L, 2) float, classes (2L,) int, lane (2L,) int) for L = len(rows) - 1.
     """
     if placement not in PLACEMENTS:
@@ -236,21 +234,16 @@ def lane_waypoints(
     n_lanes = len(rows) - 1
     classes = np.tile([0, 1], n_lanes)
     lane = np.repeat(np.arange(n_lanes), 2)
-    if placement == "followup" and curved:
-        wp = np.array([_lane_entrance(rows[i], rows[i + 1], side) for i in range(n_lanes) for side in (0, -1)])
-        return wp.reshape(-1, 2), classes, lane
-    reach = TANGENT_SPACINGS * spacing
-    ends = np.array([[r[0], r[-1]] for r in rows])  # (R, 2 sides, 2)
-    inward = np.array([[_end_direction(r, reach, 0), _end_direction(r, reach, -1)] for r in rows])
-    a, b = ends[:-1], ends[1:]  # (L, 2, 2)
-    mid = (a + b) / 2
-    d = np.linalg.norm(b - a, axis=-1, keepdims=True)
-    u = inward[:-1] + inward[1:]
-    u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
-    wp = mid + d / 2 * u
+    wp = np.array([_lane_entrance(rows[i], rows[i + 1], side) for i in range(n_lanes) for side in (0, -1)])
+    wp = wp.reshape(n_lanes, 2, 2)
     if placement == "paper":
+        reach = TANGENT_SPACINGS * spacing
+        inward = np.array([[_end_direction(r, reach, 0), _end_direction(r, reach, -1)] for r in rows])
+        u = inward[:-1] + inward[1:]  # (L, 2 sides, 2)
+        u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+        ends = np.array([[r[0], r[-1]] for r in rows])
         normal = np.stack([-u[..., 1], u[..., 0]], axis=-1)
-        lane_width = np.abs(np.sum((b - a) * normal, axis=-1, keepdims=True))
+        lane_width = np.abs(np.sum((ends[1:] - ends[:-1]) * normal, axis=-1, keepdims=True))
         wp = wp + lane_width / 2 * u
     return wp.reshape(-1, 2), classes, lane
 

@@ -117,9 +117,10 @@ def test_paper_placement_sits_half_a_spacing_deeper():
     assert 0.3 < np.median(ratios) < 0.7
 
 
-def test_curved_followup_waypoints_sit_at_the_lane_entrance(curved):
+@pytest.mark.parametrize("kind", ["straight", "curved"])
+def test_followup_waypoints_sit_at_the_lane_entrance(kind, request):
     near = []
-    for f in curved:
+    for f in request.getfixturevalue(kind):
         for (x, y), lane, cls in zip(f.waypoints, f.lane, f.classes):
             side = 0 if cls == 0 else -1
             ends = np.array([f.rows[lane][side], f.rows[lane + 1][side]])
@@ -127,6 +128,21 @@ def test_curved_followup_waypoints_sit_at_the_lane_entrance(curved):
     near = np.array(near)
     assert np.median(near) == pytest.approx(0.5, abs=0.1)  # half a lane from the inner row end
     assert np.percentile(near, 95) < 1.5
+
+
+@pytest.mark.parametrize("placement, lo, hi", [("followup", -0.05, 0.25), ("paper", 0.4, 0.8)])
+def test_label_depth_past_the_shorter_row_end(placement, lo, hi):
+    """Measured from the mask alone, as on the public sets (follow-up labels there: 0.08)."""
+    from deepway_gis.placement import label_depths
+
+    depths = []
+    for i in range(4):
+        f = generate_field(23, i, placement=placement)
+        depths.append(label_depths(f.mask, f.waypoints))
+    depth = np.concatenate(depths)
+    depth = depth[np.isfinite(depth).all(axis=1)]
+    assert lo < np.median(depth[:, 0]) < hi
+    assert np.all(depth[:, 1] >= depth[:, 0])
 
 
 def test_unknown_placement_is_refused():

@@ -323,18 +323,27 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
             todo.append(Task(j, 0, job, settings))
         else:
             todo += [Task(j, k, job, settings, p, len(job.parts) > 1) for k, p in enumerate(job.parts)]
-    if dask:
-        executor = _Dask(dask)
-    elif workers <= 1 or (len(todo) == 1 and todo[0].part is not None):
-        executor = _InProcess(tile_progress)
-    else:
+
+    def pool() -> _Pool:
         # Pool workers share this machine's cores: ONNX threads beyond them spin-wait and slow
         # everyone down (measured, 2 workers on 2 cores, 30 fields: 0.92 and 1.23 fields/s with
         # one thread each, 0.57 and 1.02 with two). Dask workers keep the default.
+        nonlocal settings, todo
         threads = settings.detector_threads or max(1, (os.cpu_count() or 1) // workers)
         settings = replace(settings, detector_threads=threads)
         todo = [replace(t, settings=settings) for t in todo]
-        executor = _Pool(workers)
+        return _Pool(workers)
+
+    # One task runs in this process: a spawned worker would import everything a second time
+    # (about 1.5 s of a single-field run); it moves to a pool if the raster splits into blocks.
+    upgrade = False
+    if dask:
+        executor = _Dask(dask)
+    elif workers <= 1 or len(todo) == 1:
+        executor = _InProcess(tile_progress)
+        upgrade = workers > 1 and len(todo) == 1 and todo[0].part is None
+    else:
+        executor = pool()
     expected = {j: len(job.parts) for j, job in enumerate(jobs) if job.parts is not None}
     results: dict[int, list[Done]] = {}
     try:
@@ -348,6 +357,9 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
                 if on_total:
                     on_total(len(res.parts) - 1)
                 job = replace(task.job, parcels=None)  # each part task carries its own polygon only
+                if upgrade and len(res.parts) > 1:
+                    executor.close()
+                    executor, upgrade = pool(), False
                 for k, part in enumerate(res.parts):
                     executor.submit(Task(res.job_id, k, job, settings, part, True))
                 continue

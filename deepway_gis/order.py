@@ -51,9 +51,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-from sklearn.cluster import DBSCAN
 
+from .cluster import dbscan
 from .config import DEFAULT, Config
 from .metrics import count_crossings
 from .placement import inward_sign, sample_at
@@ -448,9 +447,7 @@ def _refine(fld: _Field, xy, conf, group, config: Config):
     out_xy, out_conf, out_group, out_chain = [], [], [], []
     eps = config.dbscan_eps_spacings * fld.spacing
     # One DBSCAN for both groups: the group is a third coordinate far beyond eps.
-    clusters = DBSCAN(eps=eps, min_samples=config.dbscan_min_samples).fit_predict(
-        np.column_stack([xy, group * 1e6])
-    )
+    clusters = dbscan(np.column_stack([xy, group * 1e6]), eps, config.dbscan_min_samples)
     noise = clusters < 0
     clusters[noise] = clusters.max() + 1 + np.arange(noise.sum())
     u_all = fld.directions(xy)
@@ -468,6 +465,41 @@ def _refine(fld: _Field, xy, conf, group, config: Config):
     return tuple(np.concatenate(a) for a in (out_xy, out_conf, out_group, out_chain))
 
 
+def match_1d(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-cost matching of min(len(a), len(b)) pairs under the cost |a_i - b_j| (1-D).
+
+    The same optimum as ``scipy.optimize.linear_sum_assignment`` on that cost matrix (a test
+    compares them), without importing scipy.optimize (0.6 s at start-up): on a line some
+    optimal matching keeps the order, so a dynamic programme over the two sorted lists finds
+    it in O(len(a) len(b)). Returns (ra, rb), indices into a and b, sorted by ra.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) > len(b):
+        rb, ra = match_1d(b, a)
+        order = np.argsort(ra)
+        return ra[order], rb[order]
+    m, n = len(a), len(b)
+    pa, pb = np.argsort(a, kind="stable"), np.argsort(b, kind="stable")
+    sa, sb = a[pa], b[pb]
+    cost = np.full((m + 1, n + 1), np.inf)
+    cost[0, :] = 0.0
+    for i in range(1, m + 1):
+        for j in range(i, n + 1):
+            cost[i, j] = min(cost[i, j - 1], cost[i - 1, j - 1] + abs(sa[i - 1] - sb[j - 1]))
+    ra, rb = [], []
+    i, j = m, n
+    while i > 0:
+        if j > i and cost[i, j] == cost[i, j - 1]:
+            j -= 1
+            continue
+        ra.append(pa[i - 1])
+        rb.append(pb[j - 1])
+        i, j = i - 1, j - 1
+    ra, rb = np.array(ra[::-1], int), np.array(rb[::-1], int)
+    order = np.argsort(ra)
+    return ra[order], rb[order]
+
+
 def _pair(fld: _Field, xy, conf, group, labels) -> tuple[list[Lane], list[str]]:
     """Pair A and B ends into lanes: same lane label first, then by chord (straight rows)."""
     lanes, notes = [], []
@@ -479,7 +511,7 @@ def _pair(fld: _Field, xy, conf, group, labels) -> tuple[list[Lane], list[str]]:
         used[ia] = True  # ends beyond the pairs are duplicates inside one lane
         used[ib] = True
         if len(ia) and len(ib):
-            ra, rb = linear_sum_assignment(np.abs(proj[ia][:, None] - proj[ib][None]))
+            ra, rb = match_1d(proj[ia], proj[ib])
             pairs = list(zip(ia[ra], ib[rb]))
             for i, j in pairs:
                 lanes.append(Lane(xy[i], xy[j], conf[i], conf[j], int(lab), int(i), int(j)))

@@ -36,7 +36,8 @@ def evaluate(
     ] = False,
     no_plan: Annotated[bool, typer.Option("--no-plan", help="AP only: skip planning and the coverage score.")] = False,
     conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="t_c for planning "
-                                                         "and the coverage score (default 0.9, paper).")] = None,
+                                                         "and the coverage score (default: the model's "
+                                                         "metadata, else the paper's 0.9).")] = None,
     scale: Annotated[str, typer.Option("--scale", help="native: detect on the masks as they are; network: "
                                        "resample each mask to the model's median training row spacing first "
                                        "(results mapped back to the mask's px).")] = "native",

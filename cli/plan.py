@@ -31,7 +31,7 @@ def plan(
     clearance: Annotated[float | None, typer.Option("--clearance", help="Clearance from rows in metres "
                                                     "(default 0.3: half a typical robot width).")] = None,
     conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="Waypoint confidence "
-                                                         "threshold t_c (default 0.9, paper).")] = None,
+                                                         "threshold t_c (default: the model's metadata, else the paper's 0.9).")] = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
     model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,

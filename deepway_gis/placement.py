@@ -1,20 +1,30 @@
 """Conversion between the two waypoint placement conventions (see ``deepway_gis.synth``).
 
-``"followup"`` waypoints sit half a lane width less deep inside the field than ``"paper"``
-ones, along the local row direction: paper = followup + (s / 2) u, with s the row spacing and u
-the unit row direction at the waypoint pointing into the field. ``convert_placement`` applies
-that one geometric step to any waypoints on any mask; it is the same for every field, derived
-from the two definitions, never fitted to a test set.
+Both are built from the ends of the two rows beside a lane, on one side of the field. With s
+the lane's width across the rows, delta >= 0 how far one row end lies beyond the other along
+the rows, and u the row direction pointing into the field:
+
+- ``"followup"``: mid-lane, level with the end of the shorter row (the lane's entrance).
+- ``"paper"`` (DeepWay's text and Fig. 2): the point of the circle of radius d / 2 around the
+  midpoint of the two ends, d = sqrt(s^2 + delta^2), in the rows' direction; that is
+  (sqrt(s^2 + delta^2) - delta) / 2 past the shorter row's end: s / 2 where the ends are level,
+  less where one row sticks out.
+
+``convert_placement`` moves each waypoint by that depth along u (forward for followup ->
+paper, back for paper -> followup), with s and delta measured on the mask at the point. It is
+the same geometric step for every field, derived from the two definitions, never fitted to a
+test set.
 
 Measured on the 100 satellite masks, which carry both public annotations: the median distance
 from each paper label to the nearest follow-up label is 5.0 px; after converting the paper
-labels to the follow-up placement it is 1.5 px (and 1.5 px the other way round):
-``python -m deepway_gis.placement ../shared/datasets/satellite waypoints_deepway_paper.csv
-waypoints.csv paper followup``.
+labels to the follow-up placement it is 0.80 px (0.81 px the other way round): ``python -m
+deepway_gis.placement ../shared/datasets/satellite waypoints_deepway_paper.csv waypoints.csv
+paper followup``.
 
 The local row direction is the structure tensor of the mask (its gradients run across the
 rows), summed over a window of ``TENSOR_WINDOW_SPACINGS`` row spacings so curved rows are followed; the
-side into the field is the side with more occupied pixels within a few spacings.
+side into the field is the side with more occupied pixels within a few spacings. A row's end
+is its outermost occupied pixel along u, 0.2 to 0.8 spacings to one side of the point.
 
 Frames: xy and the result are continuous px of ``mask`` (the centre of pixel (i, j) is
 (i + 0.5, j + 0.5)), whichever grid the mask is in.
@@ -28,9 +38,8 @@ import numpy as np
 
 from .synth import PLACEMENTS
 
-# Depth of each convention inside the field, in row spacings, beyond the follow-up's circle
-# rule (synth module docstring): the paper's labels sit half a spacing deeper.
-EXTRA_DEPTH_SPACINGS = {"followup": 0.0, "paper": 0.5}
+END_SEARCH_SPACINGS = (-3.0, 6.0)  # along u from the point, where a row's end is looked for
+END_BAND_SPACINGS = (0.2, 0.8)  # across the rows, to each side: the row beside the lane
 TENSOR_WINDOW_SPACINGS = 1.5  # half side of the tensor window: a few rows around the point
 SIDE_REACH_SPACINGS = (0.5, 3.0)  # along the row, where occupancy is compared on both sides
 MIN_SPACING_PX = 2.0
@@ -43,8 +52,9 @@ def convert_placement(
 
     row_spacing_px: the row spacing in px of ``mask``; None estimates it from the waypoints
     themselves (distance to the nearest other waypoint, measured across the rows). Each point
-    moves by half its own lane's width: the free gap measured across the rows at the deeper of
-    its two positions, plus the field's row width (spacing minus the median gap).
+    moves along the rows by (sqrt(s^2 + delta^2) - delta) / 2 (module docstring): s its lane's
+    width (``lane_widths``, half a spacing past the shorter row's end), delta the step between
+    the two row ends beside it (``row_ends``).
     Returns a new (N, 2) float array; unchanged when src == dst or there are no points.
     """
     for name in (src, dst):
@@ -67,10 +77,30 @@ def convert_placement(
             return xy.copy()
     u = row_directions(integrals, xy, TENSOR_WINDOW_SPACINGS * spacing)
     u = u * inward_sign(mask, xy, u, spacing)[:, None]
-    depth = EXTRA_DEPTH_SPACINGS[dst] - EXTRA_DEPTH_SPACINGS[src]
-    probe = xy + max(depth, 0.0) * spacing * u
+    ends = row_ends(mask, xy, u, spacing)
+    delta = np.abs(ends[:, 0] - ends[:, 1])
+    delta = np.where(np.isfinite(delta), delta, 0.0)  # a lane at the field's edge: level ends
+    sign = 1.0 if dst == "paper" else -1.0
+    probe = xy + (0.5 * spacing * u if dst == "paper" else 0.0)  # the lane, past the shorter end
     lane = lane_widths(mask, probe, u, spacing)
-    return xy + depth * lane[:, None] * u
+    depth = (np.sqrt(lane**2 + delta**2) - delta) / 2
+    return xy + sign * depth[:, None] * u
+
+
+def row_ends(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
+    """(N, 2) position along u (px, from each point) of the end of the row on each side of it:
+    its outermost occupied pixel within END_BAND_SPACINGS across and END_SEARCH_SPACINGS
+    along; NaN where a side has no row. u: (N, 2) unit directions into the field."""
+    normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    t = np.arange(END_SEARCH_SPACINGS[0] * spacing, END_SEARCH_SPACINGS[1] * spacing, 0.5)
+    across = np.linspace(*END_BAND_SPACINGS, max(3, int(np.ceil(0.6 * spacing / 0.5)))) * spacing
+    out = np.full((len(xy), 2), np.nan)
+    for k, sign in enumerate((1.0, -1.0)):
+        pts = (xy[:, None, None, :] + t[None, :, None, None] * u[:, None, None, :]
+               + sign * across[None, None, :, None] * normal[:, None, None, :])
+        hit = sample_at(mask, pts).any(axis=2)  # (N, T)
+        out[:, k] = np.where(hit.any(axis=1), t[np.argmax(hit, axis=1)], np.nan)
+    return out
 
 
 def lane_widths(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
@@ -192,9 +222,8 @@ def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
     along the local row direction into the field: (past the shorter row's end, past the
     longer's); NaN where a side has no row. None for fewer than 4 labels.
 
-    Measured from the mask alone, so any annotation can be compared with any generator: the
-    rows are the occupied pixels 0.2 to 0.8 spacings to either side of the label (across the
-    rows), from 3 spacings outside to 6 inside, and a row's end is its outermost pixel.
+    Measured from the mask alone (``row_ends``), so any annotation can be compared with any
+    generator.
     """
     mask = np.asarray(mask, bool)
     xy = np.asarray(xy, float).reshape(-1, 2)
@@ -206,20 +235,8 @@ def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
         return None
     u = row_directions(integrals, xy, TENSOR_WINDOW_SPACINGS * spacing)
     u = u * inward_sign(mask, xy, u, spacing)[:, None]
-    normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
-    rows, cols = np.nonzero(mask)
-    pix = np.stack([cols + 0.5, rows + 0.5], axis=1)
-    out = np.full((len(xy), 2), np.nan)
-    for i in range(len(xy)):
-        d = pix - xy[i]
-        t, s = d @ u[i], d @ normal[i]
-        near = (t > -3 * spacing) & (t < 6 * spacing)
-        ends = []
-        for sign in (1.0, -1.0):
-            side = near & (sign * s > 0.2 * spacing) & (sign * s < 0.8 * spacing)
-            ends.append(t[side].min() if side.sum() >= 3 else np.nan)
-        out[i] = -max(ends) / spacing, -min(ends) / spacing
-    return out
+    ends = row_ends(mask, xy, u, spacing)
+    return np.stack([-np.max(ends, axis=1), -np.min(ends, axis=1)], axis=1) / spacing
 
 
 def dataset_label_depths(directory, csv: str = "waypoints.csv", limit: int | None = None) -> np.ndarray:

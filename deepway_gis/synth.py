@@ -33,16 +33,20 @@ the two rows' directions at that end, pointing into the field:
   its nearest point on the other row: level with the end of the shorter row, in the middle of
   the lane. Measured from the masks alone (median label depth along the rows past the shorter of
   the two adjacent rows' drawn ends, in row spacings: ``python -m deepway_gis.placement depth
-  DATASET [CSV]``): public straight test 0.077, curved test 0.075, satellite re-annotation
-  0.109, whatever the step between the two row ends; ours 0.08 on both kinds.
-  (Session 1 used the circle rule w = m + (d / 2) u for straight rows, which the papers' text
-  describes: measured on the public straight set it does not hold, its labels sit 0.3
-  spacings shallower than that rule, so it was dropped.)
-- ``"paper"`` (DeepWay's published annotation of the 100 satellite masks, the one its figures
-  were computed on): the follow-up point pushed a further half lane width s / 2 along u
-  (s = distance between the two rows across u), i.e. about half a row spacing deeper: its
-  labels sit 0.50 spacings past the shorter row's end on the satellite masks, against 0.11 for
-  the follow-up's labels of the same masks.
+  DATASET [CSV]``): public straight test 0.096, curved test 0.088, satellite re-annotation
+  0.134 (the paper's annotation of the same masks: 0.529), whatever the step between the two
+  row ends; ours 0.112 (straight) and 0.089 (curved).
+  (Session 1 used the paper's circle rule below for the follow-up's straight rows too:
+  measured on the public straight set it does not hold, its labels sit 0.3 spacings
+  shallower than that rule.)
+- ``"paper"`` (DeepWay, its text and Fig. 2, and its generator): w = m + (d / 2) u, the point
+  of the circle of radius d / 2 around m in the direction of the rows; u is measured at the
+  row ends (over the last few row spacings of each row). That is (sqrt(s^2 + delta^2) -
+  delta) / 2 past the shorter row's end (s the lane's width, delta the step between the two
+  ends): half a spacing deeper than the follow-up's point where the ends are level. The
+  paper's own annotation of the 100 satellite masks follows it: converting the follow-up's
+  labels of those masks with ``placement.convert_placement`` lands a median 0.8 px from the
+  paper's labels (5.0 px before).
 
 ``deepway_gis.placement.convert_placement`` converts one into the other on any mask.
 
@@ -234,17 +238,16 @@ def lane_waypoints(
     n_lanes = len(rows) - 1
     classes = np.tile([0, 1], n_lanes)
     lane = np.repeat(np.arange(n_lanes), 2)
-    wp = np.array([_lane_entrance(rows[i], rows[i + 1], side) for i in range(n_lanes) for side in (0, -1)])
-    wp = wp.reshape(n_lanes, 2, 2)
-    if placement == "paper":
-        reach = TANGENT_SPACINGS * spacing
-        inward = np.array([[_end_direction(r, reach, 0), _end_direction(r, reach, -1)] for r in rows])
-        u = inward[:-1] + inward[1:]  # (L, 2 sides, 2)
-        u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
-        ends = np.array([[r[0], r[-1]] for r in rows])
-        normal = np.stack([-u[..., 1], u[..., 0]], axis=-1)
-        lane_width = np.abs(np.sum((ends[1:] - ends[:-1]) * normal, axis=-1, keepdims=True))
-        wp = wp + lane_width / 2 * u
+    if placement == "followup":
+        wp = [_lane_entrance(rows[i], rows[i + 1], side) for i in range(n_lanes) for side in (0, -1)]
+        return np.array(wp).reshape(-1, 2), classes, lane
+    reach = TANGENT_SPACINGS * spacing
+    ends = np.array([[r[0], r[-1]] for r in rows])  # (R, 2 sides, 2)
+    inward = np.array([[_end_direction(r, reach, 0), _end_direction(r, reach, -1)] for r in rows])
+    a, b = ends[:-1], ends[1:]  # (L, 2 sides, 2)
+    u = inward[:-1] + inward[1:]
+    u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+    wp = (a + b) / 2 + np.linalg.norm(b - a, axis=-1, keepdims=True) / 2 * u
     return wp.reshape(-1, 2), classes, lane
 
 

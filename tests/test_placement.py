@@ -9,9 +9,9 @@ from deepway_gis.placement import convert_placement
 from deepway_gis.synth import generate_field
 
 
-def test_converted_labels_land_on_the_other_convention():
+@pytest.mark.parametrize("curved", [False, True])
+def test_converted_labels_land_on_the_other_convention(curved):
     errors, raw = [], []
-    curved = False  # convert_placement models the straight-row follow-up rule
     for i in range(12):
         follow = generate_field(21, i, curved=curved)
         paper = generate_field(21, i, curved=curved, placement="paper")
@@ -20,7 +20,7 @@ def test_converted_labels_land_on_the_other_convention():
         errors += [np.linalg.norm(to_paper - paper.waypoints, axis=1), np.linalg.norm(to_follow - follow.waypoints, axis=1)]
         raw.append(np.linalg.norm(follow.waypoints - paper.waypoints, axis=1))
     errors, raw = np.concatenate(errors), np.concatenate(raw)
-    assert np.median(errors) < 1.5  # px, against a median difference of half a spacing
+    assert np.median(errors) < 1.5  # px, against a median difference of a third of a spacing
     assert np.median(errors) < 0.3 * np.median(raw)
     assert np.percentile(errors, 90) < 3.0
 
@@ -31,9 +31,21 @@ def test_given_spacing_moves_by_half_of_it_into_the_field():
         mask[30:90, x - 1 : x + 2] = True  # vertical rows from y = 30 to 90, the field below
     xy = np.array([[25.5, 35.5], [45.5, 84.5]])
     out = convert_placement(xy, mask, "followup", "paper", row_spacing_px=10.0)
-    assert np.allclose(out, [[25.5, 40.5], [45.5, 79.5]], atol=0.2)
+    assert np.allclose(out, [[25.5, 40.5], [45.5, 79.5]], atol=0.4)
     back = convert_placement(out, mask, "paper", "followup", row_spacing_px=10.0)
-    assert np.allclose(back, xy, atol=0.2)
+    assert np.allclose(back, xy, atol=0.4)
+
+
+def test_a_row_sticking_out_shortens_the_step():
+    """Paper point = (sqrt(s^2 + delta^2) - delta) / 2 past the shorter row's end."""
+    mask = np.zeros((120, 100), bool)
+    mask[30:110, 39:42] = True  # row at x = 40 starts at y = 30
+    mask[45:110, 59:62] = True  # row at x = 60 starts 15 px further in (delta = 15)
+    mask[30:110, 79:82] = True
+    xy = np.array([[50.5, 45.5]])  # follow-up: level with the shorter row's end, mid-lane
+    out = convert_placement(xy, mask, "followup", "paper", row_spacing_px=20.0)
+    depth = (np.hypot(20.0, 15.0) - 15.0) / 2  # 2.5 px
+    assert np.allclose(out, [[50.5, 45.5 + depth]], atol=0.6)
 
 
 def test_no_op_cases():

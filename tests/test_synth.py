@@ -106,15 +106,17 @@ def _depth_in_hull(f) -> float:
     return float(np.median([cv2.pointPolygonTest(hull, (float(x - 0.5), float(y - 0.5)), True) for x, y in f.waypoints]))
 
 
-def test_paper_placement_sits_half_a_spacing_deeper():
-    ratios = []
+def test_paper_placement_is_the_circle_point():
     for i in range(6):
         follow, paper = generate_field(11, i), generate_field(11, i, placement="paper")
         assert np.array_equal(follow.mask, paper.mask)
         shift = np.linalg.norm(paper.waypoints - follow.waypoints, axis=1)
-        assert np.median(shift) == pytest.approx(follow.row_spacing_px / 2, rel=0.25)
-        ratios.append((_depth_in_hull(paper) - _depth_in_hull(follow)) / follow.row_spacing_px)
-    assert 0.3 < np.median(ratios) < 0.7
+        assert np.median(shift) < 0.55 * follow.row_spacing_px  # at most half a lane deeper
+        for (x, y), lane, cls in zip(paper.waypoints, paper.lane, paper.classes):
+            side = 0 if cls == 0 else -1
+            a, b = paper.rows[lane][side], paper.rows[lane + 1][side]
+            # on the circle of diameter |a - b| around their midpoint
+            assert np.hypot(*((x, y) - (a + b) / 2)) == pytest.approx(np.hypot(*(b - a)) / 2, abs=1e-6)
 
 
 @pytest.mark.parametrize("kind", ["straight", "curved"])
@@ -130,7 +132,7 @@ def test_followup_waypoints_sit_at_the_lane_entrance(kind, request):
     assert np.percentile(near, 95) < 1.5
 
 
-@pytest.mark.parametrize("placement, lo, hi", [("followup", -0.05, 0.25), ("paper", 0.4, 0.8)])
+@pytest.mark.parametrize("placement, lo, hi", [("followup", -0.05, 0.25), ("paper", 0.2, 0.8)])
 def test_label_depth_past_the_shorter_row_end(placement, lo, hi):
     """Measured from the mask alone, as on the public sets (follow-up labels there: 0.08)."""
     from deepway_gis.placement import label_depths

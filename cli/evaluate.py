@@ -163,9 +163,10 @@ def _print_table(res) -> None:
             f"planning failed on {len(res.plan_failures)} images and left lanes out on {len(res.plan_incomplete)}"
         )
     stages = ", ".join(
-        f"{k} {res.stage_seconds[k] * 1000:.1f} / {res.stage_seconds_median[k] * 1000:.1f}" for k in res.stage_seconds
+        f"{k} {res.stage_seconds[k] * 1000:.1f} / {res.stage_seconds_median[k] * 1000:.1f}"
+        f" / {res.stage_seconds_max.get(k, 0.0) * 1000:.1f}" for k in res.stage_seconds
     )
     console.print(
         f"seconds per image (detect + placement + plan): mean {res.seconds_per_image:.4f}, "
-        f"median {res.seconds_per_image_median:.4f}; per stage, mean / median ms: {stages}"
+        f"median {res.seconds_per_image_median:.4f}; per stage, mean / median / max ms: {stages}"
     )

@@ -61,7 +61,8 @@ class EvalResult:
     with the original DeepWay code's rule; coverage_per_image by image name.
     seconds_per_image: mean wall time of the pipeline per image (detect + placement
     conversion + plan), and its median; stage_seconds, stage_seconds_median: mean and median
-    seconds per image of every stage, including reading the PNG and computing the metrics.
+    seconds per image of every stage, including reading the PNG and computing the metrics;
+    stage_seconds_max: the slowest image's seconds of every stage.
     model_placement: the detector's placement (None for ground truth as prediction);
     annotation_placement: the annotation's; converted: whether detections were converted.
     plan_failures: images whose planning raised a deepway error (CS 0 for them);
@@ -85,6 +86,7 @@ class EvalResult:
     plan_failures: dict[str, str] = field(default_factory=dict)
     plan_incomplete: dict[str, str] = field(default_factory=dict)
     conf_threshold: float = PAPER_CONF_THRESHOLD
+    stage_seconds_max: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The issue's summary keys (n_images, ap, coverage, seconds_per_image) plus details."""
@@ -110,6 +112,7 @@ class EvalResult:
             "seconds_per_image_median": self.seconds_per_image_median,
             "stage_seconds": self.stage_seconds,
             "stage_seconds_median": self.stage_seconds_median,
+            "stage_seconds_max": self.stage_seconds_max,
             "annotation": self.annotation,
             "annotation_placement": self.annotation_placement,
             "model_placement": self.model_placement,
@@ -209,6 +212,7 @@ def evaluate_dataset(
         plan_failures=failures,
         plan_incomplete=incomplete,
         conf_threshold=tc,
+        stage_seconds_max={k: float(np.max(v)) if v else 0.0 for k, v in stages.items()},
     )
 
 

@@ -35,7 +35,7 @@ the two rows' directions at that end, pointing into the field:
   the two adjacent rows' drawn ends, in row spacings: ``python -m deepway_gis.placement depth
   DATASET [CSV]``): public straight test 0.096, curved test 0.088, satellite re-annotation
   0.134 (the paper's annotation of the same masks: 0.529), whatever the step between the two
-  row ends; ours 0.112 (straight) and 0.089 (curved).
+  row ends; ours 0.112 (straight) and 0.116 (curved).
   (Session 1 used the paper's circle rule below for the follow-up's straight rows too:
   measured on the public straight set it does not hold, its labels sit 0.3 spacings
   shallower than that rule.)

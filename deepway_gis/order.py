@@ -526,8 +526,9 @@ def _pair(fld: _Field, xy, conf, group, labels) -> tuple[list[Lane], list[str]]:
             lanes.append(Lane(xy[i], end, conf[i], 0.0, int(lab), i, -1))
         else:
             lanes.append(Lane(end, xy[i], 0.0, conf[i], int(lab), -1, i))
-    rest, rest_notes = _pair_by_chord(fld, xy, conf, group, used)
-    return lanes + rest, notes + rest_notes
+    rest, left = _pair_by_chord(fld, xy, conf, group, used)
+    lanes, rest_notes = _take_inferred_ends(fld, xy, conf, group, lanes + rest, left)
+    return lanes, notes + rest_notes
 
 
 def _merged_lanes(fld: _Field, xy, conf, group, proj, pairs, rest, lab: int) -> list[Lane]:
@@ -556,9 +557,9 @@ def _merged_lanes(fld: _Field, xy, conf, group, proj, pairs, rest, lab: int) -> 
     return out
 
 
-def _pair_by_chord(fld: _Field, xy, conf, group, used) -> tuple[list[Lane], list[str]]:
+def _pair_by_chord(fld: _Field, xy, conf, group, used) -> tuple[list[Lane], list[int]]:
     """Pair the waypoints no lane label took: an A with the B it reaches crossing no row,
-    nearest along the normal (straight rows)."""
+    nearest along the normal (straight rows). Returns the lanes and the waypoints left."""
     ia = np.nonzero(~used & (group == GROUP_A))[0]
     ib = np.nonzero(~used & (group == GROUP_B))[0]
     lanes = []
@@ -575,8 +576,34 @@ def _pair_by_chord(fld: _Field, xy, conf, group, used) -> tuple[list[Lane], list
             paired_a.add(r)
             paired_b.add(j)
             lanes.append(Lane(xy[ia[r]], xy[ib[j]], conf[ia[r]], conf[ib[j]], 0, int(ia[r]), int(ib[j])))
-    notes = [f"waypoint {_pt(xy[ia[r]])} (A): no lane and no B end to pair with" for r in range(len(ia)) if r not in paired_a]
-    notes += [f"waypoint {_pt(xy[ib[j]])} (B): no lane and no A end to pair with" for j in range(len(ib)) if j not in paired_b]
+    left = [int(ia[r]) for r in range(len(ia)) if r not in paired_a]
+    left += [int(ib[j]) for j in range(len(ib)) if j not in paired_b]
+    return lanes, left
+
+
+def _take_inferred_ends(fld: _Field, xy, conf, group, lanes: list[Lane], left: list[int]) -> tuple[list[Lane], list[str]]:
+    """A waypoint no pairing took that lies within a spacing of a lane end the planner placed
+    itself (at the corridor's far end, for a lane with one detected end) becomes that end; the
+    rest are reported. Returns the lanes and one note per waypoint still unused."""
+    lanes = list(lanes)
+    notes = []
+    for i in left:
+        best, best_d = -1, fld.spacing
+        for k, lane in enumerate(lanes):
+            inferred = lane.ia < 0 if group[i] == GROUP_A else lane.ib < 0
+            if inferred:
+                d = float(np.linalg.norm((lane.a if group[i] == GROUP_A else lane.b) - xy[i]))
+                if d <= best_d:
+                    best, best_d = k, d
+        if best < 0:
+            side, other = ("A", "B") if group[i] == GROUP_A else ("B", "A")
+            notes.append(f"waypoint {_pt(xy[i])} ({side}): no lane and no {other} end to pair with")
+            continue
+        lane = lanes[best]
+        if group[i] == GROUP_A:
+            lanes[best] = Lane(xy[i], lane.b, conf[i], lane.conf_b, lane.label, i, lane.ib)
+        else:
+            lanes[best] = Lane(lane.a, xy[i], lane.conf_a, conf[i], lane.label, lane.ia, i)
     return lanes, notes
 
 

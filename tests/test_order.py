@@ -204,3 +204,19 @@ def test_lane_joined_to_its_neighbour_through_a_long_gap():
     wps = order_waypoints(mask, _det(a[:-1], b))  # and the last lane's A is missing
     assert_abba(wps, len(a))
     assert_lanes_match(wps, a, b, tol=6.0)
+
+
+def test_unpaired_waypoint_replaces_the_lane_end_the_planner_placed():
+    from types import SimpleNamespace
+
+    from deepway_gis.order import Lane, _take_inferred_ends
+
+    fld = SimpleNamespace(spacing=10.0)
+    xy = np.array([[0.0, 100.0], [3.0, 4.0], [50.0, 50.0]])
+    conf = np.array([0.9, 0.8, 0.7])
+    group = np.array([GROUP_B, GROUP_A, GROUP_A])
+    inferred = Lane(np.array([0.0, 0.0]), xy[0], 0.0, 0.9, 1, -1, 0)  # A end placed by the planner
+    lanes, notes = _take_inferred_ends(fld, xy, conf, group, [inferred], [1, 2])
+    assert lanes[0].ia == 1 and np.array_equal(lanes[0].a, xy[1]) and lanes[0].conf_a == 0.8
+    assert lanes[0].ib == 0
+    assert len(notes) == 1 and "(50, 50) (A)" in notes[0]  # too far from any placed end

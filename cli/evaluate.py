@@ -38,9 +38,11 @@ def evaluate(
     conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="t_c for planning "
                                                          "and the coverage score (default: the model's "
                                                          "metadata, else the paper's 0.9).")] = None,
-    scale: Annotated[str, typer.Option("--scale", help="native: detect on the masks as they are; network: "
-                                       "resample each mask to the model's median training row spacing first "
-                                       "(results mapped back to the mask's px).")] = "native",
+    scale: Annotated[str, typer.Option("--scale", help="auto: as `deepway plan`, resample only masks whose "
+                                       "row spacing is outside the model's training range; native: detect on "
+                                       "the masks as they are; network: resample each mask to the model's "
+                                       "median training row spacing (results mapped back to the mask's px).")
+                     ] = "auto",
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -52,10 +54,10 @@ def evaluate(
 
         if json_out is not None:
             check_writable([json_out], overwrite)
-        if scale not in ("native", "network"):
+        if scale not in SCALES:
             from deepway_gis.errors import InputError
 
-            raise InputError(f"--scale must be native or network, got {scale}")
+            raise InputError(f"--scale must be one of {', '.join(SCALES)}, got {scale}")
         detector, model_placement, model_tc = (None, None, None) if gt_as_prediction else _detector(model, scale)
         planner = None if no_plan else _planner()
         total = count_images(dataset_dir, limit)
@@ -72,20 +74,24 @@ def evaluate(
                 config=DEFAULT.with_(conf_threshold=conf_threshold if conf_threshold is not None else model_tc),
             )
         if not quiet:
-            _print_table(res)
+            _print_table(res, None if gt_as_prediction else scale)
         if json_out is not None:
             import json
 
-            write_text(json_out, json.dumps(res.to_json(), indent=2) + "\n", overwrite)
+            doc = dict(res.to_json(), scale=None if gt_as_prediction else scale)
+            write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)
+
+
+SCALES = ("auto", "native", "network")
 
 
 def _detector(model: Path | None, scale: str):
     """(detector callable, its placement, its t_c) from the ONNX model: raw detections above the lowest
     t_c, not suppressed (the AP protocol suppresses at d_c itself)."""
     from deepway_gis.detect import Detector
-    from deepway_gis.evaluate import RAW_CONF, at_network_scale
+    from deepway_gis.evaluate import RAW_CONF, at_network_scale, at_pipeline_scale
 
     det = Detector(model_path=model)
 
@@ -94,6 +100,8 @@ def _detector(model: Path | None, scale: str):
 
     if scale == "network":
         return at_network_scale(detect, det.row_spacing_px), det.placement, det.conf_threshold
+    if scale == "auto":
+        return at_pipeline_scale(detect, det.row_spacing_range), det.placement, det.conf_threshold
     return detect, det.placement, det.conf_threshold
 
 
@@ -133,7 +141,7 @@ def _progress(quiet: bool, total: int):
             bar.stop()
 
 
-def _print_table(res) -> None:
+def _print_table(res, scale: str | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -152,7 +160,8 @@ def _print_table(res) -> None:
     console.print(table)
     if res.detector == "model":
         conv = "converted to the annotation's" if res.converted else "same as the annotation's"
-        console.print(f"placement: model {res.model_placement or 'unknown'} ({conv}), annotation {res.annotation_placement}")
+        console.print(f"placement: model {res.model_placement or 'unknown'} ({conv}), annotation {res.annotation_placement}; "
+                      f"scale: {scale}")
     else:
         console.print(f"placement: ground truth as prediction, annotation {res.annotation_placement}")
     if res.coverage is None:

@@ -250,18 +250,33 @@ def at_network_scale(detect: Callable[[np.ndarray], Detections], target_px: floa
                      max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
     """Wrap a detector so it sees each mask resampled so the row spacing
     (``scale.estimate_row_spacing``) is ``target_px`` (e.g. the model's training median; an
-    experiment beside ``deepway plan``'s rule, which resamples only fields outside the range).
-    Detections come back in the mask's own px (continuous: src = net / factor). The factor is
-    kept within [1 / max_factor, max_factor]; a mask whose spacing cannot be measured is used
-    as it is."""
+    experiment beside ``deepway plan``'s rule, ``at_pipeline_scale``)."""
+    return rescaled(detect, lambda spacing: target_px, max_factor)
+
+
+def at_pipeline_scale(detect: Callable[[np.ndarray], Detections], spacing_range: tuple[float, float],
+                      max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
+    """Wrap a detector with ``deepway plan``'s rule (``pipeline.choose_scale``): a mask whose
+    row spacing lies in the model's training range (``Detector.row_spacing_range``) is used as
+    it is; another is resampled so its spacing lands on the nearer end of the range."""
+    lo, hi = spacing_range
+    return rescaled(detect, lambda spacing: float(np.clip(spacing, lo, hi)), max_factor)
+
+
+def rescaled(detect: Callable[[np.ndarray], Detections], target: Callable[[float], float],
+             max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
+    """Wrap a detector so it sees each mask resampled from its row spacing s
+    (``scale.estimate_row_spacing``, px) to ``target(s)`` px. Detections come back in the
+    mask's own px (continuous: src = net / factor). The factor is kept within
+    [1 / max_factor, max_factor]; a mask whose spacing cannot be measured is used as it is."""
     from .scale import resample_mask
 
     def scaled(mask: np.ndarray) -> Detections:
         try:
-            factor = target_px / estimate_row_spacing(mask).spacing_px
+            spacing = estimate_row_spacing(mask).spacing_px
         except InputError:
             return detect(mask)
-        factor = float(np.clip(factor, 1 / max_factor, max_factor))
+        factor = float(np.clip(target(spacing) / spacing, 1 / max_factor, max_factor))
         if abs(factor - 1) < 0.02:
             return detect(mask)
         det = detect(resample_mask(mask, factor))

@@ -193,6 +193,7 @@ def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset,
     class FakeDetector:
         placement = "followup"
         conf_threshold = 0.9
+        row_spacing_range = (1.0, 1000.0)  # every mask inside: --scale auto detects as it is
 
         def __init__(self, model_path=None):
             calls.append(model_path)
@@ -211,3 +212,25 @@ def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset,
     assert "model followup (same as the annotation's)" in " ".join(res.output.split())
     data = json.loads(out.read_text())
     assert data["ap"]["2"] == 1.0 and data["model_placement"] == "followup" and not data["converted"]
+    assert data["scale"] == "auto"
+
+
+def test_pipeline_scale_resamples_only_outside_the_training_range():
+    from deepway_gis.evaluate import at_pipeline_scale
+    from deepway_gis.synth import generate_field
+    from deepway_gis.types import Detections
+
+    seen = []
+
+    def detect(mask):
+        seen.append(mask.shape)
+        return Detections(np.array([[40.0, 20.0]]), np.array([0.9]))
+
+    f = generate_field(3, 0, 400, 400)
+    spacing = f.row_spacing_px
+    at_pipeline_scale(detect, (spacing / 2, spacing * 2))(f.mask)  # inside: as it is
+    assert seen[-1] == (400, 400)
+    det = at_pipeline_scale(detect, (spacing * 1.5, spacing * 3))(f.mask)  # finer: upsampled
+    assert seen[-1][0] > 560
+    factor = seen[-1][0] / 400
+    assert np.allclose(det.xy, [[40.0 / factor, 20.0 / factor]], rtol=0.02)

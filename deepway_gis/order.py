@@ -47,7 +47,7 @@ Nothing here raises on a strange field: what cannot be ordered is reported in
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -426,11 +426,11 @@ def order_field(
     u = fld.directions(xy)
     inward = np.where((group == GROUP_A)[:, None], u, -u)
     labels = fld.lane_of(xy, inward)
-    lanes, notes = _pair(fld, xy, conf, group, labels)
+    lanes, notes, ignored = _pair(fld, xy, conf, group, labels)
     if not lanes:
-        return _empty(notes + ["no lane has both ends"]), no_lanes
+        return _empty(notes + ignored + ["no lane has both ends"]), no_lanes
     wps, lane_label = _drive(fld, lanes, chain, notes)
-    return wps, LaneMap(fld.lanes, fld.lane_stats[:, :4], lane_label, spacing)
+    return replace(wps, ignored=ignored), LaneMap(fld.lanes, fld.lane_stats[:, :4], lane_label, spacing)
 
 
 def _empty(notes: list[str]) -> OrderedWaypoints:
@@ -500,8 +500,9 @@ def match_1d(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ra[order], rb[order]
 
 
-def _pair(fld: _Field, xy, conf, group, labels) -> tuple[list[Lane], list[str]]:
-    """Pair A and B ends into lanes: same lane label first, then by chord (straight rows)."""
+def _pair(fld: _Field, xy, conf, group, labels) -> tuple[list[Lane], list[str], list[str]]:
+    """Pair A and B ends into lanes: same lane label first, then by chord (straight rows).
+    Returns the lanes, notes on what was left out and notes on the detections ignored."""
     lanes, notes = [], []
     proj = xy @ fld.n
     used = np.zeros(len(xy), bool)
@@ -527,8 +528,8 @@ def _pair(fld: _Field, xy, conf, group, labels) -> tuple[list[Lane], list[str]]:
         else:
             lanes.append(Lane(end, xy[i], 0.0, conf[i], int(lab), -1, i))
     rest, left = _pair_by_chord(fld, xy, conf, group, used)
-    lanes, rest_notes = _take_inferred_ends(fld, xy, conf, group, lanes + rest, left)
-    return lanes, notes + rest_notes
+    lanes, ignored = _take_inferred_ends(fld, xy, conf, group, lanes + rest, left)
+    return lanes, notes, ignored
 
 
 def _merged_lanes(fld: _Field, xy, conf, group, proj, pairs, rest, lab: int) -> list[Lane]:

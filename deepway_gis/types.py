@@ -46,6 +46,9 @@ class OrderedWaypoints:
     group: (N,) int, GROUP_A or GROUP_B; lane: (N,) int, index of the lane (between two
     rows) each waypoint opens or closes, counted across the field.
     left_out: human-readable notes on waypoints or lanes the ordering could not use.
+    ignored: notes on detections that belong to no lane and pair with no other end while
+    lanes were found (spurious detections): reported, but not a lane left out (a lane
+    corridor of the mask that no waypoint opens is reported in ``left_out``).
     """
 
     xy: np.ndarray
@@ -53,6 +56,7 @@ class OrderedWaypoints:
     group: np.ndarray
     lane: np.ndarray
     left_out: list[str] = field(default_factory=list)
+    ignored: list[str] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.conf)

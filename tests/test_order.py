@@ -220,3 +220,12 @@ def test_unpaired_waypoint_replaces_the_lane_end_the_planner_placed():
     assert lanes[0].ia == 1 and np.array_equal(lanes[0].a, xy[1]) and lanes[0].conf_a == 0.8
     assert lanes[0].ib == 0
     assert len(notes) == 1 and "(50, 50) (A)" in notes[0]  # too far from any placed end
+
+
+def test_spurious_detection_is_ignored_not_a_lane_left_out():
+    mask, a, b = straight_field(angle_deg=10)
+    far = np.array([[5.0, 5.0]])  # a detection in the image corner, off every lane
+    wps = order_waypoints(mask, _det(a, b, far))
+    assert_abba(wps, len(a))
+    assert wps.left_out == []
+    assert len(wps.ignored) == 1 and "(5, 5)" in wps.ignored[0]

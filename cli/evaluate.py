@@ -59,6 +59,7 @@ def evaluate(
 
             raise InputError(f"--scale must be one of {', '.join(SCALES)}, got {scale}")
         detector, model_placement, model_tc = (None, None, None) if gt_as_prediction else _detector(model, scale)
+        scale_used = None if gt_as_prediction else scale
         planner = None if no_plan else _planner()
         total = count_images(dataset_dir, limit)
         with _progress(quiet, total) as advance:
@@ -74,11 +75,11 @@ def evaluate(
                 config=DEFAULT.with_(conf_threshold=conf_threshold if conf_threshold is not None else model_tc),
             )
         if not quiet:
-            _print_table(res, None if gt_as_prediction else scale)
+            _print_table(res, scale_used)
         if json_out is not None:
             import json
 
-            doc = dict(res.to_json(), scale=None if gt_as_prediction else scale)
+            doc = dict(res.to_json(), scale=scale_used)
             write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)

@@ -75,8 +75,7 @@ def convert_placement(
         spacing = spacing_from_waypoints(xy, u)
         if spacing is None:
             return xy.copy()
-    u = row_directions(integrals, xy, TENSOR_WINDOW_SPACINGS * spacing)
-    u = u * inward_sign(mask, xy, u, spacing)[:, None]
+    u = inward_directions(mask, integrals, xy, spacing)
     ends = row_ends(mask, xy, u, spacing)
     delta = np.abs(ends[:, 0] - ends[:, 1])
     delta = np.where(np.isfinite(delta), delta, 0.0)  # a lane at the field's edge: level ends
@@ -85,6 +84,13 @@ def convert_placement(
     lane = lane_widths(mask, probe, u, spacing)
     depth = (np.sqrt(lane**2 + delta**2) - delta) / 2
     return xy + sign * depth[:, None] * u
+
+
+def inward_directions(mask: np.ndarray, integrals, xy: np.ndarray, spacing: float) -> np.ndarray:
+    """(N, 2) unit row directions at points xy pointing into the field (``row_directions`` over
+    TENSOR_WINDOW_SPACINGS spacings, signed by ``inward_sign``)."""
+    u = row_directions(integrals, xy, TENSOR_WINDOW_SPACINGS * spacing)
+    return u * inward_sign(mask, xy, u, spacing)[:, None]
 
 
 def row_ends(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
@@ -233,8 +239,7 @@ def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
     spacing = spacing_from_waypoints(xy, row_directions(integrals, xy, 30.0))
     if spacing is None:
         return None
-    u = row_directions(integrals, xy, TENSOR_WINDOW_SPACINGS * spacing)
-    u = u * inward_sign(mask, xy, u, spacing)[:, None]
+    u = inward_directions(mask, integrals, xy, spacing)
     ends = row_ends(mask, xy, u, spacing)
     return np.stack([-np.max(ends, axis=1), -np.min(ends, axis=1)], axis=1) / spacing
 

@@ -252,8 +252,9 @@ def lane_waypoints(
 
 
 def _lane_entrance(row1: np.ndarray, row2: np.ndarray, side: int) -> np.ndarray:
-    """The follow-up's curved-row waypoint: of the two row ends on ``side``, the one closer to
-    the other row, and the midpoint between it and its nearest point on that row (px)."""
+    """The follow-up's waypoint (straight and curved rows): of the two row ends on ``side``, the
+    one closer to the other row, and the midpoint between it and its nearest point on that row
+    (px)."""
     d1 = np.linalg.norm(row2 - row1[side], axis=1)
     d2 = np.linalg.norm(row1 - row2[side], axis=1)
     k1, k2 = int(np.argmin(d1)), int(np.argmin(d2))

@@ -223,14 +223,9 @@ def annotation_gap(directory, src_csv: str, dst_csv: str, src: str, dst: str) ->
     return np.concatenate(raw), np.concatenate(converted)
 
 
-def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
-    """(N, 2) depth of each label past the drawn ends of its two adjacent rows, in row spacings
-    along the local row direction into the field: (past the shorter row's end, past the
-    longer's); NaN where a side has no row. None for fewer than 4 labels.
-
-    Measured from the mask alone (``row_ends``), so any annotation can be compared with any
-    generator.
-    """
+def _label_geometry(mask: np.ndarray, xy: np.ndarray):
+    """(spacing, u, ends) at labels xy from the mask: row spacing (px), inward row directions
+    (N, 2) and ``row_ends`` (N, 2); None for fewer than 4 labels or no measurable spacing."""
     mask = np.asarray(mask, bool)
     xy = np.asarray(xy, float).reshape(-1, 2)
     if len(xy) < 4 or not mask.any():
@@ -240,23 +235,85 @@ def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
     if spacing is None:
         return None
     u = inward_directions(mask, integrals, xy, spacing)
-    ends = row_ends(mask, xy, u, spacing)
+    return spacing, u, row_ends(mask, xy, u, spacing)
+
+
+def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
+    """(N, 2) depth of each label past the drawn ends of its two adjacent rows, in row spacings
+    along the local row direction into the field: (past the shorter row's end, past the
+    longer's); NaN where a side has no row. None for fewer than 4 labels.
+
+    Measured from the mask alone (``row_ends``), so any annotation can be compared with any
+    generator.
+    """
+    geometry = _label_geometry(mask, xy)
+    if geometry is None:
+        return None
+    spacing, _, ends = geometry
     return np.stack([-np.max(ends, axis=1), -np.min(ends, axis=1)], axis=1) / spacing
 
 
-def dataset_label_depths(directory, csv: str = "waypoints.csv", limit: int | None = None) -> np.ndarray:
-    """``label_depths`` of every label of a dataset, stacked (rows with NaN dropped)."""
+def single_row_steps(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
+    """(P,) for each pair of neighbouring labels at one end of the field (the next lane across,
+    0.6 to 1.6 spacings away), the step of the row between them against the rows beyond, in
+    spacings: positive where that row ends inside both neighbours' ends (a single short row),
+    by the smaller of its two steps; negative where it sticks out past both (a single long
+    row); 0 otherwise. None for fewer than 4 labels.
+
+    Measured from the mask alone, like ``label_depths``: it compares how often single rows
+    are cut short in a dataset and in a generator."""
+    geometry = _label_geometry(mask, xy)
+    if geometry is None:
+        return None
+    spacing, u, ends = geometry
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    d = xy[None, :, :] - xy[:, None, :]  # d[i, j] = xy_j - xy_i
+    across = np.einsum("ijk,ik->ij", d, normal) / spacing
+    along = np.einsum("ijk,ik->ij", d, u) / spacing
+    near = ((u @ u.T) > 0.5) & (across > 0.6) & (across < 1.6) & (np.abs(along) < 4.0)
+    out = []
+    for i in range(len(xy)):
+        cand = np.flatnonzero(near[i])
+        if len(cand) == 0:
+            continue
+        j = cand[np.argmin(np.abs(across[i, cand] - 1.0))]
+        if not (np.isfinite(ends[i]).all() and np.isfinite(ends[j]).all()):
+            continue
+        # the row between i and j is on i's +normal side (ends[i, 0]) and j's -normal side
+        step_i = (ends[i, 0] - ends[i, 1]) / spacing
+        step_j = (ends[j, 1] - ends[j, 0]) / spacing
+        if step_i > 0 and step_j > 0:
+            out.append(min(step_i, step_j))
+        elif step_i < 0 and step_j < 0:
+            out.append(max(step_i, step_j))
+        else:
+            out.append(0.0)
+    return np.array(out)
+
+
+def _dataset_stack(measure, directory, csv: str, limit: int | None) -> np.ndarray:
     from .dataset import read_dataset
 
     parts = []
     for k, rec in enumerate(read_dataset(directory, csv)):
         if limit is not None and k >= limit:
             break
-        depth = label_depths(rec.mask, rec.xy)
-        if depth is not None:
-            parts.append(depth)
-    out = np.concatenate(parts) if parts else np.zeros((0, 2))
+        value = measure(rec.mask, rec.xy)
+        if value is not None and len(value):
+            parts.append(value)
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def dataset_label_depths(directory, csv: str = "waypoints.csv", limit: int | None = None) -> np.ndarray:
+    """``label_depths`` of every label of a dataset, stacked (rows with NaN dropped)."""
+    out = _dataset_stack(label_depths, directory, csv, limit).reshape(-1, 2)
     return out[np.isfinite(out).all(axis=1)]
+
+
+def dataset_single_row_steps(directory, csv: str = "waypoints.csv", limit: int | None = None) -> np.ndarray:
+    """``single_row_steps`` of every field of a dataset, stacked."""
+    return _dataset_stack(single_row_steps, directory, csv, limit)
 
 
 def _main(argv: list[str]) -> None:
@@ -269,9 +326,19 @@ def _main(argv: list[str]) -> None:
         print(f"{len(depth)} labels; depth past the shorter row's end: median {np.median(depth[:, 0]):.3f}"
               f" spacings; past the longer row's end: median {np.median(depth[:, 1]):.3f}")
         return
+    if argv[:1] == ["steps"] and len(argv) in (2, 3, 4):
+        limit = int(argv[3]) if len(argv) == 4 else None
+        steps = dataset_single_row_steps(argv[1], argv[2] if len(argv) > 2 else "waypoints.csv", limit)
+        if len(steps) == 0:
+            sys.exit("no labels to measure")
+        shares = ", ".join(f"> {t:g}: {100 * np.mean(steps > t):.2f} % short, {100 * np.mean(steps < -t):.2f} % long"
+                           for t in (0.5, 1.0, 1.5, 2.5))
+        print(f"{len(steps)} pairs of neighbouring lane ends; single rows stepped by more than (spacings) {shares}")
+        return
     if len(argv) != 5:
         sys.exit("usage: python -m deepway_gis.placement DATASET SRC.csv DST.csv SRC DST\n"
-                 "       python -m deepway_gis.placement depth DATASET [CSV]")
+                 "       python -m deepway_gis.placement depth DATASET [CSV]\n"
+                 "       python -m deepway_gis.placement steps DATASET [CSV [LIMIT]]")
     gap_raw, gap_conv = annotation_gap(*argv)
     for label, gap in (("as annotated", gap_raw), ("converted", gap_conv)):
         print(f"{label:13s} median {np.median(gap):.2f} px, 90th percentile {np.percentile(gap, 90):.2f} px")

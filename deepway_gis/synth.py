@@ -12,7 +12,7 @@ Variety beyond the paper, chosen from statistics of the public sets (row spacing
 field and field extent from ``python -m deepway_gis.dataset DIR...``; row width): up to 110
 rows and spacings of 7 to 80 px; fields are convex polygons of 4 to 6 sides whose larger side
 is 40 % to 100 % of the image (most fill most of it); blocks of short rows give the stepped
-borders of real vineyards; a run of missing rows gives one wide lane (a track); row edges are
+borders of real vineyards, and single rows are cut short anywhere; a run of missing rows gives one wide lane (a track); row edges are
 roughened as in hand-drawn masks; a fifth of the straight fields get a slight wave (1 to 5 px);
 radius 1 is drawn more often than 2 (the public sets' rows are about 3 px wide). Rows never
 touch: the spacing is at least two row widths plus one pixel, and the jitters are bounded to
@@ -88,6 +88,16 @@ MAX_END_SHIFT = 0.1  # of the spacing: the angle jitter moves a row end across b
 END_JITTER_PX = (0.0, 8.0)
 P_SHORT_BLOCK = 0.35  # per side: a block of rows at one edge of the field is shortened
 SHORT_BLOCK_CUT = (0.1, 0.4)  # by this fraction of the median row length
+# Single rows cut short anywhere in the field (a few missing vines at a row's end): per row end,
+# shortened by this many row spacings. Measured with ``python -m deepway_gis.placement steps
+# DATASET`` (an interior row whose end lies more than 1 / 1.5 spacings inside both neighbours'
+# ends, share of neighbouring lane-end pairs, first 300 fields): public straight test set 0.96 /
+# 0.50 %, curved 0.92 / 0.45 %; this generator without these cuts 0.39 / 0.11 %, and the
+# network put a waypoint at the longer rows' ends beside such a row, as if it were missing.
+# With them: straight 1.94 / 1.08 %, curved 2.14 / 1.16 % (twice the public rate, so the
+# network sees the case often enough).
+P_ROW_CUT = 0.04
+ROW_CUT_SPACINGS = (0.7, 2.7)
 HOLE_RATE = (0.0, 1.0 / 200.0)  # holes per px of row
 HOLE_LEN_PX = (3, 9)
 HOLE_FRAME_PX = 12  # no hole this close to a row end, so the row ends stay where drawn
@@ -185,7 +195,7 @@ def _try_field(rng, height, width, curved, placement) -> SynthField | None:
     spans = np.array([_longest_run(r) for r in inside], float)
     present = spans[:, 1] > spans[:, 0]
     pts = pts[present]
-    starts, ends = _ragged_ends(rng, spans[present, 0], spans[present, 1], int(present.sum()))
+    starts, ends = _ragged_ends(rng, spans[present, 0], spans[present, 1], int(present.sum()), spacing)
     keep = (ends - starts) >= max(MIN_ROW_PX, 2 * spacing)
     if rng.random() < P_MISSING_ROWS and len(keep) > 8:
         first = int(rng.integers(3, len(keep) - 5))
@@ -377,8 +387,9 @@ def _longest_run(flags: np.ndarray) -> tuple[int, int]:
     return int(starts[k]), int(stops[k] - 1)
 
 
-def _ragged_ends(rng, starts, ends, n_rows):
-    """Random row lengths: small jitter on every end, and blocks of short rows (steps)."""
+def _ragged_ends(rng, starts, ends, n_rows, spacing):
+    """Random row lengths: small jitter on every end, blocks of short rows at the field's edges
+    (steps), and single rows cut short anywhere (px along the rows)."""
     jitter = rng.uniform(*END_JITTER_PX) + 1e-9
     starts = starts + np.abs(rng.normal(0, jitter, n_rows))
     ends = ends - np.abs(rng.normal(0, jitter, n_rows))
@@ -394,6 +405,9 @@ def _ragged_ends(rng, starts, ends, n_rows):
             starts[sel] = np.max(starts[sel]) + cut
         else:
             ends[sel] = np.min(ends[sel]) - cut
+    for sign, side in ((1.0, starts), (-1.0, ends)):
+        cut = rng.random(n_rows) < P_ROW_CUT
+        side[cut] += sign * rng.uniform(*ROW_CUT_SPACINGS, int(cut.sum())) * spacing
     return starts, ends
 
 

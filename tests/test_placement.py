@@ -68,3 +68,20 @@ def test_annotation_gap_between_two_csvs_of_one_dataset(tmp_path):
     raw, converted = annotation_gap(tmp_path, "paper.csv", "waypoints.csv", "paper", "followup")
     assert len(raw) == len(converted) == sum(len(p[1]) for p in paper)
     assert np.median(converted) < 0.5 * np.median(raw)
+
+
+def test_single_row_steps_finds_a_short_row_between_long_ones():
+    from deepway_gis.placement import single_row_steps
+
+    mask = np.zeros((200, 160), bool)
+    for k, x in enumerate(range(20, 141, 20)):
+        top = 70 if k == 3 else 30  # the fourth row (x = 80) starts 2 spacings further in
+        mask[top:180, x - 1 : x + 2] = True
+    # lane entrances: level with the shorter row's end, mid-lane, at both ends
+    tops = [30, 30, 70, 70, 30, 30]
+    xy = np.array([[x + 10.5, t + 0.5] for x, t in zip(range(20, 121, 20), tops)]
+                  + [[x + 10.5, 179.5] for x in range(20, 121, 20)])
+    steps = single_row_steps(mask, xy)
+    assert len(steps) == 10  # 5 pairs of neighbouring lanes at each end
+    assert np.sum(steps > 1.5) == 1 and np.max(steps) == pytest.approx(2.0, abs=0.15)
+    assert np.sum(np.abs(steps) > 0.5) == 1

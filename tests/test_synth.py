@@ -147,6 +147,26 @@ def test_label_depth_past_the_shorter_row_end(placement, lo, hi):
     assert np.all(depth[:, 1] >= depth[:, 0])
 
 
+def test_single_rows_are_cut_short_and_labelled_at_their_end():
+    """Single short rows occur in the public sets (about 1 % of lane-end pairs step by more than
+    a spacing); the generator draws them about twice as often, and the lanes beside such a row
+    get their waypoint level with its end."""
+    from deepway_gis.placement import label_depths, single_row_steps
+
+    steps, depths = [], []
+    for i in range(20):
+        f = generate_field(29, i)
+        steps.append(single_row_steps(f.mask, f.waypoints))
+        depths.append(label_depths(f.mask, f.waypoints))
+    steps = np.concatenate(steps)
+    assert 0.008 < np.mean(steps > 1.0) < 0.05
+    depth = np.concatenate(depths)
+    depth = depth[np.isfinite(depth).all(axis=1)]
+    stepped = depth[:, 1] - depth[:, 0] > 1.0
+    assert stepped.sum() > 20
+    assert abs(np.median(depth[stepped, 0])) < 0.25  # at the shorter row's end
+
+
 def test_unknown_placement_is_refused():
     with pytest.raises(ValueError):
         generate_field(0, 0, placement="deeper")

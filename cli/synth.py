@@ -29,6 +29,9 @@ def synth(
     size: Annotated[int, typer.Option("--size", help="Field image side, px.")] = 800,
     crs: Annotated[str, typer.Option("--crs", help="CRS of the GeoTIFFs (projected or geographic).")] = "EPSG:32632",
     gsd: Annotated[float, typer.Option("--gsd", help="GeoTIFF ground resolution, metres per pixel.")] = 0.25,
+    row_cut_rate: Annotated[
+        float, typer.Option("--row-cut-rate", help="Share of row ends cut 0.7-2.7 spacings short (single short rows).")
+    ] = 0.04,
     workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 2,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
@@ -39,7 +42,7 @@ def synth(
 
         from deepway_gis.synth import SynthOptions, write_dataset
 
-        options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd)
+        options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate)
         with Progress(disable=quiet, transient=True) as bar:
             task = bar.add_task("fields", total=n)
             seconds = write_dataset(

@@ -149,18 +149,23 @@ def generate_field(
     width: int = 800,
     curved: bool = False,
     placement: str = "followup",
+    row_cut_rate: float = P_ROW_CUT,
 ) -> SynthField:
-    """Field ``index`` of the set ``seed``: always the same field for the same arguments."""
+    """Field ``index`` of the set ``seed``: always the same field for the same arguments.
+
+    row_cut_rate: the share of row ends cut short by ROW_CUT_SPACINGS (single short rows)."""
     if placement not in PLACEMENTS:
         raise ValueError(f"placement must be one of {PLACEMENTS}, not {placement!r}")
+    if not 0.0 <= row_cut_rate <= 1.0:
+        raise ValueError(f"row_cut_rate must lie in [0, 1], not {row_cut_rate}")
     rng = np.random.default_rng([seed, index])
     while True:
-        field = _try_field(rng, height, width, curved, placement)
+        field = _try_field(rng, height, width, curved, placement, row_cut_rate)
         if field is not None:
             return field
 
 
-def _try_field(rng, height, width, curved, placement) -> SynthField | None:
+def _try_field(rng, height, width, curved, placement, row_cut_rate=P_ROW_CUT) -> SynthField | None:
     import cv2
 
     border = _border(rng, height, width)
@@ -195,7 +200,8 @@ def _try_field(rng, height, width, curved, placement) -> SynthField | None:
     spans = np.array([_longest_run(r) for r in inside], float)
     present = spans[:, 1] > spans[:, 0]
     pts = pts[present]
-    starts, ends = _ragged_ends(rng, spans[present, 0], spans[present, 1], int(present.sum()), spacing)
+    starts, ends = _ragged_ends(rng, spans[present, 0], spans[present, 1], int(present.sum()), spacing,
+                                row_cut_rate)
     keep = (ends - starts) >= max(MIN_ROW_PX, 2 * spacing)
     if rng.random() < P_MISSING_ROWS and len(keep) > 8:
         first = int(rng.integers(3, len(keep) - 5))
@@ -387,7 +393,7 @@ def _longest_run(flags: np.ndarray) -> tuple[int, int]:
     return int(starts[k]), int(stops[k] - 1)
 
 
-def _ragged_ends(rng, starts, ends, n_rows, spacing):
+def _ragged_ends(rng, starts, ends, n_rows, spacing, row_cut_rate=P_ROW_CUT):
     """Random row lengths: small jitter on every end, blocks of short rows at the field's edges
     (steps), and single rows cut short anywhere (px along the rows)."""
     jitter = rng.uniform(*END_JITTER_PX) + 1e-9
@@ -406,7 +412,7 @@ def _ragged_ends(rng, starts, ends, n_rows, spacing):
         else:
             ends[sel] = np.min(ends[sel]) - cut
     for sign, side in ((1.0, starts), (-1.0, ends)):
-        cut = rng.random(n_rows) < P_ROW_CUT
+        cut = rng.random(n_rows) < row_cut_rate
         side[cut] += sign * rng.uniform(*ROW_CUT_SPACINGS, int(cut.sum())) * spacing
     return starts, ends
 
@@ -550,6 +556,7 @@ class SynthOptions:
     preview: bool = False
     crs: str = "EPSG:32632"
     gsd_m: float = 0.25
+    row_cut_rate: float = P_ROW_CUT
 
 
 def write_dataset(
@@ -584,6 +591,8 @@ def write_dataset(
         raise OutputError(f"placement must be one of {', '.join(PLACEMENTS)}")
     if n < 1 or options.size < 64:
         raise OutputError("need n >= 1 and size >= 64")
+    if not 0.0 <= options.row_cut_rate <= 1.0:
+        raise OutputError("the row cut rate must lie between 0 and 1")
     if options.geotiff:
         _parse_crs(options.crs, __import__("pyproj").CRS)
     out = Path(out_dir)
@@ -622,7 +631,8 @@ def _write_one(job):
     out, seed, index, options, overwrite = job
     from .dataset import write_field_png
 
-    field = generate_field(seed, index, options.size, options.size, options.curved, options.placement)
+    field = generate_field(seed, index, options.size, options.size, options.curved, options.placement,
+                           options.row_cut_rate)
     name = f"img{index}"
     write_field_png(out / f"{name}.png", field.mask, overwrite)
     if options.geotiff:

@@ -261,3 +261,16 @@ def test_preview_draws_rows_and_two_waypoint_colours(tmp_path):
         save_png(tmp_path / "p.png", img)
     back = cv2.cvtColor(cv2.imread(str(tmp_path / "p.png")), cv2.COLOR_BGR2RGB)
     assert np.array_equal(back, img)
+
+
+def test_row_cut_rate_is_an_option_and_is_checked(tmp_path):
+    from deepway_gis.errors import OutputError
+    from deepway_gis.synth import SynthOptions, write_dataset
+
+    cut = generate_field(31, 0, row_cut_rate=1.0)
+    plain = generate_field(31, 0, row_cut_rate=0.0)
+    assert not np.array_equal(cut.mask, plain.mask)
+    with pytest.raises(ValueError):
+        generate_field(31, 0, row_cut_rate=1.5)
+    with pytest.raises(OutputError):
+        write_dataset(tmp_path / "d", 1, 0, SynthOptions(row_cut_rate=-0.1), workers=1)

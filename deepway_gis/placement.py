@@ -224,8 +224,9 @@ def annotation_gap(directory, src_csv: str, dst_csv: str, src: str, dst: str) ->
 
 
 def _label_geometry(mask: np.ndarray, xy: np.ndarray):
-    """(spacing, u, ends) at labels xy from the mask: row spacing (px), inward row directions
-    (N, 2) and ``row_ends`` (N, 2); None for fewer than 4 labels or no measurable spacing."""
+    """(xy, spacing, u, ends) at labels xy from the mask: the labels as (N, 2) floats, row
+    spacing (px), inward row directions (N, 2) and ``row_ends`` (N, 2); None for fewer than 4
+    labels or no measurable spacing."""
     mask = np.asarray(mask, bool)
     xy = np.asarray(xy, float).reshape(-1, 2)
     if len(xy) < 4 or not mask.any():
@@ -235,7 +236,7 @@ def _label_geometry(mask: np.ndarray, xy: np.ndarray):
     if spacing is None:
         return None
     u = inward_directions(mask, integrals, xy, spacing)
-    return spacing, u, row_ends(mask, xy, u, spacing)
+    return xy, spacing, u, row_ends(mask, xy, u, spacing)
 
 
 def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
@@ -249,7 +250,7 @@ def label_depths(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
     geometry = _label_geometry(mask, xy)
     if geometry is None:
         return None
-    spacing, _, ends = geometry
+    _, spacing, _, ends = geometry
     return np.stack([-np.max(ends, axis=1), -np.min(ends, axis=1)], axis=1) / spacing
 
 
@@ -265,8 +266,7 @@ def single_row_steps(mask: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
     geometry = _label_geometry(mask, xy)
     if geometry is None:
         return None
-    spacing, u, ends = geometry
-    xy = np.asarray(xy, float).reshape(-1, 2)
+    xy, spacing, u, ends = geometry
     normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
     d = xy[None, :, :] - xy[:, None, :]  # d[i, j] = xy_j - xy_i
     across = np.einsum("ijk,ik->ij", d, normal) / spacing

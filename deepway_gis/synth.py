@@ -12,8 +12,8 @@ Variety beyond the paper, chosen from statistics of the public sets (row spacing
 field and field extent from ``python -m deepway_gis.dataset DIR...``; row width): up to 110
 rows and spacings of 7 to 80 px; fields are convex polygons of 4 to 6 sides whose larger side
 is 40 % to 100 % of the image (most fill most of it); blocks of short rows give the stepped
-borders of real vineyards, and single rows are cut short anywhere; a run of missing rows gives one wide lane (a track); row edges are
-roughened as in hand-drawn masks; a fifth of the straight fields get a slight wave (1 to 5 px);
+borders of real vineyards, and single rows are cut short anywhere; a run of missing rows gives
+one wide lane (a track); row edges are roughened as in hand-drawn masks; a fifth of the straight fields get a slight wave (1 to 5 px);
 radius 1 is drawn more often than 2 (the public sets' rows are about 3 px wide). Rows never
 touch: the spacing is at least two row widths plus one pixel, and the jitters are bounded to
 keep a lane.
@@ -88,8 +88,9 @@ MAX_END_SHIFT = 0.1  # of the spacing: the angle jitter moves a row end across b
 END_JITTER_PX = (0.0, 8.0)
 P_SHORT_BLOCK = 0.35  # per side: a block of rows at one edge of the field is shortened
 SHORT_BLOCK_CUT = (0.1, 0.4)  # by this fraction of the median row length
-# Single rows cut short anywhere in the field (a few missing vines at a row's end): per row end,
-# shortened by this many row spacings. Measured with ``python -m deepway_gis.placement steps
+# Single rows cut short anywhere in the field (a few missing vines at a row's end): each row end
+# is cut with probability P_ROW_CUT (``deepway synth --row-cut-rate``), by ROW_CUT_SPACINGS row
+# spacings. Measured with ``python -m deepway_gis.placement steps
 # DATASET`` (an interior row whose end lies more than 1 / 1.5 spacings inside both neighbours'
 # ends, share of neighbouring lane-end pairs, first 300 fields): public straight test set 0.96 /
 # 0.50 %, curved 0.92 / 0.45 %; this generator without these cuts 0.39 / 0.11 %, and the
@@ -165,7 +166,7 @@ def generate_field(
             return field
 
 
-def _try_field(rng, height, width, curved, placement, row_cut_rate=P_ROW_CUT) -> SynthField | None:
+def _try_field(rng, height, width, curved, placement, row_cut_rate) -> SynthField | None:
     import cv2
 
     border = _border(rng, height, width)
@@ -393,7 +394,7 @@ def _longest_run(flags: np.ndarray) -> tuple[int, int]:
     return int(starts[k]), int(stops[k] - 1)
 
 
-def _ragged_ends(rng, starts, ends, n_rows, spacing, row_cut_rate=P_ROW_CUT):
+def _ragged_ends(rng, starts, ends, n_rows, spacing, row_cut_rate):
     """Random row lengths: small jitter on every end, blocks of short rows at the field's edges
     (steps), and single rows cut short anywhere (px along the rows)."""
     jitter = rng.uniform(*END_JITTER_PX) + 1e-9

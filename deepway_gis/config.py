@@ -55,6 +55,14 @@ class Config:
     block_min_area_m2: float = 100.0  # smaller blocks are dropped: 4 rows of 10 m at 2.5 m
     block_margin_spacings: float = 1.5  # free space around a block/parcel for turns at the row ends
 
+    # --- row map: row and lane centre lines (issue 19) ---
+    # centre lines are sampled every quarter spacing (0.6-0.7 m on vineyards): curved rows are
+    # followed to well under a pixel, and a 100 m row keeps about 150 vertices
+    rowmap_step_spacings: float = 0.5
+    # shorter components (along their axis) are specks, not rows: synth draws no row shorter
+    # than MIN_ROW_PX (24 px, about two spacings) and cuts row ends by at most 2.7 spacings
+    row_min_length_spacings: float = 1.0
+
     def with_(self, **changes) -> "Config":
         """A copy with some values changed (None values are ignored)."""
         return replace(self, **{k: v for k, v in changes.items() if v is not None})

@@ -1,0 +1,363 @@
+"""Rows and lanes as geometry (issue 19): each row's centre line and each planned lane's.
+
+Frames: every point array here is in the pixel frame of the mask (``net px`` when called by
+the pipeline): x = column, y = row, continuous, the centre of pixel index i at i + 0.5.
+
+- A **row** is a connected component of the mask after its holes are closed along the row
+  direction (``order``'s closing, 0.8 row spacings: what the ordering calls a row too); its
+  ``gaps`` are the holes closed (pieces of the mask it joins, less one). Its centre line is
+  the mean of its pixels in slices across its own principal axis, ``rowmap_step_spacings``
+  apart, extended to its tips: exact for straight rows, and for arcs bending less than about
+  150 degrees (the public curved fields bend far less). Components shorter than
+  ``row_min_length_spacings`` along their axis are specks, not rows.
+- A **lane** is a planned pair of waypoints (``OrderedWaypoints``: consecutive pairs, the
+  first of each pair where the lane is entered). Its centre line starts as the mean of its
+  free corridor (the lanes of ``order``) in slices across the chord from entry to exit; each
+  point is then moved mid-way between the centre lines of the rows on its two sides (found by
+  casting rays along the local row normal), which also gives the lane's width.
+- **Blocks** are ``order``'s: connected components of the rows closed with a disc of two
+  row spacings; their areas come with the map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import shapely
+
+from .config import DEFAULT, Config
+from .order import DEFAULT_SPACING_PX, RowDirections, _close_gaps, _field_region, row_angle, row_spacing
+from .placement import sample_at
+from .types import GROUP_A, OrderedWaypoints
+
+
+@dataclass(frozen=True)
+class RowLine:
+    """One row: row_id from 1, across the field within each block; block (1 = first; 0 = none);
+    xy (M, 2) px centre line, ordered along the field's row direction; length_px along it;
+    gaps: holes in the row the closing bridged."""
+
+    row_id: int
+    block: int
+    xy: np.ndarray
+    length_px: float
+    gaps: int
+
+
+@dataclass(frozen=True)
+class LaneLine:
+    """One planned lane: lane_id as in ``OrderedWaypoints.lane``; order, its place in the
+    route (0 first); direction "AB" (entered at its A end) or "BA"; xy (M, 2) px centre line in
+    driving order; width_px, centre to centre of its two rows (the row spacing where a side
+    has no row); block as in ``RowLine``."""
+
+    lane_id: int
+    order: int
+    direction: str
+    xy: np.ndarray
+    width_px: float
+    block: int
+
+    @property
+    def length_px(self) -> float:
+        return float(np.sum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1)))
+
+
+@dataclass(frozen=True)
+class RowMap:
+    """Rows, lanes and blocks of one mask. spacing_px and angle: the row spacing and direction
+    (radians from +x towards +y, in [-pi/2, pi/2): rows are ordered along it, row ids across it
+    towards angle + pi/2) used; block_area_px: (B + 1,) pixel count of each block,
+    index 0 unused."""
+
+    rows: list[RowLine]
+    lanes: list[LaneLine]
+    spacing_px: float
+    angle: float
+    block_area_px: np.ndarray
+
+
+def _unit(angle) -> np.ndarray:
+    return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+
+def _pixel_centres(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) labels > 0 and (P, 2) pixel-centre coordinates of the labelled pixels."""
+    rr, cc = np.nonzero(labels)
+    return labels[rr, cc], np.stack([cc + 0.5, rr + 0.5], axis=1)
+
+
+def _slice_means(key: np.ndarray, xy: np.ndarray, s: np.ndarray):
+    """Mean xy, mean s and count of the points sharing each key; the unique keys sorted."""
+    keys, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    mx = np.bincount(inv, xy[:, 0]) / cnt
+    my = np.bincount(inv, xy[:, 1]) / cnt
+    ms = np.bincount(inv, s) / cnt
+    return keys, np.stack([mx, my], axis=1), ms, cnt
+
+
+def _end_directions(line: np.ndarray, dirs: RowDirections) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions leaving a polyline (M >= 2, px) at its start and at its end: the local
+    row direction there (steps between slice means are too noisy to extrapolate from),
+    pointing away from the line."""
+    u = _unit(dirs.angles(line[[0, -1]]))
+    out = line[[0, -1]] - line[[1, -2]]
+    return tuple(np.where((np.einsum("ij,ij->i", u, out) < 0)[:, None], -u, u))
+
+
+def _extend(line: np.ndarray, s: np.ndarray, s_lo: float, s_hi: float, axis: np.ndarray, dirs: RowDirections) -> np.ndarray:
+    """Prolong a centre line (slice means at axis positions s) to the tips s_lo and s_hi."""
+    if len(line) < 2:
+        return line
+    out = [line]
+    d_start, d_end = _end_directions(line, dirs)
+    for end, d, reach in ((0, d_start, s[0] - s_lo), (-1, d_end, s_hi - s[-1])):
+        along = abs(float(d @ axis))
+        tip = line[end] + d * (reach / max(along, 0.5))
+        out.insert(0 if end == 0 else len(out), tip[None])
+    return np.concatenate(out)
+
+
+def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections, config: Config = DEFAULT):
+    """The rows of a mask: (rows, row label image, block label image, block areas).
+
+    dirs: the mask's local row directions. The row label image holds each pixel's row_id (0 =
+    not a row); blocks as ``RowMap``."""
+    mask = np.asarray(mask, bool)
+    rows = _close_gaps(mask, angle, spacing) | mask  # OpenCV's closing with a line can shift a pixel
+    n_comp, comp = cv2.connectedComponents(rows.astype(np.uint8), connectivity=8)
+    field = _field_region(rows, spacing)
+    n_blocks, blocks = cv2.connectedComponents(field.astype(np.uint8), connectivity=8)
+    block_area = np.bincount(blocks.ravel(), minlength=n_blocks).astype(float)
+    block_area[0] = 0.0
+    if n_comp <= 1:
+        return [], np.zeros(mask.shape, np.int32), blocks, block_area
+
+    # holes closed: pieces of the original mask inside each closed component, less one
+    _, pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    pairs = np.unique(np.stack([comp[pieces > 0], pieces[pieces > 0]], axis=1), axis=0)
+    gaps = np.maximum(np.bincount(pairs[:, 0], minlength=n_comp) - 1, 0)
+
+    lab, xy = _pixel_centres(np.where(mask, comp, 0))  # the closing's pixels are not the row's
+    cnt = np.maximum(np.bincount(lab, minlength=n_comp), 1).astype(float)  # 0: closing pixels only
+    c = np.stack([np.bincount(lab, xy[:, 0], n_comp), np.bincount(lab, xy[:, 1], n_comp)], axis=1) / cnt[:, None]
+    d = xy - c[lab]
+    sxx = np.bincount(lab, d[:, 0] ** 2, n_comp)
+    sxy = np.bincount(lab, d[:, 0] * d[:, 1], n_comp)
+    syy = np.bincount(lab, d[:, 1] ** 2, n_comp)
+    axis = _unit(0.5 * np.arctan2(2 * sxy, sxx - syy))
+    axis = np.where((axis @ _unit(angle) < 0)[:, None], -axis, axis)  # along the field's direction
+    s = np.einsum("ij,ij->i", d, axis[lab])
+    s_lo = np.full(n_comp, np.inf)
+    s_hi = np.full(n_comp, -np.inf)
+    np.minimum.at(s_lo, lab, s - 0.5)
+    np.maximum.at(s_hi, lab, s + 0.5)
+
+    step = max(1.0, config.rowmap_step_spacings * spacing)
+    nbin = int(np.ceil(np.max(s_hi[1:] - s_lo[1:]) / step)) + 1
+    keys, means, ms, cnt = _slice_means(lab * nbin + np.floor((s - s_lo[lab]) / step).astype(np.int64), xy, s)
+    owner = keys // nbin
+    full = cnt >= 0.5 * np.median(cnt)  # a thin slice (a tip, a ragged edge) is off-centre
+    keys, means, ms, owner = keys[full], means[full], ms[full], owner[full]
+    starts = np.searchsorted(owner, np.arange(n_comp + 1))
+
+    first_px = np.full(n_comp, -1)
+    first_px[lab[::-1]] = np.arange(len(lab))[::-1]  # any pixel of each component
+    keep = np.nonzero((first_px >= 0) & (s_hi - s_lo >= config.row_min_length_spacings * spacing))[0]
+    keep = keep[keep > 0]
+    pieces = [_extend(means[starts[k] : starts[k + 1]], ms[starts[k] : starts[k + 1]], s_lo[k], s_hi[k], axis[k], dirs)
+              for k in keep]  # fmt: skip
+    chains = _join_pieces(pieces, dirs, spacing, config.block_gap_along_spacings * spacing)
+    block_px = xy[first_px[keep]]
+    block_of = blocks[block_px[:, 1].astype(int), block_px[:, 0].astype(int)]
+    normal = _unit(angle + np.pi / 2)
+    key = [(int(block_of[ch[0][0]]), float(np.mean([c[keep[i]] @ normal for i, _ in ch]))) for ch in chains]
+    out, row_id_of = [], np.zeros(n_comp, np.int32)
+    for rid, ci in enumerate(sorted(range(len(chains)), key=key.__getitem__), start=1):
+        chain = chains[ci]
+        line = np.concatenate([pieces[i][::-1] if flip else pieces[i] for i, flip in chain])
+        if (line[-1] - line[0]) @ _unit(angle) < 0:
+            line = line[::-1]
+        length = float(np.sum(np.linalg.norm(np.diff(line, axis=0), axis=1)))
+        n_gaps = int(sum(gaps[keep[i]] for i, _ in chain)) + len(chain) - 1
+        out.append(RowLine(rid, int(block_of[chain[0][0]]), line, length, n_gaps))
+        row_id_of[keep[[i for i, _ in chain]]] = rid
+    return out, row_id_of[comp], blocks, block_area
+
+
+def _join_pieces(pieces: list[np.ndarray], dirs: RowDirections, spacing: float, reach: float) -> list[list[tuple[int, bool]]]:
+    """Pieces of one row split by a gap longer than the closing (missing plants): the pieces
+    whose ends face each other across at most ``reach`` px, less than 0.3 spacings aside.
+    Returns chains of (piece index, reversed), each one row in order along it."""
+    n = len(pieces)
+    if n == 0:
+        return []
+    ends = np.array([[p[0], p[-1]] for p in pieces]).reshape(-1, 2)  # end 2i: start of i, 2i + 1: its end
+    out = np.array([_end_directions(p, dirs) if len(p) > 1 else (np.zeros(2), np.zeros(2)) for p in pieces]).reshape(-1, 2)
+    # candidate pairs: ends in the same or a neighbouring cell of a reach-sized grid
+    cell = np.floor(ends / max(reach, 1.0)).astype(np.int64)
+    code = (cell[:, 0] << 32) + cell[:, 1]
+    order = np.argsort(code, kind="stable")
+    sorted_code = code[order]
+    ii, jj = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            target = ((cell[:, 0] + dx) << 32) + cell[:, 1] + dy
+            lo, hi = np.searchsorted(sorted_code, target, "left"), np.searchsorted(sorted_code, target, "right")
+            cnt = hi - lo
+            ii.append(np.repeat(np.arange(len(ends)), cnt))
+            jj.append(order[np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)])
+    i, j = np.concatenate(ii), np.concatenate(jj)
+    g = ends[j] - ends[i]
+    along = np.einsum("ij,ij->i", g, out[i])
+    aside = np.abs(g[:, 0] * out[i][:, 1] - g[:, 1] * out[i][:, 0])
+    ok = ((i // 2) != (j // 2)) & (i < j) & (along > 0) & (along <= reach) & (aside <= 0.3 * spacing)
+    ok &= (np.einsum("ij,ij->i", g, out[j]) < 0) & (np.einsum("ij,ij->i", out[i], out[j]) < -0.9)
+    partner = np.full(len(ends), -1)
+    for k in np.nonzero(ok)[0][np.argsort(np.hypot(g[ok, 0], g[ok, 1]), kind="stable")]:  # nearest first
+        if partner[i[k]] < 0 and partner[j[k]] < 0:
+            partner[i[k]], partner[j[k]] = j[k], i[k]
+    chains, seen = [], np.zeros(n, bool)
+    for start in range(n):  # walk each chain from a piece with a free end
+        if seen[start] or (partner[2 * start] >= 0 and partner[2 * start + 1] >= 0):
+            continue
+        flip = partner[2 * start] >= 0  # enter through the free end
+        chain, p = [], start
+        while p >= 0 and not seen[p]:
+            seen[p] = True
+            chain.append((p, flip))
+            nxt = partner[2 * p + (0 if flip else 1)]  # the end it leaves by
+            p, flip = (nxt // 2, nxt % 2 == 1) if nxt >= 0 else (-1, False)
+        chains.append(chain)
+    chains += [[(p, False)] for p in np.nonzero(~seen)[0]]  # a closed loop of pieces: each alone
+    return chains
+
+
+def _first_hit(img: np.ndarray, xy: np.ndarray, direction: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Along rays from xy (N, 2) in direction (N, 2), the first non-zero value of img within
+    reach px, and the distance to it: ((N,) value, 0 for none; (N,) distance)."""
+    t = np.arange(0.0, reach, 0.5)
+    ray = sample_at(img, xy[:, None, :] + t[None, :, None] * direction[:, None, :])
+    hit = ray > 0
+    first = np.argmax(hit, axis=1)
+    rows = np.arange(len(xy))
+    return np.where(hit.any(axis=1), ray[rows, first], 0), t[first]
+
+
+def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
+    """Points along the free corridor entered at p towards q (slice means across the chord
+    p -> q), without p and q; empty when no corridor is found."""
+    chord = q - p
+    length = float(np.linalg.norm(chord))
+    if length < 1e-6:
+        return np.zeros((0, 2))
+    t = chord / length
+    lab, _ = _first_hit(lanes_img, p[None], u_p[None], 3.0 * spacing)
+    if lab[0] == 0:
+        return np.zeros((0, 2))
+    x, y, w, h = boxes[int(lab[0])]
+    rr, cc = np.nonzero(lanes_img[y : y + h, x : x + w] == lab[0])
+    pix = np.stack([cc + x + 0.5, rr + y + 0.5], axis=1)
+    s = (pix - p) @ t
+    inside = (s > 0) & (s < length)
+    if not inside.any():
+        return np.zeros((0, 2))
+    _, means, ms, cnt = _slice_means(np.floor(s[inside] / step).astype(np.int64), pix[inside], s[inside])
+    full = cnt >= 0.5 * np.median(cnt)  # a thin slice (a tip of the corridor) is off-centre
+    return means[full][np.argsort(ms[full])]
+
+
+def _mid_way(guide: np.ndarray, row_ids: np.ndarray, lines: np.ndarray, dirs: RowDirections, spacing: float):
+    """Each guide point (N, 2) moved mid-way between the centre lines of the rows on its two
+    sides: (points, width (N,) centre to centre, NaN where a side has no row within one
+    spacing, and the point is left where it was)."""
+    if len(guide) == 0:
+        return guide, np.zeros(0)
+    n = _unit(dirs.angles(guide) + np.pi / 2)
+    left, _ = _first_hit(row_ids, guide, -n, spacing)
+    right, _ = _first_hit(row_ids, guide, n, spacing)
+    both = (left > 0) & (right > 0) & (left != right)
+    out = guide.copy()
+    width = np.full(len(guide), np.nan)
+    if both.any():
+        pts = shapely.points(guide[both])
+        ends = []
+        for ids in (left[both], right[both]):
+            ln = lines[ids - 1]
+            ends.append(shapely.get_coordinates(shapely.line_interpolate_point(ln, shapely.line_locate_point(ln, pts))))
+        out[both] = 0.5 * (ends[0] + ends[1])
+        width[both] = np.linalg.norm(ends[0] - ends[1], axis=1)
+    return out, width
+
+
+def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections) -> np.ndarray:
+    """A centre line (without its ends) prolonged to the projections of the lane ends p and q."""
+    if len(line) == 0:
+        return np.stack([p, q])
+    if len(line) == 1:
+        t = (q - p) / max(np.linalg.norm(q - p), 1e-9)
+        return np.stack([line[0] + ((p - line[0]) @ t) * t, line[0], line[0] + ((q - line[0]) @ t) * t])
+    out = [line]
+    d_start, d_end = _end_directions(line, dirs)
+    for end, d, tip in ((0, d_start, p), (-1, d_end, q)):
+        reach = float((tip - line[end]) @ d)
+        if reach > 0:
+            out.insert(0 if end == 0 else len(out), (line[end] + reach * d)[None])
+    return np.concatenate(out)
+
+
+def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
+               dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
+               config: Config = DEFAULT) -> list[LaneLine]:
+    """The centre line of each planned lane (see the module docstring)."""
+    wp_xy = np.asarray(waypoints.xy, float).reshape(-1, 2)
+    n_pairs = len(wp_xy) // 2
+    if n_pairs == 0:
+        return []
+    closed = _close_gaps(np.asarray(mask, bool), angle, spacing) | np.asarray(mask, bool)
+    free = (_field_region(closed, spacing) & ~closed).astype(np.uint8)
+    _, lanes_img, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
+    p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]
+    u = _unit(dirs.angles(p))
+    u = np.where((np.einsum("ij,ij->i", q - p, u) < 0)[:, None], -u, u)
+    step = max(1.0, config.rowmap_step_spacings * spacing)
+    guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], spacing, step) for i in range(n_pairs)]
+    sizes = np.array([len(g) for g in guides])
+    lines = np.array([shapely.LineString(r.xy) for r in rows], dtype=object)
+    mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    out = []
+    for i in range(n_pairs):
+        line, w = mids[bounds[i] : bounds[i + 1]], widths[bounds[i] : bounds[i + 1]]
+        if np.isfinite(w).any():  # points with a row on one side only are off-centre
+            line, w = line[np.isfinite(w)], w[np.isfinite(w)]
+        line = _to_ends(line, p[i], q[i], dirs)
+        mid = line[len(line) // 2]
+        block = int(sample_at(blocks, mid[None])[0])
+        first = 2 * i
+        out.append(LaneLine(
+            lane_id=int(waypoints.lane[first]), order=i,
+            direction="AB" if int(waypoints.group[first]) == GROUP_A else "BA",
+            xy=line, width_px=float(np.median(w)) if np.isfinite(w).any() else float(spacing), block=block,
+        ))  # fmt: skip
+    return out
+
+
+def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
+            spacing_px: float | None = None) -> RowMap:
+    """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
+
+    waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
+    spacing_px: the row spacing when known (default: measured on the mask, as ``order``)."""
+    mask = np.asarray(mask, bool)
+    angle = row_angle(mask, config)
+    if angle is None:
+        return RowMap([], [], float(spacing_px or DEFAULT_SPACING_PX), 0.0, np.zeros(1))
+    angle = (angle + np.pi / 2) % np.pi - np.pi / 2  # rows run towards +x (up when vertical)
+    spacing = float(spacing_px or row_spacing(mask, angle) or DEFAULT_SPACING_PX)
+    dirs = RowDirections(mask, spacing)
+    rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
+    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config)
+    return RowMap(rows, lanes, spacing, float(angle), block_area)

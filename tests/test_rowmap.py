@@ -1,0 +1,129 @@
+"""Row and lane centre lines (``rowmap``) on fields drawn in the test."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from rowfields import curved_field, straight_field
+
+from deepway_gis.rowmap import row_map
+from deepway_gis.types import GROUP_A, GROUP_B, OrderedWaypoints
+
+SPACING_M = 2.5  # the generated rows stand for a vineyard 2.5 m apart (sample fields: 2.6-2.9 m)
+TOL_M = 0.1  # issue 19: lane centre lines within 0.1 m of mid-way between their rows
+
+
+def abba(a: np.ndarray, b: np.ndarray) -> OrderedWaypoints:
+    """Lanes driven in order, A-B then B-A, as ``order`` gives them."""
+    n = len(a)
+    first = np.where((np.arange(n) % 2 == 0)[:, None], a, b)
+    second = np.where((np.arange(n) % 2 == 0)[:, None], b, a)
+    xy = np.stack([first, second], axis=1).reshape(-1, 2)
+    group = np.stack([np.where(np.arange(n) % 2 == 0, GROUP_A, GROUP_B), np.where(np.arange(n) % 2 == 0, GROUP_B, GROUP_A)], axis=1).ravel()
+    return OrderedWaypoints(xy, np.ones(2 * n), group, np.repeat(np.arange(n), 2))
+
+
+def drawn_rows(mask: np.ndarray, key) -> np.ndarray:
+    """Each drawn row's mean of ``key`` (a function of (P, 2) pixel centres), sorted: where the
+    mask really puts the row (OpenCV's thick lines are not centred on their end points)."""
+    _, lab = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    rr, cc = np.nonzero(lab)
+    v = key(np.stack([cc + 0.5, rr + 0.5], axis=1))
+    return np.sort(np.bincount(lab[rr, cc], v)[1:] / np.bincount(lab[rr, cc])[1:])
+
+
+@pytest.mark.parametrize("angle", [0.0, 20.0, 63.0, 135.0])
+@pytest.mark.parametrize("spacing", [10.0, 12.0])
+def test_straight_lanes_lie_mid_way_between_their_rows(angle, spacing):
+    mask, a, b = straight_field(angle_deg=angle, spacing=spacing)
+    t = np.radians(angle)
+    n, centre = np.array([-np.sin(t), np.cos(t)]), np.array([120.0, 120.0])
+    offsets = drawn_rows(mask, lambda p: (p - centre) @ n)
+    rm = row_map(mask, abba(a, b))
+    assert len(rm.rows) == 8 and len(rm.lanes) == 7
+    tol_px = TOL_M / (SPACING_M / spacing)
+    for lane in rm.lanes:
+        mid = 0.5 * (offsets[lane.lane_id] + offsets[lane.lane_id + 1])
+        # the first and last vertices run out past the row tips to the waypoints: no rows there
+        assert np.abs((lane.xy[1:-1] - centre) @ n - mid).max() < tol_px
+        assert abs(lane.width_px - abs(offsets[lane.lane_id + 1] - offsets[lane.lane_id])) < tol_px
+    for row in rm.rows:
+        d = (row.xy - centre) @ n
+        assert np.abs(d - offsets[np.argmin(np.abs(offsets - d.mean()))]).max() < tol_px
+        assert row.length_px == pytest.approx(150.0, abs=4.0)  # drawn 150 px, plus line caps
+
+
+def test_curved_lanes_lie_mid_way_between_their_rows():
+    mask, a, b = curved_field()
+    centre = np.array([270.0, 270.0])
+    radii = drawn_rows(mask, lambda p: np.linalg.norm(p - centre, axis=1))
+    rm = row_map(mask, abba(a, b))
+    assert len(rm.rows) == 8 and len(rm.lanes) == 7
+    tol_px = TOL_M / (SPACING_M / 12.0)
+    for lane in rm.lanes:
+        mid = 0.5 * (radii[lane.lane_id] + radii[lane.lane_id + 1])
+        assert np.abs(np.linalg.norm(lane.xy[1:-1] - centre, axis=1) - mid).max() < tol_px
+    arc = [np.pi / 2 * r for r in radii]  # quarter circles
+    assert sorted(r.length_px for r in rm.rows) == pytest.approx(arc, abs=4.0)
+
+
+def test_lanes_follow_the_route():
+    mask, a, b = straight_field(angle_deg=30)
+    wps = abba(a, b)
+    rm = row_map(mask, wps)
+    assert [ln.order for ln in rm.lanes] == list(range(7))
+    assert [ln.lane_id for ln in rm.lanes] == list(range(7))
+    assert [ln.direction for ln in rm.lanes] == ["AB", "BA"] * 3 + ["AB"]
+    for k, lane in enumerate(rm.lanes):  # each drawn from where it is entered to where it is left
+        assert np.linalg.norm(lane.xy[0] - wps.xy[2 * k]) < 1.5
+        assert np.linalg.norm(lane.xy[-1] - wps.xy[2 * k + 1]) < 1.5
+    assert {ln.block for ln in rm.lanes} == {1} and {r.block for r in rm.rows} == {1}
+    assert rm.block_area_px[1] > 0.8 * 150 * 7 * 12
+
+
+def test_row_ids_run_across_the_field_and_rows_along_it():
+    mask, _, _ = straight_field(angle_deg=0)
+    rm = row_map(mask, abba(np.zeros((0, 2)), np.zeros((0, 2))))
+    assert [r.row_id for r in rm.rows] == list(range(1, 9))
+    ys = [r.xy[:, 1].mean() for r in rm.rows]
+    assert ys == sorted(ys)
+    assert all(r.xy[-1, 0] > r.xy[0, 0] for r in rm.rows)  # along +x, the field's direction
+    assert rm.lanes == []
+
+
+def test_holes_in_a_row_are_counted_as_gaps_not_rows():
+    mask, a, b = straight_field(angle_deg=0)
+    holed = mask.copy()
+    holed[:, 100:104] = False  # 4 px: missing plants, shorter than the 0.8 spacing closing
+    holed[:, 150:152] = False
+    rm = row_map(holed, abba(a, b))
+    assert len(rm.rows) == 8
+    assert [r.gaps for r in rm.rows] == [2] * 8
+    assert [r.length_px for r in rm.rows] == pytest.approx([r.length_px for r in row_map(mask, abba(a, b)).rows], abs=1.0)
+
+
+def test_specks_are_not_rows_and_an_empty_mask_has_none():
+    mask, a, b = straight_field(angle_deg=0)
+    speckled = mask.copy()
+    speckled[5:8, 5:8] = True
+    assert len(row_map(speckled, abba(a, b)).rows) == 8
+    empty = row_map(np.zeros((50, 50), bool), abba(a[:0], b[:0]))
+    assert empty.rows == [] and empty.lanes == []
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0])
+def test_a_longer_gap_joins_the_pieces_of_one_row(angle):
+    mask, a, b = straight_field(angle_deg=angle, spacing=12.0)
+    t = np.radians(angle)
+    u = np.array([np.cos(t), np.sin(t)])
+    rr, cc = np.nonzero(mask)
+    along = (np.stack([cc + 0.5, rr + 0.5], axis=1) - 120.0) @ u
+    holed = mask.copy()
+    holed[rr[np.abs(along - 20) < 7], cc[np.abs(along - 20) < 7]] = False  # 14 px: more than the closing
+    rm = row_map(holed, abba(a, b))
+    assert len(rm.rows) == 8 and [r.gaps for r in rm.rows] == [1] * 8
+    assert all(r.length_px == pytest.approx(153.0, abs=4.0) for r in rm.rows)
+    beyond = holed.copy()
+    beyond[rr[np.abs(along + 40) < 12], cc[np.abs(along + 40) < 12]] = False  # 24 px: a headland, not a gap
+    assert len(row_map(beyond, abba(a, b)).rows) == 16  # each row in two, the gap still bridged

@@ -1,6 +1,6 @@
 """Benchmark of the ``order`` and ``plan`` stages on a dataset in the public format.
 
-    python -m deepway_gis.bench DATASET_DIR [--limit N] [--perturb] [--seed S] [--clearance-px C]
+    python benchmarks/bench.py DATASET_DIR [--limit N] [--perturb] [--seed S] [--clearance-px C]
 
 Feeds each field's ground-truth waypoints (net px = the PNG's pixels) to the stages as
 detections, optionally perturbed the way a network errs (``--perturb``: Gaussian jitter of
@@ -18,12 +18,12 @@ import time
 
 import numpy as np
 
-from .config import DEFAULT
-from .dataset import read_dataset
-from .metrics import coverage_score, rows_between_lanes
-from .order import order_field
-from .plan import plan_ordered
-from .types import Detections
+from deepway_gis.config import DEFAULT
+from deepway_gis.learn.dataset import read_dataset
+from deepway_gis.learn.metrics import coverage_score, rows_between_lanes
+from deepway_gis.order.lanes import order_field
+from deepway_gis.plan.astar import plan_ordered
+from deepway_gis.types import Detections
 
 JITTER_PX = 1.5  # sigma of the position noise (a network at AP@2 ~ 0.6)
 DROP_FRACTION = 0.03  # missed waypoints

@@ -1,6 +1,6 @@
 """Benchmark of ``deepway plan`` on large rasters (issue 7): wall time, peak memory, throughput.
 
-    python -m deepway_gis.bench_large OUT_DIR [--size 20000] [--sizes 5000,10000,20000]
+    python benchmarks/bench_large.py OUT_DIR [--size 20000] [--sizes 5000,10000,20000]
                                       [--model M.onnx] [--gsd 0.15] [--seed 0] [--workers N]
 
 For each side in ``--sizes`` (default: ``--size`` alone) a square GeoTIFF of that many px
@@ -41,7 +41,7 @@ SAMPLE_S = 0.2  # memory sampling period of the process tree
 def farm_fields(seed: int):
     """Generated fields with a row spacing in SPACING_RANGE_PX, in a fixed order (mask (F, F)
     bool, F = CELL_PX - ROAD_PX)."""
-    from .synth import generate_field
+    from deepway_gis.learn.synth import generate_field
 
     side = CELL_PX - ROAD_PX
     index = 0
@@ -57,8 +57,8 @@ def write_farm(path: Path, side: int, gsd_m: float = 0.15, seed: int = 0, crs: s
     import rasterio
     from rasterio.windows import Window
 
-    from .atomic import atomic_path
-    from .synth import geotiff_transform
+    from deepway_gis.atomic import atomic_path
+    from deepway_gis.learn.synth import geotiff_transform
 
     affine, _ = geotiff_transform(crs, gsd_m, side, side)
     profile = dict(driver="GTiff", height=side, width=side, count=1, dtype="uint8", crs=crs, transform=affine,

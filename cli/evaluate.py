@@ -50,7 +50,7 @@ def evaluate(
     def body():
         from deepway_gis.atomic import check_writable, write_text
         from deepway_gis.config import DEFAULT
-        from deepway_gis.evaluate import count_images, evaluate_dataset
+        from deepway_gis.learn.evaluate import count_images, evaluate_dataset
 
         if json_out is not None:
             check_writable([json_out], overwrite)
@@ -91,8 +91,8 @@ SCALES = ("auto", "native", "network")
 def _detector(model: Path | None, scale: str):
     """(detector callable, its placement, its t_c) from the ONNX model: raw detections above the lowest
     t_c, not suppressed (the AP protocol suppresses at d_c itself)."""
-    from deepway_gis.detect import Detector
-    from deepway_gis.evaluate import RAW_CONF, at_network_scale, at_pipeline_scale
+    from deepway_gis.detect.onnx import Detector
+    from deepway_gis.learn.evaluate import RAW_CONF, at_network_scale, at_pipeline_scale
 
     det = Detector(model_path=model)
 
@@ -107,7 +107,7 @@ def _detector(model: Path | None, scale: str):
 
 
 def _planner():
-    from deepway_gis.plan import plan_path
+    from deepway_gis.plan.astar import plan_path
 
     return plan_path
 

@@ -62,7 +62,9 @@ def export(
         raise typer.BadParameter(f"use one of {', '.join(VEHICLES)}", param_hint="--vehicle")
 
     def body():
-        from deepway_gis import atomic, export as ex, mission
+        from deepway_gis import atomic
+        from deepway_gis.export import vector as ex
+        from deepway_gis.export import mission
         atomic.check_writable(list(outputs.values()), overwrite)
         paths = ex.read_paths(path_file)
         wps = ex.read_waypoints(path_file)

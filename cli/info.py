@@ -15,7 +15,8 @@ from .common import Verbose, error_line, run, warn
 def _describe(path: Path, invert: bool) -> dict:
     import math
 
-    from deepway_gis import field, scale
+    from deepway_gis.field import raster as field
+    from deepway_gis.rows import spacing as scale
 
     info = field.open_field(path, invert=invert)
     occ = field.check_occupancy(info)

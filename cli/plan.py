@@ -78,11 +78,11 @@ def plan(
         names = Outputs(None, None, mavlink, qgc, nav2, preview)
         layer = None
         if parcels is not None:
-            from deepway_gis.blocks import read_parcels
+            from deepway_gis.field.parcels import read_parcels
 
             layer = read_parcels(parcels)
         if len(fields) == 1 and not (out.exists() and out.is_dir()):
-            from deepway_gis.blocks import split_field
+            from deepway_gis.rows.blocks import split_field
 
             outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview)
             check_outputs(outputs, overwrite)

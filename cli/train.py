@@ -40,8 +40,8 @@ def train(
 
             raise InputError("training needs PyTorch: pip install 'deepway[train]' (torch==2.13.0)") from None
         from deepway_gis.errors import InputError
-        from deepway_gis.train import TrainSettings, export_run
-        from deepway_gis.train import train as run_training
+        from deepway_gis.learn.train import TrainSettings, export_run
+        from deepway_gis.learn.train import train as run_training
 
         if export_only:
             meta = export_run(run_name, out)

@@ -157,8 +157,9 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
     write its own files. Never raises for a problem of this field (returns a failed Done),
     except KeyboardInterrupt."""
     from .atomic import all_or_nothing
-    from .blocks import split_field
-    from .pipeline import check_outputs, field_report, get_detector, plan_field, write_outputs
+    from .rows.blocks import split_field
+    from .pipeline import check_outputs, field_report, plan_field, write_outputs
+    from .detect.onnx import get_detector
 
     t0 = time.perf_counter()
     s, job, part = task.settings, task.job, task.part
@@ -280,7 +281,7 @@ def _result(task: Task, outcome) -> Done | Split:
 def _write_raster(job: RasterJob, done: list[Done], overwrite: bool) -> list[FieldReport]:
     """Write one raster's vector files from its fields' plans (parts' order); the reports of
     its fields, with the vector files added to ``written`` (or failed if they cannot be)."""
-    from .export import write_plans
+    from .export.vector import write_plans
 
     done = sorted(done, key=lambda d: d.index)
     plans = [d.plan for d in done if d.plan is not None]

@@ -11,7 +11,6 @@ planned path live in it; ``georef`` maps them to src px, the raster CRS and WGS8
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,21 +21,10 @@ from . import georef
 from .atomic import all_or_nothing
 from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
+from .detect.onnx import get_detector
+from .detect.tiles import detect_tiled
+from .rows.scale import choose_scale
 from .types import Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
-
-# One field (a raster of one block, or one block or parcel) larger than this at the network's
-# scale is refused: planning it whole takes about PLAN_BYTES_PER_PX (plan.Grid's distance,
-# cost and search arrays, order's gradients) on top of the process's PROCESS_MB. Measured
-# with /usr/bin/time -v on one-block fields of straight rows: 18.4 M px peak 1417 MB, 24.9 M
-# px peak 1729 MB, so 25 M px (5,000 px a side) stay under 2 GB. Larger rasters are planned
-# block by block (blocks.find_blocks) or parcel by parcel.
-MAX_NET_PIXELS = 25_000_000
-PLAN_BYTES_PER_PX = 56
-PROCESS_MB = 450
-# Rescaling is refused beyond these factors: the mask's rows are then not resolvable (finer)
-# or the field holds too few pixels per row spacing to be a mask of rows (coarser).
-MAX_UPSCALE = 8.0
-MIN_DOWNSCALE = 1 / 32
 
 
 @dataclass(frozen=True)
@@ -60,27 +48,13 @@ class FieldResult:
     seconds: dict = field(default_factory=dict)
 
 
-_DETECTORS: dict = {}
-
-
-def get_detector(model_path=None, threads: int | None = None):
-    """One loaded ONNX session per model file and process (batch workers reuse it).
-    threads: its intra-op threads when it is loaded (default: ``Detector``'s)."""
-    from .detect import Detector, default_model_path
-
-    key = str(model_path or default_model_path())
-    if key not in _DETECTORS:
-        _DETECTORS[key] = Detector(model_path, threads)
-    return _DETECTORS[key]
-
-
 _OCCUPANCY: dict = {}
 
 
 def field_occupancy(info: FieldInfo, config: Config):
     """``field.check_occupancy`` once per raster file (and version) and process: the parts
     of a raster split into blocks share it (on a 20,000 px raster it costs 1 s a part)."""
-    from .field import check_occupancy
+    from .field.raster import check_occupancy
 
     st = Path(info.path).stat()
     key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, config.inverted_warn_fraction)
@@ -90,80 +64,16 @@ def field_occupancy(info: FieldInfo, config: Config):
     return _OCCUPANCY[key]
 
 
-def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Config,
-                 estimated: RowSpacing | None = None,
-                 shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
-    """Row spacing (src px), in metres, and the resample factor (net px per src px).
-
-    spacing_range: (low, high) row spacing in px the network was trained on (its ONNX
-    metadata). A field whose rows already lie in it is used at its own resolution (no
-    resampling: nothing is lost and nothing is added to the planner's grid); otherwise it is
-    resampled so its spacing lands on the nearer end of the range.
-
-    estimated: the row spacing measured on the part planned (default: on the whole field);
-    shape: (rows, cols) src px of that part (default: the whole field)."""
-    from .scale import estimate_field_row_spacing, resample_factor, row_spacing_m
-
-    notes = []
-    estimated = estimated or estimate_field_row_spacing(info)
-    if config.row_spacing_m is not None:
-        across = info.metres_per_px(estimated.angle + math.pi / 2)
-        spacing = RowSpacing(config.row_spacing_m / across, estimated.angle, 1.0)
-        spacing_m = float(config.row_spacing_m)
-        notes.append(f"row spacing {spacing_m:.2f} m (--row-spacing; estimated "
-                     f"{row_spacing_m(info, estimated):.2f} m)")
-    else:
-        spacing, spacing_m = estimated, row_spacing_m(info, estimated)
-        notes.append(f"row spacing {spacing_m:.2f} m = {spacing.spacing_px:.1f} px (estimated from the mask)")
-    target_px = float(np.clip(spacing.spacing_px, *spacing_range))
-    factor = resample_factor(spacing.spacing_px, target_px)
-    if factor > MAX_UPSCALE:
-        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "
-                         f"{target_px:.0f} px; refusing to upsample {factor:.0f}x (is --row-spacing right, or "
-                         "is this a mask of rows?)")
-    if factor < MIN_DOWNSCALE:
-        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.0f} px apart, much coarser than the network's "
-                         f"{target_px:.0f} px; refusing to downsample {1 / factor:.0f}x (use --row-spacing)")
-    height, width = shape or (info.height, info.width)
-    net_pixels = width * height * factor * factor
-    if net_pixels > MAX_NET_PIXELS:
-        def gb(px: float) -> float:
-            return (PROCESS_MB * 2**20 + px * PLAN_BYTES_PER_PX) / 2**30
-
-        raise InputError(f"{info.path}: at the network's scale the field is {net_pixels / 1e6:.0f} M px; planning "
-                         f"it whole would need about {gb(net_pixels):.1f} GB of memory (deepway plans at most "
-                         f"{MAX_NET_PIXELS / 1e6:.0f} M px, {gb(MAX_NET_PIXELS):.1f} GB, at once); split it into "
-                         "fields (--fields PARCELS) or crop it")
-    if abs(factor - 1) > 0.02:
-        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, inside the network's "
-                     f"training range ({spacing_range[0]:.1f} to {spacing_range[1]:.1f} px)")
-    return spacing, spacing_m, factor, notes
-
-
-def detect_tiled(detector, mask: np.ndarray, config: Config, progress=None) -> Detections:
-    """Detections on a net px mask of any size: overlapping tiles, merged across seams."""
-    from .scale import merge_tile_detections, tile_windows
-
-    tiles = tile_windows(mask.shape[0], mask.shape[1], config.tile_px, config.tile_overlap_px)
-    found = []
-    for i, t in enumerate(tiles):
-        sub = mask[t.row_off : t.row_off + t.height, t.col_off : t.col_off + t.width]
-        det = detector.detect(sub, config.conf_threshold, config.suppression_px) if sub.any() else Detections.empty()
-        found.append((det, t))
-        if progress:
-            progress("detect", i + 1, len(tiles))
-    return merge_tile_detections(found, config.suppression_px)
-
-
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
                part=None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
 
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
     raster); only it is read and planned, and the plan carries its field_id and attrs."""
-    from .blocks import part_row_spacing, read_part
-    from .field import open_field, read_mask, resampled_length
-    from .plan import plan_path
+    from .rows.blocks import part_row_spacing
+    from .field.parcels import read_part
+    from .field.raster import open_field, read_mask, resampled_length
+    from .plan.astar import plan_path
 
     seconds = {}
     t0 = time.perf_counter()
@@ -261,7 +171,7 @@ class MissionSettings:
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
     """Fail before any work when an output cannot be written (exists, bad folder, bad type)."""
     from .atomic import check_writable
-    from .export import output_format
+    from .export.vector import output_format
 
     if outputs.path:
         output_format(outputs.path)
@@ -272,8 +182,8 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
     """Write the vector files, missions and preview of one planned field (each atomically)."""
-    from .export import write_plans
-    from .mission import vertex_indices, write_missions
+    from .export.vector import write_plans
+    from .export.mission import vertex_indices, write_missions
 
     written = []
     plan = result.plan
@@ -287,7 +197,7 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
                        vehicle=missions.vehicle, overwrite=overwrite)
         written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
     if outputs.preview:
-        from .preview import render_preview, save_png
+        from .export.preview import render_preview, save_png
 
         wp = result.planned.waypoints
         image = render_preview(result.mask, wp.xy, np.asarray(wp.group), result.planned.xy,

@@ -20,9 +20,10 @@ from test_plan_cli import tiny_model  # skips this module without onnx
 from typer.testing import CliRunner
 
 from deepway_gis.batch import RasterJob, Settings, Task, exit_status, report_json, run_batch, run_task
-from deepway_gis.blocks import read_parcels, split_field
+from deepway_gis.field.parcels import read_parcels
+from deepway_gis.rows.blocks import split_field
 from deepway_gis.cli.app import app
-from deepway_gis.field import open_field
+from deepway_gis.field.raster import open_field
 from deepway_gis.pipeline import FieldReport, Outputs
 
 SHIPPED = Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
@@ -89,7 +90,7 @@ def test_three_blocks_are_planned_with_the_shipped_model(tmp_path):
     """Three blocks in one raster: three fields in one GeoPackage, each path feature with
     its block's field_id. (The interim model misses lanes on some blocks, so only the blocks
     it planned are required in the path layer.)"""
-    from deepway_gis.export import read_paths
+    from deepway_gis.export.vector import read_paths
 
     farm = write_tif(tmp_path / "farm.tif", three_blocks())
     out = tmp_path / "plan.gpkg"

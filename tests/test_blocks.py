@@ -11,18 +11,10 @@ from rowfields import straight_field
 from test_field import rows, write_tif
 
 from deepway_gis import georef
-from deepway_gis.blocks import (
-    FieldPart,
-    find_blocks,
-    parcel_parts,
-    polygon_mask,
-    read_parcels,
-    read_part,
-    split_field,
-    whole_raster,
-)
+from deepway_gis.field.parcels import FieldPart, polygon_mask, read_parcels, read_part, whole_raster
+from deepway_gis.rows.blocks import find_blocks, parcel_parts, split_field
 from deepway_gis.errors import InputError
-from deepway_gis.field import open_field
+from deepway_gis.field.raster import open_field
 
 # Top-left corners (row, col) of three 240 x 240 px blocks of rows, far apart.
 CORNERS = ((0, 380), (20, 0), (300, 200))

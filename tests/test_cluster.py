@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from deepway_gis.cluster import dbscan
-from deepway_gis.order import match_1d
+from deepway_gis.order.cluster import dbscan
+from deepway_gis.order.lanes import match_1d
 
 
 @pytest.mark.parametrize("seed", range(8))

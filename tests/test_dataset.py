@@ -5,15 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deepway_gis.dataset import (
-    image_names,
-    read_dataset,
-    read_waypoints_csv,
-    write_field_png,
-    write_waypoints_csv,
-)
+from deepway_gis.learn.dataset import image_names, read_dataset, read_waypoints_csv, write_field_png, write_waypoints_csv
 from deepway_gis.errors import InputError, OutputError
-from deepway_gis.synth import SynthOptions, generate_field, write_dataset
+from deepway_gis.learn.synth import SynthOptions, generate_field, write_dataset
 
 
 def test_round_trip_of_a_generated_dataset(tmp_path):
@@ -78,7 +72,7 @@ def test_outputs_are_not_overwritten_by_default(tmp_path):
 
 
 def test_dataset_stats_measure_the_generated_fields(tmp_path):
-    from deepway_gis.dataset import dataset_stats
+    from deepway_gis.learn.dataset import dataset_stats
 
     write_dataset(tmp_path, 4, seed=9, options=SynthOptions(size=400), workers=1)
     st = dataset_stats(tmp_path)

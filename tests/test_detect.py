@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from deepway_gis.detect import Detector, decode, default_model_path, suppress
+from deepway_gis.detect.onnx import Detector, default_model_path
+from deepway_gis.detect.decode import decode, suppress
 from deepway_gis.errors import ModelError
 from deepway_gis.types import Detections
 

@@ -9,10 +9,10 @@ import pytest
 from typer.testing import CliRunner
 
 from deepway_gis.cli.app import app
-from deepway_gis import evaluate
-from deepway_gis.dataset import write_field_png, write_waypoints_csv
+from deepway_gis.learn import evaluate
+from deepway_gis.learn.dataset import write_field_png, write_waypoints_csv
 from deepway_gis.errors import InputError, PlanIncomplete
-from deepway_gis.evaluate import annotation_placement, evaluate_dataset
+from deepway_gis.learn.evaluate import annotation_placement, evaluate_dataset
 from deepway_gis.types import GROUP_A, GROUP_B, Detections, OrderedWaypoints, PlannedPath
 
 # Fields of n vertical rows, 3 px wide, every 15 px from x = 10, spanning y = 20 ... 80;
@@ -186,7 +186,7 @@ def test_cli_errors_are_one_line(dataset, tmp_path):
 
 
 def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset, tmp_path, monkeypatch):
-    import deepway_gis.detect as detect
+    import deepway_gis.detect.onnx as detect
 
     calls = []
 
@@ -216,8 +216,8 @@ def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset,
 
 
 def test_pipeline_scale_resamples_only_outside_the_training_range():
-    from deepway_gis.evaluate import at_pipeline_scale
-    from deepway_gis.synth import generate_field
+    from deepway_gis.learn.evaluate import at_pipeline_scale
+    from deepway_gis.learn.synth import generate_field
     from deepway_gis.types import Detections
 
     seen = []

@@ -15,7 +15,7 @@ import pyogrio
 import pytest
 from pyproj import Transformer
 
-from deepway_gis import export
+from deepway_gis.export import vector as export
 from deepway_gis.errors import InputError, OutputError
 from deepway_gis.types import FieldPlan
 

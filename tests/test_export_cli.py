@@ -10,7 +10,8 @@ import pytest
 from test_export import serpentine_plan
 from typer.testing import CliRunner
 
-from deepway_gis import export, mission
+from deepway_gis.export import vector as export
+from deepway_gis.export import mission
 from deepway_gis.cli import export as cli_export
 from deepway_gis.cli.app import app
 

@@ -17,7 +17,7 @@ from rasterio.errors import NotGeoreferencedWarning
 from rasterio.transform import from_origin
 from rasterio.windows import Window
 
-from deepway_gis import field
+from deepway_gis.field import raster as field
 from deepway_gis.errors import InputError
 
 UTM = "EPSG:32632"

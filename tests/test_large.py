@@ -11,12 +11,14 @@ DEEPWAY_LARGE_SIDE for another side than 20,000.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
 
-from deepway_gis import bench_large
-from deepway_gis.detect import default_model_path
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_large  # noqa: E402  (benchmarks/ is not installed)
+from deepway_gis.detect.onnx import default_model_path
 
 pytestmark = [
     pytest.mark.large,

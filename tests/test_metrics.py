@@ -5,17 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deepway_gis.detect import suppress
-from deepway_gis.metrics import (
-    RADII_PX,
-    THRESHOLDS,
-    average_precision,
-    count_crossings,
-    coverage_score,
-    match_points,
-    rows_between_lanes,
-    voc_ap,
-)
+from deepway_gis.detect.decode import suppress
+from deepway_gis.learn.metrics import RADII_PX, THRESHOLDS, average_precision, coverage_score, match_points, rows_between_lanes, voc_ap
+from deepway_gis.rows.geometry import count_crossings
 from deepway_gis.types import GROUP_A, GROUP_B, Detections
 
 GT = np.array([[10.5, 10.5], [40.5, 10.5], [10.5, 60.5], [40.5, 60.5]])

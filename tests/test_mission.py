@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_export import LAT0, LON0, serpentine_plan
 
-from deepway_gis import mission
+from deepway_gis.export import mission
 from deepway_gis.errors import InputError, OutputError
 
 

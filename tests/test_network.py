@@ -5,7 +5,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from deepway_gis.network import DeepWayNet, count_parameters, deepway_loss, encode_targets  # noqa: E402
+from deepway_gis.learn.network import DeepWayNet, count_parameters, deepway_loss, encode_targets  # noqa: E402
 
 
 def test_parameter_count_under_paper_budget():
@@ -21,7 +21,7 @@ def test_output_is_u_by_u_by_3_for_k_u_input(h, w):
 
 
 def test_targets_invert_the_decode_equation():
-    from deepway_gis.detect import decode
+    from deepway_gis.detect.decode import decode
 
     xy = np.array([[13.3, 40.9], [100.0, 7.25]])
     t = encode_targets(xy, 128, 128, 8)
@@ -44,7 +44,7 @@ def test_onnx_export_matches_torch(tmp_path):
     pytest.importorskip("onnx")
     import onnxruntime as ort
 
-    from deepway_gis.train import export_onnx
+    from deepway_gis.learn.train import export_onnx
 
     model = DeepWayNet().eval()
     path = tmp_path / "m.onnx"

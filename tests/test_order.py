@@ -8,7 +8,8 @@ import pytest
 from rowfields import curved_field, straight_field
 
 from deepway_gis.config import DEFAULT
-from deepway_gis.order import as_segments, hough_segments, order_field, order_waypoints, row_angle, row_spacing
+from deepway_gis.rows.direction import as_segments, hough_segments, row_angle, row_spacing
+from deepway_gis.order.lanes import order_field, order_waypoints
 from deepway_gis.types import GROUP_A, GROUP_B, Detections
 
 
@@ -209,7 +210,7 @@ def test_lane_joined_to_its_neighbour_through_a_long_gap():
 def test_unpaired_waypoint_replaces_the_lane_end_the_planner_placed():
     from types import SimpleNamespace
 
-    from deepway_gis.order import Lane, _take_inferred_ends
+    from deepway_gis.order.lanes import Lane, _take_inferred_ends
 
     fld = SimpleNamespace(spacing=10.0)
     xy = np.array([[0.0, 100.0], [3.0, 4.0], [50.0, 50.0]])

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deepway_gis.placement import convert_placement
-from deepway_gis.synth import generate_field
+from deepway_gis.learn.placement import convert_placement
+from deepway_gis.learn.synth import generate_field
 
 
 @pytest.mark.parametrize("curved", [False, True])
@@ -58,9 +58,9 @@ def test_no_op_cases():
 
 
 def test_annotation_gap_between_two_csvs_of_one_dataset(tmp_path):
-    from deepway_gis.dataset import write_waypoints_csv
-    from deepway_gis.placement import annotation_gap
-    from deepway_gis.synth import SynthOptions, write_dataset
+    from deepway_gis.learn.dataset import write_waypoints_csv
+    from deepway_gis.learn.placement import annotation_gap
+    from deepway_gis.learn.synth import SynthOptions, write_dataset
 
     write_dataset(tmp_path, 3, seed=2, options=SynthOptions(size=400), workers=1)
     paper = [(f"img{i}", generate_field(2, i, 400, 400, placement="paper").waypoints, None) for i in range(3)]
@@ -71,7 +71,7 @@ def test_annotation_gap_between_two_csvs_of_one_dataset(tmp_path):
 
 
 def test_single_row_steps_finds_a_short_row_between_long_ones():
-    from deepway_gis.placement import single_row_steps
+    from deepway_gis.learn.placement import single_row_steps
 
     mask = np.zeros((200, 160), bool)
     for k, x in enumerate(range(20, 141, 20)):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from rowfields import curved_field, straight_field
 
-from deepway_gis.metrics import coverage_score
-from deepway_gis.plan import Grid, plan_ordered, plan_path
+from deepway_gis.learn.metrics import coverage_score
+from deepway_gis.plan.astar import Grid, plan_ordered, plan_path
 from deepway_gis.types import GROUP_A, GROUP_B, Detections, OrderedWaypoints
 
 

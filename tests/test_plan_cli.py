@@ -174,7 +174,7 @@ def test_existing_output_needs_overwrite(tmp_path, model):
 
 def test_interrupted_writing_leaves_nothing(tmp_path, model, monkeypatch):
     """A Ctrl-C while an output is being written: exit 130, no output, no temporary file."""
-    from deepway_gis import preview
+    from deepway_gis.export import preview
 
     def interrupted(path, image, overwrite=False):
         from deepway_gis.atomic import atomic_path

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from deepway_gis import georef
-from deepway_gis.detect import default_model_path
-from deepway_gis.synth import generate_field, write_geotiff
+from deepway_gis.detect.onnx import default_model_path
+from deepway_gis.learn.synth import generate_field, write_geotiff
 
 pytestmark = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 
@@ -25,7 +25,7 @@ def mask():
 @pytest.mark.parametrize("gsd", [0.08, 0.3])
 @pytest.mark.parametrize("crs", CRSS)
 def test_plan_in_crs_maps_back_to_the_network_and_avoids_rows(tmp_path, mask, crs, gsd):
-    from deepway_gis.field import read_mask
+    from deepway_gis.field.raster import read_mask
     from deepway_gis.pipeline import plan_field
 
     tif = tmp_path / "f.tif"

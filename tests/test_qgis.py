@@ -509,8 +509,8 @@ def _open_every_format(tmp_path: Path, write) -> None:
 @pytest.mark.qgis
 def test_every_exported_format_opens_in_qgis(tmp_path):
     """deepway's own writers (deepway_gis.export), with the styles, in every format."""
-    from deepway_gis.export import write_plans
-    from deepway_gis.styles import qml_for, write_gpkg_styles
+    from deepway_gis.export.vector import write_plans
+    from deepway_gis.export.styles import qml_for, write_gpkg_styles
 
     def write(plan: Path, waypoints: Path | None) -> None:
         write_plans([_sample_plan()], plan, waypoints)

@@ -11,7 +11,10 @@ import pytest
 from rowfields import curved_field, straight_field
 from test_field import write_tif
 
-from deepway_gis import field, scale
+from deepway_gis.field import raster as field
+from deepway_gis.detect import tiles as dtiles
+from deepway_gis.rows import scale as rscale
+from deepway_gis.rows import spacing as scale
 from deepway_gis.errors import InputError
 from deepway_gis.types import Detections, TileWindow
 
@@ -86,9 +89,9 @@ def test_empty_or_featureless_masks_raise():
 
 
 def test_resample_factor():
-    assert scale.resample_factor(20.0, 10.0) == 0.5
+    assert rscale.resample_factor(20.0, 10.0) == 0.5
     with pytest.raises(ValueError):
-        scale.resample_factor(0.0, 10.0)
+        rscale.resample_factor(0.0, 10.0)
 
 
 @pytest.mark.parametrize("factor", [0.5, 0.3, 0.137])
@@ -96,7 +99,7 @@ def test_downsampling_keeps_one_pixel_rows(factor):
     spacing = 1.0 / factor * 3.3  # rows stay >3 net px apart
     m = straight_rows(600, spacing, 0.0)
     n_rows = m[:, 300].sum()
-    out = scale.resample_mask(m, factor)
+    out = rscale.resample_mask(m, factor)
     assert out.shape == (math.floor((600 - 0.5) * factor) + 1,) * 2
     runs = np.count_nonzero(np.diff(out[:, out.shape[1] // 2].astype(int)) == 1) + int(out[0, out.shape[1] // 2])
     assert runs == n_rows
@@ -104,7 +107,7 @@ def test_downsampling_keeps_one_pixel_rows(factor):
 
 def test_diagonal_one_pixel_rows_stay_connected_after_shrinking():
     m = straight_rows(400, 20.0, 37.0)
-    out = scale.resample_mask(m, 0.25)
+    out = rscale.resample_mask(m, 0.25)
     n_src = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)[0]
     n_out = cv2.connectedComponents(out.astype(np.uint8), connectivity=8)[0]
     assert n_out == n_src
@@ -114,7 +117,7 @@ def test_resample_maps_continuous_coordinates_exactly():
     m = np.zeros((100, 100), bool)
     m[63, 21] = True  # centre (21.5, 63.5) src px
     for factor in (0.37, 2.6):
-        out = scale.resample_mask(m, factor)
+        out = rscale.resample_mask(m, factor)
         ys, xs = np.nonzero(out)
         # the net pixels that hold the point src * factor
         assert int(21.5 * factor) in xs and int(63.5 * factor) in ys
@@ -124,12 +127,12 @@ def test_resample_maps_continuous_coordinates_exactly():
 
 def test_upsampling_is_nearest():
     m = np.array([[1, 0], [0, 1]], bool)
-    np.testing.assert_array_equal(scale.resample_mask(m, 2.0), np.kron(m, np.ones((2, 2), bool)))
+    np.testing.assert_array_equal(rscale.resample_mask(m, 2.0), np.kron(m, np.ones((2, 2), bool)))
 
 
 @pytest.mark.parametrize("h, w, tile, overlap", [(800, 800, 800, 96), (1000, 2500, 800, 96), (801, 3000, 512, 100), (300, 5000, 800, 96)])
 def test_tile_windows_cover_the_grid_with_overlap(h, w, tile, overlap):
-    tiles = scale.tile_windows(h, w, tile, overlap)
+    tiles = dtiles.tile_windows(h, w, tile, overlap)
     cover = np.zeros((h, w), int)
     for t in tiles:
         assert t.col_off >= 0 and t.row_off >= 0 and t.col_off + t.width <= w and t.row_off + t.height <= h
@@ -162,8 +165,8 @@ def test_merge_gives_each_point_once():
             close[i] = False
             keep &= ~close
     points = points[keep]
-    tiles = scale.tile_windows(1300, 2000, 800, 200)
-    merged = scale.merge_tile_detections(_tile_detections(points, np.full(len(points), 0.95), tiles), 8.0)
+    tiles = dtiles.tile_windows(1300, 2000, 800, 200)
+    merged = dtiles.merge_tile_detections(_tile_detections(points, np.full(len(points), 0.95), tiles), 8.0)
     assert len(merged) == len(points)
     got = merged.xy[np.lexsort(merged.xy.T[::-1])]
     np.testing.assert_allclose(got, points[np.lexsort(points.T[::-1])])
@@ -176,7 +179,7 @@ def test_merge_prefers_the_tile_that_sees_a_point_from_its_centre():
         (Detections(np.array([[795.0, 400.0]]), np.array([0.99])), tiles[0]),
         (Detections(np.array([[192.0, 400.0]]), np.array([0.91])), tiles[1]),
     ]
-    merged = scale.merge_tile_detections(dets, 8.0)
+    merged = dtiles.merge_tile_detections(dets, 8.0)
     assert len(merged) == 1
     np.testing.assert_allclose(merged.xy, [[792.0, 400.0]])
     assert merged.conf[0] == pytest.approx(0.91)
@@ -189,10 +192,10 @@ def test_merge_suppresses_across_seams():
         (Detections(np.array([[698.0, 400.0]]), np.array([0.95])), tiles[0]),
         (Detections(np.array([[102.0, 400.0]]), np.array([0.97])), tiles[1]),
     ]
-    merged = scale.merge_tile_detections(dets, 8.0)
+    merged = dtiles.merge_tile_detections(dets, 8.0)
     assert len(merged) == 1
     np.testing.assert_allclose(merged.xy, [[702.0, 400.0]])
-    assert len(scale.merge_tile_detections([], 8.0)) == 0
+    assert len(dtiles.merge_tile_detections([], 8.0)) == 0
 
 
 @pytest.mark.parametrize("h, w", [(1200, 300), (900, 1300)])

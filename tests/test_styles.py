@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from deepway_gis.errors import OutputError
-from deepway_gis.styles import STYLE_NAME, qml_for, write_gpkg_styles
+from deepway_gis.export.styles import STYLE_NAME, qml_for, write_gpkg_styles
 
 N_WAYPOINTS = 6
 

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from deepway_gis.cli.app import app
 from deepway_gis.errors import InputError
-from deepway_gis.synth import MIN_ROWS, SPACING_PX, field_location, generate_field, write_geotiff
+from deepway_gis.learn.synth import MIN_ROWS, SPACING_PX, field_location, generate_field, write_geotiff
 
 FIELDS = range(12)
 
@@ -135,7 +135,7 @@ def test_followup_waypoints_sit_at_the_lane_entrance(kind, request):
 @pytest.mark.parametrize("placement, lo, hi", [("followup", -0.05, 0.25), ("paper", 0.2, 0.8)])
 def test_label_depth_past_the_shorter_row_end(placement, lo, hi):
     """Measured from the mask alone, as on the public sets (follow-up labels there: 0.08)."""
-    from deepway_gis.placement import label_depths
+    from deepway_gis.learn.placement import label_depths
 
     depths = []
     for i in range(4):
@@ -151,7 +151,7 @@ def test_single_rows_are_cut_short_and_labelled_at_their_end():
     """Single short rows occur in the public sets (about 1 % of lane-end pairs step by more than
     a spacing); the generator draws them about twice as often, and the lanes beside such a row
     get their waypoint level with its end."""
-    from deepway_gis.placement import label_depths, single_row_steps
+    from deepway_gis.learn.placement import label_depths, single_row_steps
 
     steps, depths = [], []
     for i in range(20):
@@ -245,7 +245,7 @@ def test_cli_bad_crs_is_a_usage_error(tmp_path):
 
 def test_preview_draws_rows_and_two_waypoint_colours(tmp_path):
     from deepway_gis.errors import OutputError
-    from deepway_gis.preview import BORDER, GROUP_COLOURS, ROW, render_preview, save_png
+    from deepway_gis.export.preview import BORDER, GROUP_COLOURS, ROW, render_preview, save_png
 
     f = generate_field(2, 0, 320, 320)
     plain = render_preview(f.mask)
@@ -265,7 +265,7 @@ def test_preview_draws_rows_and_two_waypoint_colours(tmp_path):
 
 def test_row_cut_rate_is_an_option_and_is_checked(tmp_path):
     from deepway_gis.errors import OutputError
-    from deepway_gis.synth import SynthOptions, write_dataset
+    from deepway_gis.learn.synth import SynthOptions, write_dataset
 
     cut = generate_field(31, 0, row_cut_rate=1.0)
     plain = generate_field(31, 0, row_cut_rate=0.0)

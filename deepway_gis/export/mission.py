@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
-from .config import DEFAULT
-from .errors import InputError
+from .. import atomic
+from ..config import DEFAULT
+from ..errors import InputError
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2

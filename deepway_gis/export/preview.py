@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .errors import OutputError
+from ..atomic import atomic_path
+from ..errors import OutputError
 
 BACKGROUND = (255, 255, 255)
 ROW = (40, 40, 40)

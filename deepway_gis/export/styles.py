@@ -23,7 +23,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Literal
 
-from .errors import OutputError
+from ..errors import OutputError
 
 LayerKind = Literal["path", "waypoints"]
 LAYER_KINDS: tuple[LayerKind, ...] = ("path", "waypoints")

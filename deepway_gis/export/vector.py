@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
-from .errors import InputError, OutputError
-from .types import FieldPlan
+from .. import atomic
+from ..errors import InputError, OutputError
+from ..types import FieldPlan
 
 FORMATS = {".geojson": "GeoJSON", ".kml": "KML", ".shp": "ESRI Shapefile", ".gpkg": "GPKG"}
 MULTI_LAYER = (".kml", ".gpkg")

@@ -22,10 +22,10 @@ from rasterio.enums import MaskFlags, Resampling
 from rasterio.errors import NotGeoreferencedWarning, RasterioError, RasterioIOError
 from rasterio.windows import Window
 
-from . import georef
-from .config import DEFAULT, Config
-from .errors import InputError
-from .types import FieldInfo, Occupancy
+from .. import georef
+from ..config import DEFAULT, Config
+from ..errors import InputError
+from ..types import FieldInfo, Occupancy
 
 MIN_SIDE_PX = 16  # a row-crop mask smaller than this has no room for a few rows
 MAX_ABS_LAT = 85.0  # Web Mercator's limit; closer to a pole metres per degree collapse

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path, write_text
-from .errors import InputError, OutputError
+from ..atomic import atomic_path, write_text
+from ..errors import InputError, OutputError
 
 DEFAULT_ANNOTATION = "waypoints.csv"
 _IMG = re.compile(r"^img(\d+)\.png$")
@@ -169,7 +169,7 @@ class DatasetStats:
 
 def dataset_stats(directory: Path | str, annotation: str | None = None, limit: int | None = None) -> DatasetStats:
     """Row spacing, rows per field and field extent of a dataset in the public format."""
-    from .scale import estimate_row_spacing
+    from ..rows.spacing import estimate_row_spacing
 
     spacing, rows, extent = [], [], []
     for rec in read_dataset(directory, annotation, limit):

@@ -1,6 +1,6 @@
 """Evaluate a detector (and a planner) on a dataset in the public format: AP and CS.
 
-A dataset is a folder of ``imgN.png`` masks and a waypoint CSV (``deepway_gis.dataset``). The
+A dataset is a folder of ``imgN.png`` masks and a waypoint CSV (``deepway_gis.learn.dataset``). The
 masks are the network's input as they are (800 x 800 in the public sets), so every point here
 is in ``net px`` = the PNG's continuous pixel coordinates (x = column, y = row, pixel centre
 at index + 0.5).
@@ -9,7 +9,7 @@ Waypoint placement. The two public annotations of the satellite masks place wayp
 differently (the DeepWay paper's sit deeper inside the field than the follow-up paper's), and
 a model learns the placement of its training data. When the model's placement (its ONNX
 metadata) differs from the annotation's, the detections are converted to the annotation's
-placement (``deepway_gis.placement.convert_placement``) before matching, so AP measures
+placement (``deepway_gis.learn.placement.convert_placement``) before matching, so AP measures
 detection, not the convention. The annotation's placement is "paper" for a file named like
 ``waypoints_deepway_paper.csv`` and "followup" otherwise, unless given.
 """
@@ -23,15 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import DEFAULT, PAPER_CONF_THRESHOLD, Config
+from ..config import DEFAULT, PAPER_CONF_THRESHOLD, Config
 from .dataset import DEFAULT_ANNOTATION, image_names, read_dataset
-from .detect import suppress
-from .errors import DeepwayError, InputError
+from ..detect.decode import suppress
+from ..errors import DeepwayError, InputError
 from .metrics import APAccumulator, APResult, coverage_score, rows_between_lanes
 from .placement import convert_placement
-from .scale import estimate_row_spacing
+from ..rows.spacing import estimate_row_spacing
 from .synth import PLACEMENTS
-from .types import Detections, PlannedPath
+from ..types import Detections, PlannedPath
 
 RAW_CONF = 0.1  # detections are taken above the lowest t_c of the AP curve (paper)
 
@@ -269,7 +269,7 @@ def rescaled(detect: Callable[[np.ndarray], Detections], target: Callable[[float
     (``scale.estimate_row_spacing``, px) to ``target(s)`` px. Detections come back in the
     mask's own px (continuous: src = net / factor). The factor is kept within
     [1 / max_factor, max_factor]; a mask whose spacing cannot be measured is used as it is."""
-    from .scale import resample_mask
+    from ..rows.scale import resample_mask
 
     def scaled(mask: np.ndarray) -> Detections:
         try:

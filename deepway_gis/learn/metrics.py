@@ -30,17 +30,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import DEFAULT
-from .detect import suppress
-from .types import Detections
+from ..config import DEFAULT
+from ..detect.decode import suppress
+from ..rows.geometry import count_crossings
+from ..types import Detections
 
 RADII_PX = (2, 3, 4, 6, 8)  # r_c of the paper's AP figures (net px)
 THRESHOLDS = tuple(round(0.1 * i, 1) for i in range(1, 10))  # t_c = 0.1 ... 0.9 (paper)
 CS_POINTS = 4  # paper: four equally spaced points on each lane of the path
-CS_STEP_PX = 0.5  # sampling step along a CS segment: finer than the thinnest row (2 px)
 REACH_PX = 1.0  # a path vertex (cell centre) this close to a waypoint is where the path reaches it
 REACH_WINDOW = 2048  # path vertices searched first for the next waypoint
-CS_MIN_GAP_PX = 1.5  # free gaps shorter than this along a segment stay inside one row: hand-drawn
 # rows are dotted (a segment crossing one obliquely reads "#.##.###"); a lane is wider
 
 
@@ -291,36 +290,6 @@ def _nearest_on_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     off = rel - t[..., None] * ab[None]
     best = np.argmin(np.einsum("pvk,pvk->pv", off, off), axis=1)
     return a[best] + t[np.arange(len(points)), best][:, None] * ab[best]
-
-
-def count_crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Number of distinct rows each segment a[i] -> b[i] passes through.
-
-    mask (H, W) bool, True = row; a, b (S, 2) pixel coordinates of the mask. Segments are
-    sampled every CS_STEP_PX or finer; a sample reads the pixel that contains it, outside the
-    mask is free. A row is a run of occupied samples; runs separated by less than
-    CS_MIN_GAP_PX of free samples are one row.
-    """
-    a = np.asarray(a, float).reshape(-1, 2)
-    b = np.asarray(b, float).reshape(-1, 2)
-    if len(a) == 0:
-        return np.zeros(0, int)
-    length = np.linalg.norm(b - a, axis=1)
-    n = max(int(np.ceil(length.max() / CS_STEP_PX)) + 1, 2)
-    t = np.linspace(0.0, 1.0, n)
-    pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
-    col = np.floor(pts[..., 0]).astype(int)
-    row = np.floor(pts[..., 1]).astype(int)
-    h, w = mask.shape
-    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-    occ = np.zeros(col.shape, bool)
-    occ[inside] = mask[row[inside], col[inside]]
-    idx = np.arange(n)
-    last_occ = np.maximum.accumulate(np.where(occ, idx, -1), axis=1)  # at or before each sample
-    rising = occ[:, 1:] & ~occ[:, :-1]  # a run starts at sample i + 1
-    gap_px = (idx[None, 1:] - last_occ[:, :-1] - 1) * (length / (n - 1))[:, None]
-    new_row = rising & ((last_occ[:, :-1] < 0) | (gap_px >= CS_MIN_GAP_PX))
-    return new_row.sum(axis=1) + occ[:, 0]
 
 
 def coverage_score(

@@ -1,4 +1,4 @@
-"""Conversion between the two waypoint placement conventions (see ``deepway_gis.synth``).
+"""Conversion between the two waypoint placement conventions (see ``deepway_gis.learn.synth``).
 
 Both are built from the ends of the two rows beside a lane, on one side of the field. With s
 the lane's width across the rows, delta >= 0 how far one row end lies beyond the other along
@@ -18,7 +18,7 @@ test set.
 Measured on the 100 satellite masks, which carry both public annotations: the median distance
 from each paper label to the nearest follow-up label is 5.0 px; after converting the paper
 labels to the follow-up placement it is 0.80 px (0.81 px the other way round): ``python -m
-deepway_gis.placement ../shared/datasets/satellite waypoints_deepway_paper.csv waypoints.csv
+deepway_gis.learn.placement ../shared/datasets/satellite waypoints_deepway_paper.csv waypoints.csv
 paper followup``.
 
 The local row direction is the structure tensor of the mask (its gradients run across the
@@ -36,12 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rows.geometry import inward_sign, sample_at
 from .synth import PLACEMENTS
 
 END_SEARCH_SPACINGS = (-3.0, 6.0)  # along u from the point, where a row's end is looked for
 END_BAND_SPACINGS = (0.2, 0.8)  # across the rows, to each side: the row beside the lane
 TENSOR_WINDOW_SPACINGS = 1.5  # half side of the tensor window: a few rows around the point
-SIDE_REACH_SPACINGS = (0.5, 3.0)  # along the row, where occupancy is compared on both sides
 MIN_SPACING_PX = 2.0
 
 
@@ -180,32 +180,6 @@ def spacing_from_waypoints(xy: np.ndarray, u: np.ndarray) -> float | None:
     return float(np.median(across)) if len(across) else None
 
 
-def inward_sign(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
-    """(N,) +1 where the field lies ahead of each point along u (N, 2), else -1.
-
-    mask: the rows (bool) or any map of them (e.g. a local row density), sampled on a grid
-    0.5 to 3 spacings ahead (and behind) and 1.5 spacings either side."""
-    normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
-    t = np.linspace(*SIDE_REACH_SPACINGS, 6) * spacing
-    s = np.linspace(-1.5, 1.5, 7) * spacing
-    off = t[:, None, None, None] * u[None, None] + s[None, :, None, None] * normal[None, None]
-    ahead = sample_at(mask, xy[None, None] + off).sum(axis=(0, 1))
-    behind = sample_at(mask, xy[None, None] - off).sum(axis=(0, 1))
-    return np.where(ahead >= behind, 1.0, -1.0)
-
-
-def sample_at(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Values of img at points (..., 2) of its pixel frame (x, y continuous px); outside the
-    image reads 0 (False for a mask)."""
-    h, w = img.shape
-    col = np.floor(pts[..., 0]).astype(int)
-    row = np.floor(pts[..., 1]).astype(int)
-    ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-    out = np.zeros(col.shape, img.dtype)
-    out[ok] = img[row[ok], col[ok]]
-    return out
-
-
 def annotation_gap(directory, src_csv: str, dst_csv: str, src: str, dst: str) -> tuple[np.ndarray, np.ndarray]:
     """Distances (px) from each ``src_csv`` label to the nearest ``dst_csv`` label of the same
     image of a dataset, as annotated and after ``convert_placement(src -> dst)``."""
@@ -336,9 +310,9 @@ def _main(argv: list[str]) -> None:
         print(f"{len(steps)} pairs of neighbouring lane ends; single rows stepped by more than (spacings) {shares}")
         return
     if len(argv) != 5:
-        sys.exit("usage: python -m deepway_gis.placement DATASET SRC.csv DST.csv SRC DST\n"
-                 "       python -m deepway_gis.placement depth DATASET [CSV]\n"
-                 "       python -m deepway_gis.placement steps DATASET [CSV [LIMIT]]")
+        sys.exit("usage: python -m deepway_gis.learn.placement DATASET SRC.csv DST.csv SRC DST\n"
+                 "       python -m deepway_gis.learn.placement depth DATASET [CSV]\n"
+                 "       python -m deepway_gis.learn.placement steps DATASET [CSV [LIMIT]]")
     gap_raw, gap_conv = annotation_gap(*argv)
     for label, gap in (("as annotated", gap_raw), ("converted", gap_conv)):
         print(f"{label:13s} median {np.median(gap):.2f} px, 90th percentile {np.percentile(gap, 90):.2f} px")

@@ -9,7 +9,7 @@ resampled). ``curved=True`` bends the rows smoothly, as in the follow-up paper's
 (concentric arcs or rows translated along a smooth curve).
 
 Variety beyond the paper, chosen from statistics of the public sets (row spacing, rows per
-field and field extent from ``python -m deepway_gis.dataset DIR...``; row width): up to 110
+field and field extent from ``python -m deepway_gis.learn.dataset DIR...``; row width): up to 110
 rows and spacings of 7 to 80 px; fields are convex polygons of 4 to 6 sides whose larger side
 is 40 % to 100 % of the image (most fill most of it); blocks of short rows give the stepped
 borders of real vineyards, and single rows are cut short anywhere; a run of missing rows gives
@@ -32,7 +32,7 @@ the two rows' directions at that end, pointing into the field:
   closer to the other row (the shorter row's end), and w = the midpoint between that end and
   its nearest point on the other row: level with the end of the shorter row, in the middle of
   the lane. Measured from the masks alone (median label depth along the rows past the shorter of
-  the two adjacent rows' drawn ends, in row spacings: ``python -m deepway_gis.placement depth
+  the two adjacent rows' drawn ends, in row spacings: ``python -m deepway_gis.learn.placement depth
   DATASET [CSV]``): public straight test 0.096, curved test 0.088, satellite re-annotation
   0.134 (the paper's annotation of the same masks: 0.529), whatever the step between the two
   row ends; ours 0.112 (straight) and 0.116 (curved).
@@ -48,7 +48,7 @@ the two rows' directions at that end, pointing into the field:
   labels of those masks with ``placement.convert_placement`` lands a median 0.8 px from the
   paper's labels (5.0 px before).
 
-``deepway_gis.placement.convert_placement`` converts one into the other on any mask.
+``deepway_gis.learn.placement.convert_placement`` converts one into the other on any mask.
 
 Frames: every coordinate here is in px of the generated mask (x = column, y = row, continuous:
 the centre of pixel (i, j) is (i + 0.5, j + 0.5)).
@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .preview import cv2_fixed_point
+from ..export.preview import cv2_fixed_point
 
 PLACEMENTS = ("paper", "followup")
 
@@ -90,7 +90,7 @@ P_SHORT_BLOCK = 0.35  # per side: a block of rows at one edge of the field is sh
 SHORT_BLOCK_CUT = (0.1, 0.4)  # by this fraction of the median row length
 # Single rows cut short anywhere in the field (a few missing vines at a row's end): each row end
 # is cut with probability P_ROW_CUT (``deepway synth --row-cut-rate``), by ROW_CUT_SPACINGS row
-# spacings. Measured with ``python -m deepway_gis.placement steps
+# spacings. Measured with ``python -m deepway_gis.learn.placement steps
 # DATASET`` (an interior row whose end lies more than 1 / 1.5 spacings inside both neighbours'
 # ends, share of neighbouring lane-end pairs, first 300 fields): public straight test set 0.96 /
 # 0.50 %, curved 0.92 / 0.45 %; this generator without these cuts 0.39 / 0.11 %, and the
@@ -523,7 +523,7 @@ def write_geotiff(
     0 = background, DEFLATE, tiled 256 x 256, centred on ``centre_lonlat`` (WGS84) in ``crs``."""
     import rasterio
 
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     height, width = mask.shape
     affine, _ = geotiff_transform(crs, gsd_m, height, width, centre_lonlat)
@@ -538,7 +538,7 @@ def write_geotiff(
 def _parse_crs(crs: str, crs_class):
     from pyproj.exceptions import CRSError
 
-    from .errors import InputError
+    from ..errors import InputError
 
     try:
         return crs_class.from_user_input(crs)
@@ -584,9 +584,9 @@ def write_dataset(
     from multiprocessing import get_context
     from pathlib import Path
 
-    from .atomic import write_text
+    from ..atomic import write_text
     from .dataset import write_waypoints_csv
-    from .errors import OutputError
+    from ..errors import OutputError
 
     if options.placement not in PLACEMENTS:
         raise OutputError(f"placement must be one of {', '.join(PLACEMENTS)}")
@@ -639,7 +639,7 @@ def _write_one(job):
     if options.geotiff:
         write_geotiff(out / f"{name}.tif", field.mask, options.crs, options.gsd_m, overwrite=overwrite)
     if options.preview:
-        from .preview import render_preview, save_png
+        from ..export.preview import render_preview, save_png
 
         img = render_preview(field.mask, field.waypoints, field.classes, border=field.border)
         save_png(out / "preview" / f"{name}.png", img, overwrite)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 CACHE = Path(os.environ.get("DEEPWAY_CACHE", Path.home() / ".cache" / "deepway"))
 
@@ -84,7 +84,7 @@ def load_fields(dirs: Sequence[str | Path], limit_per_dir: int | None = None) ->
 def row_spacing_px(masks: Sequence[np.ndarray], limit: int = 300) -> np.ndarray:
     """Row spacing (px) of training masks, measured by the same estimator ``deepway plan``
     uses on a user's field (``scale.estimate_row_spacing``), on up to ``limit`` masks."""
-    from .scale import estimate_row_spacing
+    from ..rows.spacing import estimate_row_spacing
 
     out = []
     for m in masks[:limit]:
@@ -99,7 +99,7 @@ def update_metadata(path: str | Path, updates: dict[str, str]) -> None:
     """Set metadata entries of an ONNX model in place (atomically)."""
     import onnx
 
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     proto = onnx.load(str(path))
     _set_metadata(proto, updates)
@@ -178,7 +178,7 @@ def predict_torch(model, masks: Sequence[np.ndarray], k: int):
 
 
 def validate(model, masks, xys, k: int) -> dict[str, float]:
-    from .detect import decode
+    from ..detect.decode import decode
     from .metrics import average_precision
 
     per_image = []
@@ -192,7 +192,7 @@ def validate(model, masks, xys, k: int) -> dict[str, float]:
 def _save_atomic(obj, path: Path) -> None:
     import torch
 
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     with atomic_path(path, overwrite=True) as tmp:
         torch.save(obj, tmp)
@@ -203,7 +203,7 @@ def export_onnx(model, path: str | Path, metadata: dict[str, str], overwrite: bo
     import onnx
     import torch
 
-    from .atomic import atomic_path
+    from ..atomic import atomic_path
 
     model.eval()
     with atomic_path(path, overwrite=overwrite) as tmp:
@@ -332,7 +332,7 @@ def export_run(run: str, out: str | Path, fields: Fields | None = None, train_co
     """
     import torch
 
-    from . import __version__
+    from .. import __version__
     from .network import K, DeepWayNet, count_parameters
 
     ckpt_dir = CACHE / run
@@ -356,7 +356,7 @@ def export_run(run: str, out: str | Path, fields: Fields | None = None, train_co
         "deepway.row_spacing_px_min": f"{np.percentile(spacing, 5):.2f}",
         "deepway.row_spacing_px_median": f"{np.median(spacing):.2f}",
         "deepway.row_spacing_px_max": f"{np.percentile(spacing, 95):.2f}",
-        "deepway.row_spacing_estimator": "deepway_gis.scale.estimate_row_spacing on training masks",
+        "deepway.row_spacing_estimator": "deepway_gis.rows.spacing.estimate_row_spacing on training masks",
         "deepway.train_data": json.dumps({"dirs": [Path(d).name for d in settings.data_dirs],
                                           "fields": train_count, "synth": fields.seeds}),
         "deepway.train_settings": json.dumps({k: v for k, v in asdict(settings).items() if k not in ("data_dirs", "out")}),

@@ -52,176 +52,18 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from ..rows.direction import (DEFAULT_SPACING_PX, RowDirections, _doubled_mean, _spacing_from_points, _unit,
+                              gradients, row_angle, row_spacing)
 from .cluster import dbscan
-from .config import DEFAULT, Config
-from .metrics import count_crossings
-from .placement import inward_sign, sample_at
-from .types import GROUP_A, GROUP_B, Detections, OrderedWaypoints
+from ..config import DEFAULT, Config
+from ..rows.geometry import count_crossings
+from ..rows.geometry import inward_sign, sample_at
+from ..types import GROUP_A, GROUP_B, Detections, OrderedWaypoints
 
-MIN_COHERENCE = 0.3  # below this resultant length of doubled angles, Hough has failed
-MAX_DISAGREE = np.radians(10.0)  # Hough farther than this from a coherent tensor has failed
-DEFAULT_SPACING_PX = 10.0  # used only when neither the mask nor the waypoints give a spacing
-TENSOR_SIGMA_SPACINGS = 2.0  # smoothing of the local structure tensor, in row spacings
-TENSOR_SCALE = 4  # the smoothed tensor is kept at 1/4 resolution
 # Measured (bench, perturbed ground truth): placing the other end of a lane joined to another
 # through a hole raises CS on synthetic straight 0.994 -> 1.000 and curved 0.996 -> 0.997, but
 # on the 6 px satellite fields (img26, img92) the extra ends are mislabelled neighbours.
 MIN_MERGED_SPACING_PX = 8.0
-HOUGH_SAMPLE = 0.25  # fraction of the row pixels given to the Hough transform (speed)
-
-
-def hough_segments(mask: np.ndarray, config: Config = DEFAULT) -> np.ndarray:
-    """Line segments of the rows, (K, 4) float [x1, y1, x2, y2] in the mask's pixel frame.
-
-    The transform sees a fixed pseudo-random HOUGH_SAMPLE of the row pixels: the votes of a
-    row are still far above the threshold and the gaps this leaves are far below
-    ``hough_max_gap_px``, at a quarter of the cost.
-    """
-    mask = np.asarray(mask, bool)
-    keep = np.random.default_rng(0).random(mask.shape) < HOUGH_SAMPLE
-    img = (mask & keep).astype(np.uint8) * 255
-    diag = float(np.hypot(*img.shape))
-    lines = cv2.HoughLinesP(
-        img,
-        1.0,
-        np.pi / 180.0,
-        config.hough_threshold,
-        minLineLength=config.hough_min_line_frac * diag,
-        maxLineGap=config.hough_max_gap_px,
-    )
-    return as_segments(lines)
-
-
-def as_segments(lines: np.ndarray | None) -> np.ndarray:
-    """Normalise what ``cv2.HoughLinesP`` returns to (K, 4) float.
-
-    OpenCV 4.x returns (K, 1, 4) or None when nothing is found; OpenCV 5 returns (K, 4) and
-    (0, 4). Any of these (and (1, K, 4)) gives (K, 4).
-    """
-    if lines is None:
-        return np.zeros((0, 4), float)
-    return np.asarray(lines, float).reshape(-1, 4)
-
-
-def _doubled_mean(angles: np.ndarray, weights: np.ndarray) -> tuple[float, float]:
-    """Mean of angles modulo pi, and the resultant length in [0, 1] (1 = all parallel)."""
-    total = float(np.sum(weights))
-    if total <= 0:
-        return 0.0, 0.0
-    c = float(np.sum(weights * np.cos(2 * angles)))
-    s = float(np.sum(weights * np.sin(2 * angles)))
-    return float(np.mod(0.5 * np.arctan2(s, c), np.pi)), float(np.hypot(c, s) / total)
-
-
-def gradients(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sobel gradients (x, y) of the mask blurred by a 1 px Gaussian (structure tensor input)."""
-    img = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 1.0)
-    return cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-
-
-def _tensor_angle(jxx, jxy, jyy) -> np.ndarray:
-    """Row direction from structure tensor components: normal to the dominant gradient."""
-    return np.mod(0.5 * np.arctan2(2 * jxy, jxx - jyy) + np.pi / 2, np.pi)
-
-
-def row_angle(mask: np.ndarray, config: Config = DEFAULT, grads: tuple | None = None) -> float | None:
-    """Global row direction in radians [0, pi), or None when the mask holds no rows.
-
-    Hough segments averaged as doubled angles, weighted by length (paper). The structure
-    tensor of the whole mask (summed gradient products, no tuning) checks it: Hough has failed
-    when it finds fewer than three segments, when they disagree (resultant length below
-    MIN_COHERENCE), or when it is more than MAX_DISAGREE from a coherent tensor (dense rows
-    give Hough long lines across the rows); the tensor's angle is used then. grads: the
-    mask's ``gradients`` when already computed.
-    """
-    mask = np.asarray(mask, bool)
-    if not mask.any():
-        return None
-    gx, gy = grads if grads is not None else gradients(mask)
-    jxx, jxy, jyy = float(np.sum(gx * gx)), float(np.sum(gx * gy)), float(np.sum(gy * gy))
-    tensor = float(_tensor_angle(jxx, jxy, jyy))
-    tensor_coherence = np.hypot(jxx - jyy, 2 * jxy) / max(jxx + jyy, 1e-12)
-    seg = hough_segments(mask, config)
-    if len(seg) >= 3:
-        d = seg[:, 2:] - seg[:, :2]
-        angle, coherence = _doubled_mean(np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1]))
-        off = abs(np.mod(angle - tensor + np.pi / 2, np.pi) - np.pi / 2)
-        if coherence >= MIN_COHERENCE and (tensor_coherence < MIN_COHERENCE or off <= MAX_DISAGREE):
-            return angle
-    return tensor
-
-
-class RowDirections:
-    """Local row direction anywhere on a mask, from its structure tensor smoothed with a
-    Gaussian of TENSOR_SIGMA_SPACINGS row spacings (so each point sees a few rows around it
-    and bending rows are followed). The smoothed tensor is kept at 1/TENSOR_SCALE of the
-    resolution: it varies slowly, and the blur is then cheap."""
-
-    def __init__(self, mask: np.ndarray, spacing: float, grads: tuple | None = None):
-        mask = np.asarray(mask, bool)
-        gx, gy = grads if grads is not None else gradients(mask)
-        h, w = mask.shape
-        size = (max(1, w // TENSOR_SCALE), max(1, h // TENSOR_SCALE))
-        sigma = max(TENSOR_SIGMA_SPACINGS * spacing / TENSOR_SCALE, 1.0)
-        self.scale = (size[0] / w, size[1] / h)
-        self.comps = [
-            cv2.GaussianBlur(cv2.resize(a, size, interpolation=cv2.INTER_AREA), (0, 0), sigma)
-            for a in (gx * gx, gx * gy, gy * gy)
-        ]
-
-    def angles(self, xy: np.ndarray) -> np.ndarray:
-        """Row direction (radians, modulo pi) at each point xy (N, 2) of the mask's frame."""
-        small = np.asarray(xy, float).reshape(-1, 2) * self.scale
-        col, row = _cells(self.comps[0].shape, small)
-        return _tensor_angle(*(c[row, col] for c in self.comps))
-
-
-def _cells(shape: tuple[int, int], xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(col, row) integer indices of the pixels containing xy, clipped into the image."""
-    h, w = shape
-    col = np.clip(np.floor(xy[:, 0]).astype(int), 0, w - 1)
-    row = np.clip(np.floor(xy[:, 1]).astype(int), 0, h - 1)
-    return col, row
-
-
-def _unit(angle) -> np.ndarray:
-    return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-
-
-def row_spacing(mask: np.ndarray, angle: float) -> float | None:
-    """Median distance (px) between successive rows along the normal to ``angle``.
-
-    Seven lines along the normal, spread along the rows around the rows' centroid, are
-    sampled every 0.5 px; the distances between successive rising edges are pooled.
-    """
-    mask = np.asarray(mask, bool)
-    rr, cc = np.nonzero(mask)
-    if len(rr) == 0:
-        return None
-    pts = np.stack([cc + 0.5, rr + 0.5], axis=1)
-    u, n = _unit(angle), _unit(angle + np.pi / 2)
-    centre = pts.mean(axis=0)
-    along = (pts - centre) @ u
-    offsets = np.linspace(-0.5, 0.5, 7) * np.std(along) if len(along) > 1 else np.zeros(1)
-    half = 0.5 * float(np.hypot(*mask.shape))
-    t = np.arange(-half, half, 0.5)
-    lines = centre + offsets[:, None, None] * u + t[None, :, None] * n
-    occ = sample_at(mask, lines)
-    diffs = []
-    for line in occ:
-        rising = t[1:][line[1:] & ~line[:-1]]
-        diffs.append(np.diff(rising))
-    d = np.concatenate(diffs)
-    d = d[d > 1.0]
-    return float(np.median(d)) if len(d) >= 3 else None
-
-
-def _spacing_from_points(xy: np.ndarray) -> float | None:
-    if len(xy) < 3:
-        return None
-    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-    np.fill_diagonal(d, np.inf)
-    return float(np.median(d.min(axis=1)))
 
 
 def _refine_side(

@@ -50,9 +50,10 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .config import DEFAULT, Config
-from .order import DEFAULT_SPACING_PX, LaneMap, order_field
-from .types import Detections, OrderedWaypoints, PlannedPath
+from ..config import DEFAULT, Config
+from ..rows.direction import DEFAULT_SPACING_PX
+from ..order.lanes import LaneMap, order_field
+from ..types import Detections, OrderedWaypoints, PlannedPath
 
 DEFAULT_CLEARANCE_PX = 1.0  # when the caller knows no ground resolution
 MARGIN_PX = 16  # fixed part of the search window's margin around two waypoints

@@ -21,48 +21,18 @@ px with the raster's affine transform.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-from rasterio.windows import Window
 
-from . import georef
-from .config import DEFAULT, Config
-from .errors import InputError
-from .types import FieldInfo, RowSpacing
+from .. import georef
+from ..config import DEFAULT, Config
+from ..errors import InputError
+from ..field.parcels import FieldPart, _parcel_id, parcel_attrs, read_part, whole_raster
+from ..types import FieldInfo, RowSpacing
 
 BLOCK_SAMPLE_MAX_SIDE = 4096  # decimated read for block finding: at most 16 M px (16 MB)
 BLOCK_SAMPLE_SPACING_PX = 4.0  # rows at least this many sample px apart, so gaps between blocks survive
 PART_SPACING_PX = 1024  # side of the full-resolution read that measures a part's row spacing
-PARCEL_FILE_TYPES = (".gpkg", ".shp", ".geojson", ".json")
-ATTR_KEYS = ("id", "name")  # parcel columns carried into the outputs when present
-
-
-@dataclass(frozen=True)
-class FieldPart:
-    """One field of a raster, planned on its own.
-
-    window: src px (col_off, row_off, width, height) that holds the part (with a margin).
-    polygon: shapely geometry in src px; pixels whose centre is outside it are background.
-    None: the whole window is the field. attrs: attributes carried into the outputs.
-    spacing: the part's row spacing (src px) when already measured, else None.
-    """
-
-    field_id: str
-    window: tuple[int, int, int, int]
-    polygon: object | None = None
-    attrs: dict = field(default_factory=dict)
-    spacing: RowSpacing | None = None
-
-    def rio_window(self) -> Window:
-        return Window(*self.window)
-
-
-def whole_raster(info: FieldInfo, spacing: RowSpacing | None = None) -> FieldPart:
-    """The part that is the whole raster (a raster that is one block); planning it is
-    planning the raster. spacing: the raster's row spacing, if measured already."""
-    return FieldPart(info.name, (0, 0, info.width, info.height), spacing=spacing)
 
 
 def split_field(path, config: Config = DEFAULT, invert: bool = False,
@@ -70,7 +40,7 @@ def split_field(path, config: Config = DEFAULT, invert: bool = False,
     """Open and check a raster as ``pipeline.plan_field`` does (same errors, same order),
     then split it into the parcels of ``parcels`` (``parcel_parts``) when given, else into
     its blocks (``find_blocks``)."""
-    from .field import check_occupancy, open_field
+    from ..field.raster import check_occupancy, open_field
 
     info = open_field(path, invert=invert)
     check_occupancy(info, config)
@@ -133,8 +103,8 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     """
     import cv2
 
-    from .field import read_mask
-    from .scale import estimate_field_row_spacing
+    from ..field.raster import read_mask
+    from .spacing import estimate_field_row_spacing
 
     spacing = spacing or estimate_field_row_spacing(info)
     s = spacing.spacing_px
@@ -165,39 +135,11 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     return parts
 
 
-def polygon_mask(polygon, window: tuple[int, int, int, int], out_shape: tuple[int, int],
-                 ratio: float | None = None) -> np.ndarray:
-    """(rows, cols) bool: True where the centre of a pixel of the grid that resamples the src
-    px ``window`` to ``out_shape`` (``ratio`` src px per pixel on both axes, if given) lies
-    inside ``polygon`` (src px)."""
-    from affine import Affine
-    from rasterio.features import rasterize
-
-    c0, r0, w, h = window
-    rx, ry = (ratio, ratio) if ratio else (w / out_shape[1], h / out_shape[0])
-    to_src = Affine(rx, 0.0, c0, 0.0, ry, r0)
-    return rasterize([polygon], out_shape=out_shape, transform=to_src, fill=0, default_value=1,
-                     dtype=np.uint8).astype(bool)
-
-
-def read_part(info: FieldInfo, part: FieldPart, out_shape: tuple[int, int], ratio: float | None = None) -> np.ndarray:
-    """The occupied pixels of a part: its window resampled to ``out_shape`` (max rule, see
-    ``field.read_mask``; with ``ratio``, src px per output px on both axes, the shape it
-    gives), background outside its polygon. (rows, cols) bool."""
-    from .field import read_mask
-
-    occ, valid = read_mask(info, window=part.rio_window(), out_shape=None if ratio else out_shape, ratio=ratio)
-    mask = occ & valid
-    if part.polygon is not None:
-        mask &= polygon_mask(part.polygon, part.window, mask.shape, ratio)
-    return mask
-
-
 def part_row_spacing(info: FieldInfo, part: FieldPart) -> RowSpacing | None:
     """Row spacing (src px) of a part: ``part.spacing``, else measured on a full-resolution
     square of at most PART_SPACING_PX a side around a point inside its polygon. None when
     the part holds too few rows to measure (the caller falls back to the whole raster's)."""
-    from .scale import estimate_row_spacing
+    from .spacing import estimate_row_spacing
 
     if part.spacing is not None:
         return part.spacing
@@ -218,62 +160,6 @@ def part_row_spacing(info: FieldInfo, part: FieldPart) -> RowSpacing | None:
         return estimate_row_spacing(mask, max_px=PART_SPACING_PX)
     except InputError:
         return None
-
-
-def read_parcels(path) -> object:
-    """The polygons of a parcel file (.gpkg, .shp, .geojson; any CRS) as a GeoDataFrame of
-    Polygon/MultiPolygon rows. Raises InputError (one line) for a missing or unreadable
-    file, one without CRS, or one without polygons."""
-    import geopandas as gpd
-
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"{path}: no such parcel file")
-    if path.is_dir() or path.suffix.lower() not in PARCEL_FILE_TYPES:
-        raise InputError(f"{path}: parcels must be a {', '.join(PARCEL_FILE_TYPES)} file of polygons")
-    try:
-        gdf = gpd.read_file(path)
-    except Exception as exc:  # noqa: BLE001 (pyogrio raises DataSourceError, DataLayerError, ...)
-        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"{path}: cannot be read as a parcel layer: {detail}") from None
-    if "geometry" not in gdf or gdf.geometry is None:
-        raise InputError(f"{path}: holds no geometries (expected field boundary polygons)")
-    keep = gdf.geometry.notna() & ~gdf.geometry.is_empty
-    keep &= gdf.geometry.geom_type.isin(["Polygon", "MultiPolygon"])
-    if not keep.any():
-        raise InputError(f"{path}: holds no polygons (expected field boundary polygons)")
-    if gdf.crs is None:
-        raise InputError(f"{path}: has no CRS (a Shapefile without its .prj?); deepway needs one to "
-                         "place the parcels on the raster")
-    gdf = gdf[keep].reset_index(drop=True)
-    gdf.attrs["source"] = str(path)
-    return gdf
-
-
-def _scalar(v):
-    """A plain Python scalar for attributes (numpy scalars unwrapped), or None for others."""
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v if isinstance(v, (str, int, float, bool)) else None
-
-
-def parcel_attrs(row: dict, columns: list[str]) -> dict:
-    """The attributes a parcel carries: its ``id``/``name`` columns (any case) when present,
-    else every scalar column."""
-    named = [c for c in columns if c.lower() in ATTR_KEYS]
-    chosen = named or columns
-    out = {c: _scalar(row[c]) for c in chosen}
-    return {k: v for k, v in out.items() if v is not None}
-
-
-def _parcel_id(attrs: dict, fallback: str) -> str:
-    for key in ATTR_KEYS:
-        for k, v in attrs.items():
-            if k.lower() == key and str(v).strip():
-                return str(v).strip()
-    return fallback
 
 
 def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[FieldPart]:
@@ -300,7 +186,7 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
         if src.is_empty or src.area <= 0:
             continue
         if spacing is None:
-            from .scale import estimate_field_row_spacing
+            from .spacing import estimate_field_row_spacing
 
             spacing = estimate_field_row_spacing(info)
         attrs = parcel_attrs(records[i], columns)

@@ -9,102 +9,20 @@ Frames: masks given here are in ``src px`` (or any grid, the functions do not ca
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import cv2
 import numpy as np
 from rasterio.windows import Window
 
-from . import field
-from .detect import suppress
-from .errors import InputError
-from .field import resample_axis
-from .types import Detections, FieldInfo, RowSpacing, TileWindow
+from ..field import raster as field
+from ..errors import InputError
+from ..types import FieldInfo, RowSpacing
 
 MIN_SPACING_PX = 2.5  # below this the rows touch: nothing periodic is left to measure
 MIN_GAPS = 3  # a row spacing needs a few neighbouring rows
 # Smoothing of the local row direction on curved rows, in spacings; the public curved test
 # set's accuracy is the same from 0.75 to 3 (measured).
 CURVE_SIGMA_SPACINGS = 1.5
-
-
-def resample_factor(spacing_px: float, target_px: float) -> float:
-    """Net px per src px that brings a row spacing of ``spacing_px`` src px to ``target_px``."""
-    if not (spacing_px > 0 and target_px > 0):
-        raise ValueError(f"row spacings must be positive (got {spacing_px}, {target_px})")
-    return float(target_px) / float(spacing_px)
-
-
-def resample_mask(mask: np.ndarray, factor: float) -> np.ndarray:
-    """Resample an (H, W) bool mask from src px to net px: ``net = src * factor`` in
-    continuous coordinates (``georef.NetGrid(scale=factor)``), both axes.
-
-    factor < 1 shrinks with a max rule (any occupied src pixel whose centre falls in a net
-    pixel makes it occupied, so one-pixel rows survive); factor > 1 grows with nearest
-    neighbour. The output has every net pixel that src pixels reach.
-    """
-    if not factor > 0:
-        raise ValueError(f"resample factor must be positive, got {factor}")
-    ratio = 1.0 / factor
-    out = np.asarray(mask, bool)
-    for axis in (0, 1):
-        out = resample_axis(out, axis, ratio)
-    return out
-
-
-def tile_windows(height: int, width: int, tile: int, overlap: int) -> list[TileWindow]:
-    """Tiles of ``tile`` x ``tile`` px covering a height x width grid, neighbours overlapping
-    by at least ``overlap`` px; a side no longer than ``tile`` is one tile of that length.
-    Offsets are spread evenly, so every tile but a short side's has the full size."""
-    if tile <= overlap:
-        raise ValueError(f"tile ({tile}) must be larger than the overlap ({overlap})")
-
-    def offsets(n: int) -> list[int]:
-        if n <= tile:
-            return [0]
-        count = math.ceil((n - overlap) / (tile - overlap))
-        return [round(i * (n - tile) / (count - 1)) for i in range(count)]
-
-    return [
-        TileWindow(c, r, min(tile, width), min(tile, height))
-        for r in offsets(height)
-        for c in offsets(width)
-    ]
-
-
-def merge_tile_detections(
-    tiles: Sequence[tuple[Detections, TileWindow]], suppression_px: float
-) -> Detections:
-    """Detections of overlapping tiles -> one set in the whole grid's frame.
-
-    Each tile's detections are in that tile's px (0 at its top-left corner); they are shifted
-    by the tile's offset. A detection is kept only from the tile that covers its place best:
-    the one where it lies deepest inside (largest distance to the tile's nearest edge), so the
-    unreliable outer margin of a tile gives way to its neighbour's centre. Then greedy
-    suppression (``detect.suppress``, d_c = ``suppression_px``) runs across the seams.
-    """
-    if not tiles:
-        return Detections.empty()
-    boxes = np.array([[t.col_off, t.row_off, t.col_off + t.width, t.row_off + t.height] for _, t in tiles], float)
-    xy_all, conf_all = [], []
-    for i, (det, t) in enumerate(tiles):
-        if len(det) == 0:
-            continue
-        xy = np.asarray(det.xy, float) + [t.col_off, t.row_off]
-        depth = np.minimum.reduce([
-            xy[:, None, 0] - boxes[None, :, 0], boxes[None, :, 2] - xy[:, None, 0],
-            xy[:, None, 1] - boxes[None, :, 1], boxes[None, :, 3] - xy[:, None, 1],
-        ])
-        own = depth[:, i]
-        best = depth.max(axis=1)
-        first_best = np.argmax(depth >= best[:, None], axis=1)
-        keep = (own >= best) & (first_best == i)
-        xy_all.append(xy[keep])
-        conf_all.append(np.asarray(det.conf, float)[keep])
-    if not xy_all:
-        return Detections.empty()
-    merged = Detections(np.concatenate(xy_all), np.concatenate(conf_all))
-    return suppress(merged, suppression_px)
 
 
 def _crop_window(occ: np.ndarray, side: int) -> tuple[slice, slice]:

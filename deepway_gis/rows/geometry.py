@@ -1,0 +1,68 @@
+"""Sampling a mask of rows along points and chords: which side of a point the field lies on,
+and how many rows a straight segment crosses. Frames: the mask's own pixel frame (x = column,
+y = row, pixel centres at +0.5)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+CS_STEP_PX = 0.5  # sampling step along a CS segment: finer than the thinnest row (2 px)
+CS_MIN_GAP_PX = 1.5  # free gaps shorter than this along a segment stay inside one row: hand-drawn
+SIDE_REACH_SPACINGS = (0.5, 3.0)  # along the row, where occupancy is compared on both sides
+
+def inward_sign(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
+    """(N,) +1 where the field lies ahead of each point along u (N, 2), else -1.
+
+    mask: the rows (bool) or any map of them (e.g. a local row density), sampled on a grid
+    0.5 to 3 spacings ahead (and behind) and 1.5 spacings either side."""
+    normal = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    t = np.linspace(*SIDE_REACH_SPACINGS, 6) * spacing
+    s = np.linspace(-1.5, 1.5, 7) * spacing
+    off = t[:, None, None, None] * u[None, None] + s[None, :, None, None] * normal[None, None]
+    ahead = sample_at(mask, xy[None, None] + off).sum(axis=(0, 1))
+    behind = sample_at(mask, xy[None, None] - off).sum(axis=(0, 1))
+    return np.where(ahead >= behind, 1.0, -1.0)
+
+
+def sample_at(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Values of img at points (..., 2) of its pixel frame (x, y continuous px); outside the
+    image reads 0 (False for a mask)."""
+    h, w = img.shape
+    col = np.floor(pts[..., 0]).astype(int)
+    row = np.floor(pts[..., 1]).astype(int)
+    ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    out = np.zeros(col.shape, img.dtype)
+    out[ok] = img[row[ok], col[ok]]
+    return out
+
+
+def count_crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Number of distinct rows each segment a[i] -> b[i] passes through.
+
+    mask (H, W) bool, True = row; a, b (S, 2) pixel coordinates of the mask. Segments are
+    sampled every CS_STEP_PX or finer; a sample reads the pixel that contains it, outside the
+    mask is free. A row is a run of occupied samples; runs separated by less than
+    CS_MIN_GAP_PX of free samples are one row.
+    """
+    a = np.asarray(a, float).reshape(-1, 2)
+    b = np.asarray(b, float).reshape(-1, 2)
+    if len(a) == 0:
+        return np.zeros(0, int)
+    length = np.linalg.norm(b - a, axis=1)
+    n = max(int(np.ceil(length.max() / CS_STEP_PX)) + 1, 2)
+    t = np.linspace(0.0, 1.0, n)
+    pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
+    col = np.floor(pts[..., 0]).astype(int)
+    row = np.floor(pts[..., 1]).astype(int)
+    h, w = mask.shape
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    occ = np.zeros(col.shape, bool)
+    occ[inside] = mask[row[inside], col[inside]]
+    idx = np.arange(n)
+    last_occ = np.maximum.accumulate(np.where(occ, idx, -1), axis=1)  # at or before each sample
+    rising = occ[:, 1:] & ~occ[:, :-1]  # a run starts at sample i + 1
+    gap_px = (idx[None, 1:] - last_occ[:, :-1] - 1) * (length / (n - 1))[:, None]
+    new_row = rising & ((last_occ[:, :-1] < 0) | (gap_px >= CS_MIN_GAP_PX))
+    return new_row.sum(axis=1) + occ[:, 0]
+
+

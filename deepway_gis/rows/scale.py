@@ -1,0 +1,109 @@
+"""The field's scale: the resample factor from src px to the network's net px, and the one
+value per field through which every metric option is converted to net px (``FieldScale``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config import Config
+from ..errors import InputError
+from ..field.raster import resample_axis
+from ..types import FieldInfo, RowSpacing
+
+def resample_factor(spacing_px: float, target_px: float) -> float:
+    """Net px per src px that brings a row spacing of ``spacing_px`` src px to ``target_px``."""
+    if not (spacing_px > 0 and target_px > 0):
+        raise ValueError(f"row spacings must be positive (got {spacing_px}, {target_px})")
+    return float(target_px) / float(spacing_px)
+
+
+def resample_mask(mask: np.ndarray, factor: float) -> np.ndarray:
+    """Resample an (H, W) bool mask from src px to net px: ``net = src * factor`` in
+    continuous coordinates (``georef.NetGrid(scale=factor)``), both axes.
+
+    factor < 1 shrinks with a max rule (any occupied src pixel whose centre falls in a net
+    pixel makes it occupied, so one-pixel rows survive); factor > 1 grows with nearest
+    neighbour. The output has every net pixel that src pixels reach.
+    """
+    if not factor > 0:
+        raise ValueError(f"resample factor must be positive, got {factor}")
+    ratio = 1.0 / factor
+    out = np.asarray(mask, bool)
+    for axis in (0, 1):
+        out = resample_axis(out, axis, ratio)
+    return out
+
+
+# One field (a raster of one block, or one block or parcel) larger than this at the network's
+# scale is refused: planning it whole takes about PLAN_BYTES_PER_PX (plan.Grid's distance,
+# cost and search arrays, order's gradients) on top of the process's PROCESS_MB. Measured
+# with /usr/bin/time -v on one-block fields of straight rows: 18.4 M px peak 1417 MB, 24.9 M
+# px peak 1729 MB, so 25 M px (5,000 px a side) stay under 2 GB. Larger rasters are planned
+# block by block (blocks.find_blocks) or parcel by parcel.
+MAX_NET_PIXELS = 25_000_000
+
+
+PLAN_BYTES_PER_PX = 56
+
+
+PROCESS_MB = 450
+
+
+# Rescaling is refused beyond these factors: the mask's rows are then not resolvable (finer)
+# or the field holds too few pixels per row spacing to be a mask of rows (coarser).
+MAX_UPSCALE = 8.0
+
+
+MIN_DOWNSCALE = 1 / 32
+
+
+def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Config,
+                 estimated: RowSpacing | None = None,
+                 shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
+    """Row spacing (src px), in metres, and the resample factor (net px per src px).
+
+    spacing_range: (low, high) row spacing in px the network was trained on (its ONNX
+    metadata). A field whose rows already lie in it is used at its own resolution (no
+    resampling: nothing is lost and nothing is added to the planner's grid); otherwise it is
+    resampled so its spacing lands on the nearer end of the range.
+
+    estimated: the row spacing measured on the part planned (default: on the whole field);
+    shape: (rows, cols) src px of that part (default: the whole field)."""
+    from .spacing import estimate_field_row_spacing, row_spacing_m
+
+    notes = []
+    estimated = estimated or estimate_field_row_spacing(info)
+    if config.row_spacing_m is not None:
+        across = info.metres_per_px(estimated.angle + math.pi / 2)
+        spacing = RowSpacing(config.row_spacing_m / across, estimated.angle, 1.0)
+        spacing_m = float(config.row_spacing_m)
+        notes.append(f"row spacing {spacing_m:.2f} m (--row-spacing; estimated "
+                     f"{row_spacing_m(info, estimated):.2f} m)")
+    else:
+        spacing, spacing_m = estimated, row_spacing_m(info, estimated)
+        notes.append(f"row spacing {spacing_m:.2f} m = {spacing.spacing_px:.1f} px (estimated from the mask)")
+    target_px = float(np.clip(spacing.spacing_px, *spacing_range))
+    factor = resample_factor(spacing.spacing_px, target_px)
+    if factor > MAX_UPSCALE:
+        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "
+                         f"{target_px:.0f} px; refusing to upsample {factor:.0f}x (is --row-spacing right, or "
+                         "is this a mask of rows?)")
+    if factor < MIN_DOWNSCALE:
+        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.0f} px apart, much coarser than the network's "
+                         f"{target_px:.0f} px; refusing to downsample {1 / factor:.0f}x (use --row-spacing)")
+    height, width = shape or (info.height, info.width)
+    net_pixels = width * height * factor * factor
+    if net_pixels > MAX_NET_PIXELS:
+        def gb(px: float) -> float:
+            return (PROCESS_MB * 2**20 + px * PLAN_BYTES_PER_PX) / 2**30
+
+        raise InputError(f"{info.path}: at the network's scale the field is {net_pixels / 1e6:.0f} M px; planning "
+                         f"it whole would need about {gb(net_pixels):.1f} GB of memory (deepway plans at most "
+                         f"{MAX_NET_PIXELS / 1e6:.0f} M px, {gb(MAX_NET_PIXELS):.1f} GB, at once); split it into "
+                         "fields (--fields PARCELS) or crop it")
+    if abs(factor - 1) > 0.02:
+        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, inside the network's "
+                     f"training range ({spacing_range[0]:.1f} to {spacing_range[1]:.1f} px)")
+    return spacing, spacing_m, factor, notes

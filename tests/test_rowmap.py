@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from rowfields import curved_field, straight_field
 
-from deepway_gis.rowmap import row_map
+from deepway_gis.rows.rowmap import row_map
 from deepway_gis.types import GROUP_A, GROUP_B, OrderedWaypoints
 
 SPACING_M = 2.5  # the generated rows stand for a vineyard 2.5 m apart (sample fields: 2.6-2.9 m)

@@ -27,10 +27,11 @@ import cv2
 import numpy as np
 import shapely
 
-from .config import DEFAULT, Config
-from .order import DEFAULT_SPACING_PX, RowDirections, _close_gaps, _field_region, row_angle, row_spacing
-from .placement import sample_at
-from .types import GROUP_A, OrderedWaypoints
+from ..config import DEFAULT, Config
+from ..order.lanes import _close_gaps, _field_region
+from ..types import GROUP_A, OrderedWaypoints
+from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle, row_spacing
+from .geometry import sample_at
 
 
 @dataclass(frozen=True)

@@ -56,12 +56,17 @@ class Config:
     block_margin_spacings: float = 1.5  # free space around a block/parcel for turns at the row ends
 
     # --- row map: row and lane centre lines (issue 19) ---
-    # centre lines are sampled every quarter spacing (0.6-0.7 m on vineyards): curved rows are
-    # followed to well under a pixel, and a 100 m row keeps about 150 vertices
+    # centre lines are sampled every half spacing (1.3-1.5 m on vineyards). Measured on the
+    # fields of tests/test_rowmap.py: a quarter spacing leaves lane centres up to 0.45 px off
+    # (thin rows drawn at an angle are staircases), a half 0.27 px; one spacing is no better
+    # on straight rows and worse on arcs
     rowmap_step_spacings: float = 0.5
     # shorter components (along their axis) are specks, not rows: synth draws no row shorter
     # than MIN_ROW_PX (24 px, about two spacings) and cuts row ends by at most 2.7 spacings
     row_min_length_spacings: float = 1.0
+    # guidance lines: a lane whose centre line stays this close to its chord is written as an AB
+    # line (two points), else as a curve; issue 19 asks centre lines to 0.1 m
+    guidance_straight_tolerance_m: float = 0.1
 
     def with_(self, **changes) -> "Config":
         """A copy with some values changed (None values are ignored)."""

@@ -1,0 +1,222 @@
+"""Guidance outputs (``export.guidance``) read back by their ecosystems' readers.
+
+ISOXML: an independent XML parse checking the elements and attributes ISO 11783-10 requires;
+zipped Shapefile and GML: OGR (pyogrio); AgOpenGPS: a parser written here from AgOpenGPS's
+own loaders (SourceCode/GPS/Classes/IO/TrackFiles.cs, BoundaryFiles.cs, FieldPlaneFiles.cs,
+AgOpenGPS.Core/Models/Base/LocalPlane.cs); Nav2: the reading order of opennav_row_coverage's
+``parseRows`` and Fields2Cover's ``importFieldGml``. Coordinates agree within 1e-7 degrees.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deepway_gis.errors import OutputError
+from deepway_gis.export.guidance import (
+    FieldGuidance, GuidanceLine, write_agopengps, write_isoxml, write_nav2_rows, write_shp_zip,
+)  # fmt: skip
+
+TOL_DEG = 1e-7
+LON0, LAT0 = 8.05, 44.70  # the sample fields' vineyard
+M_LAT, M_LON = 111_132.0, 111_320.0 * math.cos(math.radians(LAT0))  # rough metres per degree
+
+
+def _en_to_lonlat(e, n) -> np.ndarray:
+    return np.column_stack([LON0 + np.asarray(e) / M_LON, LAT0 + np.asarray(n) / M_LAT])
+
+
+@pytest.fixture
+def field() -> FieldGuidance:
+    boundary = _en_to_lonlat([0, 60, 60, 0], [0, 0, 40, 40])
+    t = np.linspace(0, np.pi / 2, 12)
+    lanes = [
+        GuidanceLine("lane 1", _en_to_lonlat(np.linspace(5, 55, 6), np.full(6, 5.0)),
+                     {"lane_id": 0, "order": 0, "direction": "AB", "width_m": 2.5, "length_m": 50.0, "block": 1}),
+        GuidanceLine("lane 2", _en_to_lonlat(55 - np.linspace(0, 50, 4), np.full(4, 7.5) + 1e-4),
+                     {"lane_id": 1, "order": 1, "direction": "BA", "width_m": 2.5, "length_m": 50.0, "block": 1}),
+        GuidanceLine("lane 3", _en_to_lonlat(30 + 20 * np.cos(t), 10 + 20 * np.sin(t)),
+                     {"lane_id": 2, "order": 2, "direction": "AB", "width_m": 2.5, "length_m": 31.4, "block": 1}),
+    ]  # fmt: skip
+    rows = [GuidanceLine(f"row {k}", _en_to_lonlat([5, 55], [3.75 + 2.5 * k] * 2),
+                         {"row_id": k, "block": 1, "length_m": 50.0, "gaps": 0}) for k in (1, 2, 3)]  # fmt: skip
+    return FieldGuidance("vineyard 7", boundary, lanes, rows)
+
+
+def _close(a, b) -> None:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    assert np.abs(a - b).max() < TOL_DEG
+
+
+def test_isoxml_partfield_boundary_and_one_pattern_per_lane(tmp_path, field):
+    out = write_isoxml(tmp_path / "TASKDATA", field, straight_tolerance_m=0.1)
+    assert out == tmp_path / "TASKDATA" / "TASKDATA.XML"
+    root = ET.parse(out).getroot()
+    assert root.tag == "ISO11783_TaskData"
+    assert root.get("VersionMajor") == "4" and root.get("VersionMinor").isdigit()
+    assert root.get("DataTransferOrigin") in ("1", "2")
+    for attr in ("ManagementSoftwareManufacturer", "ManagementSoftwareVersion"):
+        assert root.get(attr)
+    (pfd,) = root.findall("PFD")
+    assert re.fullmatch(r"PFD-?\d+", pfd.get("A")) and pfd.get("C") == "vineyard 7"
+    assert int(pfd.get("D")) == pytest.approx(60 * 40, rel=0.01)  # area, m2
+    (pln,) = pfd.findall("PLN")
+    assert pln.get("A") == "1"  # partfield boundary
+    (ring,) = pln.findall("LSG")
+    assert ring.get("A") == "1"  # polygon exterior
+    pts = ring.findall("PNT")
+    assert {p.get("A") for p in pts} == {"2"}
+    _close([[float(p.get("D")), float(p.get("C"))] for p in pts], field.ring())
+    (ggp,) = pfd.findall("GGP")
+    assert re.fullmatch(r"GGP-?\d+", ggp.get("A"))
+    gpns = ggp.findall("GPN")
+    assert len(gpns) == 3 and len({g.get("A") for g in gpns}) == 3
+    assert [g.get("C") for g in gpns] == ["1", "1", "3"]  # AB, AB, curve
+    for gpn, lane in zip(gpns, field.lanes):
+        assert re.fullmatch(r"GPN-?\d+", gpn.get("A")) and gpn.get("B") == lane.name
+        (lsg,) = gpn.findall("LSG")
+        assert lsg.get("A") == "5"  # guidance pattern
+        kinds = [p.get("A") for p in lsg.findall("PNT")]
+        assert kinds[0] == "6" and kinds[-1] == "7" and set(kinds[1:-1]) <= {"9"}
+        got = np.array([[float(p.get("D")), float(p.get("C"))] for p in lsg.findall("PNT")])
+        want = lane.lonlat if gpn.get("C") == "3" else lane.lonlat[[0, -1]]
+        _close(got, want)
+    heading = float(gpns[0].get("G"))
+    assert heading == pytest.approx(90.0, abs=0.1)  # lane 1 runs east
+
+
+def test_zipped_shapefile_reads_in_ogr(tmp_path, field):
+    import pyogrio
+
+    out = write_shp_zip(tmp_path / "lines.shp.zip", field)
+    layers = sorted(str(n) for n, _ in pyogrio.list_layers(out))
+    assert layers == ["boundary", "guidance"]
+    lanes = pyogrio.read_dataframe(out, layer="guidance")
+    assert lanes.crs.equals("EPSG:4326") and len(lanes) == 3
+    assert list(lanes["name"]) == ["lane 1", "lane 2", "lane 3"]
+    assert list(lanes["order"]) == [0, 1, 2] and list(lanes["direction"]) == ["AB", "BA", "AB"]
+    for geom, lane in zip(lanes.geometry, field.lanes):
+        _close(np.asarray(geom.coords), lane.lonlat)
+    boundary = pyogrio.read_dataframe(out, layer="boundary")
+    assert boundary.geom_type.tolist() == ["Polygon"]
+    ring = np.asarray(boundary.geometry[0].exterior.coords)
+    # OGR writes Shapefile rings clockwise: compare as sets of vertices
+    assert sorted(map(tuple, np.round(ring, 8))) == sorted(map(tuple, np.round(field.ring(), 8)))
+
+
+# --- AgOpenGPS: a reader written from AgOpenGPS's loaders ---------------------------------
+
+
+def _aog_local_plane(lat0: float):
+    r = math.radians(lat0)
+    m_lat = 111132.92 - 559.82 * math.cos(2 * r) + 1.175 * math.cos(4 * r) - 0.0023 * math.cos(6 * r)
+    m_lon = 111412.84 * math.cos(r) - 93.5 * math.cos(3 * r) + 0.118 * math.cos(5 * r)
+    return m_lat, m_lon
+
+
+def read_agopengps(folder: Path) -> dict:
+    """{'origin': (lat, lon), 'boundary': lonlat, 'tracks': [dict(name, mode, heading, lonlat)]}
+    following FieldPlaneFiles.LoadLocalPlaneOrDefault, BoundaryFiles.Load and TrackFiles.Load."""
+    field_lines = (folder / "Field.txt").read_text().splitlines()
+    start = [i for i, ln in enumerate(field_lines) if ln.strip().lower() == "startfix"][0]
+    lat0, lon0 = (float(v) for v in field_lines[start + 1].split(",")[:2])
+    m_lat, m_lon = _aog_local_plane(lat0)
+
+    def to_lonlat(en):
+        en = np.asarray(en, float).reshape(-1, 2)
+        return np.column_stack([en[:, 0] / m_lon + lon0, en[:, 1] / m_lat + lat0])
+
+    b = (folder / "Boundary.txt").read_text().splitlines()
+    idx = 1 if b[0].startswith("$") else 0
+    assert b[idx] in ("True", "False")  # isDriveThru
+    count = int(b[idx + 1])
+    fence = [ln.split(",") for ln in b[idx + 2 : idx + 2 + count]]
+    assert all(len(p) == 3 for p in fence)
+    boundary = to_lonlat([[float(p[0]), float(p[1])] for p in fence])
+
+    t = (folder / "TrackLines.txt").read_text().splitlines()
+    i = 1 if t[0].startswith("$") else 0
+    tracks = []
+    while i < len(t):
+        name, heading = t[i], float(t[i + 1])
+        a = [float(v) for v in t[i + 2].split(",")]
+        bb = [float(v) for v in t[i + 3].split(",")]
+        float(t[i + 4])  # nudge distance
+        mode = int(t[i + 5])
+        assert t[i + 6] in ("True", "False")
+        n = int(t[i + 7])
+        pts = [[float(v) for v in ln.split(",")] for ln in t[i + 8 : i + 8 + n]]
+        i += 8 + n
+        if mode == 2:  # TrackMode.AB
+            assert heading == pytest.approx(math.atan2(bb[0] - a[0], bb[1] - a[1]) % (2 * math.pi), abs=1e-3)
+            tracks.append({"name": name, "mode": mode, "lonlat": to_lonlat([a, bb])})
+        elif mode == 4:  # TrackMode.Curve
+            assert n > 1 and all(len(p) == 3 for p in pts)
+            tracks.append({"name": name, "mode": mode, "lonlat": to_lonlat([p[:2] for p in pts])})
+    return {"origin": (lat0, lon0), "boundary": boundary, "tracks": tracks}
+
+
+def test_agopengps_field_folder(tmp_path, field):
+    written = write_agopengps(tmp_path / "Vineyard7", field, straight_tolerance_m=0.1)
+    assert sorted(p.name for p in written) == ["Boundary.txt", "Field.txt", "TrackLines.txt"]
+    got = read_agopengps(tmp_path / "Vineyard7")
+    _close(got["boundary"], field.ring()[:-1])
+    assert [tr["name"] for tr in got["tracks"]] == ["lane 1", "lane 2", "lane 3"]
+    assert [tr["mode"] for tr in got["tracks"]] == [2, 2, 4]
+    _close(got["tracks"][0]["lonlat"], field.lanes[0].lonlat[[0, -1]])
+    _close(got["tracks"][2]["lonlat"], field.lanes[2].lonlat)
+
+
+def test_nav2_row_coverage_gml(tmp_path, field):
+    import pyogrio
+
+    out, gfs = write_nav2_rows(tmp_path / "field.gml", field)
+    assert gfs == tmp_path / "field.gfs"
+    root = ET.parse(out).getroot()
+    gml = "{http://www.opengis.net/gml}"
+    fld = root.find("Field")
+    poly = fld.find("geometry").find(f"{gml}Polygon")
+    assert poly.get("srsName") == "EPSG:4326"
+    text = poly.find(f"{gml}outerBoundaryIs").find(f"{gml}LinearRing").find(f"{gml}coordinates").text
+    _close([[float(v) for v in p.split(",")] for p in text.split()], field.ring())
+    rows = root.findall("Row")
+    assert [int(r.get("id")) for r in rows] == [1, 2, 3]
+    for r, want in zip(rows, field.rows):
+        line = r.find("geometry").find(f"{gml}LineString")
+        assert line.get("srsName") == "EPSG:4326"
+        pts = [[float(v) for v in p.split(",")] for p in line.find(f"{gml}coordinates").text.split()]
+        _close(pts, want.lonlat)
+    # and OGR's GML driver reads the same geometries (with the .gfs written beside)
+    layers = {str(n) for n, _ in pyogrio.list_layers(out)}
+    assert {"Field", "Row"} <= layers
+    ogr_rows = pyogrio.read_dataframe(out, layer="Row")
+    assert len(ogr_rows) == 3 and ogr_rows.crs.equals("EPSG:4326")
+    (ogr_field,) = pyogrio.read_dataframe(out, layer="Field").geometry
+    _close(np.asarray(ogr_field.exterior.coords)[:, :2], field.ring())
+    for geom, want in zip(ogr_rows.geometry, field.rows):
+        _close(np.asarray(geom.coords)[:, :2], want.lonlat)
+
+
+def test_outputs_are_kept_unless_overwrite(tmp_path, field):
+    write_isoxml(tmp_path / "T", field, 0.1)
+    with pytest.raises(OutputError):
+        write_isoxml(tmp_path / "T", field, 0.1)
+    write_isoxml(tmp_path / "T", field, 0.1, overwrite=True)
+    write_agopengps(tmp_path / "A", field, 0.1)
+    with pytest.raises(OutputError):
+        write_agopengps(tmp_path / "A", field, 0.1)
+    with pytest.raises(OutputError):
+        write_shp_zip(tmp_path / "lines.shp", field)  # not a zip name
+    with pytest.raises(OutputError):
+        write_isoxml(tmp_path / "missing" / "T", field, 0.1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["A", "T"]
+    no_rows = FieldGuidance(field.name, field.boundary, field.lanes)
+    with pytest.raises(OutputError):
+        write_nav2_rows(tmp_path / "f.gml", no_rows)
+    assert not (tmp_path / "f.gml").exists() and not (tmp_path / "f.gfs").exists()

@@ -220,3 +220,16 @@ def test_outputs_are_kept_unless_overwrite(tmp_path, field):
     with pytest.raises(OutputError):
         write_nav2_rows(tmp_path / "f.gml", no_rows)
     assert not (tmp_path / "f.gml").exists() and not (tmp_path / "f.gfs").exists()
+
+
+def test_isoxml_reads_in_the_isoxml_package(tmp_path, field):
+    """The ``isoxml`` package (models generated from the ISO 11783-10 XSD) reads it back."""
+    isoxml_io = pytest.importorskip("isoxml.util.isoxml_io")
+    out = write_isoxml(tmp_path / "TASKDATA", field, straight_tolerance_m=0.1)
+    td, _ = isoxml_io.isoxml_from_path(out.parent)
+    (pfd,) = td.partfields
+    assert pfd.designator == "vineyard 7" and pfd.polygons[0].type.value == "1"
+    patterns = pfd.guidance_groups[0].guidance_patterns
+    assert [p.type.value for p in patterns] == ["1", "1", "3"]
+    pts = patterns[2].line_strings[0].points
+    _close([[float(p.east), float(p.north)] for p in pts], field.lanes[2].lonlat)

@@ -24,6 +24,10 @@ def plan(
     qgc: Annotated[Path | None, typer.Option("--qgc", help="QGroundControl mission (.plan).")] = None,
     nav2: Annotated[Path | None, typer.Option("--nav2", help="ROS 2 Nav2 GPS waypoints (.yaml).")] = None,
     preview: Annotated[Path | None, typer.Option("--preview", help="PNG picture of the planned field.")] = None,
+    rows: Annotated[Path | None, typer.Option("--rows", help="Row centre lines (.geojson .kml .shp .gpkg; a "
+                                              ".gpkg/.kml path output holds them already).")] = None,
+    lanes: Annotated[Path | None, typer.Option("--lanes", help="Lane centre lines in route order (.geojson "
+                                               ".kml .shp .gpkg; a .gpkg/.kml path output holds them).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
                                      "folder: gpkg, geojson, kml or shp.")] = "gpkg",
     row_spacing: Annotated[float | None, typer.Option("--row-spacing", help="Row spacing in metres "
@@ -84,9 +88,12 @@ def plan(
         if len(fields) == 1 and not (out.exists() and out.is_dir()):
             from deepway_gis.rows.blocks import split_field
 
-            outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview)
+            outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview, rows, lanes)
             check_outputs(outputs, overwrite)
             _, parts = split_field(fields[0], config, invert, layer)
+            if len(parts) > 1 and (rows or lanes):
+                raise OutputError(f"{fields[0]} holds {len(parts)} blocks or parcels: --rows and --lanes take one; "
+                                  "a .gpkg or .kml -o holds the rows and lanes of every block")
             if len(parts) == 1:
                 one = run_field(fields[0], outputs, config, missions, invert, model, overwrite,
                                 progress=None if quiet else _stage_printer(), part=parts[0])
@@ -97,6 +104,9 @@ def plan(
                 return
             jobs = [RasterJob(str(fields[0]), out, waypoints, names, parts=tuple(parts))]
         else:
+            if rows or lanes:
+                raise OutputError("--rows and --lanes take one field; with several, use --format gpkg or kml "
+                                  "(their files hold the rows and lanes)")
             if fmt not in FORMATS:
                 raise OutputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt}")
             if out.exists() and not out.is_dir():

@@ -11,6 +11,7 @@ planned path live in it; ``georef`` maps them to src px, the raster CRS and WGS8
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import choose_scale
-from .types import Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
+from .types import Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     from .field.parcels import read_part
     from .field.raster import open_field, read_mask, resampled_length
     from .plan.astar import plan_path
+    from .rows.rowmap import row_map
 
     seconds = {}
     t0 = time.perf_counter()
@@ -111,15 +113,42 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         progress("plan", 1, 1)
 
     t0 = time.perf_counter()
-    plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
+    rm = row_map(mask, planned.waypoints, config, spacing_px=spacing.spacing_px * grid.scale)
+    seconds["rowmap"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None, rm)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds)
 
 
+def field_lines(info: FieldInfo, grid: georef.NetGrid, rm) -> tuple[list[FieldLine], list[FieldLine]]:
+    """A ``rows.rowmap.RowMap`` (net px) -> (rows, lanes) as FieldLines in WGS84, lengths
+    geodesic, lane widths in metres across the rows."""
+
+    def lonlat(xy: np.ndarray) -> np.ndarray:
+        return georef.net_to_lonlat(xy, grid, info.transform, info.crs)
+
+    across_m = info.metres_per_px(rm.angle + math.pi / 2) / grid.scale  # per net px
+    rows = []
+    for r in rm.rows:
+        ll = lonlat(r.xy)
+        rows.append(FieldLine(ll, {"row_id": r.row_id, "block": r.block,
+                                   "length_m": georef.geodesic_length_m(ll), "gaps": r.gaps}))  # fmt: skip
+    lanes = []
+    for ln in rm.lanes:
+        ll = lonlat(ln.xy)
+        lanes.append(FieldLine(ll, {"lane_id": ln.lane_id, "order": ln.order, "direction": ln.direction,
+                                    "length_m": georef.geodesic_length_m(ll),
+                                    "width_m": ln.width_px * across_m, "block": ln.block}))  # fmt: skip
+    return rows, lanes
+
+
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
-                 field_id: str | None = None, attrs: dict | None = None) -> FieldPlan:
-    """A planned path in net px -> a FieldPlan in WGS84."""
+                 field_id: str | None = None, attrs: dict | None = None, rowmap=None) -> FieldPlan:
+    """A planned path in net px -> a FieldPlan in WGS84 (with its rows and lanes when the
+    ``rows.rowmap.RowMap`` of the field is given)."""
     wp = planned.waypoints
 
     def lonlat(xy: np.ndarray) -> np.ndarray:
@@ -128,6 +157,7 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
         return georef.net_to_lonlat(xy, grid, info.transform, info.crs)
 
     path_ll = lonlat(planned.xy)
+    rows, lanes = field_lines(info, grid, rowmap) if rowmap is not None else ([], [])
     return FieldPlan(
         name=info.name,
         field_id=field_id or info.name,
@@ -142,6 +172,8 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
         lanes_planned=planned.lanes_planned,
         left_out=list(planned.left_out),
         attrs=dict(attrs or {}),
+        rows=rows,
+        lanes=lanes,
     )
 
 
@@ -155,9 +187,12 @@ class Outputs:
     qgc: Path | None = None
     nav2: Path | None = None
     preview: Path | None = None
+    rows: Path | None = None
+    lanes: Path | None = None
 
     def files(self) -> list[Path]:
-        return [p for p in (self.path, self.waypoints, self.mavlink, self.qgc, self.nav2, self.preview) if p]
+        return [p for p in (self.path, self.waypoints, self.mavlink, self.qgc, self.nav2, self.preview,
+                            self.rows, self.lanes) if p]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -175,8 +210,9 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 
     if outputs.path:
         output_format(outputs.path)
-    if outputs.waypoints:
-        output_format(outputs.waypoints)
+    for p in (outputs.waypoints, outputs.rows, outputs.lanes):
+        if p:
+            output_format(p)
     check_writable(outputs.files(), overwrite)
 
 
@@ -189,7 +225,8 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
     plan = result.plan
     if outputs.path or outputs.waypoints:
         written += write_plans([plan], outputs.path or outputs.waypoints,
-                               outputs.waypoints if outputs.path else None, overwrite=overwrite)
+                               outputs.waypoints if outputs.path else None, overwrite=overwrite,
+                               rows_out=outputs.rows, lanes_out=outputs.lanes)  # fmt: skip
     if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
         keep = vertex_indices(plan.path_lonlat, plan.wp_lonlat) if len(plan.wp_lonlat) else None
         write_missions(plan.path_lonlat, keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,

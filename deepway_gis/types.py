@@ -83,6 +83,17 @@ class PlannedPath:
 
 
 @dataclass(frozen=True)
+class FieldLine:
+    """A georeferenced row or lane centre line (issue 19): lonlat (M >= 2, 2) WGS84 longitude,
+    latitude, ordered along the row or in driving order; attrs: its attributes (rows:
+    row_id, block, length_m, gaps; lanes: lane_id, order, direction, length_m, width_m,
+    block)."""
+
+    lonlat: np.ndarray
+    attrs: dict
+
+
+@dataclass(frozen=True)
 class FieldPlan:
     """One planned field, georeferenced: what the exporters write.
 
@@ -90,7 +101,8 @@ class FieldPlan:
     wp_lonlat: (N, 2) WGS84 longitude, latitude of the ordered waypoints; wp_order (N,) int
     from 0, wp_group (N,) str "A"/"B", wp_lane (N,) int, wp_conf (N,) float.
     length_m: geodesic length of the path. attrs: extra attributes carried into every
-    feature (e.g. a parcel's id and name).
+    feature (e.g. a parcel's id and name). rows, lanes: the row and planned lane centre
+    lines (``rows.rowmap``), empty when not computed.
     """
 
     name: str
@@ -106,6 +118,8 @@ class FieldPlan:
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
     attrs: dict = field(default_factory=dict)
+    rows: list[FieldLine] = field(default_factory=list)
+    lanes: list[FieldLine] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

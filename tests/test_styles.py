@@ -99,7 +99,20 @@ def test_waypoint_style_is_categorised_by_group_and_labelled_by_order():
 
 def test_unknown_layer_kind():
     with pytest.raises(ValueError, match="no style"):
-        qml_for("rows")  # type: ignore[arg-type]
+        qml_for("parcels")  # type: ignore[arg-type]
+
+
+def test_rows_thin_green_and_lanes_dashed_with_order_labels():
+    rows = ET.fromstring(qml_for("rows").split("\n", 1)[1])
+    props = {o.get("name"): o.get("value") for o in rows.iter("Option") if o.get("name")}
+    assert props["line_color"].startswith("51,160,44") and float(props["line_width"]) <= 0.3
+    assert props["line_style"] == "solid" and rows.get("labelsEnabled") == "0"
+    lanes = ET.fromstring(qml_for("lanes").split("\n", 1)[1])
+    props = {o.get("name"): o.get("value") for o in lanes.iter("Option") if o.get("name")}
+    assert props["line_style"] == "dash"
+    assert lanes.get("labelsEnabled") == "1"
+    assert lanes.find("labeling/settings/text-style").get("fieldName") == "order"
+    assert lanes.find("labeling/settings/placement").get("placement") == "2"  # along the line
 
 
 def test_gpkg_styles_table_is_registered_and_idempotent(tmp_path):

@@ -1,11 +1,14 @@
 """QGIS styles for deepway's layers: QML documents and the GeoPackage ``layer_styles`` table.
 
-Two layer kinds are styled:
+Four layer kinds are styled:
 
 - ``path``: the coverage path, a line with filled arrowheads every few millimetres along it
   (a marker line whose markers turn with the line), so the driving direction shows;
 - ``waypoints``: points coloured by ``group`` (A = one end of the rows, B = the other) with a
-  categorised renderer, and labelled with their ``order`` in the path.
+  categorised renderer, and labelled with their ``order`` in the path;
+- ``rows``: the row centre lines, thin green (issue 19);
+- ``lanes``: the lane centre lines, dashed blue, labelled along the line with their ``order``
+  in the route.
 
 ``qml_for(kind)`` returns a QML document (QGIS 3.22 reads it; later versions too), written by
 the exporter as a ``<base>.qml`` sidecar, which QGIS applies when it opens ``<base>.shp`` or
@@ -25,8 +28,8 @@ from typing import Literal
 
 from ..errors import OutputError
 
-LayerKind = Literal["path", "waypoints"]
-LAYER_KINDS: tuple[LayerKind, ...] = ("path", "waypoints")
+LayerKind = Literal["path", "waypoints", "rows", "lanes"]
+LAYER_KINDS: tuple[LayerKind, ...] = ("path", "waypoints", "rows", "lanes")
 
 STYLE_NAME = "deepway"
 QGIS_VERSION = "3.22.0"  # the oldest QGIS the styles are tested with (Debian bookworm)
@@ -34,6 +37,10 @@ QGIS_VERSION = "3.22.0"  # the oldest QGIS the styles are tested with (Debian bo
 PATH_COLOR = "215,25,28,255"  # red, readable over imagery and over a white background
 GROUP_COLORS = {"A": "31,120,180,255", "B": "255,127,0,255"}  # blue / orange (ColorBrewer Paired)
 GROUP_LABELS = {"A": "A: one end of the rows", "B": "B: other end of the rows"}
+ROW_COLOR = "51,160,44,255"  # green (ColorBrewer Paired), thin: the crop rows
+LANE_COLOR = "31,120,180,255"  # blue, dashed: the lanes, labelled with their order in the route
+ROW_WIDTH_MM = 0.3
+LANE_WIDTH_MM = 0.5
 ARROW_INTERVAL_MM = 12.0
 ARROW_SIZE_MM = 2.6
 WAYPOINT_SIZE_MM = 3.0
@@ -104,6 +111,20 @@ def _path_renderer(root: ET.Element) -> None:
     _marker(arrows, "@0@1", "filled_arrowhead", PATH_COLOR, ARROW_SIZE_MM, outline=PATH_COLOR)
 
 
+def _line_renderer(root: ET.Element, color: str, width_mm: float, style: str) -> None:
+    renderer = ET.SubElement(root, "renderer-v2", type="singleSymbol", symbollevels="0",
+                             enableorderby="0", forceraster="0")
+    line = _symbol(ET.SubElement(renderer, "symbols"), "line", "0")
+    _symbol_layer(line, "SimpleLine", {
+        "line_color": color,
+        "line_width": f"{width_mm:g}",
+        "line_width_unit": "MM",
+        "line_style": style,
+        "capstyle": "round" if style == "solid" else "flat",
+        "joinstyle": "round",
+    })
+
+
 def _waypoints_renderer(root: ET.Element) -> None:
     renderer = ET.SubElement(root, "renderer-v2", type="categorizedSymbol", attr="group",
                              symbollevels="0", enableorderby="0", forceraster="0")
@@ -115,7 +136,7 @@ def _waypoints_renderer(root: ET.Element) -> None:
         _marker(symbols, str(i), "circle", color, WAYPOINT_SIZE_MM)
 
 
-def _order_labels(root: ET.Element) -> None:
+def _order_labels(root: ET.Element, along_line: bool = False) -> None:
     labeling = ET.SubElement(root, "labeling", type="simple")
     settings = ET.SubElement(labeling, "settings", calloutType="simple")
     style = ET.SubElement(settings, "text-style", {
@@ -137,21 +158,28 @@ def _order_labels(root: ET.Element) -> None:
         "bufferNoFill": "1",
         "bufferJoinStyle": "128",
     })
-    # placement 6 = "around point, ordered positions" (QgsPalLayerSettings::OrderedPositionsAroundPoint)
-    ET.SubElement(settings, "placement", placement="6", dist="0.6", distUnits="MM",
-                  predefinedPositionOrder="TR,TL,BR,BL,R,L,TSR,BSR")
+    if along_line:  # placement 2 = "parallel" (QgsPalLayerSettings::Line), above or on the line
+        ET.SubElement(settings, "placement", placement="2", placementFlags="10", dist="0.6", distUnits="MM")
+    else:  # placement 6 = "around point, ordered positions" (QgsPalLayerSettings::OrderedPositionsAroundPoint)
+        ET.SubElement(settings, "placement", placement="6", dist="0.6", distUnits="MM",
+                      predefinedPositionOrder="TR,TL,BR,BL,R,L,TSR,BSR")
     ET.SubElement(settings, "rendering", obstacle="1", drawLabels="1", displayAll="0",
                   labelPerPart="0", upsidedownLabels="0")
 
 
 def qml_for(layer: LayerKind) -> str:
-    """The QML style document for a deepway layer kind (``"path"`` or ``"waypoints"``)."""
+    """The QML style document for a deepway layer kind (one of ``LAYER_KINDS``)."""
     if layer not in LAYER_KINDS:
         raise ValueError(f"no style for layer kind {layer!r}; expected one of {LAYER_KINDS}")
     root = ET.Element("qgis", version=QGIS_VERSION, styleCategories="Symbology|Labeling",
-                      labelsEnabled="1" if layer == "waypoints" else "0")
+                      labelsEnabled="1" if layer in ("waypoints", "lanes") else "0")
     if layer == "path":
         _path_renderer(root)
+    elif layer == "rows":
+        _line_renderer(root, ROW_COLOR, ROW_WIDTH_MM, "solid")
+    elif layer == "lanes":
+        _line_renderer(root, LANE_COLOR, LANE_WIDTH_MM, "dash")
+        _order_labels(root, along_line=True)
     else:
         _waypoints_renderer(root)
         _order_labels(root)
@@ -184,9 +212,9 @@ def write_gpkg_styles(gpkg_path: Path | str,
                       layers: Mapping[str, LayerKind] | None = None) -> list[str]:
     """Store deepway's default styles in a GeoPackage's ``layer_styles`` table, in place.
 
-    ``layers`` maps a feature table name to its kind; by default every table named ``path``
-    or ``waypoints`` is styled. The table is registered in ``gpkg_contents`` (data type
-    ``attributes``) so the GeoPackage stays valid. Running it again replaces deepway's rows
+    ``layers`` maps a feature table name to its kind; by default every table named after a
+    kind (``path``, ``waypoints``, ``rows``, ``lanes``) is styled. The table is registered in
+    ``gpkg_contents`` (data type ``attributes``) so the GeoPackage stays valid. Running it again replaces deepway's rows
     (idempotent) and keeps styles that others saved. Returns the names of the styled tables.
     """
     gpkg_path = Path(gpkg_path)

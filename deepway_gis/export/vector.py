@@ -11,7 +11,10 @@ Every coordinate array here is ``lonlat`` (WGS84, longitude first). Formats, by 
 - ``.gpkg``: GeoPackage 1.2 (opens without warnings in Debian's QGIS 3.22 / GDAL 3.6),
   layers ``path`` and ``waypoints`` in one file.
 
-A ``.kml`` or ``.gpkg`` ``path_out`` always holds both layers; ``waypoints_out`` (any format)
+A ``.kml`` or ``.gpkg`` also holds the ``rows`` and ``lanes`` layers (folders in KML) when
+the plans carry them (issue 19): row centre lines (field_id, row_id, block, length_m, gaps)
+and lane centre lines (field_id, lane_id, order, direction, length_m, width_m, block).
+A ``.kml`` or ``.gpkg`` ``path_out`` always holds the path and waypoints layers; ``waypoints_out`` (any format)
 gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
 Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, then the
 plan's ``attrs`` (a key that repeats one of these is ignored). Waypoint features: field_id,
@@ -37,6 +40,8 @@ FORMATS = {".geojson": "GeoJSON", ".kml": "KML", ".shp": "ESRI Shapefile", ".gpk
 MULTI_LAYER = (".kml", ".gpkg")
 PATH_LAYER = "path"
 WAYPOINT_LAYER = "waypoints"
+ROW_LAYER = "rows"
+LANE_LAYER = "lanes"
 DECIMALS = 9
 GPKG_VERSION = "1.2"  # QGIS 3.22 (GDAL 3.6) warns on the 1.4 files newer GDAL writes by default
 SHP_NAMES = {"lanes_planned": "lanes_plan", "lanes_left_out": "lanes_left"}
@@ -109,6 +114,16 @@ def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
     return _Layer(WAYPOINT_LAYER, "Point", rows, coords)
 
 
+def _line_layer(plans: list[FieldPlan], name: str) -> _Layer:
+    """The ``rows`` or ``lanes`` centre lines of the plans (``FieldPlan.rows`` / ``.lanes``)."""
+    rows, coords = [], []
+    for p in plans:
+        for line in p.rows if name == ROW_LAYER else p.lanes:
+            rows.append({"field_id": str(p.field_id)} | {k: _py(v) for k, v in line.attrs.items()})
+            coords.append(np.asarray(line.lonlat, float).reshape(-1, 2))
+    return _Layer(name, "LineString", rows, coords)
+
+
 def output_format(path: Path | str) -> str:
     """The format's extension (".geojson", ...) of an output name, or OutputError."""
     ext = Path(path).suffix.lower()
@@ -175,6 +190,13 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
     line = _sub(style, "LineStyle")
     _sub(line, "color", "ff00aaff")  # aabbggrr: opaque orange
     _sub(line, "width", "3")
+    present = {layer.name for layer in layers}
+    for name, colour, width in ((ROW_LAYER, "ff2ca033", "1"), (LANE_LAYER, "ffb4781f", "2")):  # green, blue
+        if name not in present:
+            continue
+        line = _sub(_sub(doc, "Style", id=name), "LineStyle")
+        _sub(line, "color", colour)
+        _sub(line, "width", width)
     for group, colour in (("A", "ff00ff00"), ("B", "ff0000ff")):  # green A, red B
         icon = _sub(_sub(doc, "Style", id=f"wp{group}"), "IconStyle")
         _sub(icon, "color", colour)
@@ -189,7 +211,13 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
         _sub(folder, "name", layer.name)
         for row, c in zip(layer.rows, layer.coords):
             pm = _sub(folder, "Placemark")
-            if layer.geometry == "LineString":
+            if layer.name == ROW_LAYER:
+                _sub(pm, "name", f"row {row['row_id']}")
+                _sub(pm, "styleUrl", "#rows")
+            elif layer.name == LANE_LAYER:
+                _sub(pm, "name", f"{row['order']}")
+                _sub(pm, "styleUrl", "#lanes")
+            elif layer.geometry == "LineString":
                 _sub(pm, "name", str(row["field"]))
                 _sub(pm, "styleUrl", "#path")
             else:
@@ -227,6 +255,8 @@ def _frame(layer: _Layer, rename: dict[str, str] | None = None):
 _EMPTY_FIELDS = {
     PATH_LAYER: ["field", "field_id", "length_m", "lanes", "lanes_planned", "lanes_left_out"],
     WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence"],
+    ROW_LAYER: ["field_id", "row_id", "block", "length_m", "gaps"],
+    LANE_LAYER: ["field_id", "lane_id", "order", "direction", "length_m", "width_m", "block"],
 }
 
 
@@ -267,11 +297,15 @@ def write_plans(
     path_out: Path | str,
     waypoints_out: Path | str | None = None,
     overwrite: bool = False,
+    rows_out: Path | str | None = None,
+    lanes_out: Path | str | None = None,
 ) -> list[Path]:
     """Write the paths (and waypoints) of planned fields; the format follows each extension.
 
     ``path_out`` gets one LineString feature per field (a .kml or .gpkg also gets the
-    waypoints layer); ``waypoints_out``, if given, the waypoints as Point features. Every
+    waypoints layer, and the ``rows`` and ``lanes`` layers when the plans have them);
+    ``waypoints_out``, if given, the waypoints as Point features; ``rows_out`` and
+    ``lanes_out`` the row and lane centre lines (issue 19), in any format. Every
     output is checked before anything is written and each is written atomically: an existing
     file is kept unless ``overwrite``; a failing write leaves neither file nor temporary.
     Returns the files written.
@@ -291,11 +325,23 @@ def write_plans(
             waypoints_out = None
         else:
             outputs.append(waypoints_out)
+    lines = {}
+    for name, out in ((ROW_LAYER, rows_out), (LANE_LAYER, lanes_out)):
+        if out is not None:
+            out = Path(out)
+            lines[name] = (out, output_format(out))
+            outputs.append(out)
     atomic.check_writable(outputs, overwrite)
     paths, wps = _path_layer(plans), _waypoint_layer(plans)
-    _WRITERS[ext](path_out, [paths, wps] if ext in MULTI_LAYER else [paths], overwrite)
+    rows, lanes = _line_layer(plans, ROW_LAYER), _line_layer(plans, LANE_LAYER)
+    layers = [paths, wps] + ([rows, lanes] if rows.rows or lanes.rows else [])
+    _WRITERS[ext](path_out, layers if ext in MULTI_LAYER else [paths], overwrite)
     if waypoints_out is not None:
         _WRITERS[wp_ext](waypoints_out, [wps], overwrite)
+    for layer in (rows, lanes):
+        if layer.name in lines:
+            out, fmt = lines[layer.name]
+            _WRITERS[fmt](out, [layer], overwrite)
     return outputs
 
 
@@ -337,7 +383,8 @@ def _attrs(row: dict, kml: bool) -> dict:
 def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
     """The paths in a vector file (any of FORMATS, any CRS): [(lonlat (M, 2), attributes)].
 
-    Every LineString (each part of a MultiLineString) is one path, in file order; attribute
+    Every LineString (each part of a MultiLineString) is one path, in file order (only those
+    of the ``path`` layer when the file has one: rows and lanes are lines too); attribute
     names shortened in a Shapefile get their full names back. InputError when there is none.
     """
     import shapely
@@ -345,7 +392,10 @@ def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
     file = Path(file)
     kml = file.suffix.lower() == ".kml"
     out = []
-    for _, df in _read_layers(file):
+    layers = _read_layers(file)
+    if any(name == PATH_LAYER for name, _ in layers):  # rows and lanes are lines too
+        layers = [(name, df) for name, df in layers if name == PATH_LAYER]
+    for _, df in layers:
         for row, geom in zip(df.drop(columns="geometry").to_dict("records"), df.geometry):
             if geom is None or geom.geom_type not in ("LineString", "MultiLineString"):
                 continue

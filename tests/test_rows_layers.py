@@ -1,0 +1,68 @@
+"""Rows and lanes layers in the vector outputs of ``deepway plan`` (issue 19), on the sample
+fields with the shipped model, and the guidance formats ``deepway export`` writes from them."""
+
+from __future__ import annotations
+
+import csv
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from deepway_gis.cli.app import app
+from deepway_gis.detect.onnx import default_model_path
+
+pytestmark = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_fields"
+
+
+def drawn_rows(name: str) -> int:
+    """Rows the generator drew: its ground truth has two waypoints per lane, rows = lanes + 1."""
+    with open(SAMPLES / f"{name}_waypoints.csv") as f:
+        return len(list(csv.DictReader(f))) // 2 + 1
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rows")
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.gpkg"),
+                                   "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.shp"),
+                                   "--report", str(out / "report.json"), "-q"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_sample_field_rows_and_lanes_layers(planned):
+    import pyogrio
+
+    layers = sorted(str(n) for n, g in pyogrio.list_layers(planned / "p.gpkg") if g is not None)
+    assert layers == ["lanes", "path", "rows", "waypoints"]
+    rows = pyogrio.read_dataframe(planned / "p.gpkg", layer="rows")
+    lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
+    report = json.loads((planned / "report.json").read_text())
+    assert len(rows) == drawn_rows("straight_utm32n") == 36
+    assert len(lanes) == report["fields"][0]["lanes_planned"] == 35
+    assert list(lanes["order"]) == list(range(35))
+    assert set(lanes["direction"]) == {"AB", "BA"}
+    # rows 2.9 m apart on average (sample_fields/README.md), each jittered by the generator
+    assert lanes["width_m"].mean() == pytest.approx(2.9, abs=0.1) and lanes["width_m"].between(1.8, 4.0).all()
+    assert rows["length_m"].max() == pytest.approx(130, abs=6)  # 520 px at 0.25 m
+    # the separate files hold the same features; the GeoPackage styles them
+    assert len(pyogrio.read_dataframe(planned / "rows.geojson")) == 36
+    assert len(pyogrio.read_dataframe(planned / "lanes.shp")) == 35
+    assert (planned / "lanes.qml").is_file()
+    import sqlite3
+
+    with sqlite3.connect(planned / "p.gpkg") as con:
+        styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}
+    assert {"rows", "lanes", "path", "waypoints"} <= styled
+
+
+def test_export_reads_only_the_path_layer(planned, tmp_path):
+    res = CliRunner().invoke(app, ["export", str(planned / "p.gpkg"), "--nav2", str(tmp_path / "m.yaml")])
+    assert res.exit_code == 0, res.output
+    assert res.output.count("points") == 1  # one path, not the rows and lanes

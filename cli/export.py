@@ -1,6 +1,6 @@
-"""Write robot missions (MAVLink WPL, QGroundControl .plan, Nav2 YAML) from a planned path.
+"""Write robot missions (MAVLink WPL, QGroundControl .plan, Nav2 YAML) and guidance lines for farm machinery (ISOXML, zipped Shapefile, AgOpenGPS, Nav2 row coverage) from a planned path.
 
-PATH_FILE is a path written by `deepway plan` (.geojson, .kml, .shp or .gpkg, any CRS).
+PATH_FILE is a path written by `deepway plan` (.geojson, .kml, .shp or .gpkg, any CRS). The guidance outputs need its rows and lanes layers: a .gpkg or .kml written by `deepway plan`.
 
 The path is simplified to --simplify metres, keeping every lane end: the waypoints in PATH_FILE (a .gpkg or .kml holds them) or in --waypoints.
 
@@ -35,6 +35,45 @@ def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[s
     return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
 
 
+def _field_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
+    """``mission_names`` that keeps a double extension (.shp.zip) whole."""
+    if len(field_ids) == 1:
+        return [dict(outputs)]
+    zipped = {k for k, p in outputs.items() if p.name.lower().endswith(".shp.zip")}
+    plain = {k: (p.with_name(p.name[:-4]) if k in zipped else p) for k, p in outputs.items()}
+    return [{k: (p.with_name(p.name + ".zip") if k in zipped else p) for k, p in names.items()}
+            for names in mission_names(plain, field_ids)]  # fmt: skip
+
+
+def write_guidance(path_file: Path, outputs: dict[str, Path], overwrite: bool) -> None:
+    """The guidance outputs of every field in PATH_FILE, from its rows and lanes layers."""
+    from deepway_gis.config import DEFAULT
+    from deepway_gis.errors import InputError
+    from deepway_gis.export import guidance as gd
+    from deepway_gis.export import vector as ex
+
+    rows, lanes = ex.read_lines(path_file, ex.ROW_LAYER), ex.read_lines(path_file, ex.LANE_LAYER)
+    if not lanes:
+        raise InputError(f"{path_file} has no lanes layer: write the plan as .gpkg or .kml (deepway plan -o)")
+    if "nav2_rows" in outputs and not rows:
+        raise InputError(f"{path_file} has no rows layer for --nav2-rows")
+    field_ids = sorted(lanes)
+    tol = DEFAULT.guidance_straight_tolerance_m
+    for fid, out in zip(field_ids, _field_names(outputs, field_ids)):
+        g = gd.field_guidance(fid or path_file.stem, rows.get(fid, []), lanes[fid])
+        written = []
+        if "isoxml" in out:
+            written.append(gd.write_isoxml(out["isoxml"], g, tol, overwrite))
+        if "agopengps" in out:
+            written += gd.write_agopengps(out["agopengps"], g, tol, overwrite)
+        if "guidance" in out:
+            written.append(gd.write_shp_zip(out["guidance"], g, overwrite))
+        if "nav2_rows" in out:
+            written += gd.write_nav2_rows(out["nav2_rows"], g, overwrite)
+        typer.echo(f"{fid or path_file.stem}: {len(g.lanes)} lanes, {len(g.rows)} rows: "
+                   + ", ".join(str(p) for p in written))
+
+
 def export(
     path_file: Annotated[Path, typer.Argument(help="Path written by deepway plan (.geojson/.kml/.shp/.gpkg).")],
     mavlink: Annotated[
@@ -48,6 +87,14 @@ def export(
     ] = None,
     altitude: Annotated[float, typer.Option("--altitude", help="Metres above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option("--speed", help="Speed in m/s (DO_CHANGE_SPEED).")] = None,
+    isoxml: Annotated[Path | None, typer.Option("--isoxml", help="ISOXML folder (TASKDATA.XML): boundary "
+                                                "and one AB or curve guidance pattern per lane.")] = None,
+    agopengps: Annotated[Path | None, typer.Option("--agopengps", help="AgOpenGPS field folder (Field.txt, "
+                                                   "Boundary.txt, TrackLines.txt).")] = None,
+    guidance: Annotated[Path | None, typer.Option("--guidance", help="Zipped Shapefile (.shp.zip) of the "
+                                                  "boundary and the lane guidance lines.")] = None,
+    nav2_rows: Annotated[Path | None, typer.Option("--nav2-rows", help="Nav2 row coverage field (.gml: "
+                                                   "boundary polygon and row lines).")] = None,
     simplify: Annotated[
         float, typer.Option("--simplify", help="Simplification tolerance in metres.")
     ] = DEFAULT.mission_simplify_m,
@@ -56,8 +103,11 @@ def export(
     verbose: Verbose = False,
 ) -> None:
     outputs = {k: p for k, p in (("mavlink", mavlink), ("qgc", qgc), ("nav2", nav2)) if p is not None}
-    if not outputs:
-        raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2", param_hint="outputs")
+    lines_out = {k: p for k, p in (("isoxml", isoxml), ("agopengps", agopengps), ("guidance", guidance),
+                                   ("nav2_rows", nav2_rows)) if p is not None}  # fmt: skip
+    if not outputs and not lines_out:
+        raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2, --isoxml, --agopengps, "
+                                 "--guidance, --nav2-rows", param_hint="outputs")
     if vehicle not in VEHICLES:
         raise typer.BadParameter(f"use one of {', '.join(VEHICLES)}", param_hint="--vehicle")
 
@@ -66,6 +116,10 @@ def export(
         from deepway_gis.export import vector as ex
         from deepway_gis.export import mission
         atomic.check_writable(list(outputs.values()), overwrite)
+        if lines_out:
+            write_guidance(path_file, lines_out, overwrite)
+        if not outputs:
+            return
         paths = ex.read_paths(path_file)
         wps = ex.read_waypoints(path_file)
         if waypoints is not None:

@@ -66,3 +66,36 @@ def test_export_reads_only_the_path_layer(planned, tmp_path):
     res = CliRunner().invoke(app, ["export", str(planned / "p.gpkg"), "--nav2", str(tmp_path / "m.yaml")])
     assert res.exit_code == 0, res.output
     assert res.output.count("points") == 1  # one path, not the rows and lanes
+
+
+def test_export_guidance_formats_from_the_plan(planned, tmp_path):
+    import pyogrio
+
+    res = CliRunner().invoke(app, ["export", str(planned / "p.gpkg"), "--isoxml", str(tmp_path / "TASKDATA"),
+                                   "--agopengps", str(tmp_path / "aog"), "--guidance", str(tmp_path / "g.shp.zip"),
+                                   "--nav2-rows", str(tmp_path / "field.gml")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    root = ET.parse(tmp_path / "TASKDATA" / "TASKDATA.XML").getroot()
+    assert len(root.findall("PFD/GGP/GPN")) == 35
+    lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
+    zipped = pyogrio.read_dataframe(tmp_path / "g.shp.zip", layer="guidance")
+    assert len(zipped) == 35
+    for a, b in zip(lanes.geometry, zipped.geometry):
+        assert np.abs(np.asarray(a.coords) - np.asarray(b.coords)).max() < 1e-7
+    assert len(ET.parse(tmp_path / "field.gml").getroot().findall("Row")) == 36
+    tracks = (tmp_path / "aog" / "TrackLines.txt").read_text().splitlines()
+    assert tracks[0] == "$TrackLines" and tracks[1] == "lane 1"
+    # the boundary encloses every lane
+    import shapely
+
+    (boundary,) = pyogrio.read_dataframe(tmp_path / "g.shp.zip", layer="boundary").geometry
+    assert all(boundary.buffer(1e-6).contains(shapely.LineString(np.asarray(g.coords))) for g in lanes.geometry)
+
+
+def test_export_guidance_needs_lanes(tmp_path):
+    geo = tmp_path / "p.geojson"
+    geo.write_text(json.dumps({"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {},
+                   "geometry": {"type": "LineString", "coordinates": [[8.0, 44.0], [8.001, 44.0]]}}]}))  # fmt: skip
+    res = CliRunner().invoke(app, ["export", str(geo), "--isoxml", str(tmp_path / "T")])
+    assert res.exit_code == 2
+    assert "no lanes layer" in res.output

@@ -78,6 +78,40 @@ class FieldGuidance:
         return abs(float(_GEOD.polygon_area_perimeter(ring[:, 0], ring[:, 1])[0]))
 
 
+def boundary_around(lines: list[np.ndarray], margin_m: float) -> np.ndarray:
+    """A field boundary (lonlat ring) around row lines: the lines widened by margin_m and
+    merged (the convex hull when they stay apart, as blocks across a track do), simplified to
+    0.1 m. Computed in an azimuthal equidistant projection centred on the lines."""
+    import shapely
+    from pyproj import Transformer
+
+    pts = np.concatenate([np.asarray(ln, float).reshape(-1, 2) for ln in lines])
+    lon0, lat0 = (float(v) for v in pts.mean(axis=0))
+    fwd = Transformer.from_crs("EPSG:4326", f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84", always_xy=True)
+    local = [shapely.LineString(np.column_stack(fwd.transform(*np.asarray(ln, float).T))) for ln in lines]
+    area = shapely.union_all(shapely.buffer(local, margin_m))
+    if area.geom_type != "Polygon":
+        area = area.convex_hull
+    ring = np.asarray(shapely.simplify(area, 0.1).exterior.coords)
+    return np.column_stack(fwd.transform(ring[:, 0], ring[:, 1], direction="INVERSE"))
+
+
+def field_guidance(name: str, rows: list, lanes: list) -> FieldGuidance:
+    """A FieldGuidance from a field's row and lane FieldLines (``types.FieldLine``, as
+    ``deepway plan`` writes them): lanes named "lane N" in route order, rows "row N"; the
+    boundary around the rows (the lanes when there are none), half a lane width outside."""
+    if not lanes and not rows:
+        raise OutputError(f"field {name!r} has no rows or lanes to write guidance lines from")
+    widths = [ln.attrs.get("width_m") for ln in lanes if ln.attrs.get("width_m")]
+    margin = 0.5 * float(np.median(widths)) if widths else 1.25  # half a 2.5 m vineyard spacing
+    g_lanes = [GuidanceLine(f"lane {int(ln.attrs.get('order', i)) + 1}", np.asarray(ln.lonlat, float), dict(ln.attrs))
+               for i, ln in enumerate(lanes)]  # fmt: skip
+    g_rows = [GuidanceLine(f"row {int(r.attrs.get('row_id', i + 1))}", np.asarray(r.lonlat, float), dict(r.attrs))
+              for i, r in enumerate(rows)]  # fmt: skip
+    boundary = boundary_around([ln.lonlat for ln in (g_rows or g_lanes)], margin)
+    return FieldGuidance(name, boundary, g_lanes, g_rows)
+
+
 def is_straight(lonlat: np.ndarray, tolerance_m: float) -> bool:
     """True when no vertex of the line is farther than tolerance_m from its chord (an AB line
     then guides along it as well as the curve)."""

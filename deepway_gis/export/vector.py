@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import atomic
 from ..errors import InputError, OutputError
-from ..types import FieldPlan
+from ..types import FieldLine, FieldPlan
 
 FORMATS = {".geojson": "GeoJSON", ".kml": "KML", ".shp": "ESRI Shapefile", ".gpkg": "GPKG"}
 MULTI_LAYER = (".kml", ".gpkg")
@@ -405,6 +405,28 @@ def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
                     out.append((coords, _attrs(row, kml)))
     if not out:
         raise InputError(f"no path in {file}: it has no LineString feature")
+    return out
+
+
+def read_lines(file: Path | str, layer: str) -> dict[str, list[FieldLine]]:
+    """The ``rows`` or ``lanes`` layer of a vector file as FieldLines by field_id, in row_id
+    / route order; {} when the file has no such layer (only .gpkg and .kml hold them)."""
+    import shapely
+
+    key = "row_id" if layer == ROW_LAYER else "order"
+    file = Path(file)
+    out: dict[str, list[FieldLine]] = {}
+    for name, df in _read_layers(file):
+        if name != layer:
+            continue
+        records = df.drop(columns="geometry").to_dict("records")
+        for row, geom in zip(records, df.geometry):
+            if geom is None or geom.geom_type != "LineString":
+                continue
+            attrs = _attrs(row, file.suffix.lower() == ".kml")
+            out.setdefault(str(attrs.get("field_id", "")), []).append(FieldLine(shapely.get_coordinates(geom), attrs))
+    for lines in out.values():
+        lines.sort(key=lambda ln: float(ln.attrs.get(key) or 0))
     return out
 
 

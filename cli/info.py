@@ -1,4 +1,5 @@
-"""Describe field rasters: size, CRS, ground resolution, nodata, occupancy, row spacing."""
+"""Describe field rasters: size, CRS, ground resolution, nodata, occupancy, row spacing, and the
+row map: row count, total row length, spacing between neighbouring rows, block areas."""
 
 from __future__ import annotations
 
@@ -17,10 +18,12 @@ def _describe(path: Path, invert: bool) -> dict:
 
     from deepway_gis.field import raster as field
     from deepway_gis.rows import spacing as scale
+    from deepway_gis.rows.rowmap import describe_rows
 
     info = field.open_field(path, invert=invert)
     occ = field.check_occupancy(info)
     rs = scale.estimate_field_row_spacing(info)
+    stats = describe_rows(info, rs.spacing_px)
     return {
         "file": str(path),
         "width": info.width,
@@ -42,6 +45,11 @@ def _describe(path: Path, invert: bool) -> dict:
         "row_spacing_m": scale.row_spacing_m(info, rs),
         "row_angle_deg": math.degrees(rs.angle),
         "row_spacing_quality": rs.quality,
+        "rows": stats.rows,
+        "row_length_m": stats.row_length_m,
+        "row_spacing_mean_m": stats.spacing_mean_m,
+        "row_spacing_std_m": stats.spacing_std_m,
+        "block_areas_m2": stats.block_areas_m2,
         "warnings": occ.warnings,
     }
 
@@ -69,6 +77,13 @@ def _print(d: dict) -> None:
             f"{d['row_angle_deg']:.1f} deg from +x (clockwise), regularity {d['row_spacing_quality']:.2f}"
         ),
     ]
+    spread = ("" if d["row_spacing_mean_m"] is None else
+              f"; centre to centre {d['row_spacing_mean_m']:.2f} m +- {d['row_spacing_std_m']:.2f} (mean, sd)")
+    blocks = ", ".join(f"{i}: {a / 10_000:.2f} ha" for i, a in enumerate(d["block_areas_m2"], start=1))
+    lines += [
+        f"  rows        {d['rows']} rows, {d['row_length_m']:.0f} m in all{spread}",
+        f"  blocks      {len(d['block_areas_m2'])}" + (f" ({blocks})" if blocks else ""),
+    ]
     typer.echo("\n".join(lines))
 
 
@@ -78,7 +93,8 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list instead of text.")] = False,
     verbose: Verbose = False,
 ) -> None:
-    """Describe field rasters: size, CRS, ground resolution, nodata, occupancy, row spacing."""
+    """Describe field rasters: size, CRS, ground resolution, nodata, occupancy, row spacing, rows
+    (count, total length, spacing mean and spread) and block areas."""
     results, failed = [], 0
     for path in fields:
         try:

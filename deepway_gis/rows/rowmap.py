@@ -21,6 +21,7 @@ the pipeline): x = column, y = row, continuous, the centre of pixel index i at i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -32,6 +33,11 @@ from ..order.lanes import _close_gaps, _field_region
 from ..types import GROUP_A, OrderedWaypoints
 from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle, row_spacing
 from .geometry import sample_at
+
+# deepway info reads the mask at about this many px per row spacing (the network's scale, see
+# the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
+RESAMPLE_SPACING_PX = 12.0
+MAX_DESCRIBE_PX = 16_000_000
 
 
 @dataclass(frozen=True)
@@ -362,3 +368,60 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
     lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config)
     return RowMap(rows, lanes, spacing, float(angle), block_area)
+
+
+def neighbour_spacings(rm: RowMap) -> np.ndarray:
+    """Centre-to-centre distance (px) between each row and the next one across the field in
+    the same block: the median distance from one's vertices to the other's line."""
+    out = []
+    for a, b in zip(rm.rows[:-1], rm.rows[1:]):
+        if a.block != b.block or a.block == 0:
+            continue
+        pts, line = shapely.points(a.xy), shapely.LineString(b.xy)
+        at = shapely.line_locate_point(line, pts)
+        beside = (at > 0) & (at < line.length)  # where the rows run side by side, not past an end
+        if beside.any():
+            out.append(float(np.median(shapely.distance(pts[beside], line))))
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class RowStats:
+    """The row map of a whole raster in metres: rows, their total length, the spacing between
+    neighbouring rows (mean and standard deviation) and the area of each block (m2)."""
+
+    rows: int
+    row_length_m: float
+    spacing_mean_m: float | None
+    spacing_std_m: float | None
+    block_areas_m2: list[float]
+
+
+def describe_rows(info, spacing_px: float, config: Config = DEFAULT) -> RowStats:
+    """``RowStats`` of a field raster (``types.FieldInfo``; its row spacing in src px). The
+    mask is read with about RESAMPLE_SPACING_PX px per spacing (never finer than the raster)
+    and at most MAX_DESCRIBE_PX pixels, so large rasters stay quick."""
+    from ..field.raster import read_mask
+
+    ratio = max(1.0, spacing_px / RESAMPLE_SPACING_PX, math.sqrt(info.width * info.height / MAX_DESCRIBE_PX))
+    occ, valid = read_mask(info, ratio=ratio)
+    mask = occ & valid
+    rm = row_map(mask, OrderedWaypoints(np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), np.zeros(0, int)),
+                 config, spacing_px=spacing_px / ratio)  # fmt: skip
+    (ex, ey), (nx, ny) = info.ground_jacobian
+    px_m2 = abs(ex * ny - ey * nx) * ratio * ratio  # ground area of one mask pixel
+
+    def along_m(line: RowLine) -> float:
+        d = np.diff(line.xy, axis=0)
+        metres = np.hypot(ex * d[:, 0] + ey * d[:, 1], nx * d[:, 0] + ny * d[:, 1]) * ratio
+        return float(metres.sum())
+
+    across = info.metres_per_px(rm.angle + np.pi / 2) * ratio
+    spacings = neighbour_spacings(rm) * across
+    return RowStats(
+        rows=len(rm.rows),
+        row_length_m=float(sum(along_m(r) for r in rm.rows)),
+        spacing_mean_m=float(spacings.mean()) if len(spacings) else None,
+        spacing_std_m=float(spacings.std()) if len(spacings) else None,
+        block_areas_m2=[float(a * px_m2) for a in rm.block_area_px[1:]],
+    )

@@ -97,12 +97,15 @@ def _pixel_centres(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _slice_means(key: np.ndarray, xy: np.ndarray, s: np.ndarray):
-    """Mean xy, mean s and count of the points sharing each key; the unique keys sorted."""
-    keys, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    mx = np.bincount(inv, xy[:, 0]) / cnt
-    my = np.bincount(inv, xy[:, 1]) / cnt
-    ms = np.bincount(inv, s) / cnt
-    return keys, np.stack([mx, my], axis=1), ms, cnt
+    """Mean xy, mean s and count of the points sharing each key (non-negative ints, dense
+    enough to count in an array); the keys present, sorted."""
+    cnt = np.bincount(key)
+    keys = np.nonzero(cnt)[0]
+    n = cnt[keys]
+    mx = np.bincount(key, xy[:, 0])[keys] / n
+    my = np.bincount(key, xy[:, 1])[keys] / n
+    ms = np.bincount(key, s)[keys] / n
+    return keys, np.stack([mx, my], axis=1), ms, n
 
 
 def _end_directions(line: np.ndarray, dirs: RowDirections) -> tuple[np.ndarray, np.ndarray]:
@@ -143,9 +146,10 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
         return [], np.zeros(mask.shape, np.int32), blocks, block_area
 
     # holes closed: pieces of the original mask inside each closed component, less one
-    _, pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    pairs = np.unique(np.stack([comp[pieces > 0], pieces[pieces > 0]], axis=1), axis=0)
-    gaps = np.maximum(np.bincount(pairs[:, 0], minlength=n_comp) - 1, 0)
+    n_pieces, pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    first = np.zeros(n_pieces, np.int64)
+    first[pieces[mask]] = comp[mask]  # each piece lies in one closed component (closing is extensive here)
+    gaps = np.maximum(np.bincount(first[1:], minlength=n_comp) - 1, 0)
 
     lab, xy = _pixel_centres(np.where(mask, comp, 0))  # the closing's pixels are not the row's
     cnt = np.maximum(np.bincount(lab, minlength=n_comp), 1).astype(float)  # 0: closing pixels only

@@ -69,6 +69,14 @@ def _file_of(layer, what):
     return path
 
 
+def _feature_tables(gpkg):
+    """The feature tables of a GeoPackage deepway wrote."""
+    import sqlite3
+
+    with sqlite3.connect(gpkg) as con:
+        return {r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE data_type = 'features'")}
+
+
 class _DeepwayAlgorithm(QgsProcessingAlgorithm):
     def createInstance(self):
         return type(self)()
@@ -123,6 +131,8 @@ class PlanAlgorithm(_DeepwayAlgorithm):
     QGC = "QGC"
     PATH = "PATH"
     WAYPOINTS = "WAYPOINTS"
+    ROWS = "ROWS"
+    LANES = "LANES"
 
     def name(self):
         return "plan"
@@ -135,8 +145,10 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             "Finds the row ends of a vineyard or orchard in an occupancy-mask raster with the "
             "DeepWay network and plans a collision-free coverage path through them "
             "(runs <i>deepway plan</i>). Writes a GeoPackage with the layers <b>path</b> (a line "
-            "with direction arrows) and <b>waypoints</b> (labelled by order, coloured by row end "
-            "A/B), and optionally MAVLink and QGroundControl missions; an existing GeoPackage of "
+            "with direction arrows), <b>waypoints</b> (labelled by order, coloured by row end "
+            "A/B), <b>rows</b> (row centre lines, green) and <b>lanes</b> (lane centre lines, "
+            "dashed, labelled by their order in the route), and optionally MAVLink and "
+            "QGroundControl missions; an existing GeoPackage of "
             "that name is replaced. Empty parameters take deepway's defaults (see "
             "<i>deepway plan --help</i>).")
 
@@ -164,6 +176,8 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             self.PATH, "Coverage path", QgsProcessing.TypeVectorLine))
         self.addOutput(QgsProcessingOutputVectorLayer(
             self.WAYPOINTS, "Waypoints", QgsProcessing.TypeVectorPoint))
+        self.addOutput(QgsProcessingOutputVectorLayer(self.ROWS, "Rows", QgsProcessing.TypeVectorLine))
+        self.addOutput(QgsProcessingOutputVectorLayer(self.LANES, "Lanes", QgsProcessing.TypeVectorLine))
 
     def processAlgorithm(self, parameters, context, feedback):
         raster = self.parameterAsRasterLayer(parameters, self.INPUT, context)
@@ -181,8 +195,12 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             conf_threshold=self._number(parameters, self.CONF_THRESHOLD, context),
             invert=self.parameterAsBoolean(parameters, self.INVERT, context)), feedback)
         results = {self.OUTPUT: output, **missions}
+        tables = _feature_tables(output)
         for key, table, title in ((self.PATH, "path", "Coverage path"),
-                                  (self.WAYPOINTS, "waypoints", "Waypoints")):
+                                  (self.WAYPOINTS, "waypoints", "Waypoints"),
+                                  (self.ROWS, "rows", "Rows"), (self.LANES, "lanes", "Lanes")):
+            if table not in tables:  # rows and lanes: only when deepway found some
+                continue
             uri = f"{output}|layername={table}"
             results[key] = uri
             details = QgsProcessingContext.LayerDetails(title, context.project(), key)

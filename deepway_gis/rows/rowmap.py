@@ -4,12 +4,14 @@ Frames: every point array here is in the pixel frame of the mask (``net px`` whe
 the pipeline): x = column, y = row, continuous, the centre of pixel index i at i + 0.5.
 
 - A **row** is a connected component of the mask after its holes are closed along the row
-  direction (``order``'s closing, 0.8 row spacings: what the ordering calls a row too); its
-  ``gaps`` are the holes closed (pieces of the mask it joins, less one). Its centre line is
-  the mean of its pixels in slices across its own principal axis, ``rowmap_step_spacings``
-  apart, extended to its tips: exact for straight rows, and for arcs bending less than about
-  150 degrees (the public curved fields bend far less). Components shorter than
-  ``row_min_length_spacings`` along their axis are specks, not rows.
+  direction (``order``'s closing, 0.8 row spacings: what the ordering calls a row too). Its
+  centre line is the mean of its pixels in slices across its own principal axis,
+  ``rowmap_step_spacings`` apart, extended to its tips along the local row direction: exact
+  for straight rows, and for arcs bending less than about 150 degrees (the public curved
+  fields bend far less). Components shorter than ``row_min_length_spacings`` along their axis
+  are specks, not rows. Pieces whose ends face each other across a longer gap, up to
+  ``block_gap_along_spacings`` (missing plants, not a headland), are one row. ``gaps``
+  counts the holes closed and the gaps joined.
 - A **lane** is a planned pair of waypoints (``OrderedWaypoints``: consecutive pairs, the
   first of each pair where the lane is entered). Its centre line starts as the mean of its
   free corridor (the lanes of ``order``) in slices across the chord from entry to exit; each
@@ -119,8 +121,8 @@ def _end_directions(line: np.ndarray, dirs: RowDirections) -> tuple[np.ndarray, 
 
 def _extend(line: np.ndarray, s: np.ndarray, s_lo: float, s_hi: float, axis: np.ndarray, dirs: RowDirections) -> np.ndarray:
     """Prolong a centre line (slice means at axis positions s) to the tips s_lo and s_hi."""
-    if len(line) < 2:
-        return line
+    if len(line) == 1:  # one full slice: the row's axis through it
+        return np.stack([line[0] + axis * (s_lo - s[0]), line[0] + axis * (s_hi - s[0])])
     out = [line]
     d_start, d_end = _end_directions(line, dirs)
     for end, d, reach in ((0, d_start, s[0] - s_lo), (-1, d_end, s_hi - s[-1])):

@@ -232,6 +232,8 @@ def describe(uri):
                 ":" + symbol.symbolLayer(i).subSymbol().symbolLayer(0).properties()["name"]
                 if symbol.symbolLayer(i).subSymbol() else "")
             for i in range(symbol.symbolLayerCount())]
+        info["line_style"] = symbol.symbolLayer(0).properties().get("line_style")
+        info["color"] = symbol.symbolLayer(0).properties().get("line_color")
     return info
 
 app = QgsApplication([], False)
@@ -570,3 +572,33 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
                                  f"{out}|layername=waypoints")
     assert wp_info["count"] >= 2
     _assert_styled(path_info, wp_info, wp_info["count"])
+
+
+@needs_pyqgis
+@pytest.mark.qgis
+def test_rows_and_lanes_layers_open_valid_and_styled(tmp_path):
+    """Issue 19: the rows (thin green) and lanes (dashed, labelled by order) layers of a
+    GeoPackage, and their Shapefiles with .qml sidecars, load valid and styled in QGIS."""
+    from dataclasses import replace
+
+    from deepway_gis.export.vector import write_plans
+    from deepway_gis.types import FieldLine
+
+    ends = sample_lane_ends()
+    rows = [FieldLine(ends[[0, 1]] + [0, d], {"row_id": k, "block": 1, "length_m": 30.0, "gaps": 0})
+            for k, d in enumerate((-1e-5, 1e-5), start=1)]
+    lanes = [FieldLine(ends[[0, 1]], {"lane_id": 0, "order": 0, "direction": "AB", "length_m": 30.0,
+                                      "width_m": 2.5, "block": 1})]
+    plan = replace(_sample_plan(), rows=rows, lanes=lanes)
+    write_plans([plan], tmp_path / "p.gpkg")
+    write_plans([plan], tmp_path / "p.geojson", rows_out=tmp_path / "rows.shp", lanes_out=tmp_path / "lanes.shp")
+    infos = _pyqgis(tmp_path, _DESCRIBE_ALL, f"{tmp_path / 'p.gpkg'}|layername=rows",
+                    f"{tmp_path / 'p.gpkg'}|layername=lanes", str(tmp_path / "rows.shp"), str(tmp_path / "lanes.shp"))
+    for row_info, lane_info in (infos[:2], infos[2:]):
+        assert row_info["valid"] and lane_info["valid"]
+        assert row_info["crs"] == lane_info["crs"] == "EPSG:4326"
+        assert (row_info["count"], lane_info["count"]) == (2, 1)
+        assert row_info["symbol_layers"] == lane_info["symbol_layers"] == ["SimpleLine"]
+        assert row_info["line_style"] == "solid" and row_info["color"].startswith("51,160,44")
+        assert lane_info["line_style"] == "dash" and lane_info["labels"] == "order"
+        assert not row_info["labels"]

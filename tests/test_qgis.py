@@ -395,18 +395,21 @@ def _tiny_raster(path: Path) -> str:
 def test_qgis_process_plan_runs_the_installed_deepway(qgis_profile, tmp_path):
     env, fake = qgis_profile
     raster = _tiny_raster(tmp_path / "field.tif")
-    out, wpl = tmp_path / "out.gpkg", tmp_path / "mission.waypoints"
-    done = _qgis_process(env, "deepway:plan", f"--INPUT={raster}", f"--OUTPUT={out}",
+    path, waypoints, wpl = tmp_path / "path.shp", tmp_path / "waypoints.gpkg", tmp_path / "mission.waypoints"
+    done = _qgis_process(env, "deepway:plan", f"--INPUT={raster}", f"--PATH={path}", f"--WAYPOINTS={waypoints}",
                          "--ROW_SPACING=2.5", f"--MAVLINK={wpl}", "--INVERT=true")
     assert done.returncode == 0, done.stdout + done.stderr
-    assert json.loads(Path(fake + ".args.json").read_text()) == [
-        "plan", raster, "-o", str(out), "--invert", "--mavlink", str(wpl), "--row-spacing", "2.5",
-        "--overwrite"]
+    args = json.loads(Path(fake + ".args.json").read_text())
+    assert args[:3] == ["plan", raster, "-o"] and args[3].endswith(".gpkg")  # a temporary GeoPackage
+    assert args[4:] == ["--invert", "--mavlink", str(wpl), "--row-spacing", "2.5", "--overwrite"]
     assert "planning 0%" in done.stdout  # the rich bar, shown once
-    assert f"PATH:\t{out}|layername=path" in done.stdout
+    assert f"PATH:\t{path}" in done.stdout and f"WAYPOINTS:\t{waypoints}" in done.stdout
     assert wpl.read_text() == "mission\n"
-    infos = _pyqgis(tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints")
-    _assert_styled(*infos, N_WAYPOINTS)
+    # any format Processing offers: the layers are copied there (a Shapefile, a GeoPackage)
+    path_info, wp_info = _pyqgis(tmp_path, _DESCRIBE_ALL, str(path), str(waypoints))
+    assert path_info["valid"] and wp_info["valid"]
+    assert (path_info["count"], wp_info["count"]) == (1, N_WAYPOINTS)
+    assert path_info["crs"] == wp_info["crs"] == "EPSG:4326"
 
 
 @needs_qgis_process
@@ -452,9 +455,9 @@ def check(plugins, raster, out):
     import deepway
     plugin = deepway.classFactory(None)
     plugin.initProcessing()
-    processing.runAndLoadResults("deepway:plan", {"INPUT": raster, "OUTPUT": out})
+    processing.runAndLoadResults("deepway:plan", {"INPUT": raster, "PATH": out, "WAYPOINTS": "memory:"})
     layers = sorted(QgsProject.instance().mapLayers().values(), key=lambda l: l.name())
-    found = {l.name(): l.renderer().type() for l in layers}
+    found = {l.name(): (l.renderer().type(), l.providerType()) for l in layers}
     del layers
     QgsProject.instance().removeAllMapLayers()
     plugin.unload()
@@ -468,8 +471,9 @@ def test_processing_loads_outputs_with_their_style(qgis_profile, tmp_path):
     env, _ = qgis_profile
     raster = _tiny_raster(tmp_path / "field.tif")
     found = _pyqgis(tmp_path, _LOAD_RESULTS, env["QGIS_PLUGINPATH"], raster,
-                    str(tmp_path / "out.gpkg"), env=env)
-    assert found == {"Coverage path": "singleSymbol", "Waypoints": "categorizedSymbol"}
+                    str(tmp_path / "path.shp"), env=env)
+    # a Shapefile and a temporary (memory) layer, each with deepway's style
+    assert found == {"Coverage path": ["singleSymbol", "ogr"], "Waypoints": ["categorizedSymbol", "memory"]}
 
 
 def _sample_plan():
@@ -562,16 +566,18 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
     env, _ = qgis_profile
     field = _sample_field()
     out = tmp_path / "planned.gpkg"
+    layers = [f"--{key}=ogr:dbname='{out}' table=\"{key.lower()}\" (geom)" for key in ("PATH", "WAYPOINTS")]
+    rows, lanes = tmp_path / "rows.shp", tmp_path / "lanes.geojson"
     done = _qgis_process({**env, runner.ENV_EXECUTABLE: DEEPWAY}, "deepway:plan",
-                         f"--INPUT={field}", f"--OUTPUT={out}")
+                         f"--INPUT={field}", *layers, f"--ROWS={rows}", f"--LANES={lanes}")
     said = done.stdout + done.stderr
     if "being written" in said or ("model" in said and "not found" in said):
         pytest.skip("deepway plan cannot run here yet (not implemented, or no model)")
     assert done.returncode == 0, said
-    path_info, wp_info = _pyqgis(tmp_path, _DESCRIBE_ALL, f"{out}|layername=path",
-                                 f"{out}|layername=waypoints")
-    assert wp_info["count"] >= 2
-    _assert_styled(path_info, wp_info, wp_info["count"])
+    path_info, wp_info, row_info, lane_info = _pyqgis(
+        tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints", str(rows), str(lanes))
+    assert path_info["valid"] and path_info["count"] == 1 and wp_info["count"] >= 2
+    assert row_info["valid"] and lane_info["valid"] and row_info["count"] > lane_info["count"] > 0
 
 
 @needs_pyqgis

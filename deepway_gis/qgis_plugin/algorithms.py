@@ -7,18 +7,20 @@ from pathlib import Path
 
 from processing.core.ProcessingConfig import ProcessingConfig
 from qgis.core import (
+    QgsFeatureSink,
     QgsProcessing,
     QgsProcessingAlgorithm,
-    QgsProcessingContext,
     QgsProcessingException,
     QgsProcessingLayerPostProcessorInterface,
-    QgsProcessingOutputVectorLayer,
     QgsProcessingParameterBoolean,
+    QgsProcessingParameterFeatureSink,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterLayer,
     QgsProcessingParameterVectorLayer,
+    QgsProcessingUtils,
     QgsProviderRegistry,
+    QgsVectorLayer,
 )
 from qgis.PyQt.QtGui import QIcon
 
@@ -40,20 +42,23 @@ NAV2_FILTER = "Nav2 GPS waypoints (*.yaml)"
 
 
 class _StoredStyle(QgsProcessingLayerPostProcessorInterface):
-    """Processing loads output layers without their default style; apply the one deepway stored.
+    """Processing loads output layers without a style; apply the QML deepway stored for the
+    layer (in the GeoPackage it wrote), whatever format or temporary layer it was copied to.
 
     Processing runs a copy of the algorithm and drops it before it loads the outputs, so the
     post-processors are kept alive in _PENDING until they have run.
     """
 
     @classmethod
-    def create(cls):
+    def create(cls, qml_path):
         processor = cls()
+        processor.qml_path = qml_path
         _PENDING.add(processor)
         return processor
 
     def postProcessLayer(self, layer, context, feedback):
-        layer.loadDefaultStyle()
+        layer.loadNamedStyle(self.qml_path)
+        layer.triggerRepaint()
         _PENDING.discard(self)
 
 
@@ -69,12 +74,15 @@ def _file_of(layer, what):
     return path
 
 
-def _feature_tables(gpkg):
-    """The feature tables of a GeoPackage deepway wrote."""
+def _stored_styles(gpkg):
+    """{feature table: QML} of the default styles deepway stored in a GeoPackage, for the
+    feature tables it holds (a table without a style maps to None)."""
     import sqlite3
 
     with sqlite3.connect(gpkg) as con:
-        return {r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE data_type = 'features'")}
+        tables = [r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE data_type = 'features'")]
+        styles = dict(con.execute("SELECT f_table_name, styleQML FROM layer_styles WHERE useAsDefault"))
+    return {t: styles.get(t) for t in tables}
 
 
 class _DeepwayAlgorithm(QgsProcessingAlgorithm):
@@ -126,13 +134,19 @@ class PlanAlgorithm(_DeepwayAlgorithm):
     CLEARANCE = "CLEARANCE"
     CONF_THRESHOLD = "CONF_THRESHOLD"
     INVERT = "INVERT"
-    OUTPUT = "OUTPUT"
     MAVLINK = "MAVLINK"
     QGC = "QGC"
     PATH = "PATH"
     WAYPOINTS = "WAYPOINTS"
     ROWS = "ROWS"
     LANES = "LANES"
+    # (sink, title, geometry type); the sink's table in the GeoPackage deepway writes is key.lower()
+    LAYERS = (
+        (PATH, "Coverage path", QgsProcessing.TypeVectorLine),
+        (WAYPOINTS, "Waypoints", QgsProcessing.TypeVectorPoint),
+        (ROWS, "Rows (centre lines)", QgsProcessing.TypeVectorLine),
+        (LANES, "Lanes (centre lines, in route order)", QgsProcessing.TypeVectorLine),
+    )
 
     def name(self):
         return "plan"
@@ -144,11 +158,12 @@ class PlanAlgorithm(_DeepwayAlgorithm):
         return (
             "Finds the row ends of a vineyard or orchard in an occupancy-mask raster with the "
             "DeepWay network and plans a collision-free coverage path through them "
-            "(runs <i>deepway plan</i>). Writes a GeoPackage with the layers <b>path</b> (a line "
+            "(runs <i>deepway plan</i>). Writes the layers <b>path</b> (a line "
             "with direction arrows), <b>waypoints</b> (labelled by order, coloured by row end "
             "A/B), <b>rows</b> (row centre lines, green) and <b>lanes</b> (lane centre lines, "
             "dashed, labelled by their order in the route), and optionally MAVLink and "
-            "QGroundControl missions; an existing GeoPackage of "
+            "QGroundControl missions, in any vector format or as temporary layers (styled when "
+            "loaded); an existing file of "
             "that name is replaced. Empty parameters take deepway's defaults (see "
             "<i>deepway plan --help</i>).")
 
@@ -166,26 +181,18 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             QgsProcessingParameterNumber.Double, optional=True, minValue=0.0, maxValue=1.0))
         self.addParameter(QgsProcessingParameterBoolean(
             self.INVERT, "Rows are the zero pixels (default: rows are non-zero)", False))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            self.OUTPUT, "Coverage path and waypoints", "GeoPackage (*.gpkg)"))
+        for key, title, kind in self.LAYERS:
+            self.addParameter(QgsProcessingParameterFeatureSink(key, title, kind, optional=key in (self.ROWS, self.LANES)))
         self.addParameter(QgsProcessingParameterFileDestination(
             self.MAVLINK, "MAVLink mission", WPL_FILTER, optional=True, createByDefault=False))
         self.addParameter(QgsProcessingParameterFileDestination(
             self.QGC, "QGroundControl plan", QGC_FILTER, optional=True, createByDefault=False))
-        self.addOutput(QgsProcessingOutputVectorLayer(
-            self.PATH, "Coverage path", QgsProcessing.TypeVectorLine))
-        self.addOutput(QgsProcessingOutputVectorLayer(
-            self.WAYPOINTS, "Waypoints", QgsProcessing.TypeVectorPoint))
-        self.addOutput(QgsProcessingOutputVectorLayer(self.ROWS, "Rows", QgsProcessing.TypeVectorLine))
-        self.addOutput(QgsProcessingOutputVectorLayer(self.LANES, "Lanes", QgsProcessing.TypeVectorLine))
 
     def processAlgorithm(self, parameters, context, feedback):
         raster = self.parameterAsRasterLayer(parameters, self.INPUT, context)
         if raster is None:
             raise QgsProcessingException("no field raster given")
-        output = self._file(parameters, self.OUTPUT, context)
-        if Path(output).suffix.lower() != ".gpkg":
-            raise QgsProcessingException(f"the output must be a GeoPackage (.gpkg), not {output}")
+        output = QgsProcessingUtils.generateTempFilename("deepway_plan.gpkg")
         missions = {name: self._file(parameters, name, context) for name in (self.MAVLINK, self.QGC)}
         self._run(plan_args(
             _file_of(raster, "raster"), output,
@@ -194,18 +201,25 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             clearance=self._number(parameters, self.CLEARANCE, context),
             conf_threshold=self._number(parameters, self.CONF_THRESHOLD, context),
             invert=self.parameterAsBoolean(parameters, self.INVERT, context)), feedback)
-        results = {self.OUTPUT: output, **missions}
-        tables = _feature_tables(output)
-        for key, table, title in ((self.PATH, "path", "Coverage path"),
-                                  (self.WAYPOINTS, "waypoints", "Waypoints"),
-                                  (self.ROWS, "rows", "Rows"), (self.LANES, "lanes", "Lanes")):
-            if table not in tables:  # rows and lanes: only when deepway found some
+        styles = _stored_styles(output)
+        results = dict(missions)
+        for key, _, _ in self.LAYERS:
+            table = key.lower()
+            if table not in styles:  # rows and lanes: only when deepway found some
                 continue
-            uri = f"{output}|layername={table}"
-            results[key] = uri
-            details = QgsProcessingContext.LayerDetails(title, context.project(), key)
-            details.setPostProcessor(_StoredStyle.create())
-            context.addLayerToLoadOnCompletion(uri, details)
+            source = QgsVectorLayer(f"{output}|layername={table}", table, "ogr")
+            sink, dest = self.parameterAsSink(parameters, key, context, source.fields(), source.wkbType(),
+                                              source.crs())  # fmt: skip
+            if sink is None:  # an optional output the user turned off
+                continue
+            if not sink.addFeatures(list(source.getFeatures()), QgsFeatureSink.FastInsert):
+                raise QgsProcessingException(f"cannot write the {table} layer: {sink.lastError()}")
+            del sink  # flushes a file output
+            results[key] = dest
+            if styles[table] and context.willLoadLayerOnCompletion(dest):
+                qml = Path(QgsProcessingUtils.generateTempFilename(f"{table}.qml"))
+                qml.write_text(styles[table], encoding="utf-8")
+                context.layerToLoadOnCompletionDetails(dest).setPostProcessor(_StoredStyle.create(str(qml)))
         return results
 
 

@@ -20,7 +20,8 @@ def abba(a: np.ndarray, b: np.ndarray) -> OrderedWaypoints:
     first = np.where((np.arange(n) % 2 == 0)[:, None], a, b)
     second = np.where((np.arange(n) % 2 == 0)[:, None], b, a)
     xy = np.stack([first, second], axis=1).reshape(-1, 2)
-    group = np.stack([np.where(np.arange(n) % 2 == 0, GROUP_A, GROUP_B), np.where(np.arange(n) % 2 == 0, GROUP_B, GROUP_A)], axis=1).ravel()
+    even = np.arange(n) % 2 == 0
+    group = np.stack([np.where(even, GROUP_A, GROUP_B), np.where(even, GROUP_B, GROUP_A)], axis=1).ravel()
     return OrderedWaypoints(xy, np.ones(2 * n), group, np.repeat(np.arange(n), 2))
 
 
@@ -100,7 +101,8 @@ def test_holes_in_a_row_are_counted_as_gaps_not_rows():
     rm = row_map(holed, abba(a, b))
     assert len(rm.rows) == 8
     assert [r.gaps for r in rm.rows] == [2] * 8
-    assert [r.length_px for r in rm.rows] == pytest.approx([r.length_px for r in row_map(mask, abba(a, b)).rows], abs=1.0)
+    whole = row_map(mask, abba(a, b))
+    assert [r.length_px for r in rm.rows] == pytest.approx([r.length_px for r in whole.rows], abs=1.0)
 
 
 def test_specks_are_not_rows_and_an_empty_mask_has_none():

@@ -279,7 +279,8 @@ def agopengps_files(g: FieldGuidance, straight_tolerance_m: float, now: datetime
     stamp = (now or datetime.now()).strftime("%Y-%B-%d %I:%M:%S %p")
     field_txt = [stamp, "$FieldDir", g.name, "$Offsets", "0,0", "Convergence", "0", "StartFix", f"{lat0!r},{lon0!r}"]
     fence = _aog_en(ring[:-1], origin)
-    boundary = ["$Boundary", "False", str(len(fence))] + _en_lines(fence, _aog_headings(np.vstack([fence, fence[:1]]))[:-1])
+    fence_headings = _aog_headings(np.vstack([fence, fence[:1]]))[:-1]  # the last towards the first
+    boundary = ["$Boundary", "False", str(len(fence))] + _en_lines(fence, fence_headings)
     tracks = ["$TrackLines"]
     for ln in g.lanes:
         xy = np.asarray(ln.lonlat, float).reshape(-1, 2)

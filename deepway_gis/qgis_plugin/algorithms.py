@@ -182,7 +182,8 @@ class PlanAlgorithm(_DeepwayAlgorithm):
         self.addParameter(QgsProcessingParameterBoolean(
             self.INVERT, "Rows are the zero pixels (default: rows are non-zero)", False))
         for key, title, kind in self.LAYERS:
-            self.addParameter(QgsProcessingParameterFeatureSink(key, title, kind, optional=key in (self.ROWS, self.LANES)))
+            optional = key in (self.ROWS, self.LANES)
+            self.addParameter(QgsProcessingParameterFeatureSink(key, title, kind, optional=optional))
         self.addParameter(QgsProcessingParameterFileDestination(
             self.MAVLINK, "MAVLink mission", WPL_FILTER, optional=True, createByDefault=False))
         self.addParameter(QgsProcessingParameterFileDestination(

@@ -119,7 +119,8 @@ def _end_directions(line: np.ndarray, dirs: RowDirections) -> tuple[np.ndarray, 
     return tuple(np.where((np.einsum("ij,ij->i", u, out) < 0)[:, None], -u, u))
 
 
-def _extend(line: np.ndarray, s: np.ndarray, s_lo: float, s_hi: float, axis: np.ndarray, dirs: RowDirections) -> np.ndarray:
+def _extend(line: np.ndarray, s: np.ndarray, s_lo: float, s_hi: float, axis: np.ndarray,
+            dirs: RowDirections) -> np.ndarray:
     """Prolong a centre line (slice means at axis positions s) to the tips s_lo and s_hi."""
     if len(line) == 1:  # one full slice: the row's axis through it
         return np.stack([line[0] + axis * (s_lo - s[0]), line[0] + axis * (s_hi - s[0])])
@@ -200,7 +201,8 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     return out, row_id_of[comp], blocks, block_area
 
 
-def _join_pieces(pieces: list[np.ndarray], dirs: RowDirections, spacing: float, reach: float) -> list[list[tuple[int, bool]]]:
+def _join_pieces(pieces: list[np.ndarray], dirs: RowDirections, spacing: float,
+                 reach: float) -> list[list[tuple[int, bool]]]:
     """Pieces of one row split by a gap longer than the closing (missing plants): the pieces
     whose ends face each other across at most ``reach`` px, less than 0.3 spacings aside.
     Returns chains of (piece index, reversed), each one row in order along it."""
@@ -208,7 +210,8 @@ def _join_pieces(pieces: list[np.ndarray], dirs: RowDirections, spacing: float, 
     if n == 0:
         return []
     ends = np.array([[p[0], p[-1]] for p in pieces]).reshape(-1, 2)  # end 2i: start of i, 2i + 1: its end
-    out = np.array([_end_directions(p, dirs) if len(p) > 1 else (np.zeros(2), np.zeros(2)) for p in pieces]).reshape(-1, 2)
+    out = np.array([_end_directions(p, dirs) if len(p) > 1 else (np.zeros(2), np.zeros(2))
+                    for p in pieces]).reshape(-1, 2)  # fmt: skip
     # candidate pairs: ends in the same or a neighbouring cell of a reach-sized grid
     cell = np.floor(ends / max(reach, 1.0)).astype(np.int64)
     code = (cell[:, 0] << 32) + cell[:, 1]

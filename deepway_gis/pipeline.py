@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -113,7 +113,11 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         progress("plan", 1, 1)
 
     t0 = time.perf_counter()
-    rm = row_map(mask, planned.waypoints, config, spacing_px=spacing.spacing_px * grid.scale)
+    wp = planned.waypoints
+    keep = np.isin(np.asarray(wp.lane), planned.driven)  # a lane the path could not reach is no lane line
+    driven = replace(wp, xy=wp.xy[keep], conf=wp.conf[keep], group=np.asarray(wp.group)[keep],
+                     lane=np.asarray(wp.lane)[keep])  # fmt: skip
+    rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale)
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -69,6 +69,7 @@ class PlannedPath:
     xy: (M, 2) float px, the polyline the robot drives, in the same frame as ``waypoints``.
     lanes_total: lanes the ordering found; lanes_planned: lanes the path drives.
     left_out: human-readable notes on what was left out (lanes, blocks), empty when complete.
+    driven: the ``waypoints.lane`` ids of the lanes the path drives, sorted.
     """
 
     xy: np.ndarray
@@ -76,6 +77,7 @@ class PlannedPath:
     lanes_total: int
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
+    driven: tuple[int, ...] = ()
 
     @property
     def complete(self) -> bool:

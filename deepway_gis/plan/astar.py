@@ -369,5 +369,5 @@ def plan_ordered(
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
     cells = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
     path = cells[:, ::-1].astype(float) + 0.5
-    return PlannedPath(path, waypoints, lanes_total, len(driven), notes)
+    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)))
 

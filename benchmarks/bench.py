@@ -1,6 +1,6 @@
 """Benchmark of the ``order`` and ``plan`` stages on a dataset in the public format.
 
-    python benchmarks/bench.py DATASET_DIR [--limit N] [--perturb] [--seed S] [--clearance-px C]
+    python benchmarks/bench.py DATASET_DIR [--limit N] [--perturb] [--seed S] [--m-per-px M]
 
 Feeds each field's ground-truth waypoints (net px = the PNG's pixels) to the stages as
 detections, optionally perturbed the way a network errs (``--perturb``: Gaussian jitter of
@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from deepway_gis.config import DEFAULT
+from deepway_gis.config import DEFAULT, PUBLIC_SET_M_PER_PX
+from deepway_gis.rows.scale import FieldScale
 from deepway_gis.learn.dataset import read_dataset
 from deepway_gis.learn.metrics import coverage_score, rows_between_lanes
 from deepway_gis.order.lanes import order_field
@@ -44,8 +45,10 @@ def perturb(xy: np.ndarray, rng: np.random.Generator) -> Detections:
     return Detections(np.concatenate([pts, extra]), np.concatenate([conf, rng.uniform(0.9, 1.0, len(extra))]))
 
 
-def run(directory: str, limit: int | None, do_perturb: bool, seed: int, clearance_px: float) -> dict:
-    """Time and score every field; returns the summary printed by ``main``."""
+def run(directory: str, limit: int | None, do_perturb: bool, seed: int, m_per_px: float = PUBLIC_SET_M_PER_PX) -> dict:
+    """Time and score every field, planned with ``deepway plan``'s clearance in metres (converted
+    at ``m_per_px``, as ``deepway evaluate`` does); returns the summary printed by ``main``."""
+    clearance_px = FieldScale(m_per_px).px(DEFAULT.clearance_m)
     rng = np.random.default_rng(seed)
     t_order, t_plan, cpu, scores, incomplete = [], [], [], [], []
     warm = True
@@ -86,14 +89,15 @@ def run(directory: str, limit: int | None, do_perturb: bool, seed: int, clearanc
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m deepway_gis.bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench.py", description=__doc__.splitlines()[0])
     ap.add_argument("dataset", help="folder with imgN.png and waypoints.csv")
     ap.add_argument("--limit", type=int, default=None, help="first N fields only")
     ap.add_argument("--perturb", action="store_true", help="jitter, drop and duplicate the ground truth")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--clearance-px", type=float, default=1.0, help="rows grown by this many px")
+    ap.add_argument("--m-per-px", type=float, default=PUBLIC_SET_M_PER_PX,
+                    help="ground metres per px of the masks (the clearance in metres is converted with it)")
     args = ap.parse_args(argv)
-    r = run(args.dataset, args.limit, args.perturb, args.seed, args.clearance_px)
+    r = run(args.dataset, args.limit, args.perturb, args.seed, args.m_per_px)
     print(f"{args.dataset}: {r['fields']} fields, {'perturbed' if args.perturb else 'exact'} ground truth")
     print(f"refine+order  median {r['order_median_s'] * 1e3:7.1f} ms   max {r['order_max_s'] * 1e3:7.1f} ms")
     print(f"plan          median {r['plan_median_s'] * 1e3:7.1f} ms   max {r['plan_max_s'] * 1e3:7.1f} ms")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
-from typing import Annotated, TypeVar
+from typing import TypeVar
 
 import typer
 
@@ -16,9 +16,10 @@ EXIT_HELP = (
     "the rest written); 2 bad input or usage; 3 internal error; 130 interrupted."
 )
 
-Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace existing outputs.")]
-Verbose = Annotated[bool, typer.Option("--verbose", "-v", help="Details (and tracebacks) on errors.")]
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars or tables.")]
+from .options import Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers, check_numbers
+
+__all__ = ["Clearance", "ConfThreshold", "Model", "Overwrite", "Quiet", "RowSpacing", "Verbose", "Workers",
+           "check_numbers", "error_line", "run", "warn", "EXIT_HELP"]
 
 
 def error_line(message: str) -> None:

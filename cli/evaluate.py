@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Overwrite, Quiet, Verbose, run
+from .common import Clearance, ConfThreshold, Model, Overwrite, Quiet, Verbose, check_numbers, run
 
 
 def evaluate(
@@ -28,21 +28,24 @@ def evaluate(
             "(default: paper for *_deepway_paper.csv, else followup).",
         ),
     ] = None,
-    model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one, or $DEEPWAY_MODEL).")] = None,
+    model: Model = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON.")] = None,
     limit: Annotated[int | None, typer.Option("--limit", min=1, help="Only the first N images.")] = None,
     gt_as_prediction: Annotated[
         bool, typer.Option("--gt-as-prediction", help="Score the ground truth itself (evaluator check; no model).")
     ] = False,
     no_plan: Annotated[bool, typer.Option("--no-plan", help="AP only: skip planning and the coverage score.")] = False,
-    conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="t_c for planning "
-                                                         "and the coverage score (default: the model's "
-                                                         "metadata, else the paper's 0.9).")] = None,
+    conf_threshold: ConfThreshold = None,
     scale: Annotated[str, typer.Option("--scale", help="auto: as `deepway plan`, resample only masks whose "
                                        "row spacing is outside the model's training range; native: detect on "
                                        "the masks as they are; network: resample each mask to the model's "
                                        "median training row spacing (results mapped back to the mask's px).")
                      ] = "auto",
+    m_per_px: Annotated[float, typer.Option("--m-per-px", help="Ground metres per px of the masks, which "
+                                            "have no georeference: the clearance in metres is converted "
+                                            "with it, as `deepway plan` does (default: the satellite set's "
+                                            "mean, 0.243).")] = 0.243,
+    clearance: Clearance = None,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -50,66 +53,38 @@ def evaluate(
     def body():
         from deepway_gis.atomic import check_writable, write_text
         from deepway_gis.config import DEFAULT
-        from deepway_gis.learn.evaluate import count_images, evaluate_dataset
+        from deepway_gis.learn.evaluate import count_images, evaluate_dataset, model_detector, pipeline_planner
 
         if json_out is not None:
             check_writable([json_out], overwrite)
-        if scale not in SCALES:
-            from deepway_gis.errors import InputError
-
-            raise InputError(f"--scale must be one of {', '.join(SCALES)}, got {scale}")
-        detector, model_placement, model_tc = (None, None, None) if gt_as_prediction else _detector(model, scale)
+        check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px)
+        config = DEFAULT.with_(conf_threshold=conf_threshold, clearance_m=clearance)
+        model_det = None if gt_as_prediction else model_detector(model, scale)
         scale_used = None if gt_as_prediction else scale
-        planner = None if no_plan else _planner()
+        planner = None if no_plan else pipeline_planner(config, m_per_px)
         total = count_images(dataset_dir, limit)
         with _progress(quiet, total) as advance:
             res = evaluate_dataset(
                 dataset_dir,
-                detector,
+                None if model_det is None else model_det.detect,
                 annotation=annotation,
                 placement=placement,
                 planner=planner,
                 limit=limit,
                 progress=advance,
-                model_placement=model_placement,
-                config=DEFAULT.with_(conf_threshold=conf_threshold if conf_threshold is not None else model_tc),
+                model_placement=None if model_det is None else model_det.placement,
+                config=config,
+                model_thresholds=(None, None) if model_det is None else model_det.thresholds,
             )
         if not quiet:
             _print_table(res, scale_used)
         if json_out is not None:
             import json
 
-            doc = dict(res.to_json(), scale=scale_used)
+            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.clearance_m)
             write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)
-
-
-SCALES = ("auto", "native", "network")
-
-
-def _detector(model: Path | None, scale: str):
-    """(detector callable, its placement, its t_c) from the ONNX model: raw detections above the lowest
-    t_c, not suppressed (the AP protocol suppresses at d_c itself)."""
-    from deepway_gis.detect.onnx import Detector
-    from deepway_gis.learn.evaluate import RAW_CONF, at_network_scale, at_pipeline_scale
-
-    det = Detector(model_path=model)
-
-    def detect(mask):
-        return det.detect(mask, conf_threshold=RAW_CONF, suppression_px=0.0)
-
-    if scale == "network":
-        return at_network_scale(detect, det.row_spacing_px), det.placement, det.conf_threshold
-    if scale == "auto":
-        return at_pipeline_scale(detect, det.row_spacing_range), det.placement, det.conf_threshold
-    return detect, det.placement, det.conf_threshold
-
-
-def _planner():
-    from deepway_gis.plan.astar import plan_path
-
-    return plan_path
 
 
 @contextmanager

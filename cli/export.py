@@ -21,15 +21,13 @@ from .common import Overwrite, Verbose, run
 VEHICLES = ("rover", "copter")  # deepway_gis.mission.VEHICLES, not imported to keep --help fast
 
 
-def _safe(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
-
-
 def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
     """One set of outputs per field: the names as given for one field, else `stem_<id>.ext`."""
     if len(field_ids) == 1:
         return [dict(outputs)]
-    ids = [_safe(f) for f in field_ids]
+    from deepway_gis.export.formats import safe_name
+
+    ids = [safe_name(f) for f in field_ids]
     if len(set(ids)) < len(ids):
         ids = [f"{i}_{f}" for i, f in enumerate(ids, start=1)]
     return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]

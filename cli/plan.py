@@ -8,9 +8,12 @@ from typing import Annotated
 
 import typer
 
-from .common import EXIT_HELP, Overwrite, Quiet, Verbose, error_line, run, warn
+from deepway_gis.export.formats import VECTOR_FORMATS
 
-FORMATS = ("gpkg", "geojson", "kml", "shp")
+from .common import (EXIT_HELP, Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers,
+                     check_numbers, error_line, run, warn)
+
+FORMATS = tuple(VECTOR_FORMATS)
 
 
 def plan(
@@ -25,16 +28,13 @@ def plan(
     nav2: Annotated[Path | None, typer.Option("--nav2", help="ROS 2 Nav2 GPS waypoints (.yaml).")] = None,
     preview: Annotated[Path | None, typer.Option("--preview", help="PNG picture of the planned field.")] = None,
     fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
-                                     "folder: gpkg, geojson, kml or shp.")] = "gpkg",
-    row_spacing: Annotated[float | None, typer.Option("--row-spacing", help="Row spacing in metres "
-                                                      "(default: estimated from the mask).")] = None,
-    clearance: Annotated[float | None, typer.Option("--clearance", help="Clearance from rows in metres "
-                                                    "(default 0.3: half a typical robot width).")] = None,
-    conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="Waypoint confidence "
-                                                         "threshold t_c (default: the model's metadata, else the paper's 0.9).")] = None,
+                                     f"folder: {', '.join(FORMATS)}.")] = "gpkg",
+    row_spacing: RowSpacing = None,
+    clearance: Clearance = None,
+    conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
-    model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,
+    model: Model = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
     simplify: Annotated[float | None, typer.Option(help="Mission simplification tolerance, m (0.1).")] = None,
@@ -43,8 +43,7 @@ def plan(
                                                  ".geojson, any CRS): plan inside each parcel, carrying its "
                                                  "id/name into the outputs. Default: each separate block of "
                                                  "rows of a raster is planned on its own.")] = None,
-    workers: Annotated[int | None, typer.Option("--workers", help="Local worker processes (default: all "
-                                                "cores; 1 plans in this process).")] = None,
+    workers: Workers = None,
     dask: Annotated[str | None, typer.Option("--dask", help="Run on an existing Dask distributed cluster at "
                                              "this scheduler address (e.g. tcp://scheduler:8786).")] = None,
     report: Annotated[Path | None, typer.Option("--report", help="JSON report of every field (status, lanes, "
@@ -64,14 +63,8 @@ def plan(
         t0 = time.perf_counter()
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
-        if row_spacing is not None and row_spacing <= 0:
-            raise InputError(f"--row-spacing must be positive, got {row_spacing}")
-        if config.clearance_m < 0:
-            raise InputError(f"--clearance must not be negative, got {config.clearance_m}")
-        if config.conf_threshold is not None and not 0 < config.conf_threshold < 1:
-            raise InputError(f"--conf-threshold must be between 0 and 1, got {config.conf_threshold}")
-        if workers is not None and workers < 1:
-            raise InputError(f"--workers must be at least 1, got {workers}")
+        check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
+                      astar_weight=astar_weight, simplify=simplify, workers=workers)
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
                                    vehicle)
         settings = Settings(config, missions, invert, str(model) if model else None, overwrite)
@@ -86,10 +79,10 @@ def plan(
 
             outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview)
             check_outputs(outputs, overwrite)
-            _, parts = split_field(fields[0], config, invert, layer)
+            info, parts = split_field(fields[0], config, invert, layer)
             if len(parts) == 1:
                 one = run_field(fields[0], outputs, config, missions, invert, model, overwrite,
-                                progress=None if quiet else _stage_printer(), part=parts[0])
+                                progress=None if quiet else _stage_printer(), part=parts[0], info=info)
                 _print_reports([one], quiet)
                 if report:
                     write_report(report, [one], time.perf_counter() - t0)

@@ -34,7 +34,7 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .config import DEFAULT, Config
@@ -89,7 +89,9 @@ class RasterJob:
         """The per-field files of one field of this raster (no vector files: the parent
         writes those for the whole raster)."""
 
-        fid = "".join(c if c.isalnum() or c in "-_." else "_" for c in field_id) or "field"
+        from .export.formats import safe_name
+
+        fid = safe_name(field_id)
 
         def named(p: Path | None) -> Path | None:
             if p is None:
@@ -156,29 +158,25 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
     """The unit of work (runs on a worker): split the raster if needed, plan the field,
     write its own files. Never raises for a problem of this field (returns a failed Done),
     except KeyboardInterrupt."""
-    from .atomic import all_or_nothing
-    from .rows.blocks import split_field
-    from .pipeline import check_outputs, field_report, plan_field, write_outputs
     from .detect.onnx import get_detector
+    from .pipeline import run_field
+    from .rows.blocks import split_field
 
     t0 = time.perf_counter()
     s, job, part = task.settings, task.job, task.part
     field_id = part.field_id if part is not None else job.stem
     try:
-        several = task.several
+        several, info = task.several, None
         if part is None:
-            _, parts = split_field(job.input, s.config, s.invert, job.parcels)
+            info, parts = split_field(job.input, s.config, s.invert, job.parcels)
             if len(parts) > 1:
                 return Split(task.job_id, tuple(parts))
             part, several = parts[0], False
         outputs = job.field_outputs(part.field_id, several)
-        check_outputs(outputs, s.overwrite)
         get_detector(s.model_path, s.detector_threads)  # loaded once per worker, with its threads
-        result = plan_field(job.input, s.config, s.invert, s.model_path, progress, part)
-        with all_or_nothing():  # interrupted while writing: none of this field's files appears
-            written = write_outputs(result, outputs, s.missions, s.overwrite)
-        return Done(task.job_id, task.index, field_report(job.input, result, written, time.perf_counter() - t0),
-                    result.plan)
+        report = run_field(job.input, outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
+                           progress, part, info)
+        return Done(task.job_id, task.index, replace(report, seconds=time.perf_counter() - t0), report.plan)
     except DeepwayError as exc:
         return _failed(task, field_id, t0, str(exc))
     except Exception as exc:  # noqa: BLE001 (a bug on one field must not stop the batch)
@@ -404,7 +402,7 @@ def report_json(reports: Sequence[FieldReport], seconds: float) -> str:
     planned = sum(r.status in ("ok", "incomplete") for r in reports)
     fields = []
     for r in reports:
-        entry = asdict(r)
+        entry = r.summary()
         entry["lanes_left_out"] = r.lanes_total - r.lanes_planned
         entry["notes"], entry["written"] = list(r.notes), list(r.written)
         fields.append(entry)

@@ -10,15 +10,21 @@ from dataclasses import dataclass, replace
 
 
 PAPER_CONF_THRESHOLD = 0.9  # paper, "Path Generation Evaluation": t_c = 0.9
+PAPER_SUPPRESSION_PX = 8.0  # paper, "Waypoint estimation": d_c = 8 px (net px)
+# The public 800 px sets have no georeference: their mean ground resolution (m per px) is the
+# satellite set's, 0.243 m (../shared/datasets/README.md), used by ``deepway evaluate`` to plan
+# with the same clearance in metres as ``deepway plan``.
+PUBLIC_SET_M_PER_PX = 0.243
 
 
 @dataclass(frozen=True)
 class Config:
     # --- detect (paper, "Waypoint estimation" and "Path Generation Evaluation") ---
-    # t_c. None: the model's own, from its ONNX metadata (``deepway.conf_threshold``, measured when
-    # the model was shipped: see README "Model card"), else PAPER_CONF_THRESHOLD
+    # t_c and d_c. None: the model's own, from its ONNX metadata (``deepway.conf_threshold``,
+    # measured when the model was shipped: see README "Model card"; ``deepway.suppression_px``),
+    # else the paper's (PAPER_CONF_THRESHOLD, PAPER_SUPPRESSION_PX). ``resolve_thresholds`` is the rule.
     conf_threshold: float | None = None
-    suppression_px: float = 8.0  # d_c: paper, 8 px (net px)
+    suppression_px: float | None = None
     k: int = 8  # network stride; paper, 800 px input -> 100 x 100 grid
 
     # --- scale / tiling (issue 6) ---
@@ -61,3 +67,15 @@ class Config:
 
 
 DEFAULT = Config()
+
+
+def resolve_thresholds(config: Config, model_conf: float | None = None,
+                       model_suppression: float | None = None) -> Config:
+    """The one rule for t_c and d_c: an explicit option (``config``) > the model's metadata >
+    the paper's default. Returns ``config`` with both set."""
+
+    def pick(option, model, paper):
+        return float(option if option is not None else model if model is not None else paper)
+
+    return replace(config, conf_threshold=pick(config.conf_threshold, model_conf, PAPER_CONF_THRESHOLD),
+                   suppression_px=pick(config.suppression_px, model_suppression, PAPER_SUPPRESSION_PX))

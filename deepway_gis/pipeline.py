@@ -12,7 +12,7 @@ planned path live in it; ``georef`` maps them to src px, the raster CRS and WGS8
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,7 @@ from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
-from .rows.scale import choose_scale
+from .rows.scale import FieldScale, choose_scale
 from .types import Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
 
 
@@ -46,6 +46,7 @@ class FieldResult:
     plan: FieldPlan
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    scale: FieldScale | None = None
 
 
 _OCCUPANCY: dict = {}
@@ -64,24 +65,35 @@ def field_occupancy(info: FieldInfo, config: Config):
     return _OCCUPANCY[key]
 
 
+def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                    spacing_px: float | None = None) -> PlannedPath:
+    """Order and plan one field's detections (net px) as ``deepway plan`` does: every option in
+    metres becomes net px through the field's ``scale``; ``spacing_px``: the row spacing in
+    net px measured once for the field (None: the ordering measures it on the mask).
+    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
+    from .plan.astar import plan_path
+
+    return plan_path(mask, detections, config, clearance_px=scale.px(config.clearance_m), spacing_px=spacing_px)
+
+
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
-               part=None) -> FieldResult:
+               part=None, info: FieldInfo | None = None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
 
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
-    raster); only it is read and planned, and the plan carries its field_id and attrs."""
-    from .rows.blocks import part_row_spacing
+    raster); only it is read and planned, and the plan carries its field_id and attrs.
+    info: the raster's ``FieldInfo`` when it was opened already (``blocks.split_field``)."""
     from .field.parcels import read_part
     from .field.raster import open_field, read_mask, resampled_length
-    from .plan.astar import plan_path
+    from .rows.blocks import part_row_spacing
 
     seconds = {}
     t0 = time.perf_counter()
-    info = open_field(path, invert=invert)
+    if info is None:
+        info = open_field(path, invert=invert)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
-    if config.conf_threshold is None:
-        config = config.with_(conf_threshold=detector.conf_threshold)
+    config = detector.thresholds(config)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
     spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
@@ -104,8 +116,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    clearance_px = config.clearance_m / spacing_m * spacing.spacing_px * grid.scale
-    planned = plan_path(mask, det, config, clearance_px=clearance_px)
+    scale = FieldScale.of(spacing, spacing_m, factor)
+    planned = plan_detections(mask, det, config, scale, spacing.spacing_px * factor)
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
@@ -114,7 +126,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds)
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale)
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
@@ -221,17 +233,26 @@ class FieldReport:
     message: str = ""
     notes: tuple[str, ...] = ()
     written: tuple[str, ...] = ()
+    # the georeferenced plan (for the batch's parent, which writes a raster's vector files);
+    # not part of the report's JSON
+    plan: FieldPlan | None = field(default=None, repr=False, compare=False)
+
+    def summary(self) -> dict:
+        """The report as JSON-ready values (without ``plan``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "plan"}
 
 
 def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: MissionSettings = MissionSettings(),
               invert: bool = False, model_path=None, overwrite: bool = False, progress=None,
-              part=None) -> FieldReport:
-    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs.
+              part=None, info: FieldInfo | None = None) -> FieldReport:
+    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs: the one
+    function that runs a field, for the CLI, the batch workers and QGIS (through the CLI).
     Raises the library's typed errors; a plan that left lanes out still writes what it
-    planned and is reported as "incomplete"."""
+    planned and is reported as "incomplete". The report carries the plan (``plan``)."""
     t0 = time.perf_counter()
     check_outputs(outputs, overwrite)
-    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part)
+    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
+                        info=info)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
         written = write_outputs(result, outputs, missions, overwrite)
     return field_report(path, result, written, time.perf_counter() - t0)
@@ -246,7 +267,7 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written))
+                       tuple(str(p) for p in written), result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from deepway_gis.config import DEFAULT, PAPER_CONF_THRESHOLD, PAPER_SUPPRESSION_PX, resolve_thresholds
 from deepway_gis.detect.onnx import Detector, default_model_path
 from deepway_gis.detect.decode import decode, suppress
 from deepway_gis.errors import ModelError
@@ -69,4 +70,18 @@ def test_shipped_model_loads_with_metadata():
     assert det.placement in ("paper", "followup")
     out = det.raw(np.zeros((120, 200), bool))
     assert out.shape == (3, 15, 25)
-    assert len(det.detect(np.zeros((120, 200), bool))) == 0
+    cfg = det.thresholds(DEFAULT)
+    assert len(det.detect(np.zeros((120, 200), bool), cfg.conf_threshold, cfg.suppression_px)) == 0
+
+
+def test_thresholds_follow_one_rule():
+    """t_c and d_c: an explicit option > the model's metadata > the paper's defaults."""
+    paper = resolve_thresholds(DEFAULT)
+    assert (paper.conf_threshold, paper.suppression_px) == (PAPER_CONF_THRESHOLD, PAPER_SUPPRESSION_PX)
+    model = resolve_thresholds(DEFAULT, 0.1, 6.0)
+    assert (model.conf_threshold, model.suppression_px) == (0.1, 6.0)
+    explicit = resolve_thresholds(DEFAULT.with_(conf_threshold=0.5, suppression_px=4.0), 0.1, 6.0)
+    assert (explicit.conf_threshold, explicit.suppression_px) == (0.5, 4.0)
+    if default_model_path().is_file():  # the shipped model records its t_c (0.1), not the paper's
+        det = Detector()
+        assert det.thresholds(DEFAULT).conf_threshold == float(det.metadata["deepway.conf_threshold"])

@@ -193,12 +193,13 @@ def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset,
     class FakeDetector:
         placement = "followup"
         conf_threshold = 0.9
+        suppression_px = None  # not in its metadata: the paper's d_c
         row_spacing_range = (1.0, 1000.0)  # every mask inside: --scale auto detects as it is
 
         def __init__(self, model_path=None):
             calls.append(model_path)
 
-        def detect(self, mask, conf_threshold=0.9, suppression_px=8.0):
+        def detect(self, mask, conf_threshold, suppression_px):
             calls.append((conf_threshold, suppression_px))
             n_rows = int(np.sum(mask[50, 1:] & ~mask[50, :-1]))
             xy = _field(n_rows)[1]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config import Config, resolve_thresholds
 from ..types import Detections
 from .decode import decode, suppress
 
@@ -61,9 +62,9 @@ class Detector:
             float(self.metadata.get("deepway.row_spacing_px_min", self.row_spacing_px)),
             float(self.metadata.get("deepway.row_spacing_px_max", self.row_spacing_px)),
         )
-        from ..config import PAPER_CONF_THRESHOLD
-
-        self.conf_threshold = float(self.metadata.get("deepway.conf_threshold", PAPER_CONF_THRESHOLD))
+        # t_c and d_c the model was shipped with (None: not recorded); ``thresholds`` applies the rule
+        self.conf_threshold = _float_or_none(self.metadata.get("deepway.conf_threshold"))
+        self.suppression_px = _float_or_none(self.metadata.get("deepway.suppression_px"))
         self.input_name = self.session.get_inputs()[0].name
 
     def raw(self, mask: np.ndarray) -> np.ndarray:
@@ -75,9 +76,17 @@ class Detector:
         out = self.session.run(None, {self.input_name: x})[0][0]
         return out[:, : -(-h // self.k), : -(-w // self.k)]
 
-    def detect(self, mask: np.ndarray, conf_threshold: float = 0.9, suppression_px: float = 8.0) -> Detections:
+    def thresholds(self, config: Config) -> Config:
+        """``config`` with t_c and d_c resolved (``config.resolve_thresholds``) for this model."""
+        return resolve_thresholds(config, self.conf_threshold, self.suppression_px)
+
+    def detect(self, mask: np.ndarray, conf_threshold: float, suppression_px: float) -> Detections:
         """Waypoints of a mask (net px): decode above ``conf_threshold``, then suppression."""
         return suppress(decode(self.raw(mask), self.k, conf_threshold), suppression_px)
+
+
+def _float_or_none(value: str | None) -> float | None:
+    return None if value is None else float(value)
 
 
 def _cpu_count() -> int:

@@ -32,9 +32,10 @@ import numpy as np
 from .. import atomic
 from ..errors import InputError, OutputError
 from ..types import FieldPlan
+from .formats import VECTOR_FORMATS
 
-FORMATS = {".geojson": "GeoJSON", ".kml": "KML", ".shp": "ESRI Shapefile", ".gpkg": "GPKG"}
-MULTI_LAYER = (".kml", ".gpkg")
+FORMATS = {f.extension: f.driver for f in VECTOR_FORMATS.values()}  # extension -> OGR driver
+MULTI_LAYER = tuple(f.extension for f in VECTOR_FORMATS.values() if f.multi_layer)
 PATH_LAYER = "path"
 WAYPOINT_LAYER = "waypoints"
 DECIMALS = 9
@@ -259,7 +260,8 @@ def _write_gpkg(target: Path, layers: list[_Layer], overwrite: bool) -> None:
         write_gpkg_styles(tmp)
 
 
-_WRITERS = {".geojson": _write_geojson, ".kml": _write_kml, ".shp": _write_shp, ".gpkg": _write_gpkg}
+_WRITERS = {VECTOR_FORMATS[name].extension: writer for name, writer in (
+    ("geojson", _write_geojson), ("kml", _write_kml), ("shp", _write_shp), ("gpkg", _write_gpkg))}
 
 
 def write_plans(

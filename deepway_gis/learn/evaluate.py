@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import DEFAULT, PAPER_CONF_THRESHOLD, Config
+from ..config import DEFAULT, PAPER_CONF_THRESHOLD, PUBLIC_SET_M_PER_PX, Config, resolve_thresholds
 from .dataset import DEFAULT_ANNOTATION, image_names, read_dataset
 from ..detect.decode import suppress
 from ..errors import DeepwayError, InputError
@@ -141,6 +141,7 @@ def evaluate_dataset(
     progress: Callable[[int, int], None] | None = None,
     model_placement: str | None = None,
     config: Config = DEFAULT,
+    model_thresholds: tuple[float | None, float | None] = (None, None),
 ) -> EvalResult:
     """AP (and, with a planner, CS) of a detector on a dataset folder.
 
@@ -151,13 +152,16 @@ def evaluate_dataset(
     ``Detector.metadata["placement"]``). planner: mask, Detections -> PlannedPath, called with
     the detections above t_c = ``config.conf_threshold`` after suppression at d_c; CS is
     scored against the rows of the ground truth. progress(done, total) after each image.
+    model_thresholds: the model's own (t_c, d_c) from its metadata (``Detector.conf_threshold``,
+    ``Detector.suppression_px``); t_c and d_c follow ``config.resolve_thresholds``.
     """
+    config = resolve_thresholds(config, *model_thresholds)
     ann_placement = placement or annotation_placement(annotation)
     if ann_placement not in PLACEMENTS:
         raise InputError(f"placement must be one of {', '.join(PLACEMENTS)}, not {ann_placement!r}")
     if model_placement is not None and model_placement not in PLACEMENTS:
         raise InputError(f"the model's placement {model_placement!r} is not one of {', '.join(PLACEMENTS)}")
-    tc = PAPER_CONF_THRESHOLD if config.conf_threshold is None else config.conf_threshold
+    tc = config.conf_threshold
     convert = detector is not None and model_placement is not None and model_placement != ann_placement
     total = count_images(directory, limit)
     acc = APAccumulator(suppression_px=config.suppression_px)
@@ -246,6 +250,53 @@ def _coverage(mask: np.ndarray, path: PlannedPath | None, n_gt: int) -> tuple[fl
     return res.score, res.score_lenient
 
 
+@dataclass(frozen=True)
+class ModelDetector:
+    """The shipped (or given) ONNX model as ``evaluate_dataset`` uses it: ``detect`` gives raw
+    detections (above RAW_CONF, not suppressed: the AP protocol suppresses at d_c itself) on
+    each mask, resampled by the ``scale`` rule; placement and thresholds from its metadata."""
+
+    detect: Detector
+    placement: str
+    thresholds: tuple[float | None, float | None]
+
+
+SCALES = ("auto", "native", "network")
+
+
+def model_detector(model_path=None, scale: str = "auto") -> ModelDetector:
+    """``ModelDetector`` of an ONNX model. scale: auto (``deepway plan``'s rule), native (the
+    masks as they are) or network (each mask resampled to the training median spacing)."""
+    from ..detect.onnx import Detector as OnnxDetector
+
+    if scale not in SCALES:
+        raise InputError(f"--scale must be one of {', '.join(SCALES)}, got {scale}")
+    det = OnnxDetector(model_path=model_path)
+
+    def detect(mask: np.ndarray) -> Detections:
+        return det.detect(mask, RAW_CONF, 0.0)
+
+    if scale == "network":
+        detect = at_network_scale(detect, det.row_spacing_px)
+    elif scale == "auto":
+        detect = at_pipeline_scale(detect, det.row_spacing_range)
+    return ModelDetector(detect, det.placement, (det.conf_threshold, det.suppression_px))
+
+
+def pipeline_planner(config: Config = DEFAULT, m_per_px: float = PUBLIC_SET_M_PER_PX) -> Planner:
+    """``deepway plan``'s ordering and planning (``pipeline.plan_detections``) on masks of
+    ``m_per_px`` metres per px, so the clearance in metres is the one ``deepway plan`` uses."""
+    from ..pipeline import plan_detections
+    from ..rows.scale import FieldScale
+
+    scale = FieldScale(m_per_px)
+
+    def planner(mask: np.ndarray, det: Detections) -> PlannedPath:
+        return plan_detections(mask, det, config, scale)
+
+    return planner
+
+
 def at_network_scale(detect: Callable[[np.ndarray], Detections], target_px: float,
                      max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
     """Wrap a detector so it sees each mask resampled so the row spacing
@@ -259,8 +310,9 @@ def at_pipeline_scale(detect: Callable[[np.ndarray], Detections], spacing_range:
     """Wrap a detector with ``deepway plan``'s rule (``pipeline.choose_scale``): a mask whose
     row spacing lies in the model's training range (``Detector.row_spacing_range``) is used as
     it is; another is resampled so its spacing lands on the nearer end of the range."""
-    lo, hi = spacing_range
-    return rescaled(detect, lambda spacing: float(np.clip(spacing, lo, hi)), max_factor)
+    from ..rows.scale import target_spacing_px
+
+    return rescaled(detect, lambda spacing: target_spacing_px(spacing, spacing_range), max_factor)
 
 
 def rescaled(detect: Callable[[np.ndarray], Detections], target: Callable[[float], float],

@@ -234,20 +234,24 @@ class LaneMap:
     spacing: float
 
 
-def order_waypoints(mask: np.ndarray, detections: Detections, config: Config = DEFAULT) -> OrderedWaypoints:
+def order_waypoints(mask: np.ndarray, detections: Detections, config: Config = DEFAULT,
+                    spacing_px: float | None = None) -> OrderedWaypoints:
     """Refine, group and order waypoints into the A-B-B-A driving order.
 
     mask (H, W) bool, True = row, in the frame of ``detections`` (net px). Returns the
     waypoints in driving order, two per lane; what could not be ordered is described in
     ``left_out``. Never raises on a strange field.
     """
-    return order_field(mask, detections, config)[0]
+    return order_field(mask, detections, config, spacing_px)[0]
 
 
 def order_field(
-    mask: np.ndarray, detections: Detections, config: Config = DEFAULT
+    mask: np.ndarray, detections: Detections, config: Config = DEFAULT, spacing_px: float | None = None
 ) -> tuple[OrderedWaypoints, LaneMap]:
-    """``order_waypoints`` and the lane corridors it found (what ``plan`` drives through)."""
+    """``order_waypoints`` and the lane corridors it found (what ``plan`` drives through).
+
+    spacing_px: the field's row spacing in the mask's px, measured once by the pipeline (or
+    given with --row-spacing); None measures it here (``rows.direction.row_spacing``)."""
     mask = np.asarray(mask, bool)
     xy = np.asarray(detections.xy, float).reshape(-1, 2)
     conf = np.asarray(detections.conf, float).reshape(-1)
@@ -258,7 +262,7 @@ def order_field(
     angle = row_angle(mask, config, grads)
     if angle is None:
         return _empty(["the mask holds no rows"]), no_lanes
-    spacing = row_spacing(mask, angle) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
+    spacing = spacing_px or row_spacing(mask, angle) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
     fld = _Field(mask, angle, spacing, grads)
 
     u = fld.directions(xy)

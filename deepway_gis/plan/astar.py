@@ -300,15 +300,17 @@ def plan_path(
     detections: Detections,
     config: Config = DEFAULT,
     clearance_px: float | None = None,
+    spacing_px: float | None = None,
 ) -> PlannedPath:
     """Order the detections (``order.order_field``) and plan the path through them.
 
     mask (H, W) bool, True = row, in the frame of the detections (net px). clearance_px:
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
     field's ground resolution); None: DEFAULT_CLEARANCE_PX. Never raises on a strange
-    field: what is missing is listed in ``PlannedPath.left_out``.
+    field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
+    in net px when measured already (``order.order_field``).
     """
-    waypoints, lanes = order_field(mask, detections, config)
+    waypoints, lanes = order_field(mask, detections, config, spacing_px)
     return plan_ordered(mask, waypoints, config, clearance_px, lanes)
 
 

@@ -104,9 +104,9 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     import cv2
 
     from ..field.raster import read_mask
-    from .spacing import estimate_field_row_spacing
+    from .scale import field_spacing
 
-    spacing = spacing or estimate_field_row_spacing(info)
+    spacing = spacing or field_spacing(info, config)[0]  # --row-spacing wins
     s = spacing.spacing_px
     d = max(1.0, s / BLOCK_SAMPLE_SPACING_PX, max(info.width, info.height) / BLOCK_SAMPLE_MAX_SIDE)
     shape = (max(1, round(info.height / d)), max(1, round(info.width / d)))
@@ -186,9 +186,9 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
         if src.is_empty or src.area <= 0:
             continue
         if spacing is None:
-            from .spacing import estimate_field_row_spacing
+            from .scale import field_spacing
 
-            spacing = estimate_field_row_spacing(info)
+            spacing = field_spacing(info, config)[0]  # --row-spacing wins
         attrs = parcel_attrs(records[i], columns)
         fid = _parcel_id(attrs, f"{info.name}-{i + 1}")
         seen[fid] = seen.get(fid, 0) + 1

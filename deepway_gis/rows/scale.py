@@ -4,6 +4,7 @@ value per field through which every metric option is converted to net px (``Fiel
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -11,6 +12,32 @@ from ..config import Config
 from ..errors import InputError
 from ..field.raster import resample_axis
 from ..types import FieldInfo, RowSpacing
+
+
+@dataclass(frozen=True)
+class FieldScale:
+    """Ground metres per net px of one field: the one value through which every option in
+    metres (clearance, row spacing, robot width, turning radius) becomes net px."""
+
+    m_per_px: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.m_per_px) and self.m_per_px > 0):
+            raise InputError(f"the ground resolution must be a positive number of metres per px, got {self.m_per_px}")
+
+    def px(self, metres: float) -> float:
+        """``metres`` on the ground, in net px."""
+        return float(metres) / self.m_per_px
+
+    def metres(self, px: float) -> float:
+        """``px`` net px, in metres on the ground."""
+        return float(px) * self.m_per_px
+
+    @staticmethod
+    def of(spacing: RowSpacing, spacing_m: float, factor: float) -> "FieldScale":
+        """The scale of a field whose rows are ``spacing`` src px = ``spacing_m`` metres apart,
+        resampled by ``factor`` net px per src px."""
+        return FieldScale(spacing_m / (spacing.spacing_px * factor))
 
 def resample_factor(spacing_px: float, target_px: float) -> float:
     """Net px per src px that brings a row spacing of ``spacing_px`` src px to ``target_px``."""
@@ -43,20 +70,43 @@ def resample_mask(mask: np.ndarray, factor: float) -> np.ndarray:
 # px peak 1729 MB, so 25 M px (5,000 px a side) stay under 2 GB. Larger rasters are planned
 # block by block (blocks.find_blocks) or parcel by parcel.
 MAX_NET_PIXELS = 25_000_000
-
-
 PLAN_BYTES_PER_PX = 56
-
-
 PROCESS_MB = 450
 
 
 # Rescaling is refused beyond these factors: the mask's rows are then not resolvable (finer)
 # or the field holds too few pixels per row spacing to be a mask of rows (coarser).
 MAX_UPSCALE = 8.0
-
-
 MIN_DOWNSCALE = 1 / 32
+
+
+def field_spacing(info: FieldInfo, config: Config,
+                  estimated: RowSpacing | None = None) -> tuple[RowSpacing, float, str]:
+    """The field's row spacing: (src px and angle, metres, a note saying where it came from).
+
+    The one place ``--row-spacing`` (``config.row_spacing_m``) is honoured: it wins over the
+    estimate (``spacing.estimate_field_row_spacing``, or ``estimated`` when the part planned
+    was measured already), whose angle is kept. Every stage that needs a spacing gets it
+    from here (the scale, the blocks, the ordering)."""
+    from .spacing import estimate_field_row_spacing, row_spacing_m
+
+    if estimated is None:
+        estimated = estimate_field_row_spacing(info)
+    if config.row_spacing_m is None:
+        spacing_m = row_spacing_m(info, estimated)
+        return estimated, spacing_m, (f"row spacing {spacing_m:.2f} m = {estimated.spacing_px:.1f} px "
+                                      "(estimated from the mask)")
+    across = info.metres_per_px(estimated.angle + math.pi / 2)
+    spacing_m = float(config.row_spacing_m)
+    return (RowSpacing(spacing_m / across, estimated.angle, 1.0), spacing_m,
+            f"row spacing {spacing_m:.2f} m (--row-spacing; estimated {row_spacing_m(info, estimated):.2f} m)")
+
+
+def target_spacing_px(spacing_px: float, spacing_range: tuple[float, float]) -> float:
+    """The scale rule: the row spacing (net px) a field of ``spacing_px`` px is resampled to.
+    A spacing inside the network's training range (its ONNX metadata) is kept; another is
+    brought to the nearer end of the range. ``choose_scale`` and ``deepway evaluate`` use it."""
+    return float(np.clip(spacing_px, *spacing_range))
 
 
 def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Config,
@@ -71,20 +121,9 @@ def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Co
 
     estimated: the row spacing measured on the part planned (default: on the whole field);
     shape: (rows, cols) src px of that part (default: the whole field)."""
-    from .spacing import estimate_field_row_spacing, row_spacing_m
-
-    notes = []
-    estimated = estimated or estimate_field_row_spacing(info)
-    if config.row_spacing_m is not None:
-        across = info.metres_per_px(estimated.angle + math.pi / 2)
-        spacing = RowSpacing(config.row_spacing_m / across, estimated.angle, 1.0)
-        spacing_m = float(config.row_spacing_m)
-        notes.append(f"row spacing {spacing_m:.2f} m (--row-spacing; estimated "
-                     f"{row_spacing_m(info, estimated):.2f} m)")
-    else:
-        spacing, spacing_m = estimated, row_spacing_m(info, estimated)
-        notes.append(f"row spacing {spacing_m:.2f} m = {spacing.spacing_px:.1f} px (estimated from the mask)")
-    target_px = float(np.clip(spacing.spacing_px, *spacing_range))
+    spacing, spacing_m, note = field_spacing(info, config, estimated)
+    notes = [note]
+    target_px = target_spacing_px(spacing.spacing_px, spacing_range)
     factor = resample_factor(spacing.spacing_px, target_px)
     if factor > MAX_UPSCALE:
         raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "

@@ -8,7 +8,8 @@ import pytest
 from rowfields import curved_field, straight_field
 
 from deepway_gis.config import DEFAULT
-from deepway_gis.rows.direction import as_segments, hough_segments, row_angle, row_spacing
+from deepway_gis.rows.direction import as_segments, hough_segments, row_angle
+from deepway_gis.rows.spacing import estimate_row_spacing
 from deepway_gis.order.lanes import order_field, order_waypoints
 from deepway_gis.types import GROUP_A, GROUP_B, Detections
 
@@ -80,7 +81,7 @@ def test_row_angle_falls_back_to_the_structure_tensor():
 
 def test_row_spacing():
     mask, _, _ = straight_field(spacing=14.0, angle_deg=25)
-    assert row_spacing(mask, np.radians(25)) == pytest.approx(14.0, abs=1.0)
+    assert estimate_row_spacing(mask).spacing_px == pytest.approx(14.0, abs=1.0)
 
 
 FIELDS = {

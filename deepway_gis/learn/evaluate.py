@@ -292,7 +292,11 @@ def pipeline_planner(config: Config = DEFAULT, m_per_px: float = PUBLIC_SET_M_PE
     scale = FieldScale(m_per_px)
 
     def planner(mask: np.ndarray, det: Detections) -> PlannedPath:
-        return plan_detections(mask, det, config, scale)
+        try:  # measured once, as deepway plan does, and passed to the ordering
+            spacing = estimate_row_spacing(mask).spacing_px
+        except InputError:
+            spacing = None
+        return plan_detections(mask, det, config, scale, spacing)
 
     return planner
 

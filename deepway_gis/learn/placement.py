@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rows.direction import row_directions, tensor_integrals
 from ..rows.geometry import inward_sign, sample_at
 from .synth import PLACEMENTS
 
@@ -129,33 +130,6 @@ def lane_widths(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float)
         return np.full(len(xy), spacing)
     width = spacing - float(np.median(gap[ok]))
     return np.where(ok, gap + width, spacing)
-
-
-def tensor_integrals(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Integral images (H+1, W+1) of the structure tensor's gx*gx, gx*gy, gy*gy of a mask."""
-    import cv2
-
-    f = mask.astype(np.float32)
-    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
-    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1)
-    return tuple(cv2.integral(g, sdepth=cv2.CV_64F) for g in (gx * gx, gx * gy, gy * gy))
-
-
-def row_directions(integrals, xy: np.ndarray, half_window: float) -> np.ndarray:
-    """(N, 2) unit row directions (sign arbitrary) at points xy (N, 2) px of the mask.
-
-    integrals: ``tensor_integrals(mask)``; the tensor is summed over the square of half side
-    ``half_window`` px around each point (the cost does not grow with the window).
-    """
-    h, w = integrals[0].shape[0] - 1, integrals[0].shape[1] - 1
-    r = max(int(round(half_window)), 1)
-    col = np.floor(xy[:, 0]).astype(int)
-    row = np.floor(xy[:, 1]).astype(int)
-    c0, c1 = np.clip(col - r, 0, w), np.clip(col + r + 1, 0, w)
-    r0, r1 = np.clip(row - r, 0, h), np.clip(row + r + 1, 0, h)
-    jxx, jxy, jyy = (ii[r1, c1] - ii[r0, c1] - ii[r1, c0] + ii[r0, c0] for ii in integrals)
-    across = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
-    return np.stack([-np.sin(across), np.cos(across)], axis=1)
 
 
 def _nearest_offsets(xy: np.ndarray) -> np.ndarray | None:

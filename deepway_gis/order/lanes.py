@@ -53,7 +53,7 @@ import cv2
 import numpy as np
 
 from ..rows.direction import (DEFAULT_SPACING_PX, RowDirections, _doubled_mean, _spacing_from_points, _unit,
-                              gradients, row_angle, row_spacing)
+                              gradients, row_angle)
 from .cluster import dbscan
 from ..config import DEFAULT, Config
 from ..rows.geometry import count_crossings
@@ -251,7 +251,8 @@ def order_field(
     """``order_waypoints`` and the lane corridors it found (what ``plan`` drives through).
 
     spacing_px: the field's row spacing in the mask's px, measured once by the pipeline (or
-    given with --row-spacing); None measures it here (``rows.direction.row_spacing``)."""
+    given with --row-spacing); None measures it here with the same estimator
+    (``rows.spacing.estimate_row_spacing``), else from the points."""
     mask = np.asarray(mask, bool)
     xy = np.asarray(detections.xy, float).reshape(-1, 2)
     conf = np.asarray(detections.conf, float).reshape(-1)
@@ -262,7 +263,7 @@ def order_field(
     angle = row_angle(mask, config, grads)
     if angle is None:
         return _empty(["the mask holds no rows"]), no_lanes
-    spacing = spacing_px or row_spacing(mask, angle) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
+    spacing = spacing_px or _measured_spacing(mask) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
     fld = _Field(mask, angle, spacing, grads)
 
     u = fld.directions(xy)
@@ -277,6 +278,18 @@ def order_field(
         return _empty(notes + ignored + ["no lane has both ends"]), no_lanes
     wps, lane_label = _drive(fld, lanes, chain, notes)
     return replace(wps, ignored=ignored), LaneMap(fld.lanes, fld.lane_stats[:, :4], lane_label, spacing)
+
+
+def _measured_spacing(mask: np.ndarray) -> float | None:
+    """The row spacing (px) of ``mask`` by the pipeline's one estimator, None when it has too
+    few rows to measure."""
+    from ..errors import InputError
+    from ..rows.spacing import estimate_row_spacing
+
+    try:
+        return estimate_row_spacing(mask).spacing_px
+    except InputError:
+        return None
 
 
 def _empty(notes: list[str]) -> OrderedWaypoints:

@@ -11,8 +11,9 @@ column, y = row, pixel centres at +0.5; angles are radians from +x towards +y, m
    finds lines across the rows) the structure tensor of the whole mask gives the angle.
 2. ``RowDirections``: the direction where each point is, from the same tensor smoothed over a
    few row spacings, so rows that bend are followed.
-3. ``row_spacing``: median distance between successive rows along the row normal, measured
-   on the mask at a known angle (the ordering's fallback when no spacing is passed down).
+3. ``tensor_products``, ``normal_angle``, ``tensor_integrals``, ``row_directions``: the
+   structure tensor terms, and the direction over a window, for the spacing estimator and the
+   placement measurements.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ import cv2
 import numpy as np
 
 from ..config import DEFAULT, Config
-from .geometry import sample_at
 
 MIN_COHERENCE = 0.3  # below this resultant length of doubled angles, Hough has failed
 
@@ -84,6 +84,21 @@ def _doubled_mean(angles: np.ndarray, weights: np.ndarray) -> tuple[float, float
     return float(np.mod(0.5 * np.arctan2(s, c), np.pi)), float(np.hypot(c, s) / total)
 
 
+def tensor_products(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel structure tensor terms (jxx, jxy, jyy) = (gx^2, gx gy, gy^2) of a mask, from
+    its Sobel gradients (no pre-blur). The structure tensor of every stage starts here."""
+    f = np.asarray(mask).astype(np.float32)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1)
+    return gx * gx, gx * gy, gy * gy
+
+
+def normal_angle(jxx, jxy, jyy):
+    """Angle across the rows (the dominant gradient direction) from structure tensor terms,
+    radians in (-pi/2, pi/2]."""
+    return 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+
+
 def gradients(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sobel gradients (x, y) of the mask blurred by a 1 px Gaussian (structure tensor input)."""
     img = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 1.0)
@@ -92,7 +107,7 @@ def gradients(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _tensor_angle(jxx, jxy, jyy) -> np.ndarray:
     """Row direction from structure tensor components: normal to the dominant gradient."""
-    return np.mod(0.5 * np.arctan2(2 * jxy, jxx - jyy) + np.pi / 2, np.pi)
+    return np.mod(normal_angle(jxx, jxy, jyy) + np.pi / 2, np.pi)
 
 
 def row_angle(mask: np.ndarray, config: Config = DEFAULT, grads: tuple | None = None) -> float | None:
@@ -159,37 +174,31 @@ def _unit(angle) -> np.ndarray:
     return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
 
 
-def row_spacing(mask: np.ndarray, angle: float) -> float | None:
-    """Median distance (px) between successive rows along the normal to ``angle``.
-
-    Seven lines along the normal, spread along the rows around the rows' centroid, are
-    sampled every 0.5 px; the distances between successive rising edges are pooled.
-    """
-    mask = np.asarray(mask, bool)
-    rr, cc = np.nonzero(mask)
-    if len(rr) == 0:
-        return None
-    pts = np.stack([cc + 0.5, rr + 0.5], axis=1)
-    u, n = _unit(angle), _unit(angle + np.pi / 2)
-    centre = pts.mean(axis=0)
-    along = (pts - centre) @ u
-    offsets = np.linspace(-0.5, 0.5, 7) * np.std(along) if len(along) > 1 else np.zeros(1)
-    half = 0.5 * float(np.hypot(*mask.shape))
-    t = np.arange(-half, half, 0.5)
-    lines = centre + offsets[:, None, None] * u + t[None, :, None] * n
-    occ = sample_at(mask, lines)
-    diffs = []
-    for line in occ:
-        rising = t[1:][line[1:] & ~line[:-1]]
-        diffs.append(np.diff(rising))
-    d = np.concatenate(diffs)
-    d = d[d > 1.0]
-    return float(np.median(d)) if len(d) >= 3 else None
-
-
 def _spacing_from_points(xy: np.ndarray) -> float | None:
     if len(xy) < 3:
         return None
     d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
     np.fill_diagonal(d, np.inf)
     return float(np.median(d.min(axis=1)))
+
+
+def tensor_integrals(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integral images (H+1, W+1) of the structure tensor's gx*gx, gx*gy, gy*gy of a mask."""
+    return tuple(cv2.integral(g, sdepth=cv2.CV_64F) for g in tensor_products(mask))
+
+
+def row_directions(integrals, xy: np.ndarray, half_window: float) -> np.ndarray:
+    """(N, 2) unit row directions (sign arbitrary) at points xy (N, 2) px of the mask.
+
+    integrals: ``tensor_integrals(mask)``; the tensor is summed over the square of half side
+    ``half_window`` px around each point (the cost does not grow with the window).
+    """
+    h, w = integrals[0].shape[0] - 1, integrals[0].shape[1] - 1
+    r = max(int(round(half_window)), 1)
+    col = np.floor(xy[:, 0]).astype(int)
+    row = np.floor(xy[:, 1]).astype(int)
+    c0, c1 = np.clip(col - r, 0, w), np.clip(col + r + 1, 0, w)
+    r0, r1 = np.clip(row - r, 0, h), np.clip(row + r + 1, 0, h)
+    jxx, jxy, jyy = (ii[r1, c1] - ii[r0, c1] - ii[r1, c0] + ii[r0, c0] for ii in integrals)
+    across = normal_angle(jxx, jxy, jyy)
+    return np.stack([-np.sin(across), np.cos(across)], axis=1)

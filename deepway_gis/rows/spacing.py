@@ -16,6 +16,7 @@ from rasterio.windows import Window
 
 from ..field import raster as field
 from ..errors import InputError
+from .direction import normal_angle, tensor_products
 from ..types import FieldInfo, RowSpacing
 
 MIN_SPACING_PX = 2.5  # below this the rows touch: nothing periodic is left to measure
@@ -79,14 +80,6 @@ def _scan_gaps(
     return gaps, mid
 
 
-def _gradient_products(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-pixel structure tensor terms (gx^2, gy^2, gx gy) of the mask (Sobel gradients)."""
-    f = occ.astype(np.float32)
-    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
-    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1)
-    return gx * gx, gy * gy, gx * gy
-
-
 def _local_normal_angle(products, sigma: float, xy: np.ndarray) -> np.ndarray:
     """Angle across the rows at window px ``xy`` (N, 2), from the structure tensor smoothed
     with a Gaussian of ``sigma`` px (computed on blocks of sigma / 3 px to stay cheap)."""
@@ -97,7 +90,7 @@ def _local_normal_angle(products, sigma: float, xy: np.ndarray) -> np.ndarray:
               for g in products]
     bx = np.clip((xy[:, 0] * sw / w).astype(int), 0, sw - 1)
     by = np.clip((xy[:, 1] * sh / h).astype(int), 0, sh - 1)
-    return _normal_angle(*(g[by, bx] for g in smooth))
+    return normal_angle(*(g[by, bx] for g in smooth))
 
 
 def _spectral_normal_angle(win: np.ndarray, spacing: float, guess: float) -> float:
@@ -128,11 +121,6 @@ def _spectral_normal_angle(win: np.ndarray, spacing: float, guess: float) -> flo
     return float(0.5 * math.atan2(np.sum(wgt * np.sin(ang2)), np.sum(wgt * np.cos(ang2))))
 
 
-def _normal_angle(jxx, jyy, jxy):
-    """Angle of the dominant gradient direction (across the rows), radians."""
-    return 0.5 * np.arctan2(2 * jxy, jxx - jyy)
-
-
 def estimate_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
     """Row spacing and direction of an occupancy mask, from the mask alone.
 
@@ -160,8 +148,8 @@ def estimate_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
     h, w = win.shape
     if max(h, w) < 4 * MIN_SPACING_PX:
         raise InputError(f"cannot estimate the row spacing: the occupied area is only {w} x {h} px")
-    products = _gradient_products(win)
-    theta = float(_normal_angle(*(float(g.sum()) for g in products)))
+    products = tensor_products(win)
+    theta = float(normal_angle(*(float(g.sum()) for g in products)))
     normal = np.array([math.cos(theta), math.sin(theta)])
     gaps, mid = _scan_gaps(win, normal)
     keep = gaps >= MIN_SPACING_PX

@@ -58,7 +58,7 @@ def write_farm(path: Path, side: int, gsd_m: float = 0.15, seed: int = 0, crs: s
     from rasterio.windows import Window
 
     from deepway_gis.atomic import atomic_path
-    from deepway_gis.learn.synth import geotiff_transform
+    from deepway_gis.learn.synth_files import geotiff_transform
 
     affine, _ = geotiff_transform(crs, gsd_m, side, side)
     profile = dict(driver="GTiff", height=side, width=side, count=1, dtype="uint8", crs=crs, transform=affine,

@@ -40,7 +40,7 @@ def synth(
     def body():
         from rich.progress import Progress
 
-        from deepway_gis.learn.synth import SynthOptions, write_dataset
+        from deepway_gis.learn.synth_files import SynthOptions, write_dataset
 
         options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate)
         with Progress(disable=quiet, transient=True) as bar:

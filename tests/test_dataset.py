@@ -7,7 +7,8 @@ import pytest
 
 from deepway_gis.learn.dataset import image_names, read_dataset, read_waypoints_csv, write_field_png, write_waypoints_csv
 from deepway_gis.errors import InputError, OutputError
-from deepway_gis.learn.synth import SynthOptions, generate_field, write_dataset
+from deepway_gis.learn.synth import generate_field
+from deepway_gis.learn.synth_files import SynthOptions, write_dataset
 
 
 def test_round_trip_of_a_generated_dataset(tmp_path):

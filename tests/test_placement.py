@@ -60,7 +60,7 @@ def test_no_op_cases():
 def test_annotation_gap_between_two_csvs_of_one_dataset(tmp_path):
     from deepway_gis.learn.dataset import write_waypoints_csv
     from deepway_gis.learn.placement import annotation_gap
-    from deepway_gis.learn.synth import SynthOptions, write_dataset
+    from deepway_gis.learn.synth_files import SynthOptions, write_dataset
 
     write_dataset(tmp_path, 3, seed=2, options=SynthOptions(size=400), workers=1)
     paper = [(f"img{i}", generate_field(2, i, 400, 400, placement="paper").waypoints, None) for i in range(3)]

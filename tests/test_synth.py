@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 
 from deepway_gis.cli.app import app
 from deepway_gis.errors import InputError
-from deepway_gis.learn.synth import MIN_ROWS, SPACING_PX, field_location, generate_field, write_geotiff
+from deepway_gis.learn.synth import MIN_ROWS, SPACING_PX, generate_field
+from deepway_gis.learn.synth_files import field_location, write_geotiff
 
 FIELDS = range(12)
 
@@ -265,7 +266,7 @@ def test_preview_draws_rows_and_two_waypoint_colours(tmp_path):
 
 def test_row_cut_rate_is_an_option_and_is_checked(tmp_path):
     from deepway_gis.errors import OutputError
-    from deepway_gis.learn.synth import SynthOptions, write_dataset
+    from deepway_gis.learn.synth_files import SynthOptions, write_dataset
 
     cut = generate_field(31, 0, row_cut_rate=1.0)
     plain = generate_field(31, 0, row_cut_rate=0.0)

@@ -1,0 +1,214 @@
+"""Synthetic fields as files: the public dataset format (imgN.png masks + waypoints.csv) and
+georeferenced GeoTIFFs, written by ``deepway synth`` (the fields come from ``synth``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .synth import P_ROW_CUT, PLACEMENTS, generate_field
+
+# Plausible vineyard locations (lon, lat, WGS84) to place a georeferenced field in a CRS: the
+# first one inside the CRS's area of use is taken (Piedmont, Livermore Valley, Napa, Bordeaux,
+# Rioja, Douro, Mosel, Mendoza, Barossa, Yarra Valley, Marlborough, Stellenbosch).
+VINEYARDS_LONLAT = (
+    (8.05, 44.70),
+    (-121.77, 37.66),
+    (-122.30, 38.40),
+    (-0.50, 44.90),
+    (-2.45, 42.45),
+    (-7.80, 41.15),
+    (6.95, 49.95),
+    (-68.85, -33.00),
+    (138.95, -34.50),
+    (145.50, -37.70),
+    (173.90, -41.50),
+    (18.86, -33.93),
+)
+
+
+def field_location(crs: str) -> tuple[float, float]:
+    """A plausible vineyard (lon, lat) inside the area of use of ``crs`` (any pyproj string)."""
+    from pyproj import CRS
+
+    aou = _parse_crs(crs, CRS).area_of_use
+    if aou is None:
+        return VINEYARDS_LONLAT[0]
+    for lon, lat in VINEYARDS_LONLAT:
+        if aou.west <= lon <= aou.east and aou.south <= lat <= aou.north:
+            return lon, lat
+    return (aou.west + aou.east) / 2, (aou.south + aou.north) / 2
+
+
+def geotiff_transform(crs: str, gsd_m: float, height: int, width: int, centre_lonlat=None):
+    """(rasterio Affine, (lon, lat)) putting a ``height`` x ``width`` raster of ``gsd_m`` m px
+    centred on ``centre_lonlat`` (WGS84; default ``field_location(crs)``) in ``crs``.
+
+    Projected CRSs get square pixels of gsd_m metres in the CRS's own unit (US survey feet
+    included); a geographic CRS gets degrees, one gsd_m east and one north at the centre.
+    """
+    from pyproj import CRS, Geod, Transformer
+    from rasterio.transform import Affine
+
+    crs_obj = _parse_crs(crs, CRS)
+    lon, lat = centre_lonlat if centre_lonlat is not None else field_location(crs)
+    if crs_obj.is_geographic:
+        geod = Geod(ellps="WGS84")
+        east_lon, _, _ = geod.fwd(lon, lat, 90.0, gsd_m)
+        _, north_lat, _ = geod.fwd(lon, lat, 0.0, gsd_m)
+        px_x, px_y = east_lon - lon, north_lat - lat
+    else:
+        unit_m = crs_obj.axis_info[0].unit_conversion_factor
+        px_x = px_y = gsd_m / unit_m
+    cx, cy = Transformer.from_crs("EPSG:4326", crs_obj, always_xy=True).transform(lon, lat)
+    affine = Affine(px_x, 0.0, cx - width / 2 * px_x, 0.0, -px_y, cy + height / 2 * px_y)
+    return affine, (lon, lat)
+
+
+def write_geotiff(
+    path,
+    mask: np.ndarray,
+    crs: str = "EPSG:32632",
+    gsd_m: float = 0.25,
+    centre_lonlat: tuple[float, float] | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Write a mask (bool, True = row) as a georeferenced single-band uint8 GeoTIFF: 1 = row,
+    0 = background, DEFLATE, tiled 256 x 256, centred on ``centre_lonlat`` (WGS84) in ``crs``."""
+    import rasterio
+
+    from ..atomic import atomic_path
+
+    height, width = mask.shape
+    affine, _ = geotiff_transform(crs, gsd_m, height, width, centre_lonlat)
+    profile = dict(
+        driver="GTiff", height=height, width=width, count=1, dtype="uint8", crs=crs,
+        transform=affine, compress="deflate", tiled=True, blockxsize=256, blockysize=256,
+    )
+    with atomic_path(path, overwrite) as tmp, rasterio.open(tmp, "w", **profile) as dst:
+        dst.write(mask.astype(np.uint8)[None])
+
+
+def _parse_crs(crs: str, crs_class):
+    from pyproj.exceptions import CRSError
+
+    from ..errors import InputError
+
+    try:
+        return crs_class.from_user_input(crs)
+    except CRSError:
+        raise InputError(f"unknown CRS {crs!r} (give e.g. EPSG:32632)") from None
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    """What ``write_dataset`` writes besides the public format's PNGs and waypoints.csv."""
+
+    size: int = 800
+    curved: bool = False
+    placement: str = "followup"
+    geotiff: bool = False
+    preview: bool = False
+    crs: str = "EPSG:32632"
+    gsd_m: float = 0.25
+    row_cut_rate: float = P_ROW_CUT
+
+
+def write_dataset(
+    out_dir,
+    n: int,
+    seed: int,
+    options: SynthOptions = SynthOptions(),
+    overwrite: bool = False,
+    workers: int = 2,
+    progress=None,
+) -> float:
+    """Generate fields 0 .. n-1 of ``seed`` into ``out_dir`` in the public dataset format.
+
+    Writes imgN.png (rows 0, background 255), waypoints.csv and synth.json (the arguments,
+    so the set can be regenerated); with ``options.geotiff``
+    imgN.tif (see ``write_geotiff``), with ``options.preview`` preview/imgN.png. Refuses a
+    non-empty folder unless ``overwrite`` (then imgN files beyond n are removed, so the folder
+    stays one consistent dataset). ``progress(done)`` is called after each field. Returns the
+    seconds it took.
+    """
+    import json
+    import time
+    from dataclasses import asdict
+    from multiprocessing import get_context
+    from pathlib import Path
+
+    from ..atomic import write_text
+    from .dataset import write_waypoints_csv
+    from ..errors import OutputError
+
+    if options.placement not in PLACEMENTS:
+        raise OutputError(f"placement must be one of {', '.join(PLACEMENTS)}")
+    if n < 1 or options.size < 64:
+        raise OutputError("need n >= 1 and size >= 64")
+    if not 0.0 <= options.row_cut_rate <= 1.0:
+        raise OutputError("the row cut rate must lie between 0 and 1")
+    if options.geotiff:
+        _parse_crs(options.crs, __import__("pyproj").CRS)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise OutputError(f"{out} is not empty; pass --overwrite to write the dataset into it")
+    out.mkdir(parents=True, exist_ok=True)
+    if options.preview:
+        (out / "preview").mkdir(exist_ok=True)
+    if overwrite:
+        _remove_stale(out, n)
+
+    start = time.perf_counter()
+    jobs = [(out, seed, i, options, overwrite) for i in range(n)]
+    records = []
+    if workers <= 1:
+        results = map(_write_one, jobs)
+        for done, rec in enumerate(results, 1):
+            records.append(rec)
+            if progress:
+                progress(done)
+    else:
+        with get_context("spawn").Pool(workers) as pool:
+            for done, rec in enumerate(pool.imap(_write_one, jobs, chunksize=8), 1):
+                records.append(rec)
+                if progress:
+                    progress(done)
+    write_waypoints_csv(out / "waypoints.csv", records, overwrite=overwrite)
+    meta = {"generator": "deepway synth", "n": n, "seed": seed, **asdict(options)}
+    write_text(out / "synth.json", json.dumps(meta, indent=1) + "\n", overwrite=overwrite)
+    return time.perf_counter() - start
+
+
+def _write_one(job):
+    out, seed, index, options, overwrite = job
+    from .dataset import write_field_png
+
+    field = generate_field(seed, index, options.size, options.size, options.curved, options.placement,
+                           options.row_cut_rate)
+    name = f"img{index}"
+    write_field_png(out / f"{name}.png", field.mask, overwrite)
+    if options.geotiff:
+        write_geotiff(out / f"{name}.tif", field.mask, options.crs, options.gsd_m, overwrite=overwrite)
+    if options.preview:
+        from ..export.preview import render_preview, save_png
+
+        img = render_preview(field.mask, field.waypoints, field.classes, border=field.border)
+        save_png(out / "preview" / f"{name}.png", img, overwrite)
+    return name, field.waypoints, field.classes
+
+
+def _remove_stale(out, n: int) -> None:
+    import re
+
+    pattern = re.compile(r"^img(\d+)\.(png|tif)$")
+    for folder in (out, out / "preview"):
+        if not folder.is_dir():
+            continue
+        for p in folder.iterdir():
+            m = pattern.match(p.name)
+            if m and int(m.group(1)) >= n:
+                p.unlink()

@@ -9,7 +9,8 @@ import pytest
 
 from deepway_gis import georef
 from deepway_gis.detect.onnx import default_model_path
-from deepway_gis.learn.synth import generate_field, write_geotiff
+from deepway_gis.learn.synth import generate_field
+from deepway_gis.learn.synth_files import write_geotiff
 
 pytestmark = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 

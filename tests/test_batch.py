@@ -59,6 +59,7 @@ def _layers(path: Path) -> dict:
     return out
 
 
+@pytest.mark.slow
 def test_three_blocks_give_three_fields_in_one_file(tmp_path, model):
     farm = write_tif(tmp_path / "farm.tif", three_blocks())
     out, rep = tmp_path / "plan.gpkg", tmp_path / "report.json"
@@ -85,6 +86,7 @@ def test_a_raster_that_is_one_block_keeps_its_name(tmp_path, model):
     assert list(_report(rep)) == ["vineyard"]
 
 
+@pytest.mark.slow
 @needs_model
 def test_three_blocks_are_planned_with_the_shipped_model(tmp_path):
     """Three blocks in one raster: three fields in one GeoPackage, each path feature with
@@ -140,6 +142,7 @@ def _batch(tmp_path) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_a_corrupt_input_fails_alone_and_a_rerun_resumes(tmp_path, model):
     folder = _batch(tmp_path)
     out, rep = tmp_path / "out", tmp_path / "report.json"
@@ -169,6 +172,7 @@ def test_a_corrupt_input_fails_alone_and_a_rerun_resumes(tmp_path, model):
     assert res.exit_code == 1 and "skipped" not in {f["status"] for f in _report(rep).values()}
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_same_outputs_as_the_local_run(tmp_path, model):
     """Same reports, same files (paths and waypoints to 1e-9 degrees, same previews); with the
     shipped model when it is there, so that the layers hold planned paths."""
@@ -225,6 +229,7 @@ def test_field_outputs_are_named_per_field(tmp_path):
     assert folder.field_outputs("farm-2", several=True).mavlink == tmp_path / "out" / "farm-2_m.waypoints"
 
 
+@pytest.mark.slow
 def test_parcels_over_several_rasters(tmp_path, model):
     """--fields with several rasters: each raster is planned inside the parcels over it."""
     folder = tmp_path / "fields"

@@ -7,6 +7,7 @@ from deepway_gis.order.cluster import dbscan
 from deepway_gis.order.lanes import match_1d
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(8))
 def test_dbscan_labels_equal_scikit_learns(seed):
     sklearn_cluster = pytest.importorskip("sklearn.cluster")

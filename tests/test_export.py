@@ -190,6 +190,7 @@ def test_styled_gpkg_reads_back_without_the_style_table(plans, tmp_path):
 OGRINFO = "/usr/bin/ogrinfo"  # the system GDAL, the one Debian's QGIS 3.22 uses
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists(OGRINFO), reason="no system ogrinfo")
 def test_system_gdal_opens_every_output_without_warnings(plans, tmp_path):
     files = _write_all(plans, tmp_path)
@@ -223,6 +224,7 @@ def _system_qgis() -> bool:
     return r.returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.qgis
 def test_qgis_opens_gpkg_and_kml_as_two_layers(plans, tmp_path):
     if not _system_qgis():

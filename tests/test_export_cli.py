@@ -106,6 +106,7 @@ def test_per_field_outputs_checked_before_any_write(plans, tmp_path):
     assert not (tmp_path / "m_f1.plan").exists()
 
 
+@pytest.mark.slow
 def test_missing_output_folder_and_bad_options(plans, tmp_path):
     export.write_plans(plans[:1], tmp_path / "p.gpkg")
     r = _run(tmp_path / "p.gpkg", "--qgc", tmp_path / "no" / "m.plan")

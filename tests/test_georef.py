@@ -90,6 +90,7 @@ def raster_frames(draw):
     return code, t, np.array(pts, float)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(raster_frames())
 def test_pixel_crs_lonlat_round_trip_within_1e6_px(frame):

@@ -4,6 +4,8 @@ pyproject.toml checks the source, this checks what a real run loads)."""
 
 from __future__ import annotations
 
+import pytest
+
 import json
 import subprocess
 import sys
@@ -37,6 +39,7 @@ print(json.dumps({"code": code, "loaded": loaded}))
 """
 
 
+@pytest.mark.slow
 def test_deepway_plan_loads_no_training_code(tmp_path):
     out = subprocess.run([sys.executable, "-c", PROBE, str(SAMPLE), str(tmp_path / "p.geojson"),
                           str(tmp_path / "m.waypoints")], capture_output=True, text=True, timeout=300)

@@ -40,6 +40,7 @@ def test_loss_weights_waypoint_cells():
     assert float(deepway_loss(pred, target)) == pytest.approx(0.7 + 0.075)
 
 
+@pytest.mark.slow
 def test_onnx_export_matches_torch(tmp_path):
     pytest.importorskip("onnx")
     import onnxruntime as ort

@@ -9,6 +9,7 @@ from deepway_gis.learn.placement import convert_placement
 from deepway_gis.learn.synth import generate_field
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("curved", [False, True])
 def test_converted_labels_land_on_the_other_convention(curved):
     errors, raw = [], []

@@ -114,6 +114,7 @@ def test_row_spacing_far_finer_than_the_network_is_refused(tmp_path, model):
              "rows are 0.2 px apart, much finer than the network's 12 px; refusing to upsample 60x")
 
 
+@pytest.mark.slow
 def test_field_too_large_to_plan_whole_is_refused(tmp_path, model):
     """Rows 3 px apart are upsampled 4x: 1300 x 1300 src px are 27 M net px."""
     _refused(tmp_path, model, [_field(tmp_path, spacing=3, width=1, h=1300, w=1300)],
@@ -191,6 +192,7 @@ def test_interrupted_writing_leaves_nothing(tmp_path, model, monkeypatch):
     assert list(out.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly(tmp_path):
     """SIGINT to a running ``deepway plan`` (a slow model on several tiles): exit 130, one
     line on stderr, no output and no temporary file in the target folder."""

@@ -23,6 +23,7 @@ def mask():
     return field.mask
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gsd", [0.08, 0.3])
 @pytest.mark.parametrize("crs", CRSS)
 def test_plan_in_crs_maps_back_to_the_network_and_avoids_rows(tmp_path, mask, crs, gsd):

@@ -57,6 +57,7 @@ def test_waypoints_inside_the_image_and_off_the_rows(straight, curved):
         assert on_row <= allowed * total
 
 
+@pytest.mark.slow
 def test_waypoints_lie_between_the_two_rows_of_their_lane(straight):
     for f in straight:
         for (x, y), lane in zip(f.waypoints, f.lane):
@@ -148,6 +149,7 @@ def test_label_depth_past_the_shorter_row_end(placement, lo, hi):
     assert np.all(depth[:, 1] >= depth[:, 0])
 
 
+@pytest.mark.slow
 def test_single_rows_are_cut_short_and_labelled_at_their_end():
     """Single short rows occur in the public sets (about 1 % of lane-end pairs step by more than
     a spacing); the generator draws them about twice as often, and the lanes beside such a row

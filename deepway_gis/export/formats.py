@@ -19,10 +19,10 @@ class Format:
 
 
 VECTOR_FORMATS = {f.name: f for f in (
-    Format("gpkg", ".gpkg", "GPKG", multi_layer=True),
     Format("geojson", ".geojson", "GeoJSON"),
     Format("kml", ".kml", "KML", multi_layer=True),
     Format("shp", ".shp", "ESRI Shapefile"),
+    Format("gpkg", ".gpkg", "GPKG", multi_layer=True),
 )}
 MISSION_FORMATS = {f.name: f for f in (
     Format("mavlink", ".waypoints"),  # QGC WPL 110

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import DEFAULT
+from ..config import PAPER_SUPPRESSION_PX
 from ..detect.decode import suppress
 from ..rows.geometry import count_crossings
 from ..types import Detections
@@ -148,7 +148,7 @@ class APAccumulator:
         self,
         radii: Sequence[float] = RADII_PX,
         thresholds: Sequence[float] = THRESHOLDS,
-        suppression_px: float = DEFAULT.suppression_px,
+        suppression_px: float = PAPER_SUPPRESSION_PX,
     ):
         self.radii = tuple(radii)
         self.thresholds = tuple(thresholds)
@@ -206,7 +206,7 @@ def average_precision(
     per_image: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     radii: Sequence[float] = RADII_PX,
     thresholds: Sequence[float] = THRESHOLDS,
-    suppression_px: float = DEFAULT.suppression_px,
+    suppression_px: float = PAPER_SUPPRESSION_PX,
 ) -> APResult:
     """The paper's AP over a dataset.
 

@@ -1,0 +1,63 @@
+"""Issue 18, ``deepway export`` on hostile path files: coordinates out of range, one-vertex
+lines, a bad path after good ones. Exit 2 with one line naming the file; no mission file
+of any path is written (all or nothing)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hostile import a_line, deepway, files, one_line, path_geojson
+
+MISSIONS = ["--mavlink", "m.waypoints", "--qgc", "m.plan", "--nav2", "m.yaml"]
+
+
+def _export(tmp_path, path, *extra):
+    args = [tmp_path / a if not a.startswith("--") else a for a in MISSIONS]
+    return deepway("export", path, *args, *extra)
+
+
+@pytest.mark.parametrize("lat", [95.0, -91.0])
+def test_latitude_out_of_range_is_refused_and_nothing_written(tmp_path, lat):
+    path = path_geojson(tmp_path / "p.geojson", [[(9.0, lat), (9.001, lat), (9.002, lat)]])
+    one_line(_export(tmp_path, path), 2, str(path), "latitude")
+    assert files(tmp_path) == ["p.geojson"]
+
+
+def test_longitude_out_of_range_is_refused(tmp_path):
+    path = path_geojson(tmp_path / "p.geojson", [[(181.0, 45.0), (181.001, 45.0)]])
+    one_line(_export(tmp_path, path), 2, str(path), "longitude")
+    assert files(tmp_path) == ["p.geojson"]
+
+
+def test_a_one_vertex_line_is_refused(tmp_path):
+    path = path_geojson(tmp_path / "p.geojson", [[(9.0, 45.0)]])
+    one_line(_export(tmp_path, path), 2, str(path))
+    assert files(tmp_path) == ["p.geojson"]
+
+
+def test_a_bad_path_after_good_ones_leaves_no_mission(tmp_path):
+    path = path_geojson(tmp_path / "p.geojson", [a_line(), a_line(9.01), [(9.02, 95.0), (9.03, 95.0)]],
+                        ["a", "b", "c"])
+    one_line(_export(tmp_path, path), 2, str(path), "c")
+    assert files(tmp_path) == ["p.geojson"]
+
+
+def test_a_projected_path_with_absurd_coordinates_is_refused(tmp_path):
+    """A path in UTM whose numbers are far outside the zone: no CRSError, no inf in a mission."""
+    doc = {"type": "FeatureCollection", "crs": {"type": "name", "properties": {"name": "EPSG:32632"}},
+           "features": [{"type": "Feature", "properties": {"field_id": "a"},
+                         "geometry": {"type": "LineString", "coordinates": [[1e12, 5e12], [1e12 + 5, 5e12]]}}]}
+    path = tmp_path / "p.geojson"
+    path.write_text(json.dumps(doc))
+    res = _export(tmp_path, path)
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert files(tmp_path) == ["p.geojson"]
+
+
+def test_good_paths_still_export(tmp_path):
+    path = path_geojson(tmp_path / "p.geojson", [a_line(), a_line(9.01)], ["a", "b"])
+    res = _export(tmp_path, path)
+    assert res.exit_code == 0, res.output
+    assert files(tmp_path) == ["m_a.plan", "m_a.waypoints", "m_a.yaml", "m_b.plan", "m_b.waypoints", "m_b.yaml",
+                               "p.geojson"]

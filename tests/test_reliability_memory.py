@@ -1,0 +1,54 @@
+"""Issue 18, memory: a 2000 x 2000 JPEG-compressed mask (grey levels, noisy edges) is planned
+in under 1.5 GB of peak resident memory (the child's ru_maxrss), exit 0, 1 or 2, never 3."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import rasterio
+from hostile import child_env, deepway_exe
+
+from deepway_gis.synth import geotiff_transform
+
+SHIPPED = Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
+PEAK_LIMIT_MB = 1536
+# Runs the command given as its arguments and prints the peak RSS of it (its child) last on
+# stderr; a fresh process, so no earlier child of the test session counts.
+MEASURE = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); "
+           "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); sys.exit(r.returncode)")
+
+
+def noisy_jpeg_mask(path: Path, side: int = 2000, seed: int = 0) -> Path:
+    """Rows of grey (200 +- noise) on dark noise, blurred edges, saved as JPEG in a GeoTIFF."""
+    rng = np.random.default_rng(seed)
+    m = np.zeros((side, side), np.float32)
+    for y in range(40, side - 40, 14):
+        cv2.line(m, (40, y), (side - 40, y + int(rng.integers(-6, 7))), 200.0, 3)
+    m = cv2.GaussianBlur(m, (5, 5), 1.5) + rng.normal(0, 25, m.shape).astype(np.float32)
+    m += 40 * (rng.random(m.shape) < 0.05)  # speckle
+    data = np.clip(m, 0, 255).astype(np.uint8)
+    affine, _ = geotiff_transform("EPSG:32632", 0.2, side, side)
+    with rasterio.open(path, "w", driver="GTiff", width=side, height=side, count=1, dtype="uint8",
+                       crs="EPSG:32632", transform=affine, compress="JPEG", jpeg_quality=60,
+                       tiled=True, blockxsize=256, blockysize=256) as ds:
+        ds.write(data[None])
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="needs the shipped model models/deepway.onnx")
+def test_a_noisy_jpeg_mask_is_planned_in_bounded_memory(tmp_path):
+    field = noisy_jpeg_mask(tmp_path / "noisy.tif")
+    res = subprocess.run([sys.executable, "-c", MEASURE, deepway_exe(), "plan", str(field), "-o",
+                          str(tmp_path / "p.gpkg"), "-q"], capture_output=True, text=True, timeout=900, env=child_env())
+    *err, peak_kib = res.stderr.strip().splitlines()
+    status, peak_mb = res.returncode, int(peak_kib) / 1024  # ru_maxrss is in KiB on Linux
+    assert status in (0, 1, 2), err
+    assert not any("Traceback" in e or "internal error" in e for e in err), err
+    assert peak_mb < PEAK_LIMIT_MB, f"peak {peak_mb:.0f} MB"

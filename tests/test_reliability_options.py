@@ -1,0 +1,122 @@
+"""Issue 18, numeric and mission options: every value of every option gets exit 0, 1 or 2,
+never 3 and never a traceback; a bad value is refused in under a second, before any work,
+with one line that names the option.
+
+The bad values are given with the shipped model and the sample field (planning it takes
+several seconds here), so an answer within a second shows that no planning happened.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+from hostile import a_line, deepway, files, one_line, path_geojson, small_field
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_plan_cli import tiny_model  # skips this module without onnx
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+
+BAD_PLAN = [
+    ("--row-spacing", "nan"), ("--row-spacing", "inf"), ("--row-spacing", "-inf"), ("--row-spacing", "0"),
+    ("--clearance", "nan"), ("--clearance", "inf"), ("--clearance", "-1"),
+    ("--simplify", "nan"), ("--simplify", "-5"), ("--simplify", "inf"),
+    ("--astar-weight", "nan"), ("--astar-weight", "inf"), ("--astar-weight", "-1"), ("--astar-weight", "0"),
+    ("--conf-threshold", "nan"), ("--conf-threshold", "1.5"),
+    ("--altitude", "nan"), ("--altitude", "inf"),
+    ("--speed", "0"), ("--speed", "-1"), ("--speed", "nan"), ("--speed", "inf"),
+    ("--vehicle", "boat"),
+]
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    return tiny_model(tmp_path_factory.mktemp("model") / "tiny.onnx")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def warm():
+    """Import the CLI's modules once, so the timings below measure the command only."""
+    deepway("plan", SAMPLE, "-o", "/nonexistent/x.gpkg", "--speed", "0")
+
+
+@pytest.mark.parametrize("option, value", BAD_PLAN, ids=[f"{o}={v}" for o, v in BAD_PLAN])
+def test_a_bad_plan_option_is_refused_at_once(tmp_path, option, value):
+    out = tmp_path / "out"
+    out.mkdir()
+    t0 = time.perf_counter()
+    res = deepway("plan", SAMPLE, "-o", out / "p.gpkg", "--mavlink", out / "m.waypoints", option, value)
+    seconds = time.perf_counter() - t0
+    one_line(res, 2, option)
+    assert seconds < 1.0, f"refused after {seconds:.1f} s: validated after some work"
+    assert files(out) == []
+
+
+def test_a_copter_without_altitude_is_refused_before_planning(tmp_path):
+    t0 = time.perf_counter()
+    res = deepway("plan", SAMPLE, "-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints",
+                  "--vehicle", "copter")
+    assert time.perf_counter() - t0 < 1.0
+    one_line(res, 2, "--altitude")
+    assert not (tmp_path / "p.gpkg").exists()
+
+
+@pytest.mark.parametrize("option, value", [("--simplify", "nan"), ("--simplify", "-5"), ("--altitude", "nan"),
+                                           ("--speed", "0"), ("--speed", "nan"), ("--vehicle", "boat")])
+def test_a_bad_export_option_is_refused(tmp_path, option, value):
+    path = path_geojson(tmp_path / "p.geojson", [a_line()])
+    res = deepway("export", path, "--mavlink", tmp_path / "m.waypoints", option, value)
+    one_line(res, 2, option)
+    assert files(tmp_path) == ["p.geojson"]
+
+
+def test_simplify_nan_is_not_a_mission_of_lane_ends(tmp_path):
+    """The issue's case: --simplify nan used to cut the mission to its lane ends, exit 0."""
+    path = path_geojson(tmp_path / "p.geojson", [a_line(n=40)])
+    res = deepway("export", path, "--mavlink", tmp_path / "m.waypoints", "--simplify", "nan")
+    assert res.exit_code == 2 and not (tmp_path / "m.waypoints").exists()
+
+
+NUMBERS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.sampled_from(["nan", "-nan", "inf", "-inf", "1e309", "-0", "0", "1e-320", "1e300", "-1e300"]),
+    st.integers(-10**30, 10**30).map(str),
+)
+PLAN_OPTIONS = ["--row-spacing", "--clearance", "--conf-threshold", "--astar-weight", "--altitude", "--speed",
+                "--simplify", "--workers"]
+EXPORT_OPTIONS = ["--altitude", "--speed", "--simplify"]
+
+
+def _property(res, seconds: float) -> None:
+    assert res.exit_code in (0, 1, 2), (res.exit_code, res.output)
+    assert "Traceback" not in res.output and "internal error" not in res.output, res.output
+    if res.exit_code == 2:
+        assert seconds < 1.0, f"exit 2 after {seconds:.1f} s"
+
+
+@pytest.mark.slow
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(option=st.sampled_from(PLAN_OPTIONS), value=NUMBERS)
+def test_every_plan_option_value_is_exit_0_1_or_2(tmp_path_factory, model, option, value):
+    folder = tmp_path_factory.mktemp("prop")
+    field = small_field(folder)
+    t0 = time.perf_counter()
+    res = deepway("plan", field, "-o", folder / "p.gpkg", "--mavlink", folder / "m.waypoints", "--model", model,
+                  "--workers", "1", option, value) if option != "--workers" else \
+        deepway("plan", field, "-o", folder / "p.gpkg", "--model", model, option, value)
+    _property(res, time.perf_counter() - t0)
+
+
+@pytest.mark.slow
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(option=st.sampled_from(EXPORT_OPTIONS), value=NUMBERS, copter=st.booleans())
+def test_every_export_option_value_is_exit_0_1_or_2(tmp_path_factory, option, value, copter):
+    folder = tmp_path_factory.mktemp("prop")
+    path = path_geojson(folder / "p.geojson", [a_line()])
+    vehicle = ["--vehicle", "copter", "--altitude", "5"] if copter and option != "--altitude" else []
+    t0 = time.perf_counter()
+    res = deepway("export", path, "--mavlink", folder / "m.waypoints", "--qgc", folder / "m.plan",
+                  "--nav2", folder / "m.yaml", *vehicle, option, value)
+    _property(res, time.perf_counter() - t0)

@@ -1,0 +1,136 @@
+"""Issue 18, data loss by overwriting and late checks: --report, two options naming one file,
+Shapefile sidecars, output folders checked before planning, stale temporary files.
+
+Each test is the command line a user types, its exit status and message, and the files
+present afterwards. The tiny model of test_plan_cli plans every field "incomplete" (exit 1)
+in a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+from hostile import deepway, files, one_line, small_field, snapshot
+from test_plan_cli import tiny_model  # skips this module without onnx
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    return tiny_model(tmp_path_factory.mktemp("model") / "tiny.onnx")
+
+
+def test_report_does_not_replace_a_file_without_overwrite(tmp_path, model):
+    field = small_field(tmp_path)
+    notes = tmp_path / "notes.json"
+    notes.write_text("a user's file")
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, "--report", notes)
+    one_line(res, 2, str(notes), "exists", "--overwrite")
+    assert notes.read_text() == "a user's file"
+    assert not (tmp_path / "p.gpkg").exists()
+
+
+@pytest.mark.parametrize("which", ["input", "output"])
+def test_report_never_replaces_the_input_or_an_output(tmp_path, model, which):
+    field = small_field(tmp_path)
+    out = tmp_path / "p.gpkg"
+    target = field if which == "input" else out
+    out.write_bytes(b"an earlier plan")
+    before = snapshot(tmp_path)
+    time.sleep(0.01)
+    res = deepway("plan", field, "-o", out, "--model", model, "--report", target, "--overwrite")
+    one_line(res, 2, "--report", str(target))
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("first, second", [("-o", "--mavlink"), ("--waypoints", "--preview"), ("-o", "--qgc"),
+                                           ("--mavlink", "--nav2")])
+def test_two_options_naming_one_file_are_refused_before_any_work(tmp_path, model, first, second):
+    field = small_field(tmp_path)
+    same = tmp_path / "out.geojson"
+    args = {"-o": tmp_path / "p.gpkg", first: same, second: same}
+    flat = [str(x) for kv in args.items() for x in kv]
+    res = deepway("plan", field, "--model", model, *flat)
+    one_line(res, 2, first, second, str(same))
+    assert files(tmp_path) == ["vineyard.tif"]
+
+
+def test_preview_onto_the_input_with_overwrite_is_refused(tmp_path, model):
+    field = small_field(tmp_path)
+    before = snapshot(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, "--preview", field, "--overwrite")
+    one_line(res, 2, "--preview", str(field), "input")
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("option", ["-o", "--mavlink", "--waypoints"])
+def test_an_output_onto_the_input_is_refused(tmp_path, model, option):
+    field = small_field(tmp_path)
+    before = snapshot(tmp_path)
+    args = ["-o", tmp_path / "p.gpkg"] if option != "-o" else []
+    res = deepway("plan", field, "--model", model, *args, option, field, "--overwrite")
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("sidecar", [".qml", ".dbf", ".prj", ".cpg", ".shx"])
+def test_a_shapefile_output_keeps_an_existing_sidecar(tmp_path, model, sidecar):
+    field = small_field(tmp_path)
+    mine = tmp_path / f"p{sidecar}"
+    mine.write_text("a user's style")
+    res = deepway("plan", field, "-o", tmp_path / "p.shp", "--model", model)
+    one_line(res, 2, str(mine), "exists", "--overwrite")
+    assert mine.read_text() == "a user's style"
+    assert not (tmp_path / "p.shp").exists()
+
+
+@pytest.mark.parametrize("option", ["--report", "--mavlink", "--preview", "--waypoints"])
+def test_every_output_folder_is_checked_before_planning(tmp_path, model, option):
+    """A missing folder of any output, in a single run and in a batch: exit 2 before any work."""
+    field = small_field(tmp_path)
+    other = small_field(tmp_path, "other.tif")
+    missing = tmp_path / "nowhere" / "x.json"
+    for inputs, out in (([field], tmp_path / "p.gpkg"), ([field, other], tmp_path / "out")):
+        res = deepway("plan", *inputs, "-o", out, "--model", model, option, missing)
+        one_line(res, 2, str(missing.parent))
+        assert not out.exists() or files(out) == []
+    assert not (tmp_path / "p.gpkg").exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_an_unwritable_report_folder_is_found_before_planning(tmp_path, model):
+    field = small_field(tmp_path)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, "--report", locked / "r.json")
+        one_line(res, 2, str(locked), "not writable")
+        assert not (tmp_path / "p.gpkg").exists()
+    finally:
+        locked.chmod(0o700)
+
+
+def test_a_stale_temporary_of_a_killed_run_is_removed_by_the_next_run(tmp_path, model):
+    """A run killed while writing left ``.p.gpkg.<pid>.<random>.tmp/``; its process is gone."""
+    field = small_field(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = out / ".p.gpkg.4194000.k2j3h4.tmp"
+    stale.mkdir()
+    (stale / "p.gpkg").write_bytes(b"half a GeoPackage")
+    res = deepway("plan", field, "-o", out / "p.gpkg", "--model", model)
+    assert res.exit_code == 1, res.output
+    assert files(out) == ["p.gpkg"]
+
+
+def test_a_temporary_of_a_running_process_is_kept(tmp_path, model):
+    field = small_field(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    live = out / f".q.gpkg.{os.getppid()}.abcdef.tmp"  # our parent is alive
+    live.mkdir()
+    res = deepway("plan", field, "-o", out / "p.gpkg", "--model", model)
+    assert res.exit_code == 1, res.output
+    assert live.exists()

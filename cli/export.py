@@ -18,9 +18,6 @@ from deepway_gis.config import DEFAULT
 
 from .common import Overwrite, Verbose, run
 
-VEHICLES = ("rover", "copter")  # deepway_gis.mission.VEHICLES, not imported to keep --help fast
-
-
 def _safe(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
 
@@ -58,11 +55,12 @@ def export(
     outputs = {k: p for k, p in (("mavlink", mavlink), ("qgc", qgc), ("nav2", nav2)) if p is not None}
     if not outputs:
         raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2", param_hint="outputs")
-    if vehicle not in VEHICLES:
-        raise typer.BadParameter(f"use one of {', '.join(VEHICLES)}", param_hint="--vehicle")
 
     def body():
         from deepway_gis import atomic, export as ex, mission
+        from deepway_gis.options import check_mission
+
+        check_mission(vehicle, altitude, speed, simplify)
         atomic.check_writable(list(outputs.values()), overwrite)
         paths = ex.read_paths(path_file)
         wps = ex.read_waypoints(path_file)

@@ -59,19 +59,14 @@ def plan(
         from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError, OutputError
+        from deepway_gis.options import check_mission, check_plan
         from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
 
         t0 = time.perf_counter()
+        check_plan(row_spacing, clearance, conf_threshold, astar_weight, workers)
+        check_mission(vehicle, altitude, speed, simplify)
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
-        if row_spacing is not None and row_spacing <= 0:
-            raise InputError(f"--row-spacing must be positive, got {row_spacing}")
-        if config.clearance_m < 0:
-            raise InputError(f"--clearance must not be negative, got {config.clearance_m}")
-        if config.conf_threshold is not None and not 0 < config.conf_threshold < 1:
-            raise InputError(f"--conf-threshold must be between 0 and 1, got {config.conf_threshold}")
-        if workers is not None and workers < 1:
-            raise InputError(f"--workers must be at least 1, got {workers}")
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
                                    vehicle)
         settings = Settings(config, missions, invert, str(model) if model else None, overwrite)

@@ -47,7 +47,7 @@ QGC_ALTITUDE_MODE_RELATIVE = 1  # QGroundControl AltMode: AltitudeModeRelative (
 # time estimates and are used when no --speed is given.
 QGC_DEFAULT_CRUISE_SPEED = 15.0
 QGC_DEFAULT_HOVER_SPEED = 5.0
-VEHICLES = tuple(MAV_TYPE)
+VEHICLES = tuple(MAV_TYPE)  # options.VEHICLES, checked before any work
 
 
 @dataclass(frozen=True)
@@ -177,14 +177,9 @@ def _check_path(lonlat: np.ndarray) -> np.ndarray:
 
 
 def _check_options(vehicle: str, altitude: float, speed: float | None) -> None:
-    if vehicle not in MAV_TYPE:
-        raise InputError(f"unknown vehicle {vehicle!r}; use one of {', '.join(VEHICLES)}")
-    if not math.isfinite(altitude):
-        raise InputError(f"altitude must be a finite number of metres, got {altitude}")
-    if vehicle == "copter" and not altitude > 0:
-        raise InputError("a copter mission needs --altitude above 0 m (height above home)")
-    if speed is not None and not (math.isfinite(speed) and speed > 0):
-        raise InputError(f"speed must be above 0 m/s, got {speed}")
+    from .options import check_mission
+
+    check_mission(vehicle, altitude, speed, None, prefix="")
 
 
 def mission_items(
@@ -350,7 +345,9 @@ def write_missions(
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
     lonlat = _check_path(lonlat)
-    _check_options(vehicle, altitude, speed)
+    from .options import check_mission
+
+    check_mission(vehicle, altitude, speed, simplify_m, prefix="")
     simple = simplify_path(lonlat, simplify_m, keep)
     if mavlink is not None:
         write_wpl(mavlink, simple, altitude, speed, overwrite, vehicle)

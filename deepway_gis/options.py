@@ -1,0 +1,88 @@
+"""The ranges of the user's numeric and mission options, checked before any work.
+
+Every check raises ``InputError`` with one sentence that names the option as the user typed
+it (``--row-spacing``), so ``deepway plan`` and ``deepway export`` refuse a bad value in a
+fraction of a second instead of after minutes of planning (or, worse, with exit 0 and a
+wrong mission: ``--simplify nan`` used to keep only the lane ends). NaN and infinities are
+refused everywhere; the ranges below say where their bounds come from.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import InputError
+
+VEHICLES = ("rover", "copter")  # mission.MAV_TYPE's keys
+
+
+@dataclass(frozen=True)
+class Range:
+    """low <= value <= high (``open_low``: low < value; ``open_high``: value < high)."""
+
+    low: float
+    high: float
+    open_low: bool = False
+    open_high: bool = False
+
+    def describe(self) -> str:
+        low = f"above {self.low:g}" if self.open_low else f"at least {self.low:g}"
+        high = f"below {self.high:g}" if self.open_high else f"at most {self.high:g}"
+        return f"{low} and {high}"
+
+    def holds(self, v: float) -> bool:
+        above = v > self.low if self.open_low else v >= self.low
+        below = v < self.high if self.open_high else v <= self.high
+        return math.isfinite(v) and above and below
+
+
+# Row spacing: vineyards 1.5-3.5 m, orchards 3-8 m; 50 m is far beyond any row crop and keeps
+# the resample factor finite (the factor checks of pipeline.choose_scale come after).
+ROW_SPACING_M = Range(0.0, 50.0, open_low=True)
+# Clearance from the rows: half a vehicle's width; 10 m is half the widest farm machinery.
+CLEARANCE_M = Range(0.0, 10.0)
+# A* heuristic weight w (paper eq. 5): below 1 only slows the search down (1 is optimal A*);
+# above 10 the search is greedy and the paths stray far from the shortest.
+ASTAR_WEIGHT = Range(1.0, 10.0)
+# Confidence threshold t_c: a probability strictly between 0 and 1 (paper: 0.9).
+CONF_THRESHOLD = Range(0.0, 1.0, open_low=True, open_high=True)
+# Mission simplification (Douglas-Peucker) tolerance: 0 keeps every vertex; above 10 m (four
+# row spacings of a vineyard) a simplified lane would cut through the rows beside it.
+SIMPLIFY_M = Range(0.0, 10.0)
+# Altitude above home: MAVLink stores it as float32; 10 km is above any ArduPilot mission.
+ALTITUDE_M = Range(-1000.0, 10_000.0)
+# Speed: MAV_CMD_DO_CHANGE_SPEED needs a positive speed; 100 m/s is beyond every rover and copter.
+SPEED_MS = Range(0.0, 100.0, open_low=True)
+# Local worker processes.
+WORKERS = Range(1, 4096)
+
+
+def check(option: str, value: float | None, limits: Range) -> None:
+    """InputError unless ``value`` (None: not given) is finite and inside ``limits``."""
+    if value is None:
+        return
+    if not limits.holds(float(value)):
+        raise InputError(f"{option} must be a number {limits.describe()}, got {value}")
+
+
+def check_mission(vehicle: str, altitude: float, speed: float | None, simplify_m: float | None,
+                  prefix: str = "--") -> None:
+    """The mission options of ``plan`` and ``export``."""
+    if vehicle not in VEHICLES:
+        raise InputError(f"{prefix}vehicle must be one of {', '.join(VEHICLES)}, got {vehicle!r}")
+    check(f"{prefix}altitude", altitude, ALTITUDE_M)
+    check(f"{prefix}speed", speed, SPEED_MS)
+    check(f"{prefix}simplify", simplify_m, SIMPLIFY_M)
+    if vehicle == "copter" and not altitude > 0:
+        raise InputError(f"a copter mission needs {prefix}altitude above 0 m (its height above home)")
+
+
+def check_plan(row_spacing: float | None, clearance: float | None, conf_threshold: float | None,
+               astar_weight: float | None, workers: int | None) -> None:
+    """The planning options of ``plan``."""
+    check("--row-spacing", row_spacing, ROW_SPACING_M)
+    check("--clearance", clearance, CLEARANCE_M)
+    check("--conf-threshold", conf_threshold, CONF_THRESHOLD)
+    check("--astar-weight", astar_weight, ASTAR_WEIGHT)
+    check("--workers", workers, WORKERS)

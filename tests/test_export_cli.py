@@ -123,4 +123,6 @@ def test_mission_names():
     assert cli_export.mission_names(outs, ["x"]) == [outs]
     assert cli_export.mission_names(outs, ["f1", "f2"]) == [{"qgc": Path("a/m_f1.plan")}, {"qgc": Path("a/m_f2.plan")}]
     assert cli_export.mission_names(outs, ["", ""]) == [{"qgc": Path("a/m_1_field.plan")}, {"qgc": Path("a/m_2_field.plan")}]
-    assert cli_export.VEHICLES == mission.VEHICLES
+    from deepway_gis import options
+
+    assert options.VEHICLES == mission.VEHICLES  # the CLI checks the vehicle before any work

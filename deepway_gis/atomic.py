@@ -40,6 +40,10 @@ def check_writable(paths: Sequence[Path | str], overwrite: bool) -> None:
             raise OutputError(f"output {p} is a directory")
         if p.exists() and not overwrite:
             raise OutputError(f"output {p} exists; pass --overwrite to replace it")
+        for part in sidecars(p)[1:]:  # a Shapefile's .qml may be a user's own style
+            if part.exists() and not overwrite:
+                raise OutputError(f"{part}, a file of the Shapefile output {p.name}, exists; pass --overwrite "
+                                  "to replace it")
         parent = p.parent if str(p.parent) else Path(".")
         if not parent.is_dir():
             raise OutputError(f"output folder {parent} {'is a file' if parent.exists() else 'does not exist'}")

@@ -48,7 +48,7 @@ def plan(
     dask: Annotated[str | None, typer.Option("--dask", help="Run on an existing Dask distributed cluster at "
                                              "this scheduler address (e.g. tcp://scheduler:8786).")] = None,
     report: Annotated[Path | None, typer.Option("--report", help="JSON report of every field (status, lanes, "
-                                                "time); replaced on every run.")] = None,
+                                                "time); an existing one is replaced only with --overwrite.")] = None,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -59,12 +59,18 @@ def plan(
         from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError, OutputError
-        from deepway_gis.options import check_mission, check_plan
+        from deepway_gis.atomic import check_folder, check_writable
+        from deepway_gis.options import check_mission, check_output_names, check_plan
         from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
 
         t0 = time.perf_counter()
         check_plan(row_spacing, clearance, conf_threshold, astar_weight, workers)
         check_mission(vehicle, altitude, speed, simplify)
+        several = not (len(fields) == 1 and not (out.exists() and out.is_dir()))
+        check_output_names({"-o": out, "--waypoints": waypoints, "--mavlink": mavlink, "--qgc": qgc,
+                            "--nav2": nav2, "--preview": preview, "--report": report}, fields, several)
+        if report:
+            check_writable([report], overwrite)
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
@@ -87,7 +93,7 @@ def plan(
                                 progress=None if quiet else _stage_printer(), part=parts[0])
                 _print_reports([one], quiet)
                 if report:
-                    write_report(report, [one], time.perf_counter() - t0)
+                    write_report(report, [one], time.perf_counter() - t0, overwrite)
                 raise_if_incomplete(one)
                 return
             jobs = [RasterJob(str(fields[0]), out, waypoints, names, parts=tuple(parts))]
@@ -101,12 +107,16 @@ def plan(
             if twice:
                 raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {out} would "
                                  "collide (rename them or run them separately)")
-            out.mkdir(parents=True, exist_ok=True)
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
+            check_folder(out)
             jobs = [folder_job(f, out, fmt, waypoints, names, layer) for f in fields]
         reports = _run_with_progress(jobs, settings, workers, dask, quiet)
         _print_reports(reports, quiet)
         if report:
-            write_report(report, reports, time.perf_counter() - t0)
+            write_report(report, reports, time.perf_counter() - t0, overwrite)
         status = exit_status(reports)
         if status:
             bad = [r for r in reports if r.status in ("failed", "incomplete")]

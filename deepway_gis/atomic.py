@@ -44,11 +44,15 @@ def check_writable(paths: Sequence[Path | str], overwrite: bool) -> None:
             if part.exists() and not overwrite:
                 raise OutputError(f"{part}, a file of the Shapefile output {p.name}, exists; pass --overwrite "
                                   "to replace it")
-        parent = p.parent if str(p.parent) else Path(".")
-        if not parent.is_dir():
-            raise OutputError(f"output folder {parent} {'is a file' if parent.exists() else 'does not exist'}")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise OutputError(f"output folder {parent} is not writable")
+        check_folder(p.parent if str(p.parent) else Path("."))
+
+
+def check_folder(folder: Path) -> None:
+    """OutputError unless ``folder`` is an existing folder this process can write into."""
+    if not folder.is_dir():
+        raise OutputError(f"output folder {folder} {'is a file' if folder.exists() else 'does not exist'}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"output folder {folder} is not writable")
 
 
 @contextmanager

@@ -412,8 +412,8 @@ def report_json(reports: Sequence[FieldReport], seconds: float) -> str:
     return json.dumps({"summary": summary, "fields": fields}, indent=1) + "\n"
 
 
-def write_report(path: Path, reports: Sequence[FieldReport], seconds: float) -> None:
-    """Write ``report_json`` atomically; it replaces the report of an earlier run."""
+def write_report(path: Path, reports: Sequence[FieldReport], seconds: float, overwrite: bool = False) -> None:
+    """Write ``report_json`` atomically; an existing file is replaced only with ``overwrite``."""
     from .atomic import write_text
 
-    write_text(path, report_json(reports, seconds), overwrite=True)
+    write_text(path, report_json(reports, seconds), overwrite=overwrite)

@@ -1,4 +1,5 @@
-"""The ranges of the user's numeric and mission options, checked before any work.
+"""The user's options, checked before any work: numeric and mission options in their
+ranges, and output names that neither repeat each other nor name an input.
 
 Every check raises ``InputError`` with one sentence that names the option as the user typed
 it (``--row-spacing``), so ``deepway plan`` and ``deepway export`` refuse a bad value in a
@@ -10,7 +11,10 @@ refused everywhere; the ranges below say where their bounds come from.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from .errors import InputError
 
@@ -86,3 +90,39 @@ def check_plan(row_spacing: float | None, clearance: float | None, conf_threshol
     check("--conf-threshold", conf_threshold, CONF_THRESHOLD)
     check("--astar-weight", astar_weight, ASTAR_WEIGHT)
     check("--workers", workers, WORKERS)
+
+
+def _file_key(path: Path) -> tuple:
+    """The same key for two names of one file: its inode when it exists, else its real path."""
+    try:
+        st = path.stat()
+        return ("inode", st.st_dev, st.st_ino)
+    except OSError:
+        return ("path", os.path.realpath(path))
+
+
+def check_output_names(named: dict[str, Path | None], inputs: Sequence[Path], folder: bool = False) -> None:
+    """Before any work: no output names an input, and no two options name one file (a
+    Shapefile counts with its sidecar files), so nothing is written twice or over an input,
+    with or without --overwrite.
+
+    named: {option as typed: path or None}. folder: several rasters, -o names a folder and
+    the per-field options are names inside it (compared by name); --report stays a path.
+    -o and --waypoints may name one .gpkg or .kml (it holds both layers)."""
+    from .atomic import sidecars
+    from .export import MULTI_LAYER
+
+    given = {k: Path(v) for k, v in named.items() if v is not None and not (folder and k == "-o")}
+    shared = {k for k in ("-o", "--waypoints") if k in given and given[k].suffix.lower() in MULTI_LAYER}
+    ins = {_file_key(Path(p)): Path(p) for p in inputs}
+    seen: dict[tuple, str] = {}
+    for option, path in given.items():
+        by_name = folder and option != "--report"
+        for part in sidecars(path):
+            key = ("name", part.name) if by_name else _file_key(part)
+            if key in ins:
+                raise InputError(f"{option} {path} is the input {ins[key]}; choose another output name")
+            other = seen.get(key)
+            if other is not None and other != option and not {other, option} <= shared:
+                raise InputError(f"{other} and {option} both name {path}; give each output its own file")
+            seen[key] = option

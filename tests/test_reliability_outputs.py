@@ -85,15 +85,20 @@ def test_a_shapefile_output_keeps_an_existing_sidecar(tmp_path, model, sidecar):
     assert not (tmp_path / "p.shp").exists()
 
 
-@pytest.mark.parametrize("option", ["--report", "--mavlink", "--preview", "--waypoints"])
+EXT = {"--report": ".json", "--mavlink": ".waypoints", "--preview": ".png", "--waypoints": ".geojson"}
+
+
+@pytest.mark.parametrize("option", list(EXT))
 def test_every_output_folder_is_checked_before_planning(tmp_path, model, option):
-    """A missing folder of any output, in a single run and in a batch: exit 2 before any work."""
+    """A missing folder of any output: exit 2 before any work (with several rasters the
+    per-field names go into the -o folder, so there only --report has a folder of its own)."""
     field = small_field(tmp_path)
     other = small_field(tmp_path, "other.tif")
-    missing = tmp_path / "nowhere" / "x.json"
-    for inputs, out in (([field], tmp_path / "p.gpkg"), ([field, other], tmp_path / "out")):
+    missing = tmp_path / "nowhere" / f"x{EXT[option]}"
+    runs = [([field], tmp_path / "p.gpkg")] + ([([field, other], tmp_path / "out")] if option == "--report" else [])
+    for inputs, out in runs:
         res = deepway("plan", *inputs, "-o", out, "--model", model, option, missing)
-        one_line(res, 2, str(missing.parent))
+        one_line(res, 2, str(missing.parent), "does not exist")
         assert not out.exists() or files(out) == []
     assert not (tmp_path / "p.gpkg").exists()
 
@@ -112,25 +117,40 @@ def test_an_unwritable_report_folder_is_found_before_planning(tmp_path, model):
         locked.chmod(0o700)
 
 
+KILLED_WHILE_WRITING = """
+import os, signal, sys
+from deepway_gis.atomic import atomic_path
+with atomic_path(sys.argv[1]) as tmp:
+    tmp.write_bytes(b"half a GeoPackage")
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
 def test_a_stale_temporary_of_a_killed_run_is_removed_by_the_next_run(tmp_path, model):
-    """A run killed while writing left ``.p.gpkg.<pid>.<random>.tmp/``; its process is gone."""
+    """A run killed (SIGKILL: no cleanup) while writing left its hidden temporary folder."""
+    import subprocess
+    import sys
+
     field = small_field(tmp_path)
     out = tmp_path / "out"
     out.mkdir()
-    stale = out / ".p.gpkg.4194000.k2j3h4.tmp"
-    stale.mkdir()
-    (stale / "p.gpkg").write_bytes(b"half a GeoPackage")
+    killed = subprocess.run([sys.executable, "-c", KILLED_WHILE_WRITING, str(out / "p.gpkg")])
+    assert killed.returncode == -9
+    assert [n for n in files(out) if n.startswith(".p.gpkg.")], files(out)
     res = deepway("plan", field, "-o", out / "p.gpkg", "--model", model)
     assert res.exit_code == 1, res.output
     assert files(out) == ["p.gpkg"]
 
 
 def test_a_temporary_of_a_running_process_is_kept(tmp_path, model):
+    """Another run writing into the same folder right now: its temporary stays."""
+    from deepway_gis.atomic import atomic_path
+
     field = small_field(tmp_path)
     out = tmp_path / "out"
     out.mkdir()
-    live = out / f".q.gpkg.{os.getppid()}.abcdef.tmp"  # our parent is alive
-    live.mkdir()
-    res = deepway("plan", field, "-o", out / "p.gpkg", "--model", model)
-    assert res.exit_code == 1, res.output
-    assert live.exists()
+    with atomic_path(out / "q.gpkg") as live:
+        live.write_bytes(b"being written")
+        res = deepway("plan", field, "-o", out / "p.gpkg", "--model", model)
+        assert res.exit_code == 1, res.output
+        assert live.exists()

@@ -57,7 +57,7 @@ def export(
         raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2", param_hint="outputs")
 
     def body():
-        from deepway_gis import atomic, export as ex, mission
+        from deepway_gis import atomic, export as ex
         from deepway_gis.options import check_mission
 
         check_mission(vehicle, altitude, speed, simplify)
@@ -69,16 +69,24 @@ def export(
         field_ids = [str(attrs.get("field_id") or "") for _, attrs in paths]
         names = mission_names(outputs, field_ids)
         atomic.check_writable([p for n in names for p in n.values()], overwrite)
-        for (lonlat, _), fid, out in zip(paths, field_ids, names):
-            lane_ends = wps.get(fid)
-            if lane_ends is None and len(paths) == 1 and len(wps) == 1:
-                (lane_ends,) = wps.values()
-            keep = mission.vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
-            simple = mission.write_missions(
-                lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify, vehicle=vehicle,
-                overwrite=overwrite, **out,
-            )  # fmt: skip
-            written = ", ".join(str(p) for p in out.values())
-            typer.echo(f"{fid or path_file.stem}: {len(lonlat)} -> {len(simple)} points: {written}")
+        with atomic.all_or_nothing():  # a path that fails leaves no mission of the others
+            lines = [one(lonlat, fid, out, wps, len(paths)) for (lonlat, _), fid, out in zip(paths, field_ids, names)]
+        for line in lines:
+            typer.echo(line)
+
+    def one(lonlat, fid: str, out: dict[str, Path], wps: dict, n_paths: int) -> str:
+        """Write the missions of one path; the line that says so."""
+        from deepway_gis import mission
+
+        lane_ends = wps.get(fid)
+        if lane_ends is None and n_paths == 1 and len(wps) == 1:
+            (lane_ends,) = wps.values()
+        keep = mission.vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
+        simple = mission.write_missions(
+            lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify, vehicle=vehicle,
+            overwrite=overwrite, **out,
+        )  # fmt: skip
+        written = ", ".join(str(p) for p in out.values())
+        return f"{fid or path_file.stem}: {len(lonlat)} -> {len(simple)} points: {written}"
 
     run(body, verbose)

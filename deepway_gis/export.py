@@ -303,6 +303,7 @@ def _read_layers(file: Path):
     """(layer name, GeoDataFrame in EPSG:4326) for every layer of a vector file."""
     import pyogrio
     from pyogrio.errors import DataSourceError
+    from shapely.errors import ShapelyError
 
     file = Path(file)
     if not file.exists():
@@ -314,6 +315,9 @@ def _read_layers(file: Path):
         frames = [(n, pyogrio.read_dataframe(file, layer=n)) for n in names]
     except (DataSourceError, OSError, ValueError) as exc:
         raise InputError(f"cannot read {file} as a vector file: {exc}") from None
+    except ShapelyError as exc:  # e.g. a LineString of one vertex
+        raise InputError(f"{file} holds an invalid geometry ({exc}); fix or remove it (ogr2ogr -makevalid, "
+                         "or QGIS Fix geometries)") from None
     out = []
     for name, df in frames:
         if df.crs is None:
@@ -355,7 +359,22 @@ def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
                     out.append((coords, _attrs(row, kml)))
     if not out:
         raise InputError(f"no path in {file}: it has no LineString feature")
+    for i, (lonlat, attrs) in enumerate(out):
+        _check_lonlat(file, lonlat, attrs.get("field_id") or f"number {i + 1}")
     return out
+
+
+def _check_lonlat(file: Path, lonlat: np.ndarray, name: str) -> None:
+    """InputError unless every vertex (lonlat) is a finite WGS84 position."""
+    lon, lat = lonlat[:, 0], lonlat[:, 1]
+    if not np.isfinite(lonlat).all():
+        raise InputError(f"{file}: path {name} has coordinates that are not finite in WGS84 (is its CRS right?)")
+    if (np.abs(lat) > 90).any():
+        raise InputError(f"{file}: path {name} has a latitude of {lat[np.argmax(np.abs(lat))]:g}, outside -90 to 90 "
+                         "(are longitude and latitude swapped, or is its CRS wrong?)")
+    if (np.abs(lon) > 180).any():
+        raise InputError(f"{file}: path {name} has a longitude of {lon[np.argmax(np.abs(lon))]:g}, outside -180 to "
+                         "180 (is its CRS right?)")
 
 
 def read_waypoints(file: Path | str) -> dict[str, np.ndarray]:

@@ -67,7 +67,7 @@ def check(option: str, value: float | None, limits: Range) -> None:
     if value is None:
         return
     if not limits.holds(float(value)):
-        raise InputError(f"{option} must be a number {limits.describe()}, got {value}")
+        raise InputError(f"{option} must be {limits.describe()}, got {value}")
 
 
 def check_mission(vehicle: str, altitude: float, speed: float | None, simplify_m: float | None,

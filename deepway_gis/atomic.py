@@ -7,7 +7,9 @@ one; an existing output is kept unless ``overwrite`` is given (the rio / ogr2ogr
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -18,6 +20,14 @@ from .errors import OutputError
 
 # Files that make up one Shapefile "dataset"; all are moved together.
 SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg", ".qml")
+
+# Temporary folders are named ``.<target name>.<host>-<pid>.<random>.tmp``: a later run on the
+# same host removes those whose process is gone (killed while writing: SIGKILL, power loss).
+# The host keeps a run from removing the temporaries of a live process on another machine
+# writing to the same shared folder (Dask workers).
+_HOST = re.sub(r"[^A-Za-z0-9]", "-", socket.gethostname()) or "host"
+_TEMP = re.compile(r"^\..+\.(?P<host>[A-Za-z0-9-]+)-(?P<pid>\d+)\.[A-Za-z0-9_]+\.tmp$")
+_SWEPT: set[str] = set()  # folders already swept by this process
 
 # Inside ``all_or_nothing``: the (temporary folder, temporary path, target, overwrite) of
 # each output written, renamed into place when the block ends.
@@ -66,12 +76,17 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
     """
     target = Path(target)
     check_writable([target], overwrite)
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    remove_stale_temporaries(target.parent)
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
+                                   dir=target.parent))
     tmp = tmpdir / target.name
     pending = _PENDING.get()
     deferred = False
     try:
-        yield tmp
+        try:
+            yield tmp
+        except _environment_errors() as exc:
+            raise write_error(target, exc) from None
         if not tmp.exists():
             raise OutputError(f"nothing was written for {target}")
         if pending is None:
@@ -84,15 +99,109 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
             shutil.rmtree(tmpdir, ignore_errors=True)
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: Path | str, again: bool = False) -> None:
+    """Remove the temporary folders that runs on this host left in ``folder`` when they
+    were killed while writing (their process is gone); once per folder and process unless
+    ``again`` (after stopping workers that were writing there)."""
+    folder = Path(folder if str(folder) else ".")
+    key = str(folder.resolve())
+    if key in _SWEPT and not again:
+        return
+    _SWEPT.add(key)
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for e in entries:
+        m = _TEMP.match(e.name)
+        if m and m["host"] == _HOST and int(m["pid"]) != os.getpid() and not _alive(int(m["pid"])):
+            shutil.rmtree(e.path, ignore_errors=True)
+
+
+def _environment_errors() -> tuple[type[BaseException], ...]:
+    """What a writer raises when the folder, not deepway, is at fault (disk full, read-only,
+    quota, a file system that went away): OSError, and GDAL's errors through pyogrio (a full
+    disk inside a GeoPackage reads "no such table: gpkg_...")."""
+    import sys
+
+    errors: tuple = (OSError,)
+    if "pyogrio" in sys.modules:
+        from pyogrio.errors import DataLayerError, DataSourceError
+
+        errors += (DataSourceError, DataLayerError)
+    return errors
+
+
+def write_error(target: Path | str, exc: BaseException) -> OutputError:
+    """One sentence for a write that the environment made fail: the file, the folder's free
+    space and the cause."""
+    target = Path(target)
+    folder = target.parent if str(target.parent) else Path(".")
+    cause = exc.strerror if isinstance(exc, OSError) and exc.strerror else " ".join(str(exc).split())
+    try:
+        free = f"{shutil.disk_usage(folder).free / 2**20:.0f} MB free"
+    except OSError:
+        free = "free space unknown"
+    return OutputError(f"cannot write {target} in folder {folder} ({free}): {cause}; free some space or choose "
+                       "another folder")
+
+
 def _replace(tmp: Path, target: Path, overwrite: bool) -> None:
     if not overwrite and target.exists():
         raise OutputError(f"output {target} exists; pass --overwrite to replace it")
-    for part in sidecars(tmp):
-        dest = target.parent / part.name
-        if part.exists():
-            os.replace(part, dest)
-        elif dest.exists() and dest != target:
-            dest.unlink()  # a stale sidecar of the replaced Shapefile
+    try:
+        for part in sidecars(tmp):
+            dest = target.parent / part.name
+            if part.exists():
+                os.replace(part, dest)
+            elif dest.exists() and dest != target:
+                dest.unlink()  # a stale sidecar of the replaced Shapefile
+    except OSError as exc:
+        raise write_error(target, exc) from None
+
+
+@contextmanager
+def staged() -> Iterator[list]:
+    """Outputs written through ``atomic_path`` inside this block stay in their temporary
+    folders when it ends: it yields the list of them (picklable: a batch worker sends it to
+    the parent), for ``commit`` or ``discard`` later. If the block raises, they are removed."""
+    pending: list = []
+    token = _PENDING.set(pending)
+    try:
+        yield pending
+    except BaseException:
+        _PENDING.reset(token)
+        discard(pending)
+        raise
+    _PENDING.reset(token)
+
+
+def commit(pending: list) -> None:
+    """Rename staged outputs into place (each target checked first), then remove their
+    temporary folders; on any error none that was not renamed yet appears."""
+    try:
+        for _, _, target, overwrite in pending:
+            check_writable([target], overwrite)
+        for _, tmp, target, overwrite in pending:
+            _replace(Path(tmp), Path(target), overwrite)
+    finally:
+        discard(pending)
+
+
+def discard(pending: list) -> None:
+    """Remove the temporary folders of staged outputs (the targets are untouched)."""
+    for tmpdir, *_ in pending:
+        shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 @contextmanager
@@ -100,20 +209,9 @@ def all_or_nothing() -> Iterator[None]:
     """Outputs written through ``atomic_path`` inside this block are renamed into place
     together when it ends; if it raises (Ctrl-C included), none is and every temporary file
     is removed. For the several files of one run: an interrupted run leaves none of them."""
-    pending: list = []
-    token = _PENDING.set(pending)
-    try:
-        try:
-            yield
-        finally:
-            _PENDING.reset(token)
-        for _, _, target, overwrite in pending:
-            check_writable([target], overwrite)
-        for _, tmp, target, overwrite in pending:
-            _replace(tmp, target, overwrite)
-    finally:
-        for tmpdir, *_ in pending:
-            shutil.rmtree(tmpdir, ignore_errors=True)
+    with staged() as pending:
+        yield
+    commit(pending)
 
 
 def write_bytes(target: Path | str, data: bytes, overwrite: bool = False) -> None:

@@ -281,7 +281,9 @@ def test_failing_write_leaves_no_file_and_no_temporary(plans, tmp_path, monkeypa
             raise OSError("disk full")
 
     monkeypatch.setattr(pyogrio, "write_dataframe", second_layer_fails)
-    with pytest.raises(OSError, match="disk full"):
+    from deepway_gis.errors import OutputError
+
+    with pytest.raises(OutputError, match=f"cannot write {tmp_path / 'p.gpkg'} in folder .*: disk full"):
         export.write_plans(plans, tmp_path / "p.gpkg")
     assert calls == ["path", "waypoints"]
     assert list(tmp_path.iterdir()) == []

@@ -13,7 +13,8 @@ T = TypeVar("T")
 
 EXIT_HELP = (
     "Exit status: 0 success; 1 planning incomplete (some lanes or blocks left out, "
-    "the rest written); 2 bad input or usage; 3 internal error; 130 interrupted."
+    "the rest written); 2 bad input or usage; 3 internal error; 130 interrupted (Ctrl-C); "
+    "143 terminated (SIGTERM)."
 )
 
 Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace existing outputs.")]
@@ -33,11 +34,15 @@ def warn(message: str) -> None:
 
 def run(fn: Callable[[], T], verbose: bool = False) -> T:
     """Run a command body; typed library errors become one line and their exit status."""
-    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, DeepwayError
+    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED, DeepwayError, Terminated
 
     verbose = verbose or bool(os.environ.get("DEEPWAY_VERBOSE"))
+    _terminate_like_ctrl_c()
     try:
         return fn()
+    except Terminated:
+        error_line("terminated (SIGTERM); no partial outputs were left")
+        raise typer.Exit(EXIT_TERMINATED) from None
     except DeepwayError as exc:
         if verbose:
             import traceback
@@ -57,3 +62,18 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
             traceback.print_exc()
         error_line(f"internal error: {type(exc).__name__}: {exc} (run with --verbose for details)")
         raise typer.Exit(EXIT_INTERNAL) from None
+
+
+def _terminate_like_ctrl_c() -> None:
+    """SIGTERM raises ``errors.Terminated`` (a KeyboardInterrupt) in the main thread, so a
+    run stopped by systemd, docker, ``timeout`` or Slurm cleans up as after Ctrl-C."""
+    import signal
+    import threading
+
+    from deepway_gis.errors import Terminated
+
+    def handler(_signum, _frame):
+        raise Terminated()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)

@@ -6,6 +6,7 @@ Exit statuses (documented in the README and ``deepway --help``):
   2  bad input or usage (missing/unreadable file, not an occupancy mask, output exists, ...)
   3  internal error (a bug: please report it, with ``--verbose`` output)
   130 interrupted (Ctrl-C)
+  143 terminated (SIGTERM: systemd, docker stop, timeout, Slurm), cleaned up like Ctrl-C
 """
 
 EXIT_OK = 0
@@ -13,6 +14,7 @@ EXIT_INCOMPLETE = 1
 EXIT_USAGE = 2
 EXIT_INTERNAL = 3
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM, the shell's convention
 
 
 class DeepwayError(Exception):
@@ -43,3 +45,8 @@ class PlanIncomplete(DeepwayError):
     """Planning finished but some lanes or blocks were left out (outputs are still written)."""
 
     exit_code = EXIT_INCOMPLETE
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread by the CLI's handler: every clean-up that Ctrl-C
+    runs (``except KeyboardInterrupt``) runs for it too."""

@@ -56,7 +56,7 @@ def plan(
     def body():
         import time
 
-        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
+        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, safe_name, write_report
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError, OutputError
         from deepway_gis.atomic import check_folder, check_writable
@@ -102,7 +102,7 @@ def plan(
                 raise OutputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt}")
             if out.exists() and not out.is_dir():
                 raise OutputError(f"with several fields, -o must name a folder; {out} is a file")
-            stems = [Path(f).stem for f in fields]
+            stems = [safe_name(Path(f).stem) for f in fields]  # the names of their files
             twice = sorted({s for s in stems if stems.count(s) > 1})
             if twice:
                 raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {out} would "

@@ -16,21 +16,31 @@ Where work runs: in-process (``workers=1``; tile progress is reported), a local 
 workers need deepway installed and the input and output paths visible). Results are the same.
 
 Failure isolation: every error of one field (bad input, unwritable output, a bug, a worker
-that died) becomes a "failed" report; the others go on. Resumption: a raster's vector files
-are written last, after every field of it was planned and its own files written, and
-atomically: a raster whose vector files all exist is complete and, unless ``overwrite``, is
-skipped ("skipped" report), so an interrupted batch resumes where it stopped. A raster whose
-fields all failed gets no vector file (it is planned again by a rerun); one with some fields
-planned gets a file with those (rerun with ``overwrite`` to plan the failed ones again). A
-field's own files are written all or nothing; if a run is interrupted after some fields of a
-raster wrote theirs but before the raster's vector file, the rerun reports those fields
-failed ("exists") unless ``overwrite``.
+that died) becomes a "failed" report; the others go on.
+
+Outputs of a raster appear together or not at all: a worker writes its field's own files
+(missions, preview) into temporary folders beside them (``atomic.staged``) and sends them
+back unrenamed; when every field of the raster is in, the parent writes the raster's
+manifest (``.<vector file>.deepway.json``: its files and its fields' reports), renames the
+fields' files into place and writes the vector files last. An interrupted batch (Ctrl-C,
+SIGTERM, a killed parent: the workers die with it) therefore leaves no field file without
+its raster's vector file; temporary folders of killed processes are removed by the next run
+(``atomic.remove_stale_temporaries``).
+
+Resumption: a raster is done when its vector files and every file its manifest lists exist;
+unless ``overwrite`` a rerun skips it, reporting each field with the status of the run that
+planned it (``skipped``: true), so a rerun exits as the first run did. A raster whose
+manifest exists but is not done (interrupted between renames, or a file removed since) is
+planned again: the files its manifest lists are that raster's own and are replaced. A
+raster whose fields all failed gets no files (it is planned again by a rerun).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -77,6 +87,8 @@ class RasterJob:
     folder: Path | None = None
     parts: tuple | None = None
     parcels: object | None = None
+    taken: frozenset = frozenset()  # file keys the batch's other rasters use (their stems)
+    qualify: bool = False  # parcel ids may repeat in the batch's other rasters
 
     @property
     def stem(self) -> str:
@@ -85,11 +97,25 @@ class RasterJob:
     def vector_outputs(self) -> list[Path]:
         return [p for p in (self.path, self.waypoints) if p]
 
+    def file_keys(self, field_ids: Sequence[str]) -> list[str]:
+        """The name that each field's own files carry (see ``field_outputs``): its id made
+        safe for a file name, prefixed by the raster's stem where another raster of the batch
+        may use it (as its stem, or the same parcel id), then unique in this raster
+        (``blocks.unique_ids``). A function of the batch's inputs only, not of the order in
+        which fields finish."""
+        from .blocks import unique_ids
+
+        keys = []
+        for fid in field_ids:
+            key = safe_name(fid)
+            keys.append(f"{safe_name(self.stem)}_{key}" if self.qualify or key in self.taken else key)
+        return unique_ids(keys)
+
     def field_outputs(self, field_id: str, several: bool) -> Outputs:
         """The per-field files of one field of this raster (no vector files: the parent
-        writes those for the whole raster)."""
+        writes those for the whole raster); ``field_id`` is best one of ``file_keys``."""
 
-        fid = "".join(c if c.isalnum() or c in "-_." else "_" for c in field_id) or "field"
+        fid = safe_name(field_id)
 
         def named(p: Path | None) -> Path | None:
             if p is None:
@@ -101,10 +127,10 @@ class RasterJob:
         n = self.names
         return Outputs(None, None, named(n.mavlink), named(n.qgc), named(n.nav2), named(n.preview))
 
-    def complete(self) -> bool:
-        """All of the raster's vector files exist (they are written last, atomically)."""
-        vectors = self.vector_outputs()
-        return bool(vectors) and all(p.exists() for p in vectors)
+
+def safe_name(text: str) -> str:
+    """``text`` as part of a file name: letters, digits, ``-``, ``_`` and ``.``; others ``_``."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
 
 
 def folder_job(input, folder: Path, fmt: str, waypoints: Path | None, names: Outputs,
@@ -127,6 +153,7 @@ class Task:
     settings: Settings
     part: object | None = None
     several: bool = False
+    key: str | None = None  # the field's file key (RasterJob.file_keys); None: the worker's one part
 
 
 @dataclass(frozen=True)
@@ -137,6 +164,7 @@ class Done:
     index: int
     report: FieldReport
     plan: FieldPlan | None = None
+    staged: tuple = ()  # atomic.staged entries of the field's own files, renamed by the parent
 
 
 @dataclass(frozen=True)
@@ -156,7 +184,7 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
     """The unit of work (runs on a worker): split the raster if needed, plan the field,
     write its own files. Never raises for a problem of this field (returns a failed Done),
     except KeyboardInterrupt."""
-    from .atomic import all_or_nothing
+    from .atomic import staged
     from .blocks import split_field
     from .pipeline import check_outputs, field_report, get_detector, plan_field, write_outputs
 
@@ -170,14 +198,14 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
             if len(parts) > 1:
                 return Split(task.job_id, tuple(parts))
             part, several = parts[0], False
-        outputs = job.field_outputs(part.field_id, several)
+        outputs = job.field_outputs(task.key or job.file_keys([part.field_id])[0], several)
         check_outputs(outputs, s.overwrite)
         get_detector(s.model_path, s.detector_threads)  # loaded once per worker, with its threads
         result = plan_field(job.input, s.config, s.invert, s.model_path, progress, part)
-        with all_or_nothing():  # interrupted while writing: none of this field's files appears
+        with staged() as pending:  # renamed into place by the parent, with the raster's vector files
             written = write_outputs(result, outputs, s.missions, s.overwrite)
         return Done(task.job_id, task.index, field_report(job.input, result, written, time.perf_counter() - t0),
-                    result.plan)
+                    result.plan, tuple(pending))
     except DeepwayError as exc:
         return _failed(task, field_id, t0, str(exc))
     except Exception as exc:  # noqa: BLE001 (a bug on one field must not stop the batch)
@@ -204,6 +232,35 @@ class _InProcess:
     def close(self) -> None:
         self.queue.clear()
 
+    abort = close
+
+
+# How often a pool worker looks whether its parent is still there (where the kernel cannot
+# tell it: PR_SET_PDEATHSIG is Linux only). A worker outlives a killed parent by at most this.
+PARENT_POLL_S = 0.5
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _worker_init(parent: int) -> None:
+    """Start of a pool worker: Ctrl-C is the parent's to handle (a SIGINT to the terminal's
+    process group reaches the workers too: they ignore it and the parent stops them), and the
+    worker dies with its parent (SIGKILL on Linux, a watch thread everywhere)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])  # blocked by the parent while starting it
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):  # not Linux: the thread below does it
+        pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="deepway-parent-watch", daemon=True).start()
+
 
 class _Pool:
     """A local process pool (spawned workers: no state inherited from the parent)."""
@@ -212,11 +269,18 @@ class _Pool:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_worker_init, initargs=(os.getpid(),))
         self.futures: dict = {}
 
     def submit(self, task: Task) -> None:
-        self.futures[self.pool.submit(run_task, task)] = task
+        # Workers start on submit; SIGINT stays blocked in a new worker until it ignores it, so
+        # a Ctrl-C while it imports deepway is not a traceback (the parent gets it afterwards).
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT])
+        try:
+            self.futures[self.pool.submit(run_task, task)] = task
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def pending(self) -> int:
         return len(self.futures)
@@ -230,6 +294,15 @@ class _Pool:
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self) -> None:
+        """Stop now (interrupted): kill the workers rather than wait for their fields."""
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        for proc in procs:
+            proc.kill()
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.join(5)
 
 
 class _Dask:
@@ -247,10 +320,12 @@ class _Dask:
             raise InputError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
         self.completed = as_completed()
         self.futures: dict = {}
+        self.submitted: list = []
 
     def submit(self, task: Task) -> None:
         future = self.client.submit(run_task, task, pure=False)
         self.futures[future.key] = task
+        self.submitted.append(future)
         self.completed.add(future)
 
     def pending(self) -> int:
@@ -261,6 +336,10 @@ class _Dask:
         return self.futures.pop(future.key), future
 
     def close(self) -> None:
+        self.client.close()
+
+    def abort(self) -> None:
+        self.client.cancel(self.submitted)
         self.client.close()
 
 
@@ -277,23 +356,107 @@ def _result(task: Task, outcome) -> Done | Split:
         return _failed(task, field_id, time.perf_counter(), f"worker failed: {type(exc).__name__}: {exc}")
 
 
+def manifest_path(job: RasterJob) -> Path | None:
+    """Where the parent records a raster's files and reports: beside its first vector file."""
+    vectors = job.vector_outputs()
+    return vectors[0].with_name(f".{vectors[0].name}.deepway.json") if vectors else None
+
+
+def _write_manifest(job: RasterJob, reports: list[FieldReport]) -> None:
+    from .atomic import write_text
+
+    files = sorted({f for r in reports for f in r.written})
+    doc = {"input": job.input, "files": files, "fields": [asdict(r) for r in reports]}
+    write_text(manifest_path(job), json.dumps(doc, indent=1) + "\n", overwrite=True)
+
+
+def _read_manifest(job: RasterJob) -> dict | None:
+    path = manifest_path(job)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8")) if path is not None else None
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and {"files", "fields"} <= set(doc) else None
+
+
+def earlier_reports(job: RasterJob) -> list[FieldReport] | None:
+    """The reports of the run that completed this raster (``skipped`` set), or None when it is
+    not done: a vector file is missing, or a file its manifest lists. Rasters completed by a
+    deepway without manifests get one "skipped" report."""
+    vectors = job.vector_outputs()
+    if not vectors or not all(p.exists() for p in vectors):
+        return None
+    doc = _read_manifest(job)
+    if doc is None:
+        return [FieldReport(job.input, job.stem, "skipped", message="outputs exist (complete); --overwrite plans "
+                            "it again", written=tuple(str(p) for p in vectors), skipped=True)]
+    if not all(Path(f).exists() for f in doc["files"]):
+        return None
+    tuples = ("notes", "written", "warnings")
+    return [replace(FieldReport(**{k: tuple(v) if k in tuples else v for k, v in f.items()
+                                   if k in FieldReport.__dataclass_fields__}), skipped=True)
+            for f in doc["fields"]]
+
+
+def remove_leftovers(job: RasterJob) -> None:
+    """The files an earlier, unfinished run of this raster recorded in its manifest (and the
+    manifest): they are this raster's own, and are planned again."""
+    doc = _read_manifest(job)
+    if doc is None:
+        return
+    for f in doc["files"]:
+        Path(f).unlink(missing_ok=True)
+    manifest_path(job).unlink(missing_ok=True)
+
+
+class _SignalsDeferred:
+    """SIGINT and SIGTERM wait (blocked, not lost) until the block ends: for the renames
+    that put one raster's files into place, which must not stop halfway."""
+
+    def __enter__(self):
+        self.old = signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT, signal.SIGTERM])
+
+    def __exit__(self, *exc) -> None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, self.old)
+
+
 def _write_raster(job: RasterJob, done: list[Done], overwrite: bool) -> list[FieldReport]:
-    """Write one raster's vector files from its fields' plans (parts' order); the reports of
-    its fields, with the vector files added to ``written`` (or failed if they cannot be)."""
+    """Put one raster's files into place: its vector files from its fields' plans (parts'
+    order), the manifest, then its fields' own files (staged by the workers) and the vector
+    files, renamed together. Returns the reports of its fields, with the vector files added
+    to ``written`` (or failed when the files cannot be written)."""
+    from .atomic import commit, discard, staged
     from .export import write_plans
 
     done = sorted(done, key=lambda d: d.index)
     plans = [d.plan for d in done if d.plan is not None]
     reports = [d.report for d in done]
+    field_files = [entry for d in done for entry in d.staged]
+
+    def failed(exc: DeepwayError) -> list[FieldReport]:
+        discard(field_files)
+        return [r if r.status == "failed" else replace(r, status="failed", message=str(exc), written=())
+                for r in reports]
+
     if not plans or not job.vector_outputs():
+        discard(field_files)
         return reports
     try:
-        written = write_plans(plans, job.path or job.waypoints, job.waypoints if job.path else None,
-                              overwrite=overwrite)
+        with staged() as vectors:
+            written = write_plans(plans, job.path or job.waypoints, job.waypoints if job.path else None,
+                                  overwrite=overwrite)
     except DeepwayError as exc:
-        return [r if r.status == "failed" else replace(r, status="failed", message=str(exc)) for r in reports]
+        return failed(exc)
     paths = tuple(str(p) for p in written)
-    return [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
+    reports = [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
+    try:
+        with _SignalsDeferred():
+            _write_manifest(job, reports)
+            commit(field_files + vectors)  # the vector files last: they mark the raster done
+    except DeepwayError as exc:
+        discard(vectors)
+        return failed(exc)
+    return reports
 
 
 def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), workers: int | None = None,
@@ -309,20 +472,28 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
     Complete rasters are skipped unless ``settings.overwrite``.
     """
     workers = workers or os.cpu_count() or 1
+    if len(jobs) > 1:
+        stems = [safe_name(job.stem) for job in jobs]
+        jobs = [replace(job, taken=frozenset(stems[:j] + stems[j + 1 :]), qualify=job.parcels is not None)
+                if job.folder is not None else job for j, job in enumerate(jobs)]
     finished: dict[int, list[FieldReport]] = {}
     todo = []
     for j, job in enumerate(jobs):
-        if not settings.overwrite and job.complete():
-            report = FieldReport(job.input, job.stem, "skipped",
-                                 message="outputs exist (complete); --overwrite plans it again",
-                                 written=tuple(str(p) for p in job.vector_outputs()))
-            finished[j] = [report]
-            if on_field:
-                on_field(report)
-        elif job.parts is None:
+        earlier = None if settings.overwrite else earlier_reports(job)
+        if earlier is not None:
+            finished[j] = earlier
+            for report in earlier:
+                if on_field:
+                    on_field(report)
+            continue
+        if not settings.overwrite:
+            remove_leftovers(job)
+        if job.parts is None:
             todo.append(Task(j, 0, job, settings))
         else:
-            todo += [Task(j, k, job, settings, p, len(job.parts) > 1) for k, p in enumerate(job.parts)]
+            keys = job.file_keys([p.field_id for p in job.parts])
+            todo += [Task(j, k, job, settings, p, len(job.parts) > 1, key) for k, (p, key) in
+                     enumerate(zip(job.parts, keys))]
 
     def pool() -> _Pool:
         # Pool workers share this machine's cores: ONNX threads beyond them spin-wait and slow
@@ -360,8 +531,9 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
                 if upgrade and len(res.parts) > 1:
                     executor.close()
                     executor, upgrade = pool(), False
-                for k, part in enumerate(res.parts):
-                    executor.submit(Task(res.job_id, k, job, settings, part, True))
+                keys = job.file_keys([part.field_id for part in res.parts])
+                for k, (part, key) in enumerate(zip(res.parts, keys)):
+                    executor.submit(Task(res.job_id, k, job, settings, part, True, key))
                 continue
             expected.setdefault(res.job_id, 1)
             results.setdefault(res.job_id, []).append(res)
@@ -369,24 +541,35 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
                 on_field(res.report)
             if len(results[res.job_id]) == expected[res.job_id]:
                 finished[res.job_id] = _write_raster(jobs[res.job_id], results[res.job_id], settings.overwrite)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C, and SIGTERM (the CLI raises errors.Terminated)
+        executor.abort()
         discard_unfinished(results, finished)
+        _sweep(jobs)
         raise
-    finally:
-        executor.close()
+    executor.close()
     return [r for j in sorted(finished) for r in finished[j]]
 
 
 def discard_unfinished(results: dict[int, list[Done]], finished: dict[int, list[FieldReport]]) -> None:
-    """On an interrupt: remove the per-field files (missions, previews) already written for
-    rasters whose vector files were not, so an interrupted batch leaves no partial raster and
-    a rerun plans those rasters again."""
+    """On an interrupt: remove the staged files (missions, previews) of the fields of rasters
+    that were not put into place, so an interrupted batch leaves no partial raster."""
+    from .atomic import discard
+
     for j, done in results.items():
-        if j in finished:
-            continue
-        for d in done:
-            for f in d.report.written:
-                Path(f).unlink(missing_ok=True)
+        if j not in finished:
+            for d in done:
+                discard(list(d.staged))
+
+
+def _sweep(jobs: Sequence[RasterJob]) -> None:
+    """After the workers were stopped: remove the temporary folders they were writing."""
+    from .atomic import remove_stale_temporaries
+
+    folders = {p.parent for job in jobs for p in job.vector_outputs()}
+    folders |= {job.folder for job in jobs if job.folder is not None}
+    folders |= {p.parent for job in jobs if job.folder is None for p in job.names.files()}
+    for folder in folders:
+        remove_stale_temporaries(folder, again=True)
 
 
 def exit_status(reports: Sequence[FieldReport]) -> int:

@@ -21,7 +21,7 @@ px with the raster's affine transform.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -278,7 +278,7 @@ def _parcel_id(attrs: dict, fallback: str) -> str:
 
 def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[FieldPart]:
     """One part per parcel that overlaps the raster, in the layer's order. field_id: the
-    parcel's id (else name, else ``<raster>-<row number>``), made unique with ``-2``, ``-3``.
+    parcel's id (else name, else ``<raster>-<row number>``), made unique with ``-2``, ``-3`` (``unique_ids``).
 
     parcels: a GeoDataFrame from ``read_parcels`` (any CRS). The window is the parcel's
     bounds inside the raster plus ``block_margin_spacings`` row spacings (estimated on the
@@ -293,7 +293,7 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
     columns = [c for c in local.columns if c != local.geometry.name]
     records = local[columns].to_dict("records")
     spacing = None
-    parts, seen = [], {}
+    parts = []
     for i, geom in enumerate(local.geometry):
         src = shapely.transform(geom, lambda xy: georef.crs_to_src(xy, info.transform))
         src = src.buffer(0).intersection(extent)
@@ -305,12 +305,25 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
             spacing = estimate_field_row_spacing(info)
         attrs = parcel_attrs(records[i], columns)
         fid = _parcel_id(attrs, f"{info.name}-{i + 1}")
-        seen[fid] = seen.get(fid, 0) + 1
-        if seen[fid] > 1:
-            fid = f"{fid}-{seen[fid]}"
         window = _window_around(src.bounds, config.block_margin_spacings * spacing.spacing_px, info)
         parts.append(FieldPart(fid, window, src, attrs))
     if not parts:
         raise InputError(f"{parcels.attrs.get('source', 'parcels')}: no parcel overlaps the raster {info.path} (check the CRSs: "
                          f"the parcels are in {parcels.crs.to_string()}, the raster in {info.crs_name})")
+    ids = unique_ids([p.field_id for p in parts])
+    parts = [replace(p, field_id=f) for p, f in zip(parts, ids)]
     return parts
+
+
+def unique_ids(ids: list[str]) -> list[str]:
+    """The ids, each repeat given the first free ``-2``, ``-3``, ... that is no other id of
+    the list (A, A, A-2 -> A, A-3, A-2): the same ids whatever the order work finishes in."""
+    taken = set(ids)
+    out, used = [], set()
+    for fid in ids:
+        new, k = fid, 2
+        while new in used or (new != fid and new in taken):
+            new, k = f"{fid}-{k}", k + 1
+        used.add(new)
+        out.append(new)
+    return out

@@ -311,6 +311,8 @@ class FieldReport:
     message: str = ""
     notes: tuple[str, ...] = ()
     written: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()  # what the user must see even with -q (a mask that looks inverted)
+    skipped: bool = False  # planned by an earlier run whose outputs are complete; status is that run's
 
 
 def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: MissionSettings = MissionSettings(),

@@ -150,18 +150,21 @@ def test_a_corrupt_input_fails_alone_and_a_rerun_resumes(tmp_path, model):
     assert list(fields) == ["a", "b-1", "b-2", "b-3", "c"]
     assert fields["c"]["status"] == "failed" and "truncated or corrupt" in fields["c"]["message"]
     assert all(fields[f]["status"] == "incomplete" for f in ("a", "b-1", "b-2", "b-3"))
-    assert sorted(p.name for p in out.iterdir()) == ["a.gpkg", "b.gpkg"]
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["a.gpkg", "b.gpkg"]
     summary = json.loads(rep.read_text())["summary"]
     assert (summary["incomplete"], summary["failed"], summary["fields"]) == (4, 1, 5)
-    # a rerun skips the complete rasters and tries the failed one again
+    # a rerun skips the complete rasters, keeping their first status, and tries the failed one again
     stamp = (out / "b.gpkg").stat().st_mtime_ns
-    res = deepway("plan", *inputs, "-o", out, "--model", model, "--workers", "1", "--report", rep)
+    rep2 = tmp_path / "report2.json"
+    res = deepway("plan", *inputs, "-o", out, "--model", model, "--workers", "1", "--report", rep2)
     assert res.exit_code == 1, res.output
-    fields = _report(rep)
-    assert [(k, f["status"]) for k, f in fields.items()] == [("a", "skipped"), ("b", "skipped"), ("c", "failed")]
+    fields = _report(rep2)
+    assert [(k, f["status"], f["skipped"]) for k, f in fields.items()] == [
+        ("a", "incomplete", True), ("b-1", "incomplete", True), ("b-2", "incomplete", True),
+        ("b-3", "incomplete", True), ("c", "failed", False)]
     assert (out / "b.gpkg").stat().st_mtime_ns == stamp
-    # without the corrupt input, everything is complete: exit 0
-    assert deepway("plan", *inputs[:2], "-o", out, "--model", model, "--workers", "1").exit_code == 0
+    # without the corrupt input, the rerun still exits as the first run of a and b did
+    assert deepway("plan", *inputs[:2], "-o", out, "--model", model, "--workers", "1").exit_code == 1
     # --overwrite plans everything again
     res = deepway("plan", *inputs[:2], "-o", out, "--model", model, "--workers", "1", "--overwrite",
                   "--report", rep)
@@ -195,7 +198,10 @@ def test_dask_cluster_gives_the_same_outputs_as_the_local_run(tmp_path, model):
         assert _layers(tmp_path / "dask" / "b.gpkg")["path"], "the shipped model planned no block of b.tif"
     for name in names:
         a, b = tmp_path / "local" / name, tmp_path / "dask" / name
-        if name.endswith(".gpkg"):
+        if name.endswith(".deepway.json"):  # manifests: the same fields, their own paths and times
+            assert [f["field_id"] for f in json.loads(a.read_text())["fields"]] == \
+                [f["field_id"] for f in json.loads(b.read_text())["fields"]]
+        elif name.endswith(".gpkg"):
             assert _layers(a) == _layers(b)
         else:
             assert a.read_bytes() == b.read_bytes()
@@ -247,14 +253,19 @@ def test_bad_worker_count_is_a_usage_error(tmp_path, model):
     assert res.exit_code == 2 and "--workers must be at least 1" in res.stderr
 
 
-def test_interrupt_removes_per_field_files_of_unfinished_rasters(tmp_path):
+def test_interrupt_removes_staged_files_of_unfinished_rasters(tmp_path):
+    from deepway_gis.atomic import atomic_path, staged
     from deepway_gis.batch import Done, discard_unfinished
     from deepway_gis.pipeline import FieldReport
 
-    kept, dropped = tmp_path / "a_1.waypoints", tmp_path / "b_1.png"
-    kept.write_text("x")
-    dropped.write_text("x")
-    results = {0: [Done(0, 0, FieldReport("a.tif", "a-1", "ok", written=(str(kept),)))],
-               1: [Done(1, 0, FieldReport("b.tif", "b-1", "ok", written=(str(dropped),)))]}
+    def stage(name):
+        with staged() as pending, atomic_path(tmp_path / name) as tmp:
+            tmp.write_text("x")
+        return tuple(pending)
+
+    kept, dropped = stage("a_1.waypoints"), stage("b_1.png")
+    results = {0: [Done(0, 0, FieldReport("a.tif", "a-1", "ok"), staged=kept)],
+               1: [Done(1, 0, FieldReport("b.tif", "b-1", "ok"), staged=dropped)]}
     discard_unfinished(results, finished={0: [results[0][0].report]})
-    assert kept.exists() and not dropped.exists()
+    assert kept[0][0].exists() and not dropped[0][0].exists()
+    assert not (tmp_path / "a_1.waypoints").exists() and not (tmp_path / "b_1.png").exists()

@@ -56,7 +56,8 @@ def test_block_names_and_an_input_of_the_same_name_write_different_files(tmp_pat
     assert res.exit_code == 1, res.output
     pngs = [f for f in files(out) if f.endswith(".png")]
     assert len(pngs) == 4, pngs
-    written = [w for f in report(tmp_path / "r.json").values() for w in f["written"] if w.endswith(".png")]
+    fields = json.loads((tmp_path / "r.json").read_text())["fields"]
+    written = [w for f in fields for w in f["written"] if w.endswith(".png")]
     assert len(set(written)) == 4, written
     assert "Traceback" not in res.output
 

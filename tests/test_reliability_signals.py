@@ -72,7 +72,8 @@ def _start_and_wait_for_some_fields(fields, out: Path) -> subprocess.Popen:
 
 def _check_leftovers(out: Path) -> None:
     names = sorted(p.name for p in out.iterdir())
-    assert not [n for n in names if n.startswith(".") or n.endswith(".tmp")], names
+    manifests = [n for n in names if n.endswith(".gpkg.deepway.json")]  # one per raster done
+    assert not [n for n in names if (n.startswith(".") or n.endswith(".tmp")) and n not in manifests], names
     stems = {n[: -len(".gpkg")] for n in names if n.endswith(".gpkg")}
     for n in names:
         if n.endswith(("_m.waypoints", "_p.png")):
@@ -92,7 +93,7 @@ def _rerun_completes(fields, out: Path) -> None:
     assert res.returncode in (0, 1), res.stderr
     assert "Traceback" not in res.stderr
     fields_report = report(out.parent / f"{out.name}.json")
-    assert len(fields_report) == N_FIELDS
+    assert {Path(f["input"]).name for f in fields_report.values()} == {f.name for f in fields}
     failed = {k: f["message"] for k, f in fields_report.items() if f["status"] == "failed"}
     assert not failed, failed
     assert len(list(out.glob("*.gpkg"))) == N_FIELDS
@@ -106,7 +107,8 @@ def test_a_signal_mid_batch_leaves_a_resumable_batch(tmp_path, fields, sig):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode in (130, 143), (proc.returncode, err)
     assert "Traceback" not in err, err
-    assert err.strip().splitlines()[-1].startswith("deepway: error: ") and "interrupted" in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("deepway: error: ") and ("interrupted" if sig == signal.SIGINT else "terminated") in last
     _no_batch_process_alive(proc.pid)
     _check_leftovers(out)
     _rerun_completes(fields, out)

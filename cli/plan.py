@@ -167,6 +167,11 @@ def _stage_printer():
 
 
 def _print_reports(reports, quiet: bool) -> None:
+    """Warnings always (a mask that looks inverted plans a wrong path that exits 0), even for
+    fields an earlier run planned; notes and the table unless ``quiet``."""
+    for r in reports:
+        for w in r.warnings:
+            warn(w)  # names the raster already
     if quiet:
         return
     from rich.console import Console
@@ -175,11 +180,13 @@ def _print_reports(reports, quiet: bool) -> None:
     console = Console(stderr=True)
     for r in reports:
         for note in r.notes:
-            warn(note) if note.startswith("mask looks") else console.print(f"[dim]{r.field_id}: {note}[/dim]")
+            console.print(f"[dim]{r.field_id}: {note}[/dim]")
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)
     for r in reports:
-        table.add_row(r.field_id, r.status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
-                      f"{r.seconds:.2f}", r.message)
+        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([r.message] if r.message else [])])
+        status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
+        table.add_row(r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
+                      f"{r.seconds:.2f}", note)
     console.print(table)

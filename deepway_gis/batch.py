@@ -590,7 +590,8 @@ def report_json(reports: Sequence[FieldReport], seconds: float) -> str:
         entry["lanes_left_out"] = r.lanes_total - r.lanes_planned
         entry["notes"], entry["written"] = list(r.notes), list(r.written)
         fields.append(entry)
-    summary = dict(counts, fields=len(reports), seconds=round(seconds, 3),
+    summary = dict(counts, fields=len(reports), warned=sum(bool(r.warnings) for r in reports),
+                   skipped_earlier=sum(r.skipped for r in reports), seconds=round(seconds, 3),
                    fields_per_second=round(planned / seconds, 3) if seconds > 0 else None)
     return json.dumps({"summary": summary, "fields": fields}, indent=1) + "\n"
 

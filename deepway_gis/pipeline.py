@@ -45,7 +45,8 @@ class FieldResult:
 
     mask: (H, W) bool net px (True = row); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
-    notes: sentences for the user (what scale was used and why); seconds: time per stage.
+    notes: sentences for the user (what scale was used and why); warnings: what the user must
+    see even with -q (a mask that looks inverted); seconds: time per stage.
     """
 
     info: FieldInfo
@@ -58,6 +59,7 @@ class FieldResult:
     plan: FieldPlan
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
 
 _DETECTORS: dict = {}
@@ -175,7 +177,6 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
     spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
-    notes = list(occupancy.warnings) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
@@ -204,7 +205,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds)
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds,
+                       list(occupancy.warnings))
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
@@ -338,7 +340,7 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written))
+                       tuple(str(p) for p in written), tuple(result.warnings))
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

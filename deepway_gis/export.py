@@ -14,8 +14,8 @@ Every coordinate array here is ``lonlat`` (WGS84, longitude first). Formats, by 
 A ``.kml`` or ``.gpkg`` ``path_out`` always holds both layers; ``waypoints_out`` (any format)
 gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
 Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, then the
-plan's ``attrs`` (a key that repeats one of these is ignored). Waypoint features: field_id,
-order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
+plan's ``attrs`` (one that repeats one of these, in any case, is carried as
+``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
 and is left out of the path layer (its waypoints are still written).
 """
 
@@ -85,10 +85,26 @@ def _path_layer(plans: list[FieldPlan]) -> _Layer:
             "lanes_planned": int(p.lanes_planned),
             "lanes_left_out": int(p.lanes_total) - int(p.lanes_planned),
         }
-        row.update({str(k): _py(v) for k, v in p.attrs.items() if str(k) not in row})
+        row.update(_carried(p.attrs, row))
         rows.append(row)
         coords.append(lonlat)
     return _Layer(PATH_LAYER, "LineString", rows, coords)
+
+
+def _carried(attrs: dict, ours: dict) -> dict:
+    """A plan's attributes (a parcel's columns) beside our columns ``ours``. Column names
+    are compared without case (GeoPackage and Shapefile columns are case-insensitive): one
+    that meets ours is carried as ``parcel_<name>``; one that still meets a column is left out."""
+    taken = {k.lower() for k in ours}
+    out = {}
+    for k, v in attrs.items():
+        name = str(k)
+        if name.lower() in taken:
+            name = f"parcel_{name}"
+        if name.lower() not in taken:
+            taken.add(name.lower())
+            out[name] = _py(v)
+    return out
 
 
 def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,8 @@ from test_field import rows, write_tif
 from test_plan_cli import tiny_model  # skips this module without onnx
 
 from deepway_gis.field import open_field
+
+SHIPPED = Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
 
 
 @pytest.fixture(scope="module")
@@ -82,19 +85,24 @@ def test_parcel_ids_that_collide_write_different_files(tmp_path, model, ids):
     assert len([f for f in files(tmp_path) if f.startswith("m_")]) == len(ids)
 
 
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="needs the shipped model (planned paths carry the attributes)")
 @pytest.mark.parametrize("column", ["FIELD_ID", "Lanes", "Field", "LENGTH_M"])
-def test_parcel_columns_that_clash_with_ours_in_any_case(tmp_path, model, column):
+def test_parcel_columns_that_clash_with_ours_in_any_case(tmp_path, column):
+    """GeoPackage column names are case-insensitive: a parcel column FIELD_ID beside our
+    field_id used to fail every write after planning."""
     field = write_tif(tmp_path / "farm.tif", rows(400, 400, spacing=12))
     info = open_field(field)
-    parcels = _parcels_geojson(tmp_path, info, [(10, 10, 200, 390), (200, 10, 390, 390)],
-                               [{"id": "P1", column: "theirs"}, {"id": "P2", column: "theirs"}])
+    parcels = _parcels_geojson(tmp_path, info, [(0, 0, 200, 400), (200, 0, 400, 400)],
+                               [{column: "theirs", "crop": "vine"}, {column: "x", "crop": "vine"}])
     out = tmp_path / "p.gpkg"
-    res = deepway("plan", field, "--fields", parcels, "-o", out, "--model", model, "--workers", "1")
-    assert res.exit_code == 1, res.output
-    assert "internal error" not in res.output and "Traceback" not in res.output
+    res = deepway("plan", field, "--fields", parcels, "-o", out, "--workers", "1", "--report", tmp_path / "r.json")
+    assert res.exit_code in (0, 1), res.output
+    assert all(f["status"] != "failed" for f in report(tmp_path / "r.json").values()), res.output
     import pyogrio
 
-    assert {n for n, _ in pyogrio.list_layers(out)} >= {"path", "waypoints"}
+    df = pyogrio.read_dataframe(out, layer="path")
+    assert len(df) == 2 and {"field_id", "lanes", "field", "length_m", "crop"} <= set(df.columns)
+    assert list(df[f"parcel_{column}"]) == ["theirs", "x"]  # theirs kept, renamed
 
 
 def _disk_full(monkeypatch):

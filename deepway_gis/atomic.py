@@ -28,6 +28,10 @@ SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg", ".qml")
 _HOST = re.sub(r"[^A-Za-z0-9]", "-", socket.gethostname()) or "host"
 _TEMP = re.compile(r"^\..+\.(?P<host>[A-Za-z0-9-]+)-(?P<pid>\d+)\.[A-Za-z0-9_]+\.tmp$")
 _SWEPT: set[str] = set()  # folders already swept by this process
+# Below this much free space a failed write is put down to a full disk (GDAL does not always
+# pass ENOSPC on: a full GeoPackage reads "no such table: gpkg_contents"); the outputs of one
+# field are a few MB.
+LOW_SPACE_MB = 64
 
 # Inside ``all_or_nothing``: the (temporary folder, temporary path, target, overwrite) of
 # each output written, renamed into place when the block ends.
@@ -143,17 +147,26 @@ def _environment_errors() -> tuple[type[BaseException], ...]:
 
 
 def write_error(target: Path | str, exc: BaseException) -> OutputError:
-    """One sentence for a write that the environment made fail: the file, the folder's free
-    space and the cause."""
+    """One sentence for a write that the environment made fail: the file, its folder, the
+    folder's free space, the cause and what to do."""
+    import errno
+
     target = Path(target)
     folder = target.parent if str(target.parent) else Path(".")
     cause = exc.strerror if isinstance(exc, OSError) and exc.strerror else " ".join(str(exc).split())
     try:
-        free = f"{shutil.disk_usage(folder).free / 2**20:.0f} MB free"
+        free_mb = shutil.disk_usage(folder).free / 2**20
+        free = f"{free_mb:.0f} MB free"
     except OSError:
-        free = "free space unknown"
-    return OutputError(f"cannot write {target} in folder {folder} ({free}): {cause}; free some space or choose "
-                       "another folder")
+        free_mb, free = 0.0, "free space unknown"
+    code = exc.errno if isinstance(exc, OSError) else None
+    if code in (errno.ENOSPC, errno.EDQUOT) or free_mb < LOW_SPACE_MB:
+        hint = "; free some space or choose another folder"
+    elif code in (errno.EACCES, errno.EPERM, errno.EROFS):
+        hint = "; choose a folder you can write to"
+    else:
+        hint = ""
+    return OutputError(f"cannot write {target} in folder {folder} ({free}): {cause}{hint}")
 
 
 def _replace(tmp: Path, target: Path, overwrite: bool) -> None:

@@ -42,6 +42,9 @@ REACH_PX = 1.0  # a path vertex (cell centre) this close to a waypoint is where 
 REACH_WINDOW = 2048  # path vertices searched first for the next waypoint
 CS_MIN_GAP_PX = 1.5  # free gaps shorter than this along a segment stay inside one row: hand-drawn
 # rows are dotted (a segment crossing one obliquely reads "#.##.###"); a lane is wider
+# Samples held at once by count_crossings (about 50 bytes each in temporaries: 100 MB); it
+# samples its segments in chunks, so S segments of L samples need O(min(S L, this)) memory.
+CS_MAX_SAMPLES = 2_000_000
 
 
 def _candidates(pred_xy: np.ndarray, gt_xy: np.ndarray, radius: float):
@@ -307,6 +310,15 @@ def count_crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
         return np.zeros(0, int)
     length = np.linalg.norm(b - a, axis=1)
     n = max(int(np.ceil(length.max() / CS_STEP_PX)) + 1, 2)
+    chunk = max(1, CS_MAX_SAMPLES // n)  # segments sampled at once: memory bounded, same result
+    if len(a) > chunk:
+        return np.concatenate([_crossings(mask, a[s : s + chunk], b[s : s + chunk], length[s : s + chunk], n)
+                               for s in range(0, len(a), chunk)])
+    return _crossings(mask, a, b, length, n)
+
+
+def _crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: np.ndarray, n: int) -> np.ndarray:
+    """``count_crossings`` of segments (S, 2) sampled at ``n`` points each."""
     t = np.linspace(0.0, 1.0, n)
     pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
     col = np.floor(pts[..., 0]).astype(int)

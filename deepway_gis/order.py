@@ -68,6 +68,9 @@ TENSOR_SCALE = 4  # the smoothed tensor is kept at 1/4 resolution
 # on the 6 px satellite fields (img26, img92) the extra ends are mislabelled neighbours.
 MIN_MERGED_SPACING_PX = 8.0
 HOUGH_SAMPLE = 0.25  # fraction of the row pixels given to the Hough transform (speed)
+# Bs tried for each A by the chord pairing (the nearest along the normal within half a
+# spacing): a clean field has one there, two or three where ends are duplicated.
+CHORD_CANDIDATES = 8
 
 
 def hough_segments(mask: np.ndarray, config: Config = DEFAULT) -> np.ndarray:
@@ -560,26 +563,52 @@ def _merged_lanes(fld: _Field, xy, conf, group, proj, pairs, rest, lab: int) -> 
 
 def _pair_by_chord(fld: _Field, xy, conf, group, used) -> tuple[list[Lane], list[int]]:
     """Pair the waypoints no lane label took: an A with the B it reaches crossing no row,
-    nearest along the normal (straight rows). Returns the lanes and the waypoints left."""
+    nearest along the normal (straight rows). Returns the lanes and the waypoints left.
+
+    Only the CHORD_CANDIDATES Bs nearest along the normal, within half a spacing, are tried
+    for each A, so the chords checked are O(N_A), not N_A x N_B (a noisy mask gives thousands
+    of unpaired ends; every pair used to be sampled at once)."""
     ia = np.nonzero(~used & (group == GROUP_A))[0]
     ib = np.nonzero(~used & (group == GROUP_B))[0]
-    lanes = []
-    cost = np.full((len(ia), len(ib)), np.inf)
+    lanes, left_a = [], []
+    paired_b = np.zeros(len(ib), bool)
     if len(ia) and len(ib):
-        crossed = count_crossings(fld.rows, np.repeat(xy[ia], len(ib), axis=0), np.tile(xy[ib], (len(ia), 1)))
-        dn = np.abs((xy[ia] @ fld.n)[:, None] - (xy[ib] @ fld.n)[None])
-        cost = np.where((crossed.reshape(len(ia), len(ib)) == 0) & (dn < 0.5 * fld.spacing), dn, np.inf)
-    paired_a, paired_b = set(), set()
-    for r in range(len(ia)):
-        j = int(np.argmin(cost[r])) if len(ib) else 0
-        if len(ib) and np.isfinite(cost[r, j]):
-            cost[:, j] = np.inf
-            paired_a.add(r)
-            paired_b.add(j)
+        cand, dn = _chord_candidates(xy[ia] @ fld.n, xy[ib] @ fld.n, 0.5 * fld.spacing)
+        rows, cols = np.nonzero(cand >= 0)
+        crossed = count_crossings(fld.rows, xy[ia[rows]], xy[ib[cand[rows, cols]]])
+        dn[rows[crossed > 0], cols[crossed > 0]] = np.inf
+        for r in range(len(ia)):  # greedy in A order, as the nearest free B along the normal
+            ok = (cand[r] >= 0) & np.isfinite(dn[r])
+            ok[ok] = ~paired_b[cand[r][ok]]
+            if not ok.any():
+                left_a.append(int(ia[r]))
+                continue
+            best = np.flatnonzero(ok)[np.lexsort((cand[r][ok], dn[r][ok]))[0]]
+            j = int(cand[r, best])
+            paired_b[j] = True
             lanes.append(Lane(xy[ia[r]], xy[ib[j]], conf[ia[r]], conf[ib[j]], 0, int(ia[r]), int(ib[j])))
-    left = [int(ia[r]) for r in range(len(ia)) if r not in paired_a]
-    left += [int(ib[j]) for j in range(len(ib)) if j not in paired_b]
-    return lanes, left
+    else:
+        left_a = [int(i) for i in ia]
+    return lanes, left_a + [int(i) for i in ib[~paired_b]]
+
+
+def _chord_candidates(pa: np.ndarray, pb: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each A (its position ``pa`` along the normal), the indices into ``pb`` of its at
+    most CHORD_CANDIDATES nearest Bs strictly within ``reach``, and their distances; (N_A,
+    CHORD_CANDIDATES) each, -1 and inf where there are fewer."""
+    k = CHORD_CANDIDATES
+    order = np.argsort(pb, kind="stable")
+    sorted_b = pb[order]
+    centre = np.searchsorted(sorted_b, pa)
+    pos = centre[:, None] + np.arange(-k, k)[None, :]  # the k on each side hold the k nearest
+    inside = (pos >= 0) & (pos < len(pb))
+    pos = np.clip(pos, 0, len(pb) - 1)
+    dist = np.where(inside, np.abs(sorted_b[pos] - pa[:, None]), np.inf)
+    dist[dist >= reach] = np.inf
+    pick = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    dn = np.take_along_axis(dist, pick, axis=1)
+    cand = np.where(np.isfinite(dn), order[np.take_along_axis(pos, pick, axis=1)], -1)
+    return cand, dn
 
 
 def _take_inferred_ends(fld: _Field, xy, conf, group, lanes: list[Lane], left: list[int]) -> tuple[list[Lane], list[str]]:

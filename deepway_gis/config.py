@@ -31,6 +31,12 @@ class Config:
     # are 1.3-22 % of the pixels on the public datasets, their inverse 78-99 %
     inverted_warn_fraction: float = 0.6
 
+    # detections kept per row spacing squared of the field (net px area / spacing^2); more are
+    # noise (grey or JPEG-compressed masks): the most confident are kept, with a warning.
+    # Measured: 0.014-0.062 on the sample fields and synthetic fields of 300-800 px (issue 18)
+    max_detections_per_spacing2: float = 0.25
+    min_detections_cap: int = 64  # never fewer than this are kept (fields of a few rows)
+
     # --- order (paper, "Waypoint Refinement and Path Generation") ---
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP
     hough_min_line_frac: float = 0.05  # min line length, fraction of the image diagonal

@@ -157,6 +157,21 @@ def detect_tiled(detector, mask: np.ndarray, config: Config, progress=None) -> D
     return merge_tile_detections(found, config.suppression_px)
 
 
+def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
+                   config: Config) -> tuple[Detections, str | None]:
+    """At most ``config.max_detections_per_spacing2`` detections per spacing_px^2 of a net px
+    grid of ``shape`` (and never fewer than ``config.min_detections_cap``): the most
+    confident, and a sentence saying so when some were dropped (else None)."""
+    area = shape[0] * shape[1] / max(spacing_px, 1.0) ** 2
+    cap = max(config.min_detections_cap, int(config.max_detections_per_spacing2 * area))
+    if len(det) <= cap:
+        return det, None
+    keep = np.sort(np.argsort(-det.conf, kind="stable")[:cap])
+    return Detections(det.xy[keep], det.conf[keep]), (
+        f"the network found {len(det)} waypoints, more than a mask of rows gives ({cap} for this area); "
+        f"planned with the {cap} most confident: is the mask clean (grey levels, JPEG noise, speckle)?")
+
+
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
                part=None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
@@ -192,6 +207,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 
     t0 = time.perf_counter()
     det = detect_tiled(detector, mask, config, progress)
+    det, too_many = cap_detections(det, mask.shape, spacing.spacing_px * grid.scale, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -205,8 +221,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds,
-                       list(occupancy.warnings))
+    warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, warnings)
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,

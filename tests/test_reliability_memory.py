@@ -1,5 +1,6 @@
 """Issue 18, memory: a 2000 x 2000 JPEG-compressed mask (grey levels, noisy edges) is planned
-in under 1.5 GB of peak resident memory (the child's ru_maxrss), exit 0, 1 or 2, never 3."""
+in under 1.5 GB of peak resident memory (the child's ru_maxrss, what /usr/bin/time -v reports
+as "Maximum resident set size"), exit 0, 1 or 2, never 3."""
 
 from __future__ import annotations
 
@@ -25,19 +26,23 @@ MEASURE = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); 
 
 
 def noisy_jpeg_mask(path: Path, side: int = 2000, seed: int = 0) -> Path:
-    """Rows of grey (200 +- noise) on dark noise, blurred edges, saved as JPEG in a GeoTIFF."""
+    """Rows 14 px apart whose edges are ragged with 3 px blobs, grey speckle, JPEG-compressed
+    (quality 75) in a GeoTIFF: the network finds about 1,800 waypoints, 800 A and 850 B ends
+    unpaired (before issue 18 their chords were sampled all at once: tens of GB)."""
     rng = np.random.default_rng(seed)
-    m = np.zeros((side, side), np.float32)
+    m = np.zeros((side, side), np.uint8)
     for y in range(40, side - 40, 14):
-        cv2.line(m, (40, y), (side - 40, y + int(rng.integers(-6, 7))), 200.0, 3)
-    m = cv2.GaussianBlur(m, (5, 5), 1.5) + rng.normal(0, 25, m.shape).astype(np.float32)
-    m += 40 * (rng.random(m.shape) < 0.05)  # speckle
-    data = np.clip(m, 0, 255).astype(np.uint8)
+        cv2.line(m, (40, y), (side - 40, y + int(rng.integers(-6, 7))), 255, 3)
+    blobs = cv2.resize((rng.random((side // 3, side // 3)) < 0.3).astype(np.uint8), (side, side),
+                       interpolation=cv2.INTER_NEAREST)
+    edges = cv2.dilate(m, np.ones((9, 9), np.uint8)) > 0
+    m = np.where(edges & (blobs > 0), 255, m)
+    m = np.where(rng.random(m.shape) < 0.02, 128, m).astype(np.uint8)
     affine, _ = geotiff_transform("EPSG:32632", 0.2, side, side)
     with rasterio.open(path, "w", driver="GTiff", width=side, height=side, count=1, dtype="uint8",
-                       crs="EPSG:32632", transform=affine, compress="JPEG", jpeg_quality=60,
+                       crs="EPSG:32632", transform=affine, compress="JPEG", jpeg_quality=75,
                        tiled=True, blockxsize=256, blockysize=256) as ds:
-        ds.write(data[None])
+        ds.write(m[None])
     return path
 
 

@@ -18,15 +18,14 @@ from deepway_gis.config import DEFAULT
 
 from .common import Overwrite, Verbose, run
 
-def _safe(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
-
 
 def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
     """One set of outputs per field: the names as given for one field, else `stem_<id>.ext`."""
     if len(field_ids) == 1:
         return [dict(outputs)]
-    ids = [_safe(f) for f in field_ids]
+    from deepway_gis.export.formats import safe_name
+
+    ids = [safe_name(f) for f in field_ids]
     if len(set(ids)) < len(ids):
         ids = [f"{i}_{f}" for i, f in enumerate(ids, start=1)]
     return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
@@ -57,7 +56,8 @@ def export(
         raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2", param_hint="outputs")
 
     def body():
-        from deepway_gis import atomic, export as ex
+        from deepway_gis import atomic
+        from deepway_gis.export import vector as ex
         from deepway_gis.options import check_mission
 
         check_mission(vehicle, altitude, speed, simplify)
@@ -76,7 +76,7 @@ def export(
 
     def one(lonlat, fid: str, out: dict[str, Path], wps: dict, n_paths: int) -> str:
         """Write the missions of one path; the line that says so."""
-        from deepway_gis import mission
+        from deepway_gis.export import mission
 
         lane_ends = wps.get(fid)
         if lane_ends is None and n_paths == 1 and len(wps) == 1:

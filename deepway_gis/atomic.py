@@ -221,7 +221,11 @@ def discard(pending: list) -> None:
 def all_or_nothing() -> Iterator[None]:
     """Outputs written through ``atomic_path`` inside this block are renamed into place
     together when it ends; if it raises (Ctrl-C included), none is and every temporary file
-    is removed. For the several files of one run: an interrupted run leaves none of them."""
+    is removed. For the several files of one run: an interrupted run leaves none of them.
+    Inside ``staged`` the outputs stay staged: the outer block's owner renames them."""
+    if _PENDING.get() is not None:
+        yield
+        return
     with staged() as pending:
         yield
     commit(pending)

@@ -44,11 +44,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .config import DEFAULT, Config
 from .errors import DeepwayError, InputError
+from .export.formats import safe_name
 from .pipeline import FieldReport, MissionSettings, Outputs
 from .types import FieldPlan
 
@@ -103,7 +104,7 @@ class RasterJob:
         may use it (as its stem, or the same parcel id), then unique in this raster
         (``blocks.unique_ids``). A function of the batch's inputs only, not of the order in
         which fields finish."""
-        from .blocks import unique_ids
+        from .rows.blocks import unique_ids
 
         keys = []
         for fid in field_ids:
@@ -126,11 +127,6 @@ class RasterJob:
 
         n = self.names
         return Outputs(None, None, named(n.mavlink), named(n.qgc), named(n.nav2), named(n.preview))
-
-
-def safe_name(text: str) -> str:
-    """``text`` as part of a file name: letters, digits, ``-``, ``_`` and ``.``; others ``_``."""
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
 
 
 def folder_job(input, folder: Path, fmt: str, waypoints: Path | None, names: Outputs,
@@ -185,27 +181,27 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
     write its own files. Never raises for a problem of this field (returns a failed Done),
     except KeyboardInterrupt."""
     from .atomic import staged
-    from .blocks import split_field
-    from .pipeline import check_outputs, field_report, get_detector, plan_field, write_outputs
+    from .detect.onnx import get_detector
+    from .pipeline import run_field
+    from .rows.blocks import split_field
 
     t0 = time.perf_counter()
     s, job, part = task.settings, task.job, task.part
     field_id = part.field_id if part is not None else job.stem
     try:
-        several = task.several
+        several, info = task.several, None
         if part is None:
-            _, parts = split_field(job.input, s.config, s.invert, job.parcels)
+            info, parts = split_field(job.input, s.config, s.invert, job.parcels)
             if len(parts) > 1:
                 return Split(task.job_id, tuple(parts))
             part, several = parts[0], False
         outputs = job.field_outputs(task.key or job.file_keys([part.field_id])[0], several)
-        check_outputs(outputs, s.overwrite)
         get_detector(s.model_path, s.detector_threads)  # loaded once per worker, with its threads
-        result = plan_field(job.input, s.config, s.invert, s.model_path, progress, part)
         with staged() as pending:  # renamed into place by the parent, with the raster's vector files
-            written = write_outputs(result, outputs, s.missions, s.overwrite)
-        return Done(task.job_id, task.index, field_report(job.input, result, written, time.perf_counter() - t0),
-                    result.plan, tuple(pending))
+            report = run_field(job.input, outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
+                               progress, part, info)
+        return Done(task.job_id, task.index, replace(report, seconds=time.perf_counter() - t0), report.plan,
+                    tuple(pending))
     except DeepwayError as exc:
         return _failed(task, field_id, t0, str(exc))
     except Exception as exc:  # noqa: BLE001 (a bug on one field must not stop the batch)
@@ -366,7 +362,7 @@ def _write_manifest(job: RasterJob, reports: list[FieldReport]) -> None:
     from .atomic import write_text
 
     files = sorted({f for r in reports for f in r.written})
-    doc = {"input": job.input, "files": files, "fields": [asdict(r) for r in reports]}
+    doc = {"input": job.input, "files": files, "fields": [r.summary() for r in reports]}
     write_text(manifest_path(job), json.dumps(doc, indent=1) + "\n", overwrite=True)
 
 
@@ -426,7 +422,7 @@ def _write_raster(job: RasterJob, done: list[Done], overwrite: bool) -> list[Fie
     files, renamed together. Returns the reports of its fields, with the vector files added
     to ``written`` (or failed when the files cannot be written)."""
     from .atomic import commit, discard, staged
-    from .export import write_plans
+    from .export.vector import write_plans
 
     done = sorted(done, key=lambda d: d.index)
     plans = [d.plan for d in done if d.plan is not None]
@@ -586,7 +582,7 @@ def report_json(reports: Sequence[FieldReport], seconds: float) -> str:
     planned = sum(r.status in ("ok", "incomplete") for r in reports)
     fields = []
     for r in reports:
-        entry = asdict(r)
+        entry = r.summary()
         entry["lanes_left_out"] = r.lanes_total - r.lanes_planned
         entry["notes"], entry["written"] = list(r.notes), list(r.written)
         fields.append(entry)

@@ -60,6 +60,15 @@ ALTITUDE_M = Range(-1000.0, 10_000.0)
 SPEED_MS = Range(0.0, 100.0, open_low=True)
 # Local worker processes.
 WORKERS = Range(1, 4096)
+# Ground resolution given to ``deepway evaluate``: 1 mm to 1 km per pixel.
+M_PER_PX = Range(0.001, 1000.0)
+
+# option name (as a Python identifier) -> its range, for cli.options.check_numbers
+RANGES = {
+    "row_spacing": ROW_SPACING_M, "clearance": CLEARANCE_M, "astar_weight": ASTAR_WEIGHT,
+    "conf_threshold": CONF_THRESHOLD, "simplify": SIMPLIFY_M, "altitude": ALTITUDE_M, "speed": SPEED_MS,
+    "workers": WORKERS, "m_per_px": M_PER_PX,
+}
 
 
 def check(option: str, value: float | None, limits: Range) -> None:
@@ -82,16 +91,6 @@ def check_mission(vehicle: str, altitude: float, speed: float | None, simplify_m
         raise InputError(f"a copter mission needs {prefix}altitude above 0 m (its height above home)")
 
 
-def check_plan(row_spacing: float | None, clearance: float | None, conf_threshold: float | None,
-               astar_weight: float | None, workers: int | None) -> None:
-    """The planning options of ``plan``."""
-    check("--row-spacing", row_spacing, ROW_SPACING_M)
-    check("--clearance", clearance, CLEARANCE_M)
-    check("--conf-threshold", conf_threshold, CONF_THRESHOLD)
-    check("--astar-weight", astar_weight, ASTAR_WEIGHT)
-    check("--workers", workers, WORKERS)
-
-
 def _file_key(path: Path) -> tuple:
     """The same key for two names of one file: its inode when it exists, else its real path."""
     try:
@@ -110,10 +109,12 @@ def check_output_names(named: dict[str, Path | None], inputs: Sequence[Path], fo
     the per-field options are names inside it (compared by name); --report stays a path.
     -o and --waypoints may name one .gpkg or .kml (it holds both layers)."""
     from .atomic import sidecars
-    from .export import MULTI_LAYER
+    from .export.formats import VECTOR_FORMATS
+
+    multi_layer = {f.extension for f in VECTOR_FORMATS.values() if f.multi_layer}
 
     given = {k: Path(v) for k, v in named.items() if v is not None and not (folder and k == "-o")}
-    shared = {k for k in ("-o", "--waypoints") if k in given and given[k].suffix.lower() in MULTI_LAYER}
+    shared = {k for k in ("-o", "--waypoints") if k in given and given[k].suffix.lower() in multi_layer}
     ins = {_file_key(Path(p)): Path(p) for p in inputs}
     seen: dict[tuple, str] = {}
     for option, path in given.items():

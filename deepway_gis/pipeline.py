@@ -11,9 +11,8 @@ planned path live in it; ``georef`` maps them to src px, the raster CRS and WGS8
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -22,21 +21,10 @@ from . import georef
 from .atomic import all_or_nothing
 from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
+from .detect.onnx import get_detector
+from .detect.tiles import detect_tiled
+from .rows.scale import FieldScale, choose_scale
 from .types import Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
-
-# One field (a raster of one block, or one block or parcel) larger than this at the network's
-# scale is refused: planning it whole takes about PLAN_BYTES_PER_PX (plan.Grid's distance,
-# cost and search arrays, order's gradients) on top of the process's PROCESS_MB. Measured
-# with /usr/bin/time -v on one-block fields of straight rows: 18.4 M px peak 1417 MB, 24.9 M
-# px peak 1729 MB, so 25 M px (5,000 px a side) stay under 2 GB. Larger rasters are planned
-# block by block (blocks.find_blocks) or parcel by parcel.
-MAX_NET_PIXELS = 25_000_000
-PLAN_BYTES_PER_PX = 56
-PROCESS_MB = 450
-# Rescaling is refused beyond these factors: the mask's rows are then not resolvable (finer)
-# or the field holds too few pixels per row spacing to be a mask of rows (coarser).
-MAX_UPSCALE = 8.0
-MIN_DOWNSCALE = 1 / 32
 
 
 @dataclass(frozen=True)
@@ -59,21 +47,8 @@ class FieldResult:
     plan: FieldPlan
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    scale: FieldScale | None = None
     warnings: list[str] = field(default_factory=list)
-
-
-_DETECTORS: dict = {}
-
-
-def get_detector(model_path=None, threads: int | None = None):
-    """One loaded ONNX session per model file and process (batch workers reuse it).
-    threads: its intra-op threads when it is loaded (default: ``Detector``'s)."""
-    from .detect import Detector, default_model_path
-
-    key = str(model_path or default_model_path())
-    if key not in _DETECTORS:
-        _DETECTORS[key] = Detector(model_path, threads)
-    return _DETECTORS[key]
 
 
 _OCCUPANCY: dict = {}
@@ -82,7 +57,7 @@ _OCCUPANCY: dict = {}
 def field_occupancy(info: FieldInfo, config: Config):
     """``field.check_occupancy`` once per raster file (and version) and process: the parts
     of a raster split into blocks share it (on a 20,000 px raster it costs 1 s a part)."""
-    from .field import check_occupancy
+    from .field.raster import check_occupancy
 
     st = Path(info.path).stat()
     key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, config.inverted_warn_fraction)
@@ -92,69 +67,15 @@ def field_occupancy(info: FieldInfo, config: Config):
     return _OCCUPANCY[key]
 
 
-def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Config,
-                 estimated: RowSpacing | None = None,
-                 shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
-    """Row spacing (src px), in metres, and the resample factor (net px per src px).
+def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                    spacing_px: float | None = None) -> PlannedPath:
+    """Order and plan one field's detections (net px) as ``deepway plan`` does: every option in
+    metres becomes net px through the field's ``scale``; ``spacing_px``: the row spacing in
+    net px measured once for the field (None: the ordering measures it on the mask).
+    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
+    from .plan.astar import plan_path
 
-    spacing_range: (low, high) row spacing in px the network was trained on (its ONNX
-    metadata). A field whose rows already lie in it is used at its own resolution (no
-    resampling: nothing is lost and nothing is added to the planner's grid); otherwise it is
-    resampled so its spacing lands on the nearer end of the range.
-
-    estimated: the row spacing measured on the part planned (default: on the whole field);
-    shape: (rows, cols) src px of that part (default: the whole field)."""
-    from .scale import estimate_field_row_spacing, resample_factor, row_spacing_m
-
-    notes = []
-    estimated = estimated or estimate_field_row_spacing(info)
-    if config.row_spacing_m is not None:
-        across = info.metres_per_px(estimated.angle + math.pi / 2)
-        spacing = RowSpacing(config.row_spacing_m / across, estimated.angle, 1.0)
-        spacing_m = float(config.row_spacing_m)
-        notes.append(f"row spacing {spacing_m:.2f} m (--row-spacing; estimated "
-                     f"{row_spacing_m(info, estimated):.2f} m)")
-    else:
-        spacing, spacing_m = estimated, row_spacing_m(info, estimated)
-        notes.append(f"row spacing {spacing_m:.2f} m = {spacing.spacing_px:.1f} px (estimated from the mask)")
-    target_px = float(np.clip(spacing.spacing_px, *spacing_range))
-    factor = resample_factor(spacing.spacing_px, target_px)
-    if factor > MAX_UPSCALE:
-        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "
-                         f"{target_px:.0f} px; refusing to upsample {factor:.0f}x (is --row-spacing right, or "
-                         "is this a mask of rows?)")
-    if factor < MIN_DOWNSCALE:
-        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.0f} px apart, much coarser than the network's "
-                         f"{target_px:.0f} px; refusing to downsample {1 / factor:.0f}x (use --row-spacing)")
-    height, width = shape or (info.height, info.width)
-    net_pixels = width * height * factor * factor
-    if net_pixels > MAX_NET_PIXELS:
-        def gb(px: float) -> float:
-            return (PROCESS_MB * 2**20 + px * PLAN_BYTES_PER_PX) / 2**30
-
-        raise InputError(f"{info.path}: at the network's scale the field is {net_pixels / 1e6:.0f} M px; planning "
-                         f"it whole would need about {gb(net_pixels):.1f} GB of memory (deepway plans at most "
-                         f"{MAX_NET_PIXELS / 1e6:.0f} M px, {gb(MAX_NET_PIXELS):.1f} GB, at once); split it into "
-                         "fields (--fields PARCELS) or crop it")
-    if abs(factor - 1) > 0.02:
-        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, inside the network's "
-                     f"training range ({spacing_range[0]:.1f} to {spacing_range[1]:.1f} px)")
-    return spacing, spacing_m, factor, notes
-
-
-def detect_tiled(detector, mask: np.ndarray, config: Config, progress=None) -> Detections:
-    """Detections on a net px mask of any size: overlapping tiles, merged across seams."""
-    from .scale import merge_tile_detections, tile_windows
-
-    tiles = tile_windows(mask.shape[0], mask.shape[1], config.tile_px, config.tile_overlap_px)
-    found = []
-    for i, t in enumerate(tiles):
-        sub = mask[t.row_off : t.row_off + t.height, t.col_off : t.col_off + t.width]
-        det = detector.detect(sub, config.conf_threshold, config.suppression_px) if sub.any() else Detections.empty()
-        found.append((det, t))
-        if progress:
-            progress("detect", i + 1, len(tiles))
-    return merge_tile_detections(found, config.suppression_px)
+    return plan_path(mask, detections, config, clearance_px=scale.px(config.clearance_m), spacing_px=spacing_px)
 
 
 def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
@@ -173,22 +94,23 @@ def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
 
 
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
-               part=None) -> FieldResult:
+               part=None, info: FieldInfo | None = None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
 
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
-    raster); only it is read and planned, and the plan carries its field_id and attrs."""
-    from .blocks import part_row_spacing, read_part
-    from .field import open_field, read_mask, resampled_length
-    from .plan import plan_path
+    raster); only it is read and planned, and the plan carries its field_id and attrs.
+    info: the raster's ``FieldInfo`` when it was opened already (``blocks.split_field``)."""
+    from .field.parcels import read_part
+    from .field.raster import open_field, read_mask, resampled_length
+    from .rows.blocks import part_row_spacing
 
     seconds = {}
     t0 = time.perf_counter()
-    info = open_field(path, invert=invert)
+    if info is None:
+        info = open_field(path, invert=invert)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
-    if config.conf_threshold is None:
-        config = config.with_(conf_threshold=detector.conf_threshold)
+    config = detector.thresholds(config)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
     spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
@@ -211,8 +133,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    clearance_px = config.clearance_m / spacing_m * spacing.spacing_px * grid.scale
-    planned = plan_path(mask, det, config, clearance_px=clearance_px)
+    scale = FieldScale.of(spacing, spacing_m, factor)
+    planned = plan_detections(mask, det, config, scale, spacing.spacing_px * factor)
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
@@ -222,7 +144,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
     warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, warnings)
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings)
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
@@ -279,7 +201,7 @@ class MissionSettings:
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
     """Fail before any work when an output cannot be written (exists, bad folder, bad type)."""
     from .atomic import check_writable
-    from .export import output_format
+    from .export.vector import output_format
 
     if outputs.path:
         output_format(outputs.path)
@@ -290,8 +212,8 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
     """Write the vector files, missions and preview of one planned field (each atomically)."""
-    from .export import write_plans
-    from .mission import vertex_indices, write_missions
+    from .export.vector import write_plans
+    from .export.mission import vertex_indices, write_missions
 
     written = []
     plan = result.plan
@@ -305,7 +227,7 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
                        vehicle=missions.vehicle, overwrite=overwrite)
         written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
     if outputs.preview:
-        from .preview import render_preview, save_png
+        from .export.preview import render_preview, save_png
 
         wp = result.planned.waypoints
         image = render_preview(result.mask, wp.xy, np.asarray(wp.group), result.planned.xy,
@@ -331,17 +253,26 @@ class FieldReport:
     written: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()  # what the user must see even with -q (a mask that looks inverted)
     skipped: bool = False  # planned by an earlier run whose outputs are complete; status is that run's
+    # the georeferenced plan (for the batch's parent, which writes a raster's vector files);
+    # not part of the report's JSON
+    plan: FieldPlan | None = field(default=None, repr=False, compare=False)
+
+    def summary(self) -> dict:
+        """The report as JSON-ready values (without ``plan``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "plan"}
 
 
 def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: MissionSettings = MissionSettings(),
               invert: bool = False, model_path=None, overwrite: bool = False, progress=None,
-              part=None) -> FieldReport:
-    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs.
+              part=None, info: FieldInfo | None = None) -> FieldReport:
+    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs: the one
+    function that runs a field, for the CLI, the batch workers and QGIS (through the CLI).
     Raises the library's typed errors; a plan that left lanes out still writes what it
-    planned and is reported as "incomplete"."""
+    planned and is reported as "incomplete". The report carries the plan (``plan``)."""
     t0 = time.perf_counter()
     check_outputs(outputs, overwrite)
-    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part)
+    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
+                        info=info)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
         written = write_outputs(result, outputs, missions, overwrite)
     return field_report(path, result, written, time.perf_counter() - t0)
@@ -356,7 +287,7 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written), tuple(result.warnings))
+                       tuple(str(p) for p in written), tuple(result.warnings), plan=result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

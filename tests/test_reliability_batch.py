@@ -21,7 +21,7 @@ from test_blocks import _parcels_geojson, three_blocks
 from test_field import rows, write_tif
 from test_plan_cli import tiny_model  # skips this module without onnx
 
-from deepway_gis.field import open_field
+from deepway_gis.field.raster import open_field
 
 SHIPPED = Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
 
@@ -153,8 +153,6 @@ def test_a_gpkg_write_failing_inside_sqlite_names_the_folder(tmp_path, model, mo
     """GDAL reports a full disk inside a GeoPackage as "no such table: gpkg..."."""
     import pyogrio
 
-    from deepway_gis import export
-
     def broken(*_a, **_k):
         raise pyogrio.errors.DataSourceError("sqlite3_exec(CREATE TABLE ...) failed: no such table: gpkg_contents")
 
@@ -163,7 +161,6 @@ def test_a_gpkg_write_failing_inside_sqlite_names_the_folder(tmp_path, model, mo
     res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model)
     one_line(res, 2, str(tmp_path / "p.gpkg"))
     assert files(tmp_path) == ["vineyard.tif"]
-    assert export  # the writer the failure came from
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")

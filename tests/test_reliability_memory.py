@@ -15,7 +15,7 @@ import pytest
 import rasterio
 from hostile import child_env, deepway_exe
 
-from deepway_gis.synth import geotiff_transform
+from deepway_gis.learn.synth_files import geotiff_transform
 
 SHIPPED = Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
 PEAK_LIMIT_MB = 1536

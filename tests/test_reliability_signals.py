@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 from hostile import child_env, cli, deepway_exe, report
 
-from deepway_gis.synth import generate_field, write_geotiff
+from deepway_gis.learn.synth import generate_field
+from deepway_gis.learn.synth_files import write_geotiff
 
 SHIPPED = Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
 pytestmark = [pytest.mark.slow,

@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
-from .config import DEFAULT
-from .errors import InputError
+from .. import atomic
+from ..config import DEFAULT
+from ..errors import InputError
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2
@@ -177,7 +177,7 @@ def _check_path(lonlat: np.ndarray) -> np.ndarray:
 
 
 def _check_options(vehicle: str, altitude: float, speed: float | None) -> None:
-    from .options import check_mission
+    from ..options import check_mission
 
     check_mission(vehicle, altitude, speed, None, prefix="")
 
@@ -345,7 +345,7 @@ def write_missions(
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
     lonlat = _check_path(lonlat)
-    from .options import check_mission
+    from ..options import check_mission
 
     check_mission(vehicle, altitude, speed, simplify_m, prefix="")
     simple = simplify_path(lonlat, simplify_m, keep)

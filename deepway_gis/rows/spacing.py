@@ -9,102 +9,21 @@ Frames: masks given here are in ``src px`` (or any grid, the functions do not ca
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import cv2
 import numpy as np
 from rasterio.windows import Window
 
-from . import field
-from .detect import suppress
-from .errors import InputError
-from .field import resample_axis
-from .types import Detections, FieldInfo, RowSpacing, TileWindow
+from ..field import raster as field
+from ..errors import InputError
+from .direction import normal_angle, tensor_products
+from ..types import FieldInfo, RowSpacing
 
 MIN_SPACING_PX = 2.5  # below this the rows touch: nothing periodic is left to measure
 MIN_GAPS = 3  # a row spacing needs a few neighbouring rows
 # Smoothing of the local row direction on curved rows, in spacings; the public curved test
 # set's accuracy is the same from 0.75 to 3 (measured).
 CURVE_SIGMA_SPACINGS = 1.5
-
-
-def resample_factor(spacing_px: float, target_px: float) -> float:
-    """Net px per src px that brings a row spacing of ``spacing_px`` src px to ``target_px``."""
-    if not (spacing_px > 0 and target_px > 0):
-        raise ValueError(f"row spacings must be positive (got {spacing_px}, {target_px})")
-    return float(target_px) / float(spacing_px)
-
-
-def resample_mask(mask: np.ndarray, factor: float) -> np.ndarray:
-    """Resample an (H, W) bool mask from src px to net px: ``net = src * factor`` in
-    continuous coordinates (``georef.NetGrid(scale=factor)``), both axes.
-
-    factor < 1 shrinks with a max rule (any occupied src pixel whose centre falls in a net
-    pixel makes it occupied, so one-pixel rows survive); factor > 1 grows with nearest
-    neighbour. The output has every net pixel that src pixels reach.
-    """
-    if not factor > 0:
-        raise ValueError(f"resample factor must be positive, got {factor}")
-    ratio = 1.0 / factor
-    out = np.asarray(mask, bool)
-    for axis in (0, 1):
-        out = resample_axis(out, axis, ratio)
-    return out
-
-
-def tile_windows(height: int, width: int, tile: int, overlap: int) -> list[TileWindow]:
-    """Tiles of ``tile`` x ``tile`` px covering a height x width grid, neighbours overlapping
-    by at least ``overlap`` px; a side no longer than ``tile`` is one tile of that length.
-    Offsets are spread evenly, so every tile but a short side's has the full size."""
-    if tile <= overlap:
-        raise ValueError(f"tile ({tile}) must be larger than the overlap ({overlap})")
-
-    def offsets(n: int) -> list[int]:
-        if n <= tile:
-            return [0]
-        count = math.ceil((n - overlap) / (tile - overlap))
-        return [round(i * (n - tile) / (count - 1)) for i in range(count)]
-
-    return [
-        TileWindow(c, r, min(tile, width), min(tile, height))
-        for r in offsets(height)
-        for c in offsets(width)
-    ]
-
-
-def merge_tile_detections(
-    tiles: Sequence[tuple[Detections, TileWindow]], suppression_px: float
-) -> Detections:
-    """Detections of overlapping tiles -> one set in the whole grid's frame.
-
-    Each tile's detections are in that tile's px (0 at its top-left corner); they are shifted
-    by the tile's offset. A detection is kept only from the tile that covers its place best:
-    the one where it lies deepest inside (largest distance to the tile's nearest edge), so the
-    unreliable outer margin of a tile gives way to its neighbour's centre. Then greedy
-    suppression (``detect.suppress``, d_c = ``suppression_px``) runs across the seams.
-    """
-    if not tiles:
-        return Detections.empty()
-    boxes = np.array([[t.col_off, t.row_off, t.col_off + t.width, t.row_off + t.height] for _, t in tiles], float)
-    xy_all, conf_all = [], []
-    for i, (det, t) in enumerate(tiles):
-        if len(det) == 0:
-            continue
-        xy = np.asarray(det.xy, float) + [t.col_off, t.row_off]
-        depth = np.minimum.reduce([
-            xy[:, None, 0] - boxes[None, :, 0], boxes[None, :, 2] - xy[:, None, 0],
-            xy[:, None, 1] - boxes[None, :, 1], boxes[None, :, 3] - xy[:, None, 1],
-        ])
-        own = depth[:, i]
-        best = depth.max(axis=1)
-        first_best = np.argmax(depth >= best[:, None], axis=1)
-        keep = (own >= best) & (first_best == i)
-        xy_all.append(xy[keep])
-        conf_all.append(np.asarray(det.conf, float)[keep])
-    if not xy_all:
-        return Detections.empty()
-    merged = Detections(np.concatenate(xy_all), np.concatenate(conf_all))
-    return suppress(merged, suppression_px)
 
 
 def _crop_window(occ: np.ndarray, side: int) -> tuple[slice, slice]:
@@ -161,14 +80,6 @@ def _scan_gaps(
     return gaps, mid
 
 
-def _gradient_products(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-pixel structure tensor terms (gx^2, gy^2, gx gy) of the mask (Sobel gradients)."""
-    f = occ.astype(np.float32)
-    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
-    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1)
-    return gx * gx, gy * gy, gx * gy
-
-
 def _local_normal_angle(products, sigma: float, xy: np.ndarray) -> np.ndarray:
     """Angle across the rows at window px ``xy`` (N, 2), from the structure tensor smoothed
     with a Gaussian of ``sigma`` px (computed on blocks of sigma / 3 px to stay cheap)."""
@@ -179,7 +90,7 @@ def _local_normal_angle(products, sigma: float, xy: np.ndarray) -> np.ndarray:
               for g in products]
     bx = np.clip((xy[:, 0] * sw / w).astype(int), 0, sw - 1)
     by = np.clip((xy[:, 1] * sh / h).astype(int), 0, sh - 1)
-    return _normal_angle(*(g[by, bx] for g in smooth))
+    return normal_angle(*(g[by, bx] for g in smooth))
 
 
 def _spectral_normal_angle(win: np.ndarray, spacing: float, guess: float) -> float:
@@ -210,11 +121,6 @@ def _spectral_normal_angle(win: np.ndarray, spacing: float, guess: float) -> flo
     return float(0.5 * math.atan2(np.sum(wgt * np.sin(ang2)), np.sum(wgt * np.cos(ang2))))
 
 
-def _normal_angle(jxx, jyy, jxy):
-    """Angle of the dominant gradient direction (across the rows), radians."""
-    return 0.5 * np.arctan2(2 * jxy, jxx - jyy)
-
-
 def estimate_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
     """Row spacing and direction of an occupancy mask, from the mask alone.
 
@@ -242,8 +148,8 @@ def estimate_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
     h, w = win.shape
     if max(h, w) < 4 * MIN_SPACING_PX:
         raise InputError(f"cannot estimate the row spacing: the occupied area is only {w} x {h} px")
-    products = _gradient_products(win)
-    theta = float(_normal_angle(*(float(g.sum()) for g in products)))
+    products = tensor_products(win)
+    theta = float(normal_angle(*(float(g.sum()) for g in products)))
     normal = np.array([math.cos(theta), math.sin(theta)])
     gaps, mid = _scan_gaps(win, normal)
     keep = gaps >= MIN_SPACING_PX

@@ -47,7 +47,7 @@ def plan(
     dask: Annotated[str | None, typer.Option("--dask", help="Run on an existing Dask distributed cluster at "
                                              "this scheduler address (e.g. tcp://scheduler:8786).")] = None,
     report: Annotated[Path | None, typer.Option("--report", help="JSON report of every field (status, lanes, "
-                                                "time); replaced on every run.")] = None,
+                                                "time); an existing one is replaced only with --overwrite.")] = None,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -55,16 +55,24 @@ def plan(
     def body():
         import time
 
-        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
+        from deepway_gis.atomic import check_folder, check_writable
+        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, safe_name, write_report
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError, OutputError
+        from deepway_gis.options import check_mission, check_output_names
         from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
 
         t0 = time.perf_counter()
+        check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
+                      astar_weight=astar_weight, workers=workers)
+        check_mission(vehicle, altitude, speed, simplify)
+        several = not (len(fields) == 1 and not (out.exists() and out.is_dir()))
+        check_output_names({"-o": out, "--waypoints": waypoints, "--mavlink": mavlink, "--qgc": qgc,
+                            "--nav2": nav2, "--preview": preview, "--report": report}, fields, several)
+        if report:
+            check_writable([report], overwrite)
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
-        check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
-                      astar_weight=astar_weight, simplify=simplify, workers=workers)
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
                                    vehicle)
         settings = Settings(config, missions, invert, str(model) if model else None, overwrite)
@@ -85,7 +93,7 @@ def plan(
                                 progress=None if quiet else _stage_printer(), part=parts[0], info=info)
                 _print_reports([one], quiet)
                 if report:
-                    write_report(report, [one], time.perf_counter() - t0)
+                    write_report(report, [one], time.perf_counter() - t0, overwrite)
                 raise_if_incomplete(one)
                 return
             jobs = [RasterJob(str(fields[0]), out, waypoints, names, parts=tuple(parts))]
@@ -94,17 +102,21 @@ def plan(
                 raise OutputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt}")
             if out.exists() and not out.is_dir():
                 raise OutputError(f"with several fields, -o must name a folder; {out} is a file")
-            stems = [Path(f).stem for f in fields]
+            stems = [safe_name(Path(f).stem) for f in fields]  # the names of their files
             twice = sorted({s for s in stems if stems.count(s) > 1})
             if twice:
                 raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {out} would "
                                  "collide (rename them or run them separately)")
-            out.mkdir(parents=True, exist_ok=True)
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
+            check_folder(out)
             jobs = [folder_job(f, out, fmt, waypoints, names, layer) for f in fields]
         reports = _run_with_progress(jobs, settings, workers, dask, quiet)
         _print_reports(reports, quiet)
         if report:
-            write_report(report, reports, time.perf_counter() - t0)
+            write_report(report, reports, time.perf_counter() - t0, overwrite)
         status = exit_status(reports)
         if status:
             bad = [r for r in reports if r.status in ("failed", "incomplete")]
@@ -155,6 +167,11 @@ def _stage_printer():
 
 
 def _print_reports(reports, quiet: bool) -> None:
+    """Warnings always (a mask that looks inverted plans a wrong path that exits 0), even for
+    fields an earlier run planned; notes and the table unless ``quiet``."""
+    for r in reports:
+        for w in r.warnings:
+            warn(w)  # names the raster already
     if quiet:
         return
     from rich.console import Console
@@ -163,11 +180,13 @@ def _print_reports(reports, quiet: bool) -> None:
     console = Console(stderr=True)
     for r in reports:
         for note in r.notes:
-            warn(note) if note.startswith("mask looks") else console.print(f"[dim]{r.field_id}: {note}[/dim]")
+            console.print(f"[dim]{r.field_id}: {note}[/dim]")
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)
     for r in reports:
-        table.add_row(r.field_id, r.status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
-                      f"{r.seconds:.2f}", r.message)
+        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([r.message] if r.message else [])])
+        status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
+        table.add_row(r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
+                      f"{r.seconds:.2f}", note)
     console.print(table)

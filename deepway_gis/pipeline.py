@@ -33,7 +33,8 @@ class FieldResult:
 
     mask: (H, W) bool net px (True = row); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
-    notes: sentences for the user (what scale was used and why); seconds: time per stage.
+    notes: sentences for the user (what scale was used and why); warnings: what the user must
+    see even with -q (a mask that looks inverted); seconds: time per stage.
     """
 
     info: FieldInfo
@@ -47,6 +48,7 @@ class FieldResult:
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     scale: FieldScale | None = None
+    warnings: list[str] = field(default_factory=list)
 
 
 _OCCUPANCY: dict = {}
@@ -76,6 +78,21 @@ def plan_detections(mask: np.ndarray, detections: Detections, config: Config, sc
     return plan_path(mask, detections, config, clearance_px=scale.px(config.clearance_m), spacing_px=spacing_px)
 
 
+def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
+                   config: Config) -> tuple[Detections, str | None]:
+    """At most ``config.max_detections_per_spacing2`` detections per spacing_px^2 of a net px
+    grid of ``shape`` (and never fewer than ``config.min_detections_cap``): the most
+    confident, and a sentence saying so when some were dropped (else None)."""
+    area = shape[0] * shape[1] / max(spacing_px, 1.0) ** 2
+    cap = max(config.min_detections_cap, int(config.max_detections_per_spacing2 * area))
+    if len(det) <= cap:
+        return det, None
+    keep = np.sort(np.argsort(-det.conf, kind="stable")[:cap])
+    return Detections(det.xy[keep], det.conf[keep]), (
+        f"the network found {len(det)} waypoints, more than a mask of rows gives ({cap} for this area); "
+        f"planned with the {cap} most confident: is the mask clean (grey levels, JPEG noise, speckle)?")
+
+
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
                part=None, info: FieldInfo | None = None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
@@ -97,7 +114,6 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
     spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
-    notes = list(occupancy.warnings) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
@@ -113,6 +129,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 
     t0 = time.perf_counter()
     det = detect_tiled(detector, mask, config, progress)
+    det, too_many = cap_detections(det, mask.shape, spacing.spacing_px * grid.scale, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -126,7 +143,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale)
+    warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings)
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
@@ -233,6 +251,8 @@ class FieldReport:
     message: str = ""
     notes: tuple[str, ...] = ()
     written: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()  # what the user must see even with -q (a mask that looks inverted)
+    skipped: bool = False  # planned by an earlier run whose outputs are complete; status is that run's
     # the georeferenced plan (for the batch's parent, which writes a raster's vector files);
     # not part of the report's JSON
     plan: FieldPlan | None = field(default=None, repr=False, compare=False)
@@ -267,7 +287,7 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written), result.plan)
+                       tuple(str(p) for p in written), tuple(result.warnings), plan=result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

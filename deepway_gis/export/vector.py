@@ -14,8 +14,8 @@ Every coordinate array here is ``lonlat`` (WGS84, longitude first). Formats, by 
 A ``.kml`` or ``.gpkg`` ``path_out`` always holds both layers; ``waypoints_out`` (any format)
 gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
 Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, then the
-plan's ``attrs`` (a key that repeats one of these is ignored). Waypoint features: field_id,
-order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
+plan's ``attrs`` (one that repeats one of these, in any case, is carried as
+``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
 and is left out of the path layer (its waypoints are still written).
 """
 
@@ -86,10 +86,26 @@ def _path_layer(plans: list[FieldPlan]) -> _Layer:
             "lanes_planned": int(p.lanes_planned),
             "lanes_left_out": int(p.lanes_total) - int(p.lanes_planned),
         }
-        row.update({str(k): _py(v) for k, v in p.attrs.items() if str(k) not in row})
+        row.update(_carried(p.attrs, row))
         rows.append(row)
         coords.append(lonlat)
     return _Layer(PATH_LAYER, "LineString", rows, coords)
+
+
+def _carried(attrs: dict, ours: dict) -> dict:
+    """A plan's attributes (a parcel's columns) beside our columns ``ours``. Column names
+    are compared without case (GeoPackage and Shapefile columns are case-insensitive): one
+    that meets ours is carried as ``parcel_<name>``; one that still meets a column is left out."""
+    taken = {k.lower() for k in ours}
+    out = {}
+    for k, v in attrs.items():
+        name = str(k)
+        if name.lower() in taken:
+            name = f"parcel_{name}"
+        if name.lower() not in taken:
+            taken.add(name.lower())
+            out[name] = _py(v)
+    return out
 
 
 def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
@@ -305,6 +321,7 @@ def _read_layers(file: Path):
     """(layer name, GeoDataFrame in EPSG:4326) for every layer of a vector file."""
     import pyogrio
     from pyogrio.errors import DataSourceError
+    from shapely.errors import ShapelyError
 
     file = Path(file)
     if not file.exists():
@@ -316,6 +333,9 @@ def _read_layers(file: Path):
         frames = [(n, pyogrio.read_dataframe(file, layer=n)) for n in names]
     except (DataSourceError, OSError, ValueError) as exc:
         raise InputError(f"cannot read {file} as a vector file: {exc}") from None
+    except ShapelyError as exc:  # e.g. a LineString of one vertex
+        raise InputError(f"{file} holds an invalid geometry ({exc}); fix or remove it (ogr2ogr -makevalid, "
+                         "or QGIS Fix geometries)") from None
     out = []
     for name, df in frames:
         if df.crs is None:
@@ -357,7 +377,22 @@ def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
                     out.append((coords, _attrs(row, kml)))
     if not out:
         raise InputError(f"no path in {file}: it has no LineString feature")
+    for i, (lonlat, attrs) in enumerate(out):
+        _check_lonlat(file, lonlat, attrs.get("field_id") or f"number {i + 1}")
     return out
+
+
+def _check_lonlat(file: Path, lonlat: np.ndarray, name: str) -> None:
+    """InputError unless every vertex (lonlat) is a finite WGS84 position."""
+    lon, lat = lonlat[:, 0], lonlat[:, 1]
+    if not np.isfinite(lonlat).all():
+        raise InputError(f"{file}: path {name} has coordinates that are not finite in WGS84 (is its CRS right?)")
+    if (np.abs(lat) > 90).any():
+        raise InputError(f"{file}: path {name} has a latitude of {lat[np.argmax(np.abs(lat))]:g}, outside -90 to 90 "
+                         "(are longitude and latitude swapped, or is its CRS wrong?)")
+    if (np.abs(lon) > 180).any():
+        raise InputError(f"{file}: path {name} has a longitude of {lon[np.argmax(np.abs(lon))]:g}, outside -180 to "
+                         "180 (is its CRS right?)")
 
 
 def read_waypoints(file: Path | str) -> dict[str, np.ndarray]:

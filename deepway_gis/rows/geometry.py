@@ -8,6 +8,9 @@ import numpy as np
 
 CS_STEP_PX = 0.5  # sampling step along a CS segment: finer than the thinnest row (2 px)
 CS_MIN_GAP_PX = 1.5  # free gaps shorter than this along a segment stay inside one row: hand-drawn
+# Samples held at once by count_crossings (about 50 bytes each in temporaries: 100 MB); it
+# samples its segments in chunks, so S segments of L samples need O(min(S L, this)) memory.
+CS_MAX_SAMPLES = 2_000_000
 SIDE_REACH_SPACINGS = (0.5, 3.0)  # along the row, where occupancy is compared on both sides
 
 def inward_sign(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
@@ -50,6 +53,15 @@ def count_crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
         return np.zeros(0, int)
     length = np.linalg.norm(b - a, axis=1)
     n = max(int(np.ceil(length.max() / CS_STEP_PX)) + 1, 2)
+    chunk = max(1, CS_MAX_SAMPLES // n)  # segments sampled at once: memory bounded, same result
+    if len(a) > chunk:
+        return np.concatenate([_crossings(mask, a[s : s + chunk], b[s : s + chunk], length[s : s + chunk], n)
+                               for s in range(0, len(a), chunk)])
+    return _crossings(mask, a, b, length, n)
+
+
+def _crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: np.ndarray, n: int) -> np.ndarray:
+    """``count_crossings`` of segments (S, 2) sampled at ``n`` points each."""
     t = np.linspace(0.0, 1.0, n)
     pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
     col = np.floor(pts[..., 0]).astype(int)

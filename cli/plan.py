@@ -53,70 +53,27 @@ def plan(
     verbose: Verbose = False,
 ) -> None:
     def body():
-        import time
-
-        from deepway_gis.atomic import check_folder, check_writable
-        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, safe_name, write_report
+        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
         from deepway_gis.config import DEFAULT
-        from deepway_gis.errors import InputError, OutputError
-        from deepway_gis.options import check_mission, check_output_names
-        from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
+        from deepway_gis.options import check_mission
+        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
 
-        t0 = time.perf_counter()
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
                       astar_weight=astar_weight, workers=workers)
         check_mission(vehicle, altitude, speed, simplify)
-        several = not (len(fields) == 1 and not (out.exists() and out.is_dir()))
-        check_output_names({"-o": out, "--waypoints": waypoints, "--mavlink": mavlink, "--qgc": qgc,
-                            "--nav2": nav2, "--preview": preview, "--report": report}, fields, several)
-        if report:
-            check_writable([report], overwrite)
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
                                    vehicle)
-        settings = Settings(config, missions, invert, str(model) if model else None, overwrite)
-        names = Outputs(None, None, mavlink, qgc, nav2, preview)
-        layer = None
-        if parcels is not None:
-            from deepway_gis.field.parcels import read_parcels
-
-            layer = read_parcels(parcels)
-        if len(fields) == 1 and not (out.exists() and out.is_dir()):
-            from deepway_gis.rows.blocks import split_field
-
-            outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview)
-            check_outputs(outputs, overwrite)
-            info, parts = split_field(fields[0], config, invert, layer)
-            if len(parts) == 1:
-                one = run_field(fields[0], outputs, config, missions, invert, model, overwrite,
-                                progress=None if quiet else _stage_printer(), part=parts[0], info=info)
-                _print_reports([one], quiet)
-                if report:
-                    write_report(report, [one], time.perf_counter() - t0, overwrite)
-                raise_if_incomplete(one)
-                return
-            jobs = [RasterJob(str(fields[0]), out, waypoints, names, parts=tuple(parts))]
-        else:
-            if fmt not in FORMATS:
-                raise OutputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt}")
-            if out.exists() and not out.is_dir():
-                raise OutputError(f"with several fields, -o must name a folder; {out} is a file")
-            stems = [safe_name(Path(f).stem) for f in fields]  # the names of their files
-            twice = sorted({s for s in stems if stems.count(s) > 1})
-            if twice:
-                raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {out} would "
-                                 "collide (rename them or run them separately)")
-            try:
-                out.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
-            check_folder(out)
-            jobs = [folder_job(f, out, fmt, waypoints, names, layer) for f in fields]
-        reports = _run_with_progress(jobs, settings, workers, dask, quiet)
+        request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
+                                                          overwrite),
+                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview), fmt, parcels, workers,
+                              dask, report)
+        with _Progress(quiet) as progress:
+            reports = plan_rasters(request, progress)
         _print_reports(reports, quiet)
-        if report:
-            write_report(report, reports, time.perf_counter() - t0, overwrite)
+        if len(reports) == 1 and not reports[0].skipped:
+            raise_if_incomplete(reports[0])  # one field: the message names its lanes
         status = exit_status(reports)
         if status:
             bad = [r for r in reports if r.status in ("failed", "incomplete")]
@@ -129,41 +86,49 @@ def plan(
 plan.__doc__ = __doc__ + "\n\n" + EXIT_HELP
 
 
-def _run_with_progress(jobs, settings, workers, dask, quiet):
-    """``batch.run_batch`` with one rich progress bar over the fields (and one over the tiles
-    of a field planned in this process)."""
-    from deepway_gis.batch import run_batch
+class _Progress:
+    """``batch.PlanProgress`` on the terminal: tile lines for a single field, and one rich
+    progress bar over the fields (and one over the tiles of a field planned in this process)
+    once several fields are planned. Nothing when quiet."""
 
-    if quiet:
-        return run_batch(jobs, settings, workers, dask)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    def __init__(self, quiet: bool):
+        self.quiet, self.bar = quiet, None
 
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
-        fields = bar.add_task("fields", total=len(jobs))
-        tiles = bar.add_task("tiles", total=None, visible=False)
+    def __enter__(self):
+        return self
 
-        def on_field(_report) -> None:
-            bar.advance(fields)
-            bar.update(tiles, visible=False)
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
 
-        def on_total(extra: int) -> None:
-            bar.update(fields, total=bar.tasks[fields].total + extra)
+    def stage(self, name: str, done: int, total: int) -> None:
+        if not self.quiet and total > 1:
+            print(f"{name}: tile {done}/{total}", file=sys.stderr, flush=True)
 
-        def on_tile(stage: str, done: int, total: int) -> None:
-            if total > 1:
-                bar.update(tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
+    def batch(self, n_fields: int) -> None:
+        if self.quiet:
+            return
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        return run_batch(jobs, settings, workers, dask, on_field, on_total, on_tile)
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        self.bar = Progress(*columns, console=Console(stderr=True), transient=True)
+        self.fields = self.bar.add_task("fields", total=n_fields)
+        self.tiles = self.bar.add_task("tiles", total=None, visible=False)
+        self.bar.start()
 
+    def field(self, _report) -> None:
+        if self.bar is not None:
+            self.bar.advance(self.fields)
+            self.bar.update(self.tiles, visible=False)
 
-def _stage_printer():
-    def show(stage: str, done: int, total: int) -> None:
-        if total > 1:
-            print(f"{stage}: tile {done}/{total}", file=sys.stderr, flush=True)
+    def total(self, extra: int) -> None:
+        if self.bar is not None:
+            self.bar.update(self.fields, total=self.bar.tasks[self.fields].total + extra)
 
-    return show
+    def tile(self, stage: str, done: int, total: int) -> None:
+        if self.bar is not None and total > 1:
+            self.bar.update(self.tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
 
 
 def _print_reports(reports, quiet: bool) -> None:

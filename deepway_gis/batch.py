@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .config import DEFAULT, Config
-from .errors import DeepwayError, InputError
+from .errors import DeepwayError, InputError, OutputError
 from .export.formats import safe_name
 from .pipeline import FieldReport, MissionSettings, Outputs
 from .types import FieldPlan
@@ -597,3 +597,98 @@ def write_report(path: Path, reports: Sequence[FieldReport], seconds: float, ove
     from .atomic import write_text
 
     write_text(path, report_json(reports, seconds), overwrite=overwrite)
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What ``deepway plan`` was asked: the rasters, where their outputs go, the settings.
+
+    out: the vector file of one raster, or a folder for several (``fmt`` then names the
+    format of each raster's file); names: the per-field files (mavlink, qgc, nav2, preview;
+    ``Outputs.path`` and ``waypoints`` unused); parcels: a parcel file (None: blocks).
+    """
+
+    fields: tuple[Path, ...]
+    out: Path
+    settings: Settings = Settings()
+    waypoints: Path | None = None
+    names: Outputs = Outputs()
+    fmt: str = "gpkg"
+    parcels: Path | None = None
+    workers: int | None = None
+    dask: str | None = None
+    report: Path | None = None
+
+
+class PlanProgress:
+    """What ``plan_rasters`` tells while it runs (a CLI shows it; every method may be left as
+    is). stage(name, done, total): the tiles of a single field planned in this process;
+    batch(n) once before several fields are planned, then field(report) as each finishes,
+    total(extra) when a raster splits into more fields, tile(stage, done, total)."""
+
+    def stage(self, name: str, done: int, total: int) -> None: ...
+
+    def batch(self, n_fields: int) -> None: ...
+
+    def field(self, report: FieldReport) -> None: ...
+
+    def total(self, extra: int) -> None: ...
+
+    def tile(self, stage: str, done: int, total: int) -> None: ...
+
+
+def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> list[FieldReport]:
+    """``deepway plan``: check every output before any work, plan every raster (one raster that
+    is one field in this process, anything else through ``run_batch``), write the report.
+    Returns one report per field; raises the library's typed errors for bad input."""
+    from .atomic import check_folder, check_writable
+    from .export.formats import VECTOR_FORMATS
+    from .options import check_output_names
+    from .pipeline import check_outputs, run_field
+
+    t0 = time.perf_counter()
+    s, n = req.settings, req.names
+    single = len(req.fields) == 1 and not (req.out.exists() and req.out.is_dir())
+    check_output_names({"-o": req.out, "--waypoints": req.waypoints, "--mavlink": n.mavlink, "--qgc": n.qgc,
+                        "--nav2": n.nav2, "--preview": n.preview, "--report": req.report}, req.fields, not single)
+    if req.report:
+        check_writable([req.report], s.overwrite)
+    layer = None
+    if req.parcels is not None:
+        from .field.parcels import read_parcels
+
+        layer = read_parcels(req.parcels)
+    if single:
+        from .rows.blocks import split_field
+
+        outputs = Outputs(req.out, req.waypoints, n.mavlink, n.qgc, n.nav2, n.preview)
+        check_outputs(outputs, s.overwrite)
+        info, parts = split_field(req.fields[0], s.config, s.invert, layer)
+        if len(parts) == 1:
+            reports = [run_field(req.fields[0], outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
+                                 progress=progress.stage, part=parts[0], info=info)]
+            if req.report:
+                write_report(req.report, reports, time.perf_counter() - t0, s.overwrite)
+            return reports
+        jobs = [RasterJob(str(req.fields[0]), req.out, req.waypoints, n, parts=tuple(parts))]
+    else:
+        if req.fmt not in VECTOR_FORMATS:
+            raise OutputError(f"--format must be one of {', '.join(VECTOR_FORMATS)}, got {req.fmt}")
+        if req.out.exists() and not req.out.is_dir():
+            raise OutputError(f"with several fields, -o must name a folder; {req.out} is a file")
+        stems = [safe_name(Path(f).stem) for f in req.fields]  # the names of their files
+        twice = sorted({stem for stem in stems if stems.count(stem) > 1})
+        if twice:
+            raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {req.out} would "
+                             "collide (rename them or run them separately)")
+        try:
+            req.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create the output folder {req.out}: {exc.strerror}") from None
+        check_folder(req.out)
+        jobs = [folder_job(f, req.out, req.fmt, req.waypoints, n, layer) for f in req.fields]
+    progress.batch(len(jobs))
+    reports = run_batch(jobs, s, req.workers, req.dask, progress.field, progress.total, progress.tile)
+    if req.report:
+        write_report(req.report, reports, time.perf_counter() - t0, s.overwrite)
+    return reports

@@ -19,18 +19,6 @@ from deepway_gis.config import DEFAULT
 from .common import Overwrite, Verbose, run
 
 
-def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
-    """One set of outputs per field: the names as given for one field, else `stem_<id>.ext`."""
-    if len(field_ids) == 1:
-        return [dict(outputs)]
-    from deepway_gis.export.formats import safe_name
-
-    ids = [safe_name(f) for f in field_ids]
-    if len(set(ids)) < len(ids):
-        ids = [f"{i}_{f}" for i, f in enumerate(ids, start=1)]
-    return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
-
-
 def export(
     path_file: Annotated[Path, typer.Argument(help="Path written by deepway plan (.geojson/.kml/.shp/.gpkg).")],
     mavlink: Annotated[
@@ -56,37 +44,11 @@ def export(
         raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2", param_hint="outputs")
 
     def body():
-        from deepway_gis import atomic
-        from deepway_gis.export import vector as ex
+        from deepway_gis.export.mission import export_missions
         from deepway_gis.options import check_mission
 
         check_mission(vehicle, altitude, speed, simplify)
-        atomic.check_writable(list(outputs.values()), overwrite)
-        paths = ex.read_paths(path_file)
-        wps = ex.read_waypoints(path_file)
-        if waypoints is not None:
-            wps.update(ex.read_waypoints(waypoints))
-        field_ids = [str(attrs.get("field_id") or "") for _, attrs in paths]
-        names = mission_names(outputs, field_ids)
-        atomic.check_writable([p for n in names for p in n.values()], overwrite)
-        with atomic.all_or_nothing():  # a path that fails leaves no mission of the others
-            lines = [one(lonlat, fid, out, wps, len(paths)) for (lonlat, _), fid, out in zip(paths, field_ids, names)]
-        for line in lines:
-            typer.echo(line)
-
-    def one(lonlat, fid: str, out: dict[str, Path], wps: dict, n_paths: int) -> str:
-        """Write the missions of one path; the line that says so."""
-        from deepway_gis.export import mission
-
-        lane_ends = wps.get(fid)
-        if lane_ends is None and n_paths == 1 and len(wps) == 1:
-            (lane_ends,) = wps.values()
-        keep = mission.vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
-        simple = mission.write_missions(
-            lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify, vehicle=vehicle,
-            overwrite=overwrite, **out,
-        )  # fmt: skip
-        written = ", ".join(str(p) for p in out.values())
-        return f"{fid or path_file.stem}: {len(lonlat)} -> {len(simple)} points: {written}"
+        for m in export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite):
+            typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
 
     run(body, verbose)

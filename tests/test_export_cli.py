@@ -12,7 +12,6 @@ from typer.testing import CliRunner
 
 from deepway_gis.export import vector as export
 from deepway_gis.export import mission
-from deepway_gis.cli import export as cli_export
 from deepway_gis.cli.app import app
 
 
@@ -122,9 +121,9 @@ def test_missing_output_folder_and_bad_options(plans, tmp_path):
 
 def test_mission_names():
     outs = {"qgc": Path("a/m.plan")}
-    assert cli_export.mission_names(outs, ["x"]) == [outs]
-    assert cli_export.mission_names(outs, ["f1", "f2"]) == [{"qgc": Path("a/m_f1.plan")}, {"qgc": Path("a/m_f2.plan")}]
-    assert cli_export.mission_names(outs, ["", ""]) == [{"qgc": Path("a/m_1_field.plan")}, {"qgc": Path("a/m_2_field.plan")}]
+    assert mission.mission_names(outs, ["x"]) == [outs]
+    assert mission.mission_names(outs, ["f1", "f2"]) == [{"qgc": Path("a/m_f1.plan")}, {"qgc": Path("a/m_f2.plan")}]
+    assert mission.mission_names(outs, ["", ""]) == [{"qgc": Path("a/m_1_field.plan")}, {"qgc": Path("a/m_2_field.plan")}]
     from deepway_gis import options
 
     assert options.VEHICLES == mission.VEHICLES  # the CLI checks the vehicle before any work

@@ -356,3 +356,57 @@ def write_missions(
     if nav2 is not None:
         write_nav2_yaml(nav2, simple, overwrite)
     return simple
+
+
+@dataclass(frozen=True)
+class ExportedMission:
+    """One path's missions written by ``export_missions``: its field id, the path's points
+    before and after simplification, and the files written."""
+
+    field_id: str
+    points_in: int
+    points_out: int
+    files: tuple[Path, ...]
+
+
+def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
+    """One set of mission files per field: the names as given for one field, else
+    ``<stem>_<field id>.<ext>`` (ids made safe and unique)."""
+    from .formats import safe_name
+
+    if len(field_ids) == 1:
+        return [dict(outputs)]
+    ids = [safe_name(f) for f in field_ids]
+    if len(set(ids)) < len(ids):
+        ids = [f"{i}_{f}" for i, f in enumerate(ids, start=1)]
+    return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
+
+
+def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: Path | str | None = None,
+                    altitude: float = 0.0, speed: float | None = None, simplify_m: float = DEFAULT.mission_simplify_m,
+                    vehicle: str = "rover", overwrite: bool = False) -> list[ExportedMission]:
+    """``deepway export``: the missions (``outputs``: mavlink / qgc / nav2 -> file) of every path
+    of a planned path file, keeping the lane ends (its waypoints, or those of ``waypoints``).
+    Every output is checked before any is written, and a path that fails leaves no mission of
+    the others."""
+    from .vector import read_paths, read_waypoints
+
+    atomic.check_writable(list(outputs.values()), overwrite)
+    paths = read_paths(path_file)
+    wps = read_waypoints(path_file)
+    if waypoints is not None:
+        wps.update(read_waypoints(waypoints))
+    field_ids = [str(attrs.get("field_id") or "") for _, attrs in paths]
+    names = mission_names(outputs, field_ids)
+    atomic.check_writable([p for n in names for p in n.values()], overwrite)
+    done = []
+    with atomic.all_or_nothing():
+        for (lonlat, _), fid, out in zip(paths, field_ids, names):
+            lane_ends = wps.get(fid)
+            if lane_ends is None and len(paths) == 1 and len(wps) == 1:
+                (lane_ends,) = wps.values()
+            keep = vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
+            simple = write_missions(lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify_m,
+                                    vehicle=vehicle, overwrite=overwrite, **out)
+            done.append(ExportedMission(fid or Path(path_file).stem, len(lonlat), len(simple), tuple(out.values())))
+    return done

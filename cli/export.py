@@ -18,61 +18,6 @@ from deepway_gis.config import DEFAULT
 
 from .common import Overwrite, Verbose, run
 
-VEHICLES = ("rover", "copter")  # deepway_gis.mission.VEHICLES, not imported to keep --help fast
-
-
-def _safe(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
-
-
-def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
-    """One set of outputs per field: the names as given for one field, else `stem_<id>.ext`."""
-    if len(field_ids) == 1:
-        return [dict(outputs)]
-    ids = [_safe(f) for f in field_ids]
-    if len(set(ids)) < len(ids):
-        ids = [f"{i}_{f}" for i, f in enumerate(ids, start=1)]
-    return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
-
-
-def _field_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
-    """``mission_names`` that keeps a double extension (.shp.zip) whole."""
-    if len(field_ids) == 1:
-        return [dict(outputs)]
-    zipped = {k for k, p in outputs.items() if p.name.lower().endswith(".shp.zip")}
-    plain = {k: (p.with_name(p.name[:-4]) if k in zipped else p) for k, p in outputs.items()}
-    return [{k: (p.with_name(p.name + ".zip") if k in zipped else p) for k, p in names.items()}
-            for names in mission_names(plain, field_ids)]  # fmt: skip
-
-
-def write_guidance(path_file: Path, outputs: dict[str, Path], overwrite: bool) -> None:
-    """The guidance outputs of every field in PATH_FILE, from its rows and lanes layers."""
-    from deepway_gis.config import DEFAULT
-    from deepway_gis.errors import InputError
-    from deepway_gis.export import guidance as gd
-    from deepway_gis.export import vector as ex
-
-    rows, lanes = ex.read_lines(path_file, ex.ROW_LAYER), ex.read_lines(path_file, ex.LANE_LAYER)
-    if not lanes:
-        raise InputError(f"{path_file} has no lanes layer: write the plan as .gpkg or .kml (deepway plan -o)")
-    if "nav2_rows" in outputs and not rows:
-        raise InputError(f"{path_file} has no rows layer for --nav2-rows")
-    field_ids = sorted(lanes)
-    tol = DEFAULT.guidance_straight_tolerance_m
-    for fid, out in zip(field_ids, _field_names(outputs, field_ids)):
-        g = gd.field_guidance(fid or path_file.stem, rows.get(fid, []), lanes[fid])
-        written = []
-        if "isoxml" in out:
-            written.append(gd.write_isoxml(out["isoxml"], g, tol, overwrite))
-        if "agopengps" in out:
-            written += gd.write_agopengps(out["agopengps"], g, tol, overwrite)
-        if "guidance" in out:
-            written.append(gd.write_shp_zip(out["guidance"], g, overwrite))
-        if "nav2_rows" in out:
-            written += gd.write_nav2_rows(out["nav2_rows"], g, overwrite)
-        typer.echo(f"{fid or path_file.stem}: {len(g.lanes)} lanes, {len(g.rows)} rows: "
-                   + ", ".join(str(p) for p in written))
-
 
 def export(
     path_file: Annotated[Path, typer.Argument(help="Path written by deepway plan (.geojson/.kml/.shp/.gpkg).")],
@@ -108,35 +53,19 @@ def export(
     if not outputs and not lines_out:
         raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2, --isoxml, --agopengps, "
                                  "--guidance, --nav2-rows", param_hint="outputs")
-    if vehicle not in VEHICLES:
-        raise typer.BadParameter(f"use one of {', '.join(VEHICLES)}", param_hint="--vehicle")
 
     def body():
-        from deepway_gis import atomic
-        from deepway_gis.export import vector as ex
-        from deepway_gis.export import mission
-        atomic.check_writable(list(outputs.values()), overwrite)
+        from deepway_gis.export.guidance import export_guidance
+        from deepway_gis.export.mission import export_missions
+        from deepway_gis.options import check_mission
+
         if lines_out:
-            write_guidance(path_file, lines_out, overwrite)
+            for g in export_guidance(path_file, lines_out, overwrite):
+                typer.echo(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: {', '.join(str(p) for p in g.files)}")
         if not outputs:
             return
-        paths = ex.read_paths(path_file)
-        wps = ex.read_waypoints(path_file)
-        if waypoints is not None:
-            wps.update(ex.read_waypoints(waypoints))
-        field_ids = [str(attrs.get("field_id") or "") for _, attrs in paths]
-        names = mission_names(outputs, field_ids)
-        atomic.check_writable([p for n in names for p in n.values()], overwrite)
-        for (lonlat, _), fid, out in zip(paths, field_ids, names):
-            lane_ends = wps.get(fid)
-            if lane_ends is None and len(paths) == 1 and len(wps) == 1:
-                (lane_ends,) = wps.values()
-            keep = mission.vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
-            simple = mission.write_missions(
-                lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify, vehicle=vehicle,
-                overwrite=overwrite, **out,
-            )  # fmt: skip
-            written = ", ".join(str(p) for p in out.values())
-            typer.echo(f"{fid or path_file.stem}: {len(lonlat)} -> {len(simple)} points: {written}")
+        check_mission(vehicle, altitude, speed, simplify)
+        for m in export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite):
+            typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
 
     run(body, verbose)

@@ -8,9 +8,12 @@ from typing import Annotated
 
 import typer
 
-from .common import EXIT_HELP, Overwrite, Quiet, Verbose, error_line, run, warn
+from deepway_gis.export.formats import VECTOR_FORMATS
 
-FORMATS = ("gpkg", "geojson", "kml", "shp")
+from .common import (EXIT_HELP, Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers,
+                     check_numbers, error_line, run, warn)
+
+FORMATS = tuple(VECTOR_FORMATS)
 
 
 def plan(
@@ -29,16 +32,13 @@ def plan(
     lanes: Annotated[Path | None, typer.Option("--lanes", help="Lane centre lines in route order (.geojson "
                                                ".kml .shp .gpkg; a .gpkg/.kml path output holds them).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
-                                     "folder: gpkg, geojson, kml or shp.")] = "gpkg",
-    row_spacing: Annotated[float | None, typer.Option("--row-spacing", help="Row spacing in metres "
-                                                      "(default: estimated from the mask).")] = None,
-    clearance: Annotated[float | None, typer.Option("--clearance", help="Clearance from rows in metres "
-                                                    "(default 0.3: half a typical robot width).")] = None,
-    conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="Waypoint confidence "
-                                                         "threshold t_c (default: the model's metadata, else the paper's 0.9).")] = None,
+                                     f"folder: {', '.join(FORMATS)}.")] = "gpkg",
+    row_spacing: RowSpacing = None,
+    clearance: Clearance = None,
+    conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
-    model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,
+    model: Model = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
     simplify: Annotated[float | None, typer.Option(help="Mission simplification tolerance, m (0.1).")] = None,
@@ -47,81 +47,38 @@ def plan(
                                                  ".geojson, any CRS): plan inside each parcel, carrying its "
                                                  "id/name into the outputs. Default: each separate block of "
                                                  "rows of a raster is planned on its own.")] = None,
-    workers: Annotated[int | None, typer.Option("--workers", help="Local worker processes (default: all "
-                                                "cores; 1 plans in this process).")] = None,
+    workers: Workers = None,
     dask: Annotated[str | None, typer.Option("--dask", help="Run on an existing Dask distributed cluster at "
                                              "this scheduler address (e.g. tcp://scheduler:8786).")] = None,
     report: Annotated[Path | None, typer.Option("--report", help="JSON report of every field (status, lanes, "
-                                                "time); replaced on every run.")] = None,
+                                                "time); an existing one is replaced only with --overwrite.")] = None,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
 ) -> None:
     def body():
-        import time
-
-        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
+        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
         from deepway_gis.config import DEFAULT
-        from deepway_gis.errors import InputError, OutputError
-        from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
+        from deepway_gis.options import check_mission
+        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
 
-        t0 = time.perf_counter()
+        check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
+                      astar_weight=astar_weight, workers=workers)
+        check_mission(vehicle, altitude, speed, simplify)
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
-        if row_spacing is not None and row_spacing <= 0:
-            raise InputError(f"--row-spacing must be positive, got {row_spacing}")
-        if config.clearance_m < 0:
-            raise InputError(f"--clearance must not be negative, got {config.clearance_m}")
-        if config.conf_threshold is not None and not 0 < config.conf_threshold < 1:
-            raise InputError(f"--conf-threshold must be between 0 and 1, got {config.conf_threshold}")
-        if workers is not None and workers < 1:
-            raise InputError(f"--workers must be at least 1, got {workers}")
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
                                    vehicle)
-        settings = Settings(config, missions, invert, str(model) if model else None, overwrite)
-        names = Outputs(None, None, mavlink, qgc, nav2, preview)
-        layer = None
-        if parcels is not None:
-            from deepway_gis.field.parcels import read_parcels
-
-            layer = read_parcels(parcels)
-        if len(fields) == 1 and not (out.exists() and out.is_dir()):
-            from deepway_gis.rows.blocks import split_field
-
-            outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview, rows, lanes)
-            check_outputs(outputs, overwrite)
-            _, parts = split_field(fields[0], config, invert, layer)
-            if len(parts) > 1 and (rows or lanes):
-                raise OutputError(f"{fields[0]} holds {len(parts)} blocks or parcels: --rows and --lanes take one; "
-                                  "a .gpkg or .kml -o holds the rows and lanes of every block")
-            if len(parts) == 1:
-                one = run_field(fields[0], outputs, config, missions, invert, model, overwrite,
-                                progress=None if quiet else _stage_printer(), part=parts[0])
-                _print_reports([one], quiet)
-                if report:
-                    write_report(report, [one], time.perf_counter() - t0)
-                raise_if_incomplete(one)
-                return
-            jobs = [RasterJob(str(fields[0]), out, waypoints, names, parts=tuple(parts))]
-        else:
-            if rows or lanes:
-                raise OutputError("--rows and --lanes take one field; with several, use --format gpkg or kml "
-                                  "(their files hold the rows and lanes)")
-            if fmt not in FORMATS:
-                raise OutputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt}")
-            if out.exists() and not out.is_dir():
-                raise OutputError(f"with several fields, -o must name a folder; {out} is a file")
-            stems = [Path(f).stem for f in fields]
-            twice = sorted({s for s in stems if stems.count(s) > 1})
-            if twice:
-                raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {out} would "
-                                 "collide (rename them or run them separately)")
-            out.mkdir(parents=True, exist_ok=True)
-            jobs = [folder_job(f, out, fmt, waypoints, names, layer) for f in fields]
-        reports = _run_with_progress(jobs, settings, workers, dask, quiet)
+        request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
+                                                          overwrite),
+                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
+                              parcels, workers,
+                              dask, report)
+        with _Progress(quiet) as progress:
+            reports = plan_rasters(request, progress)
         _print_reports(reports, quiet)
-        if report:
-            write_report(report, reports, time.perf_counter() - t0)
+        if len(reports) == 1 and not reports[0].skipped:
+            raise_if_incomplete(reports[0])  # one field: the message names its lanes
         status = exit_status(reports)
         if status:
             bad = [r for r in reports if r.status in ("failed", "incomplete")]
@@ -134,44 +91,57 @@ def plan(
 plan.__doc__ = __doc__ + "\n\n" + EXIT_HELP
 
 
-def _run_with_progress(jobs, settings, workers, dask, quiet):
-    """``batch.run_batch`` with one rich progress bar over the fields (and one over the tiles
-    of a field planned in this process)."""
-    from deepway_gis.batch import run_batch
+class _Progress:
+    """``batch.PlanProgress`` on the terminal: tile lines for a single field, and one rich
+    progress bar over the fields (and one over the tiles of a field planned in this process)
+    once several fields are planned. Nothing when quiet."""
 
-    if quiet:
-        return run_batch(jobs, settings, workers, dask)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    def __init__(self, quiet: bool):
+        self.quiet, self.bar = quiet, None
 
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
-        fields = bar.add_task("fields", total=len(jobs))
-        tiles = bar.add_task("tiles", total=None, visible=False)
+    def __enter__(self):
+        return self
 
-        def on_field(_report) -> None:
-            bar.advance(fields)
-            bar.update(tiles, visible=False)
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
 
-        def on_total(extra: int) -> None:
-            bar.update(fields, total=bar.tasks[fields].total + extra)
+    def stage(self, name: str, done: int, total: int) -> None:
+        if not self.quiet and total > 1:
+            print(f"{name}: tile {done}/{total}", file=sys.stderr, flush=True)
 
-        def on_tile(stage: str, done: int, total: int) -> None:
-            if total > 1:
-                bar.update(tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
+    def batch(self, n_fields: int) -> None:
+        if self.quiet:
+            return
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        return run_batch(jobs, settings, workers, dask, on_field, on_total, on_tile)
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        self.bar = Progress(*columns, console=Console(stderr=True), transient=True)
+        self.fields = self.bar.add_task("fields", total=n_fields)
+        self.tiles = self.bar.add_task("tiles", total=None, visible=False)
+        self.bar.start()
 
+    def field(self, _report) -> None:
+        if self.bar is not None:
+            self.bar.advance(self.fields)
+            self.bar.update(self.tiles, visible=False)
 
-def _stage_printer():
-    def show(stage: str, done: int, total: int) -> None:
-        if total > 1:
-            print(f"{stage}: tile {done}/{total}", file=sys.stderr, flush=True)
+    def total(self, extra: int) -> None:
+        if self.bar is not None:
+            self.bar.update(self.fields, total=self.bar.tasks[self.fields].total + extra)
 
-    return show
+    def tile(self, stage: str, done: int, total: int) -> None:
+        if self.bar is not None and total > 1:
+            self.bar.update(self.tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
 
 
 def _print_reports(reports, quiet: bool) -> None:
+    """Warnings always (a mask that looks inverted plans a wrong path that exits 0), even for
+    fields an earlier run planned; notes and the table unless ``quiet``."""
+    for r in reports:
+        for w in r.warnings:
+            warn(w)  # names the raster already
     if quiet:
         return
     from rich.console import Console
@@ -180,11 +150,13 @@ def _print_reports(reports, quiet: bool) -> None:
     console = Console(stderr=True)
     for r in reports:
         for note in r.notes:
-            warn(note) if note.startswith("mask looks") else console.print(f"[dim]{r.field_id}: {note}[/dim]")
+            console.print(f"[dim]{r.field_id}: {note}[/dim]")
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)
     for r in reports:
-        table.add_row(r.field_id, r.status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
-                      f"{r.seconds:.2f}", r.message)
+        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([r.message] if r.message else [])])
+        status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
+        table.add_row(r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
+                      f"{r.seconds:.2f}", note)
     console.print(table)

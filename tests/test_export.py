@@ -190,6 +190,7 @@ def test_styled_gpkg_reads_back_without_the_style_table(plans, tmp_path):
 OGRINFO = "/usr/bin/ogrinfo"  # the system GDAL, the one Debian's QGIS 3.22 uses
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists(OGRINFO), reason="no system ogrinfo")
 def test_system_gdal_opens_every_output_without_warnings(plans, tmp_path):
     files = _write_all(plans, tmp_path)
@@ -223,6 +224,7 @@ def _system_qgis() -> bool:
     return r.returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.qgis
 def test_qgis_opens_gpkg_and_kml_as_two_layers(plans, tmp_path):
     if not _system_qgis():
@@ -281,7 +283,9 @@ def test_failing_write_leaves_no_file_and_no_temporary(plans, tmp_path, monkeypa
             raise OSError("disk full")
 
     monkeypatch.setattr(pyogrio, "write_dataframe", second_layer_fails)
-    with pytest.raises(OSError, match="disk full"):
+    from deepway_gis.errors import OutputError
+
+    with pytest.raises(OutputError, match=f"cannot write {tmp_path / 'p.gpkg'} in folder .*: disk full"):
         export.write_plans(plans, tmp_path / "p.gpkg")
     assert calls == ["path", "waypoints"]
     assert list(tmp_path.iterdir()) == []

@@ -366,3 +366,61 @@ def write_nav2_rows(target: Path | str, g: FieldGuidance, overwrite: bool = Fals
         atomic.write_bytes(target, document, overwrite)
         atomic.write_text(gfs, NAV2_GFS, overwrite)
     return [target, gfs]
+
+
+# --- deepway export -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ExportedGuidance:
+    """One field's guidance outputs written by ``export_guidance``: its field id, lanes and
+    rows written, and the files."""
+
+    field_id: str
+    lanes: int
+    rows: int
+    files: list[Path]
+
+
+def _field_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
+    """``mission.mission_names`` (``<stem>_<field id>``), keeping a double extension
+    (.shp.zip) whole."""
+    from .mission import mission_names
+
+    zipped = {k for k, p in outputs.items() if p.name.lower().endswith(".shp.zip")}
+    plain = {k: (p.with_name(p.name[:-4]) if k in zipped else p) for k, p in outputs.items()}
+    return [{k: (p.with_name(p.name + ".zip") if k in zipped else p) for k, p in names.items()}
+            for names in mission_names(plain, field_ids)]  # fmt: skip
+
+
+def export_guidance(path_file: Path | str, outputs: dict[str, Path], overwrite: bool = False,
+                    straight_tolerance_m: float | None = None) -> list[ExportedGuidance]:
+    """``deepway export``'s guidance outputs (``outputs``: isoxml / agopengps / guidance /
+    nav2_rows -> folder or file) of every field in PATH_FILE, from its rows and lanes layers
+    (a .gpkg or .kml from ``deepway plan``); several fields get ``<name>_<field id>``."""
+    from ..config import DEFAULT
+    from ..errors import InputError
+    from . import vector
+
+    path_file = Path(path_file)
+    tol = DEFAULT.guidance_straight_tolerance_m if straight_tolerance_m is None else straight_tolerance_m
+    rows, lanes = vector.read_lines(path_file, vector.ROW_LAYER), vector.read_lines(path_file, vector.LANE_LAYER)
+    if not lanes:
+        raise InputError(f"{path_file} has no lanes layer: write the plan as .gpkg or .kml (deepway plan -o)")
+    if "nav2_rows" in outputs and not rows:
+        raise InputError(f"{path_file} has no rows layer for --nav2-rows")
+    field_ids = sorted(lanes)
+    done = []
+    for fid, out in zip(field_ids, _field_names(outputs, field_ids)):
+        g = field_guidance(fid or path_file.stem, rows.get(fid, []), lanes[fid])
+        files: list[Path] = []
+        if "isoxml" in out:
+            files.append(write_isoxml(out["isoxml"], g, tol, overwrite))
+        if "agopengps" in out:
+            files += write_agopengps(out["agopengps"], g, tol, overwrite)
+        if "guidance" in out:
+            files.append(write_shp_zip(out["guidance"], g, overwrite))
+        if "nav2_rows" in out:
+            files += write_nav2_rows(out["nav2_rows"], g, overwrite)
+        done.append(ExportedGuidance(fid or path_file.stem, len(g.lanes), len(g.rows), files))
+    return done

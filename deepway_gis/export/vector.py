@@ -14,11 +14,11 @@ Every coordinate array here is ``lonlat`` (WGS84, longitude first). Formats, by 
 A ``.kml`` or ``.gpkg`` also holds the ``rows`` and ``lanes`` layers (folders in KML) when
 the plans carry them (issue 19): row centre lines (field_id, row_id, block, length_m, gaps)
 and lane centre lines (field_id, lane_id, order, direction, length_m, width_m, block).
-A ``.kml`` or ``.gpkg`` ``path_out`` always holds the path and waypoints layers; ``waypoints_out`` (any format)
-gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
+A ``.kml`` or ``.gpkg`` ``path_out`` always holds the path and waypoints layers;
+``waypoints_out`` (any format) gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
 Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, then the
-plan's ``attrs`` (a key that repeats one of these is ignored). Waypoint features: field_id,
-order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
+plan's ``attrs`` (one that repeats one of these, in any case, is carried as
+``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
 and is left out of the path layer (its waypoints are still written).
 """
 
@@ -35,9 +35,10 @@ import numpy as np
 from .. import atomic
 from ..errors import InputError, OutputError
 from ..types import FieldLine, FieldPlan
+from .formats import VECTOR_FORMATS
 
-FORMATS = {".geojson": "GeoJSON", ".kml": "KML", ".shp": "ESRI Shapefile", ".gpkg": "GPKG"}
-MULTI_LAYER = (".kml", ".gpkg")
+FORMATS = {f.extension: f.driver for f in VECTOR_FORMATS.values()}  # extension -> OGR driver
+MULTI_LAYER = tuple(f.extension for f in VECTOR_FORMATS.values() if f.multi_layer)
 PATH_LAYER = "path"
 WAYPOINT_LAYER = "waypoints"
 ROW_LAYER = "rows"
@@ -90,10 +91,26 @@ def _path_layer(plans: list[FieldPlan]) -> _Layer:
             "lanes_planned": int(p.lanes_planned),
             "lanes_left_out": int(p.lanes_total) - int(p.lanes_planned),
         }
-        row.update({str(k): _py(v) for k, v in p.attrs.items() if str(k) not in row})
+        row.update(_carried(p.attrs, row))
         rows.append(row)
         coords.append(lonlat)
     return _Layer(PATH_LAYER, "LineString", rows, coords)
+
+
+def _carried(attrs: dict, ours: dict) -> dict:
+    """A plan's attributes (a parcel's columns) beside our columns ``ours``. Column names
+    are compared without case (GeoPackage and Shapefile columns are case-insensitive): one
+    that meets ours is carried as ``parcel_<name>``; one that still meets a column is left out."""
+    taken = {k.lower() for k in ours}
+    out = {}
+    for k, v in attrs.items():
+        name = str(k)
+        if name.lower() in taken:
+            name = f"parcel_{name}"
+        if name.lower() not in taken:
+            taken.add(name.lower())
+            out[name] = _py(v)
+    return out
 
 
 def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
@@ -289,7 +306,8 @@ def _write_gpkg(target: Path, layers: list[_Layer], overwrite: bool) -> None:
         write_gpkg_styles(tmp)
 
 
-_WRITERS = {".geojson": _write_geojson, ".kml": _write_kml, ".shp": _write_shp, ".gpkg": _write_gpkg}
+_WRITERS = {VECTOR_FORMATS[name].extension: writer for name, writer in (
+    ("geojson", _write_geojson), ("kml", _write_kml), ("shp", _write_shp), ("gpkg", _write_gpkg))}
 
 
 def write_plans(
@@ -349,6 +367,7 @@ def _read_layers(file: Path):
     """(layer name, GeoDataFrame in EPSG:4326) for every layer of a vector file."""
     import pyogrio
     from pyogrio.errors import DataSourceError
+    from shapely.errors import ShapelyError
 
     file = Path(file)
     if not file.exists():
@@ -360,6 +379,9 @@ def _read_layers(file: Path):
         frames = [(n, pyogrio.read_dataframe(file, layer=n)) for n in names]
     except (DataSourceError, OSError, ValueError) as exc:
         raise InputError(f"cannot read {file} as a vector file: {exc}") from None
+    except ShapelyError as exc:  # e.g. a LineString of one vertex
+        raise InputError(f"{file} holds an invalid geometry ({exc}); fix or remove it (ogr2ogr -makevalid, "
+                         "or QGIS Fix geometries)") from None
     out = []
     for name, df in frames:
         if df.crs is None:
@@ -405,6 +427,8 @@ def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
                     out.append((coords, _attrs(row, kml)))
     if not out:
         raise InputError(f"no path in {file}: it has no LineString feature")
+    for i, (lonlat, attrs) in enumerate(out):
+        _check_lonlat(file, lonlat, attrs.get("field_id") or f"number {i + 1}")
     return out
 
 
@@ -428,6 +452,19 @@ def read_lines(file: Path | str, layer: str) -> dict[str, list[FieldLine]]:
     for lines in out.values():
         lines.sort(key=lambda ln: float(ln.attrs.get(key) or 0))
     return out
+
+
+def _check_lonlat(file: Path, lonlat: np.ndarray, name: str) -> None:
+    """InputError unless every vertex (lonlat) is a finite WGS84 position."""
+    lon, lat = lonlat[:, 0], lonlat[:, 1]
+    if not np.isfinite(lonlat).all():
+        raise InputError(f"{file}: path {name} has coordinates that are not finite in WGS84 (is its CRS right?)")
+    if (np.abs(lat) > 90).any():
+        raise InputError(f"{file}: path {name} has a latitude of {lat[np.argmax(np.abs(lat))]:g}, outside -90 to 90 "
+                         "(are longitude and latitude swapped, or is its CRS wrong?)")
+    if (np.abs(lon) > 180).any():
+        raise InputError(f"{file}: path {name} has a longitude of {lon[np.argmax(np.abs(lon))]:g}, outside -180 to "
+                         "180 (is its CRS right?)")
 
 
 def read_waypoints(file: Path | str) -> dict[str, np.ndarray]:

@@ -21,6 +21,7 @@ px with the raster's affine transform.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -104,9 +105,9 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     import cv2
 
     from ..field.raster import read_mask
-    from .spacing import estimate_field_row_spacing
+    from .scale import field_spacing
 
-    spacing = spacing or estimate_field_row_spacing(info)
+    spacing = spacing or field_spacing(info, config)[0]  # --row-spacing wins
     s = spacing.spacing_px
     d = max(1.0, s / BLOCK_SAMPLE_SPACING_PX, max(info.width, info.height) / BLOCK_SAMPLE_MAX_SIDE)
     shape = (max(1, round(info.height / d)), max(1, round(info.width / d)))
@@ -164,7 +165,7 @@ def part_row_spacing(info: FieldInfo, part: FieldPart) -> RowSpacing | None:
 
 def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[FieldPart]:
     """One part per parcel that overlaps the raster, in the layer's order. field_id: the
-    parcel's id (else name, else ``<raster>-<row number>``), made unique with ``-2``, ``-3``.
+    parcel's id (else name, else ``<raster>-<row number>``), made unique with ``-2``, ``-3`` (``unique_ids``).
 
     parcels: a GeoDataFrame from ``read_parcels`` (any CRS). The window is the parcel's
     bounds inside the raster plus ``block_margin_spacings`` row spacings (estimated on the
@@ -179,24 +180,37 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
     columns = [c for c in local.columns if c != local.geometry.name]
     records = local[columns].to_dict("records")
     spacing = None
-    parts, seen = [], {}
+    parts = []
     for i, geom in enumerate(local.geometry):
         src = shapely.transform(geom, lambda xy: georef.crs_to_src(xy, info.transform))
         src = src.buffer(0).intersection(extent)
         if src.is_empty or src.area <= 0:
             continue
         if spacing is None:
-            from .spacing import estimate_field_row_spacing
+            from .scale import field_spacing
 
-            spacing = estimate_field_row_spacing(info)
+            spacing = field_spacing(info, config)[0]  # --row-spacing wins
         attrs = parcel_attrs(records[i], columns)
         fid = _parcel_id(attrs, f"{info.name}-{i + 1}")
-        seen[fid] = seen.get(fid, 0) + 1
-        if seen[fid] > 1:
-            fid = f"{fid}-{seen[fid]}"
         window = _window_around(src.bounds, config.block_margin_spacings * spacing.spacing_px, info)
         parts.append(FieldPart(fid, window, src, attrs))
     if not parts:
         raise InputError(f"{parcels.attrs.get('source', 'parcels')}: no parcel overlaps the raster {info.path} (check the CRSs: "
                          f"the parcels are in {parcels.crs.to_string()}, the raster in {info.crs_name})")
+    ids = unique_ids([p.field_id for p in parts])
+    parts = [replace(p, field_id=f) for p, f in zip(parts, ids)]
     return parts
+
+
+def unique_ids(ids: list[str]) -> list[str]:
+    """The ids, each repeat given the first free ``-2``, ``-3``, ... that is no other id of
+    the list (A, A, A-2 -> A, A-3, A-2): the same ids whatever the order work finishes in."""
+    taken = set(ids)
+    out, used = [], set()
+    for fid in ids:
+        new, k = fid, 2
+        while new in used or (new != fid and new in taken):
+            new, k = f"{fid}-{k}", k + 1
+        used.add(new)
+        out.append(new)
+    return out

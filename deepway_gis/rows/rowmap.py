@@ -4,7 +4,7 @@ Frames: every point array here is in the pixel frame of the mask (``net px`` whe
 the pipeline): x = column, y = row, continuous, the centre of pixel index i at i + 0.5.
 
 - A **row** is a connected component of the mask after its holes are closed along the row
-  direction (``order``'s closing, 0.8 row spacings: what the ordering calls a row too). Its
+  direction (``geometry.close_gaps``, 0.8 row spacings: what the ordering calls a row too). Its
   centre line is the mean of its pixels in slices across its own principal axis,
   ``rowmap_step_spacings`` apart, extended to its tips along the local row direction: exact
   for straight rows, and for arcs bending less than about 150 degrees (the public curved
@@ -17,8 +17,8 @@ the pipeline): x = column, y = row, continuous, the centre of pixel index i at i
   free corridor (the lanes of ``order``) in slices across the chord from entry to exit; each
   point is then moved mid-way between the centre lines of the rows on its two sides (found by
   casting rays along the local row normal), which also gives the lane's width.
-- **Blocks** are ``order``'s: connected components of the rows closed with a disc of two
-  row spacings; their areas come with the map.
+- **Blocks** are ``order``'s: connected components of ``geometry.field_region`` (the rows
+  closed with a disc of two row spacings); their areas come with the map.
 """
 
 from __future__ import annotations
@@ -31,10 +31,9 @@ import numpy as np
 import shapely
 
 from ..config import DEFAULT, Config
-from ..order.lanes import _close_gaps, _field_region
 from ..types import GROUP_A, OrderedWaypoints
-from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle, row_spacing
-from .geometry import sample_at
+from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle
+from .geometry import close_gaps, field_region, sample_at
 
 # deepway info reads the mask at about this many px per row spacing (the network's scale, see
 # the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
@@ -139,9 +138,9 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     dirs: the mask's local row directions. The row label image holds each pixel's row_id (0 =
     not a row); blocks as ``RowMap``."""
     mask = np.asarray(mask, bool)
-    rows = _close_gaps(mask, angle, spacing) | mask  # OpenCV's closing with a line can shift a pixel
+    rows = close_gaps(mask, angle, spacing) | mask  # OpenCV's closing with a line can shift a pixel
     n_comp, comp = cv2.connectedComponents(rows.astype(np.uint8), connectivity=8)
-    field = _field_region(rows, spacing)
+    field = field_region(rows, spacing)
     n_blocks, blocks = cv2.connectedComponents(field.astype(np.uint8), connectivity=8)
     block_area = np.bincount(blocks.ravel(), minlength=n_blocks).astype(float)
     block_area[0] = 0.0
@@ -332,8 +331,8 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     n_pairs = len(wp_xy) // 2
     if n_pairs == 0:
         return []
-    closed = _close_gaps(np.asarray(mask, bool), angle, spacing) | np.asarray(mask, bool)
-    free = (_field_region(closed, spacing) & ~closed).astype(np.uint8)
+    closed = close_gaps(np.asarray(mask, bool), angle, spacing) | np.asarray(mask, bool)
+    free = (field_region(closed, spacing) & ~closed).astype(np.uint8)
     _, lanes_img, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
     p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]
     u = _unit(dirs.angles(p))
@@ -366,13 +365,16 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
 
     waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
-    spacing_px: the row spacing when known (default: measured on the mask, as ``order``)."""
+    spacing_px: the row spacing when known (the pipeline's; default: measured on the mask,
+    ``rows.spacing.estimate_row_spacing``, as ``order`` does)."""
     mask = np.asarray(mask, bool)
     angle = row_angle(mask, config)
     if angle is None:
         return RowMap([], [], float(spacing_px or DEFAULT_SPACING_PX), 0.0, np.zeros(1))
     angle = (angle + np.pi / 2) % np.pi - np.pi / 2  # rows run towards +x (up when vertical)
-    spacing = float(spacing_px or row_spacing(mask, angle) or DEFAULT_SPACING_PX)
+    from .spacing import measured_spacing_px  # rasterio: imported when needed
+
+    spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
     dirs = RowDirections(mask, spacing)
     rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
     lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config)

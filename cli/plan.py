@@ -27,6 +27,10 @@ def plan(
     qgc: Annotated[Path | None, typer.Option("--qgc", help="QGroundControl mission (.plan).")] = None,
     nav2: Annotated[Path | None, typer.Option("--nav2", help="ROS 2 Nav2 GPS waypoints (.yaml).")] = None,
     preview: Annotated[Path | None, typer.Option("--preview", help="PNG picture of the planned field.")] = None,
+    rows: Annotated[Path | None, typer.Option("--rows", help="Row centre lines (.geojson .kml .shp .gpkg; a "
+                                              ".gpkg/.kml path output holds them already).")] = None,
+    lanes: Annotated[Path | None, typer.Option("--lanes", help="Lane centre lines in route order (.geojson "
+                                               ".kml .shp .gpkg; a .gpkg/.kml path output holds them).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
                                      f"folder: {', '.join(FORMATS)}.")] = "gpkg",
     row_spacing: RowSpacing = None,
@@ -67,7 +71,8 @@ def plan(
                                    vehicle)
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),
-                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview), fmt, parcels, workers,
+                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
+                              parcels, workers,
                               dask, report)
         with _Progress(quiet) as progress:
             reports = plan_rasters(request, progress)

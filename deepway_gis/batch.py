@@ -605,7 +605,8 @@ class PlanRequest:
 
     out: the vector file of one raster, or a folder for several (``fmt`` then names the
     format of each raster's file); names: the per-field files (mavlink, qgc, nav2, preview;
-    ``Outputs.path`` and ``waypoints`` unused); parcels: a parcel file (None: blocks).
+    rows and lanes for one raster of one field; ``Outputs.path`` and ``waypoints`` unused);
+    parcels: a parcel file (None: blocks).
     """
 
     fields: tuple[Path, ...]
@@ -650,7 +651,8 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     s, n = req.settings, req.names
     single = len(req.fields) == 1 and not (req.out.exists() and req.out.is_dir())
     check_output_names({"-o": req.out, "--waypoints": req.waypoints, "--mavlink": n.mavlink, "--qgc": n.qgc,
-                        "--nav2": n.nav2, "--preview": n.preview, "--report": req.report}, req.fields, not single)
+                        "--nav2": n.nav2, "--preview": n.preview, "--rows": n.rows, "--lanes": n.lanes,
+                        "--report": req.report}, req.fields, not single)
     if req.report:
         check_writable([req.report], s.overwrite)
     layer = None
@@ -661,9 +663,12 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     if single:
         from .rows.blocks import split_field
 
-        outputs = Outputs(req.out, req.waypoints, n.mavlink, n.qgc, n.nav2, n.preview)
+        outputs = Outputs(req.out, req.waypoints, n.mavlink, n.qgc, n.nav2, n.preview, n.rows, n.lanes)
         check_outputs(outputs, s.overwrite)
         info, parts = split_field(req.fields[0], s.config, s.invert, layer)
+        if len(parts) > 1 and (n.rows or n.lanes):
+            raise OutputError(f"{req.fields[0]} holds {len(parts)} blocks or parcels: --rows and --lanes take one "
+                              "field; a .gpkg or .kml -o holds the rows and lanes of every block")
         if len(parts) == 1:
             reports = [run_field(req.fields[0], outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
                                  progress=progress.stage, part=parts[0], info=info)]
@@ -672,6 +677,9 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
             return reports
         jobs = [RasterJob(str(req.fields[0]), req.out, req.waypoints, n, parts=tuple(parts))]
     else:
+        if n.rows or n.lanes:
+            raise OutputError("--rows and --lanes take one field; with several, use --format gpkg or kml "
+                              "(their files hold the rows and lanes)")
         if req.fmt not in VECTOR_FORMATS:
             raise OutputError(f"--format must be one of {', '.join(VECTOR_FORMATS)}, got {req.fmt}")
         if req.out.exists() and not req.out.is_dir():

@@ -67,6 +67,19 @@ class Config:
     block_min_area_m2: float = 100.0  # smaller blocks are dropped: 4 rows of 10 m at 2.5 m
     block_margin_spacings: float = 1.5  # free space around a block/parcel for turns at the row ends
 
+    # --- row map: row and lane centre lines (issue 19) ---
+    # centre lines are sampled every half spacing (1.3-1.5 m on vineyards). Measured on the
+    # fields of tests/test_rowmap.py: a quarter spacing leaves lane centres up to 0.45 px off
+    # (thin rows drawn at an angle are staircases), a half 0.27 px; one spacing is no better
+    # on straight rows and worse on arcs
+    rowmap_step_spacings: float = 0.5
+    # shorter components (along their axis) are specks, not rows: synth draws no row shorter
+    # than MIN_ROW_PX (24 px, about two spacings) and cuts row ends by at most 2.7 spacings
+    row_min_length_spacings: float = 1.0
+    # guidance lines: a lane whose centre line stays this close to its chord is written as an AB
+    # line (two points), else as a curve; issue 19 asks centre lines to 0.1 m
+    guidance_straight_tolerance_m: float = 0.1
+
     def with_(self, **changes) -> "Config":
         """A copy with some values changed (None values are ignored)."""
         return replace(self, **{k: v for k, v in changes.items() if v is not None})

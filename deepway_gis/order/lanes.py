@@ -57,7 +57,7 @@ from ..rows.direction import (DEFAULT_SPACING_PX, RowDirections, _doubled_mean, 
 from .cluster import dbscan
 from ..config import DEFAULT, Config
 from ..rows.geometry import count_crossings
-from ..rows.geometry import inward_sign, sample_at
+from ..rows.geometry import close_gaps, field_region, inward_sign, sample_at
 from ..types import GROUP_A, GROUP_B, Detections, OrderedWaypoints
 
 # Measured (bench, perturbed ground truth): placing the other end of a lane joined to another
@@ -106,32 +106,6 @@ def _refine_side(
     return np.concatenate(parts_xy), np.concatenate(parts_conf)
 
 
-def _close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
-    """Rows with their holes closed along the row direction (a line structuring element
-    0.8 row spacings long), so a hole in a row does not join two lanes."""
-    length = max(3, int(round(0.8 * spacing)) | 1)
-    kernel = np.zeros((length, length), np.uint8)
-    c = length // 2
-    d = _unit(angle) * c
-    cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
-    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
-
-
-def _field_region(rows: np.ndarray, spacing: float) -> np.ndarray:
-    """The field: the rows closed with a disc two row spacings wide, which fills the lanes and
-    shuts their ends along the line of the row tips. Computed at half resolution (the
-    closing's cost grows with area times disc size; half a pixel at the tips is of no
-    consequence)."""
-    h, w = rows.shape
-    small = cv2.resize(rows.astype(np.uint8), ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA) > 0
-    size = int(spacing) | 1
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    pad = size
-    padded = cv2.copyMakeBorder(small.astype(np.uint8), pad, pad, pad, pad, cv2.BORDER_CONSTANT, 0)
-    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disk)[pad:-pad, pad:-pad]
-    return cv2.resize(closed, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) | rows
-
-
 class _Field:
     """The mask's geometry the ordering needs: lanes, blocks, directions (pixel frame)."""
 
@@ -142,13 +116,13 @@ class _Field:
         self.u = _unit(angle)
         self.n = _unit(angle + np.pi / 2)
         self.dirs = RowDirections(mask, spacing, grads)
-        self.rows = _close_gaps(mask, angle, spacing)
+        self.rows = close_gaps(mask, angle, spacing)
         # Share of row pixels in a square of one spacing: sampled on a grid half a spacing
         # apart it still sees every row, however thin.
         size = int(spacing) | 1
         self.density = cv2.blur(self.rows.astype(np.float32), (size, size))
         self.rows_dil = cv2.dilate(self.rows.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        field = _field_region(self.rows, spacing)
+        field = field_region(self.rows, spacing)
         self.n_blocks, self.blocks = cv2.connectedComponents(field.astype(np.uint8), connectivity=8)
         free = (field & ~self.rows).astype(np.uint8)
         self.n_lanes, self.lanes, self.lane_stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
@@ -266,7 +240,9 @@ def order_field(
     angle = row_angle(mask, config, grads)
     if angle is None:
         return _empty(["the mask holds no rows"]), no_lanes
-    spacing = spacing_px or _measured_spacing(mask) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
+    from ..rows.spacing import measured_spacing_px  # rasterio: imported when needed
+
+    spacing = spacing_px or measured_spacing_px(mask) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
     fld = _Field(mask, angle, spacing, grads)
 
     u = fld.directions(xy)
@@ -281,18 +257,6 @@ def order_field(
         return _empty(notes + ignored + ["no lane has both ends"]), no_lanes
     wps, lane_label = _drive(fld, lanes, chain, notes)
     return replace(wps, ignored=ignored), LaneMap(fld.lanes, fld.lane_stats[:, :4], lane_label, spacing)
-
-
-def _measured_spacing(mask: np.ndarray) -> float | None:
-    """The row spacing (px) of ``mask`` by the pipeline's one estimator, None when it has too
-    few rows to measure."""
-    from ..errors import InputError
-    from ..rows.spacing import estimate_row_spacing
-
-    try:
-        return estimate_row_spacing(mask).spacing_px
-    except InputError:
-        return None
 
 
 def _empty(notes: list[str]) -> OrderedWaypoints:

@@ -4,6 +4,7 @@ y = row, pixel centres at +0.5)."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 CS_STEP_PX = 0.5  # sampling step along a CS segment: finer than the thinnest row (2 px)
@@ -78,3 +79,27 @@ def _crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: np.ndarra
     return new_row.sum(axis=1) + occ[:, 0]
 
 
+def close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
+    """Rows with their holes closed along the row direction (a line structuring element
+    0.8 row spacings long), so a hole in a row does not join two lanes."""
+    length = max(3, int(round(0.8 * spacing)) | 1)
+    kernel = np.zeros((length, length), np.uint8)
+    c = length // 2
+    d = np.array([np.cos(angle), np.sin(angle)]) * c
+    cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+
+
+def field_region(rows: np.ndarray, spacing: float) -> np.ndarray:
+    """The field: the rows closed with a disc two row spacings wide, which fills the lanes and
+    shuts their ends along the line of the row tips. Computed at half resolution (the
+    closing's cost grows with area times disc size; half a pixel at the tips is of no
+    consequence)."""
+    h, w = rows.shape
+    small = cv2.resize(rows.astype(np.uint8), ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA) > 0
+    size = int(spacing) | 1
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    pad = size
+    padded = cv2.copyMakeBorder(small.astype(np.uint8), pad, pad, pad, pad, cv2.BORDER_CONSTANT, 0)
+    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disk)[pad:-pad, pad:-pad]
+    return cv2.resize(closed, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) | rows

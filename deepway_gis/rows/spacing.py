@@ -204,3 +204,12 @@ def estimate_field_row_spacing(info: FieldInfo, max_px: int = 1024) -> RowSpacin
     except InputError:
         est = estimate_row_spacing(coarse, max_px=max_px)
         return RowSpacing(est.spacing_px * ratio, est.angle, est.quality)
+
+
+def measured_spacing_px(mask: np.ndarray) -> float | None:
+    """The row spacing (px) of ``mask`` by ``estimate_row_spacing``, None when it has too few
+    rows to measure (the ordering and the row map fall back on their own defaults then)."""
+    try:
+        return estimate_row_spacing(mask).spacing_px
+    except InputError:
+        return None

@@ -57,3 +57,36 @@ def test_a_noisy_jpeg_mask_is_planned_in_bounded_memory(tmp_path):
     assert status in (0, 1, 2), err
     assert not any("Traceback" in e or "internal error" in e for e in err), err
     assert peak_mb < PEAK_LIMIT_MB, f"peak {peak_mb:.0f} MB"
+
+
+def _eager_model(path: Path) -> Path:
+    """An ONNX model with deepway's metadata whose P(u) is sigmoid(10) everywhere: a waypoint
+    in every cell of the network's grid, as on a mask of pure noise."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    weights = [numpy_helper.from_array(np.zeros((3, 1, 8, 8), np.float32), "wo"),
+               numpy_helper.from_array(np.array([10.0, 0.0, 0.0], np.float32), "bo")]
+    nodes = [helper.make_node("Conv", ["x", "wo", "bo"], ["logits"], strides=[8, 8]),
+             helper.make_node("Sigmoid", ["logits"], ["y"])]
+    graph = helper.make_graph(
+        nodes, "eager", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 1, "H", "W"])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 3, "h", "w"])], weights)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    helper.set_model_props(model, {"deepway.k": "8", "deepway.row_spacing_px_median": "12"})
+    onnx.save(model, path)
+    return path
+
+
+def test_too_many_detections_are_capped_with_a_warning(tmp_path):
+    pytest.importorskip("onnx")
+    from hostile import deepway, report, small_field
+
+    field = small_field(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", _eager_model(tmp_path / "eager.onnx"), "-q",
+                  "--report", tmp_path / "r.json")
+    assert res.exit_code in (0, 1), res.output
+    assert "deepway: warning: vineyard: the network found" in res.stderr and "most confident" in res.stderr
+    (entry,) = report(tmp_path / "r.json").values()
+    assert any("most confident" in w for w in entry["warnings"])

@@ -158,9 +158,9 @@ def write_error(target: Path | str, exc: BaseException) -> OutputError:
         free_mb = shutil.disk_usage(folder).free / 2**20
         free = f"{free_mb:.0f} MB free"
     except OSError:
-        free_mb, free = 0.0, "free space unknown"
+        free_mb, free = None, "free space unknown"
     code = exc.errno if isinstance(exc, OSError) else None
-    if code in (errno.ENOSPC, errno.EDQUOT) or free_mb < LOW_SPACE_MB:
+    if code in (errno.ENOSPC, errno.EDQUOT) or (free_mb is not None and free_mb < LOW_SPACE_MB):
         hint = "; free some space or choose another folder"
     elif code in (errno.EACCES, errno.EPERM, errno.EROFS):
         hint = "; choose a folder you can write to"

@@ -41,7 +41,10 @@ def synth(
         from rich.progress import Progress
 
         from deepway_gis.learn.synth_files import SynthOptions, write_dataset
+        from deepway_gis.options import GSD_M, WORKERS, check
 
+        check("--gsd", gsd, GSD_M)
+        check("--workers", workers, WORKERS)
         options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate)
         with Progress(disable=quiet, transient=True) as bar:
             task = bar.add_task("fields", total=n)

@@ -60,8 +60,10 @@ ALTITUDE_M = Range(-1000.0, 10_000.0)
 SPEED_MS = Range(0.0, 100.0, open_low=True)
 # Local worker processes.
 WORKERS = Range(1, 4096)
-# Ground resolution given to ``deepway evaluate``: 1 mm to 1 km per pixel.
+# Ground resolution given to ``deepway evaluate`` (--m-per-px) and ``deepway synth`` (--gsd):
+# 1 mm to 1 km per pixel, from drone orthomosaics to the coarsest satellite products.
 M_PER_PX = Range(0.001, 1000.0)
+GSD_M = M_PER_PX
 
 # option name (as a Python identifier) -> its range, for cli.options.check_numbers
 RANGES = {

@@ -120,3 +120,12 @@ def test_every_export_option_value_is_exit_0_1_or_2(tmp_path_factory, option, va
     res = deepway("export", path, "--mavlink", folder / "m.waypoints", "--qgc", folder / "m.plan",
                   "--nav2", folder / "m.yaml", *vehicle, option, value)
     _property(res, time.perf_counter() - t0)
+
+
+@pytest.mark.parametrize("option, value", [("--gsd", "nan"), ("--gsd", "-1"), ("--gsd", "inf"), ("--workers", "0")])
+def test_a_bad_synth_option_is_refused_before_any_field(tmp_path, option, value):
+    """--gsd nan used to write GeoTIFFs with a NaN transform, exit 0; --gsd -1 failed after
+    a hundred fields."""
+    res = deepway("synth", tmp_path / "set", "--n", "2", "--geotiff", "-q", option, value)
+    one_line(res, 2, option)
+    assert not (tmp_path / "set").exists()

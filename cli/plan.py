@@ -58,6 +58,7 @@ def plan(
         from deepway_gis.atomic import check_folder, check_writable
         from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, safe_name, write_report
         from deepway_gis.config import DEFAULT
+        from deepway_gis.detect.onnx import model_file
         from deepway_gis.errors import InputError, OutputError
         from deepway_gis.options import check_mission, check_output_names
         from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
@@ -71,6 +72,7 @@ def plan(
                             "--nav2": nav2, "--preview": preview, "--report": report}, fields, several)
         if report:
             check_writable([report], overwrite)
+        model_file(model)
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight)
         missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,

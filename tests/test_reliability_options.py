@@ -129,3 +129,13 @@ def test_a_bad_synth_option_is_refused_before_any_field(tmp_path, option, value)
     res = deepway("synth", tmp_path / "set", "--n", "2", "--geotiff", "-q", option, value)
     one_line(res, 2, option)
     assert not (tmp_path / "set").exists()
+
+
+def test_a_missing_model_is_refused_before_any_field(tmp_path):
+    """In a batch it used to fail every field, one after the other, exit 1."""
+    a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
+    t0 = time.perf_counter()
+    res = deepway("plan", a, b, "-o", tmp_path / "out", "--model", tmp_path / "nope.onnx")
+    assert time.perf_counter() - t0 < 1.0
+    one_line(res, 2, str(tmp_path / "nope.onnx"), "not found")
+    assert not (tmp_path / "out").exists()

@@ -26,6 +26,19 @@ def default_model_path():
     return Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
 
 
+def model_file(model_path=None):
+    """The model file to load (``model_path`` or ``default_model_path``); ModelError when it
+    is not a file, so a run can refuse a missing --model before any work."""
+    from pathlib import Path
+
+    from ..errors import ModelError
+
+    path = Path(model_path) if model_path else default_model_path()
+    if not path.is_file():
+        raise ModelError(f"model {path} not found (train one with `deepway train`, or set DEEPWAY_MODEL)")
+    return path
+
+
 class Detector:
     """The ONNX waypoint network. ``detect`` takes a bool mask in net px (True = row).
 
@@ -34,13 +47,9 @@ class Detector:
     """
 
     def __init__(self, model_path=None, threads: int | None = None):
-        from pathlib import Path
-
         from ..errors import ModelError
 
-        path = Path(model_path) if model_path else default_model_path()
-        if not path.is_file():
-            raise ModelError(f"model {path} not found (train one with `deepway train`, or set DEEPWAY_MODEL)")
+        path = model_file(model_path)
         import onnxruntime as ort
 
         opts = ort.SessionOptions()

@@ -465,7 +465,8 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
     of a Dask scheduler (then ``workers`` is ignored). on_field(report) is called as each
     field finishes; on_total(n) when the number of fields grows (a raster split into n
     blocks); tile_progress(stage, done, total) for the tiles of a field planned in-process.
-    Complete rasters are skipped unless ``settings.overwrite``.
+    A raster done by an earlier run (``earlier_reports``) is not planned again unless
+    ``settings.overwrite``: its fields are reported with that run's status, ``skipped`` set.
     """
     workers = workers or os.cpu_count() or 1
     if len(jobs) > 1:
@@ -537,7 +538,7 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
                 on_field(res.report)
             if len(results[res.job_id]) == expected[res.job_id]:
                 finished[res.job_id] = _write_raster(jobs[res.job_id], results[res.job_id], settings.overwrite)
-    except KeyboardInterrupt:  # Ctrl-C, and SIGTERM (the CLI raises errors.Terminated)
+    except BaseException:  # Ctrl-C, SIGTERM (the CLI raises errors.Terminated), or a bug here
         executor.abort()
         discard_unfinished(results, finished)
         _sweep(jobs)

@@ -129,3 +129,14 @@ def test_a_longer_gap_joins_the_pieces_of_one_row(angle):
     beyond = holed.copy()
     beyond[rr[np.abs(along + 40) < 12], cc[np.abs(along + 40) < 12]] = False  # 24 px: a headland, not a gap
     assert len(row_map(beyond, abba(a, b)).rows) == 16  # each row in two, the gap still bridged
+
+
+def test_a_thin_row_beside_thick_ones_keeps_its_centre_line():
+    """Each row's slices are judged against its own (a 1 px line among 4 px rows once had
+    none left, and crashed the noisy JPEG mask of tests/test_reliability_memory.py)."""
+    mask, a, b = straight_field(angle_deg=0, thickness=4, size=260)
+    mask[230, 40:200] = True  # a thin row, apart from the others
+    rm = row_map(mask, abba(a, b))
+    thin = [r for r in rm.rows if abs(r.xy[:, 1].mean() - 230.5) < 1]
+    assert len(thin) == 1 and len(thin[0].xy) >= 2
+    assert thin[0].length_px == pytest.approx(160, abs=3)

@@ -172,7 +172,10 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     nbin = int(np.ceil(np.max(s_hi[1:] - s_lo[1:]) / step)) + 1
     keys, means, ms, cnt = _slice_means(lab * nbin + np.floor((s - s_lo[lab]) / step).astype(np.int64), xy, s)
     owner = keys // nbin
-    full = cnt >= 0.5 * np.median(cnt)  # a thin slice (a tip, a ragged edge) is off-centre
+    # a thin slice (a tip, a ragged edge) is off-centre: keep those of at least half the mean
+    # count of their row (each row keeps its fullest slice)
+    mean_cnt = np.bincount(owner, cnt, n_comp) / np.maximum(np.bincount(owner, minlength=n_comp), 1)
+    full = cnt >= 0.5 * mean_cnt[owner]
     keys, means, ms, owner = keys[full], means[full], ms[full], owner[full]
     starts = np.searchsorted(owner, np.arange(n_comp + 1))
 

@@ -32,6 +32,7 @@ import numpy as np
 from . import atomic
 from .config import DEFAULT
 from .errors import InputError
+from .vehicle import simplify
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2
@@ -79,33 +80,11 @@ def to_en(lonlat: np.ndarray) -> np.ndarray:
     return np.column_stack([e, n])
 
 
-def _dp_mask(en: np.ndarray, tol: float) -> np.ndarray:
-    """Douglas-Peucker on one piece of polyline (en, metres): which vertices stay."""
-    n = len(en)
-    keep = np.zeros(n, bool)
-    keep[[0, n - 1]] = True
-    stack = [(0, n - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j <= i + 1:
-            continue
-        a, b, pts = en[i], en[j], en[i + 1 : j]
-        ab = b - a
-        len2 = float(ab @ ab)
-        t = np.clip((pts - a) @ ab / len2, 0.0, 1.0) if len2 > 0 else np.zeros(len(pts))
-        dist = np.linalg.norm(pts - (a + t[:, None] * ab), axis=1)
-        k = int(np.argmax(dist))
-        if dist[k] > tol:
-            m = i + 1 + k
-            keep[m] = True
-            stack += [(i, m), (m, j)]
-    return keep
-
-
 def simplify_indices(
     lonlat: np.ndarray, tolerance_m: float = 0.1, keep: Sequence[int] | np.ndarray | None = None
 ) -> np.ndarray:
-    """Indices (sorted, int) of the vertices of ``lonlat`` (M, 2) kept by Douglas-Peucker.
+    """Indices (sorted, int) of the vertices of ``lonlat`` (M, 2) kept by Douglas-Peucker
+    (``vehicle.simplify``: breadth-first, O(n log n)).
 
     Distances are measured to segments in the local metric frame; the first and last vertex
     and every index in ``keep`` (lane ends, waypoints) are always kept: the polyline is split
@@ -116,14 +95,7 @@ def simplify_indices(
     m = len(lonlat)
     if m <= 2 or tolerance_m <= 0:
         return np.arange(m)
-    en = to_en(lonlat)
-    cuts = np.unique(np.concatenate([[0, m - 1], np.asarray(keep if keep is not None else [], int)]))
-    if cuts[0] < 0 or cuts[-1] > m - 1:
-        raise ValueError(f"keep indices outside 0..{m - 1}")
-    mask = np.zeros(m, bool)
-    for i, j in zip(cuts[:-1], cuts[1:]):
-        mask[i : j + 1] |= _dp_mask(en[i : j + 1], tolerance_m)
-    return np.flatnonzero(mask)
+    return simplify.simplify_indices(to_en(lonlat), tolerance_m, keep)
 
 
 def simplify_path(

@@ -1,0 +1,237 @@
+"""Headland turns that respect the vehicle's turning radius (issue 17).
+
+Frames: every pose and point is in the planner's pixel frame (``net px`` in the pipeline):
+x = column, y = row, continuous, pixel i's centre at i + 0.5. A pose is (x, y, theta),
+theta in radians from +x towards +y; "left" (L) means theta increasing. The same formulas
+hold in any Cartesian frame, so the y-down image only mirrors what a map shows.
+
+- Forward only: Dubins' shortest paths (Dubins 1957), the six words LSL, RSR, LSR, RSL,
+  RLR, LRL in closed form (Shkel & Lumelsky 2001, as in A. Walker's ``dubins.c``), all six
+  computed at once with numpy. When two turns' spacing is below 2R the CCC words and the
+  CSC words with a loop are the bulb (omega) turns; no special case is needed, but the
+  turn must fit the drivable area, which ``plan_turn`` checks.
+- With reverse: Reeds-Shepp paths (Reeds & Shepp 1990: 48 words in 12 formulas with
+  reflections and time flips, cusps between forward and reverse) from ``rsplan`` (MIT, pure
+  Python over numpy, its public ``curves`` functions), which is the piece that would be
+  long and error-prone to write again; they are tried only when no forward turn fits,
+  since a farm vehicle reverses slowly and blind, and a three-point turn is one of them.
+- Radius 0 (pivot turns allowed): the straight line between the two positions.
+
+A turn is a tuple of ``Segment`` (kind L/R/S, direction +1 forward / -1 reverse, length
+px), sampled by ``sample`` in closed form (vectorised over all samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+LEFT, STRAIGHT, RIGHT = 1, 0, -1
+TWO_PI = 2 * np.pi
+# Dubins words: the kind of each of the three segments
+DUBINS_WORDS = {
+    "LSL": (LEFT, STRAIGHT, LEFT),
+    "RSR": (RIGHT, STRAIGHT, RIGHT),
+    "LSR": (LEFT, STRAIGHT, RIGHT),
+    "RSL": (RIGHT, STRAIGHT, LEFT),
+    "RLR": (RIGHT, LEFT, RIGHT),
+    "LRL": (LEFT, RIGHT, LEFT),
+}
+_RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
+
+
+@dataclass(frozen=True)
+class Segment:
+    kind: int  # LEFT, STRAIGHT or RIGHT
+    direction: int  # +1 forward, -1 reverse
+    length: float  # px driven (arc length for a turn)
+
+
+@dataclass(frozen=True)
+class Turn:
+    """A sampled turn: ``xy`` (K, 2) px and ``theta`` (K,) headings, ``reverse`` (K,) bool
+    (the sample is driven in reverse), from the start pose to the goal pose."""
+
+    segments: tuple[Segment, ...]
+    radius: float
+    xy: np.ndarray
+    theta: np.ndarray
+    reverse: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(sum(s.length for s in self.segments))
+
+    @property
+    def cusps(self) -> int:
+        """Changes of direction, counting from and back to driving forward (the lanes)."""
+        drive = np.concatenate([[False], self.reverse, [False]])
+        return int(np.count_nonzero(drive[1:] != drive[:-1]))
+
+
+def _mod2pi(a):
+    return np.mod(a, TWO_PI)
+
+
+def dubins_words(start, goal, radius: float) -> list[tuple[str, tuple[float, float, float]]]:
+    """The feasible Dubins words from pose ``start`` to pose ``goal`` with turning radius
+    ``radius`` (> 0), shortest first: (name, segment lengths in px)."""
+    x0, y0, th0 = map(float, start)
+    x1, y1, th1 = map(float, goal)
+    dx, dy = x1 - x0, y1 - y0
+    d = np.hypot(dx, dy) / radius
+    phi = np.arctan2(dy, dx) if d > 0 else 0.0
+    a, b = _mod2pi(th0 - phi), _mod2pi(th1 - phi)
+    sa, sb, ca, cb = np.sin(a), np.sin(b), np.cos(a), np.cos(b)
+    cab = np.cos(a - b)
+    with np.errstate(invalid="ignore"):
+        # squared straight lengths (CSC) or cosine of the middle arc (CCC); NaN = infeasible
+        p2 = np.array([
+            2 + d * d - 2 * cab + 2 * d * (sa - sb),  # LSL
+            2 + d * d - 2 * cab + 2 * d * (sb - sa),  # RSR
+            -2 + d * d + 2 * cab + 2 * d * (sa + sb),  # LSR
+            -2 + d * d + 2 * cab - 2 * d * (sa + sb),  # RSL
+        ])
+        p_csc = np.sqrt(np.where(p2 >= 0, p2, np.nan))
+        c_ccc = np.array([
+            (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8,  # RLR
+            (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8,  # LRL
+        ])
+        p_ccc = _mod2pi(TWO_PI - np.arccos(np.where(np.abs(c_ccc) <= 1, c_ccc, np.nan)))
+        t = np.empty(6)
+        q = np.empty(6)
+        tmp = np.arctan2(cb - ca, d + sa - sb)
+        t[0], q[0] = _mod2pi(tmp - a), _mod2pi(b - tmp)
+        tmp = np.arctan2(ca - cb, d - sa + sb)
+        t[1], q[1] = _mod2pi(a - tmp), _mod2pi(tmp - b)
+        tmp = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p_csc[2])
+        t[2], q[2] = _mod2pi(tmp - a), _mod2pi(tmp - b)
+        tmp = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p_csc[3])
+        t[3], q[3] = _mod2pi(a - tmp), _mod2pi(b - tmp)
+        t[4] = _mod2pi(a - np.arctan2(ca - cb, d - sa + sb) + p_ccc[0] / 2)
+        q[4] = _mod2pi(a - b - t[4] + p_ccc[0])
+        t[5] = _mod2pi(-a - np.arctan2(ca - cb, d + sa - sb) + p_ccc[1] / 2)
+        q[5] = _mod2pi(b - a - t[5] + p_ccc[1])
+    p = np.concatenate([p_csc, p_ccc])
+    lengths = np.column_stack([t, p, q]) * radius
+    total = lengths.sum(axis=1)
+    names = list(DUBINS_WORDS)
+    order = [i for i in np.argsort(total) if np.isfinite(total[i])]
+    return [(names[i], tuple(float(v) for v in lengths[i])) for i in order]
+
+
+def sample(start, segments: tuple[Segment, ...], radius: float, step: float) -> Turn:
+    """Poses along ``segments`` from pose ``start``, at most ``step`` px apart (segment
+    ends included), in closed form."""
+    x0, y0, th0 = map(float, start)
+    starts = []
+    for s in segments:  # the pose at each segment's start (a handful of segments)
+        starts.append((x0, y0, th0))
+        x0, y0, th0 = _advance(np.array([x0]), np.array([y0]), np.array([th0]), s.kind, s.direction,
+                               np.array([s.length]), radius)
+        x0, y0, th0 = float(x0[0]), float(y0[0]), float(th0[0])
+    lengths = np.array([s.length for s in segments])
+    ends = np.cumsum(lengths)
+    total = float(ends[-1]) if len(ends) else 0.0
+    n = max(int(np.ceil(total / step)), 1)
+    u = np.unique(np.concatenate([np.linspace(0.0, total, n + 1), ends]))
+    k = np.minimum(np.searchsorted(ends, u, side="left"), len(segments) - 1)
+    local = u - (ends[k] - lengths[k])
+    sx, sy, sth = (np.array(v)[k] for v in zip(*starts))
+    kind = np.array([s.kind for s in segments])[k]
+    direction = np.array([s.direction for s in segments])[k]
+    x, y, th = _advance(sx, sy, sth, kind, direction, local, radius)
+    return Turn(tuple(segments), float(radius), np.column_stack([x, y]), th, direction < 0)
+
+
+def _advance(x, y, th, kind, direction, u, radius):
+    """Poses after driving ``u`` px on a segment of ``kind`` in ``direction`` (arrays)."""
+    kind = np.broadcast_to(kind, np.shape(u))
+    direction = np.broadcast_to(direction, np.shape(u))
+    arc = kind != STRAIGHT
+    r = radius if radius > 0 else 1.0
+    dphi = np.where(arc, kind * direction * u / r, 0.0)
+    # arc: the centre is at kind * R to the left of the heading
+    cx, cy = x - kind * r * np.sin(th), y + kind * r * np.cos(th)
+    ax = cx + kind * r * np.sin(th + dphi)
+    ay = cy - kind * r * np.cos(th + dphi)
+    lx, ly = x + direction * u * np.cos(th), y + direction * u * np.sin(th)
+    return np.where(arc, ax, lx), np.where(arc, ay, ly), np.where(arc, th + dphi, th)
+
+
+def candidates(start, goal, radius: float, reverse: bool = False) -> list[tuple[Segment, ...]]:
+    """Turns from ``start`` to ``goal`` (poses, px) in the order they are tried: the Dubins
+    words shortest first, then (``reverse``) the Reeds-Shepp paths shortest first."""
+    if radius <= 0:
+        dist = float(np.hypot(goal[0] - start[0], goal[1] - start[1]))
+        return [(Segment(STRAIGHT, 1, dist),)]
+    out = [
+        tuple(Segment(k, 1, v) for k, v in zip(DUBINS_WORDS[name], lengths))
+        for name, lengths in dubins_words(start, goal, radius)
+    ]
+    if reverse:
+        out += _reeds_shepp(start, goal, radius)
+    return out
+
+
+def _reeds_shepp(start, goal, radius: float) -> list[tuple[Segment, ...]]:
+    from rsplan import curves, helpers
+
+    start, goal = tuple(map(float, start)), tuple(map(float, goal))
+    x, y, phi = helpers.change_base(start, goal)
+    paths = []
+    for family in (curves.csc, curves.ccc, curves.cccc, curves.ccsc, curves.cscc, curves.ccscc):
+        paths += family(start, goal, radius, x, y, phi, radius)
+    words = [
+        tuple(Segment(_RSPLAN_KIND[s.type], int(s.direction), abs(float(s.length)))
+              for s in p.segments if abs(s.length) > 0)
+        for p in paths
+    ]
+    return sorted((w for w in words if w), key=lambda w: sum(s.length for s in w))
+
+
+def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = None) -> np.ndarray:
+    """Drivable cells (H, W) bool: every point of the cell is at least ``clearance_px`` from
+    every row pixel's square (its edges, not its centre), and the cell is mapped.
+
+    rows (H, W) bool, True = row; valid (H, W) bool, True = mapped (not nodata), or None.
+    Exact: the smallest distance between the squares of two cells (dy, dx) apart is
+    hypot(max(|dx| - 1, 0), max(|dy| - 1, 0)), which is the centre distance to the nearest
+    cell of the rows grown by one cell (a 3 x 3 dilation), so one exact Euclidean distance
+    transform of that grown mask measures it (OpenCV's DIST_MASK_PRECISE).
+    """
+    rows = np.asarray(rows, bool)
+    free = ~rows if valid is None else ~rows & np.asarray(valid, bool)
+    if not rows.any():
+        return free
+    grown = cv2.dilate(rows.astype(np.uint8), np.ones((3, 3), np.uint8))
+    gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
+    return free & (gap >= clearance_px)
+
+
+def collision_free(xy: np.ndarray, free: np.ndarray) -> bool:
+    """Whether every point (K, 2) px lies in a drivable cell of ``free`` (off-grid: not)."""
+    col = np.floor(xy[:, 0]).astype(np.int64)
+    row = np.floor(xy[:, 1]).astype(np.int64)
+    h, w = free.shape
+    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+    if not inside.all():
+        return False
+    return bool(free[row, col].all())
+
+
+def plan_turn(start_pose, goal_pose, radius_px: float, free: np.ndarray, step: float = 0.5,
+              reverse: bool = False) -> Turn | None:
+    """The first collision-free turn from ``start_pose`` to ``goal_pose`` (x, y, theta px,
+    rad) at turning radius ``radius_px`` (0: pivot turns), every sample (at most ``step`` px
+    apart) in a drivable cell of ``free`` (see ``drivable``); None when none is."""
+    if radius_px <= 0:  # pivot on the spot, then drive straight
+        heading = np.arctan2(goal_pose[1] - start_pose[1], goal_pose[0] - start_pose[0])
+        start_pose = (start_pose[0], start_pose[1], heading)
+    for segments in candidates(start_pose, goal_pose, radius_px, reverse):
+        turn = sample(start_pose, segments, radius_px, step)
+        if collision_free(turn.xy, free):
+            return turn
+    return None

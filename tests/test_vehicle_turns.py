@@ -1,0 +1,115 @@
+"""Headland turns at a turning radius: Dubins, Reeds-Shepp, collision checks (issue 17)."""
+
+import numpy as np
+import pytest
+
+from deepway_gis.vehicle import turns
+
+
+def _angle_diff(a, b):
+    return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _reaches(start, goal, segments, radius):
+    t = turns.sample(start, segments, radius, 0.25)
+    assert np.allclose(t.xy[0], start[:2])
+    step = np.hypot(*np.diff(t.xy, axis=0).T)
+    assert step.max() <= 0.25 + 1e-9
+    return np.allclose(t.xy[-1], goal[:2], atol=1e-6) and _angle_diff(t.theta[-1], goal[2]) < 1e-6
+
+
+def test_every_dubins_word_reaches_the_goal():
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        start = (*rng.uniform(-20, 20, 2), rng.uniform(-np.pi, np.pi))
+        goal = (*rng.uniform(-20, 20, 2), rng.uniform(-np.pi, np.pi))
+        radius = rng.uniform(0.5, 8)
+        words = turns.candidates(start, goal, radius)
+        assert 4 <= len(words) <= 6  # the CSC words with both tangents; CCC only when close
+        for w in words:
+            assert _reaches(start, goal, w, radius)
+
+
+def test_dubins_known_lengths():
+    # straight ahead: the straight line
+    (name, lengths), *_ = turns.dubins_words((0, 0, 0), (10, 0, 0), 2.0)
+    assert sum(lengths) == pytest.approx(10.0)
+    # U-turn to a lane 2R away: a half circle
+    (name, lengths), *_ = turns.dubins_words((0, 0, 0), (0, 4, np.pi), 2.0)
+    assert sum(lengths) == pytest.approx(np.pi * 2.0)
+    # U-turn to a lane closer than 2R: a bulb (omega) turn, longer than the half circle
+    (name, lengths), *_ = turns.dubins_words((0, 0, 0), (0, 2, np.pi), 2.0)
+    assert name in ("RLR", "LRL") and sum(lengths) > np.pi * 2.0
+
+
+def test_every_reeds_shepp_path_reaches_the_goal():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        start = (*rng.uniform(-10, 10, 2), rng.uniform(-np.pi, np.pi))
+        goal = (*rng.uniform(-10, 10, 2), rng.uniform(-np.pi, np.pi))
+        words = turns.candidates(start, goal, 3.0, reverse=True)
+        reverse = [w for w in words if any(s.direction < 0 for s in w)]
+        assert reverse
+        for w in words:
+            assert _reaches(start, goal, w, 3.0)
+
+
+def _brute_drivable(rows, clearance):
+    """Every point of a cell >= clearance from every row square, sampled densely."""
+    h, w = rows.shape
+    ry, rx = np.nonzero(rows)
+    out = np.zeros(rows.shape, bool)
+    for i in range(h):
+        for j in range(w):
+            if rows[i, j]:
+                continue
+            # smallest square-square distance
+            gx = np.maximum(np.abs(rx - j) - 1, 0)
+            gy = np.maximum(np.abs(ry - i) - 1, 0)
+            out[i, j] = np.hypot(gx, gy).min() >= clearance
+    return out
+
+
+@pytest.mark.parametrize("clearance", [0.0, 0.7, 1.0, 2.5, 4.2])
+def test_drivable_measures_to_row_pixel_edges(clearance):
+    rng = np.random.default_rng(2)
+    rows = rng.random((30, 40)) < 0.03
+    assert (turns.drivable(rows, clearance) == _brute_drivable(rows, clearance)).all()
+    valid = np.ones(rows.shape, bool)
+    valid[:, :5] = False
+    assert not turns.drivable(rows, clearance, valid)[:, :5].any()
+
+
+def test_plan_turn_avoids_obstacles_and_fails_when_boxed_in():
+    free = np.ones((60, 60), bool)
+    start, goal = (20.0, 20.0, 0.0), (20.0, 30.0, np.pi)
+    turn = turns.plan_turn(start, goal, 5.0, free)
+    assert turn is not None and turn.cusps == 0
+    assert turn.length == pytest.approx(np.pi * 5.0)
+    # a wall where the half circle would go: a longer word that avoids it, or none
+    blocked = free.copy()
+    blocked[:, 24:] = False
+    assert turns.plan_turn(start, goal, 5.0, blocked) is None
+    turn = turns.plan_turn(start, goal, 5.0, blocked, reverse=True)
+    assert turn is None or turns.collision_free(turn.xy, blocked)
+
+
+def test_reverse_gives_a_k_turn_in_a_tight_headland():
+    # rows along x ending at x = 30, 6 px apart; the mapped area ends 6 px past them; R = 5 px
+    rows = np.zeros((80, 80), bool)
+    rows[[30, 36, 42], 5:30] = True
+    valid = np.zeros(rows.shape, bool)
+    valid[:, :36] = True
+    free = turns.drivable(rows, 1.0, valid)
+    start, goal = (31.0, 33.0, 0.0), (31.0, 39.0, np.pi)
+    assert turns.plan_turn(start, goal, 5.0, free) is None  # no bulb fits
+    turn = turns.plan_turn(start, goal, 5.0, free, reverse=True)
+    assert turn is not None and turn.cusps == 2  # forward, reverse, forward: a three-point turn
+    assert turns.collision_free(turn.xy, free)
+
+
+def test_pivot_turn_is_the_straight_line():
+    free = np.ones((40, 40), bool)
+    turn = turns.plan_turn((5.0, 5.0, 0.0), (5.0, 25.0, np.pi), 0.0, free)
+    assert turn.length == pytest.approx(20.0)
+    assert np.allclose(turn.xy[:, 0], 5.0)

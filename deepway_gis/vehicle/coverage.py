@@ -1,0 +1,287 @@
+"""A coverage path a vehicle of given clearance and turning radius can drive (issue 17).
+
+Frames: every point is in the planner's pixel frame (``net px`` in the pipeline): x =
+column, y = row, continuous, pixel i's centre at i + 0.5. Lengths (clearance, radius,
+tolerance) are px of that frame; the caller converts metres with the field's one scale
+value (issue 10).
+
+The drivable area is ``turns.drivable``: cells whose every point keeps the clearance from
+every row pixel's edges, inside the mapped area. Nothing here ever searches with a smaller
+clearance: a lane or turn that does not fit is left out and reported.
+
+- Lanes: each lane (two ordered waypoints of one lane id) gets a centre line: the straight
+  segment between its ends when it is drivable (2 vertices), else an A* path through free
+  cells of the lane's corridor (``plan.Grid`` built on the non-drivable cells, its cost
+  pulling the path to the middle of the free space) smoothed by a Gaussian along its arc
+  length (sigma one row spacing, halved until the smoothed line is drivable). An end inside
+  the grown rows (the clearance reaches past a row's tip) is moved outwards along the lane
+  until it is drivable, by at most one row spacing.
+- Turns: ``turns.plan_turn`` from the pose leaving one lane to the pose entering the next
+  (Dubins forward; Reeds-Shepp when reversing is allowed; with radius 0, the straight line
+  or an A* path, since the vehicle pivots on the spot).
+- Order: the lanes are taken in the order ``order`` gave (A-B-B-A), each entered at the end
+  nearer the vehicle. When the turn to the next lane does not fit (2R above the spacing and
+  no room for a bulb turn), the next lanes in order are tried (up to ``SKIP_LANES`` ahead,
+  and lanes skipped earlier): a skip-row pattern that comes back for the skipped lanes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..types import GROUP_A, GROUP_B, OrderedWaypoints, PlannedPath
+from . import turns
+
+SKIP_LANES = 4  # lanes ahead in the order tried when a turn does not fit (skip-row)
+SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
+HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
+
+
+@dataclass(frozen=True)
+class VehiclePath:
+    """A drivable coverage path, px.
+
+    xy (M, 2): the polyline; keep: vertex indices that must stay vertices (lane ends, cusps);
+    lanes (K, 3) int: [lane id, first vertex, last vertex] of each lane driven, in order;
+    reverse (M,) bool: vertex i is reached driving in reverse (from vertex i - 1);
+    waypoints: the lane ends in driving order (each lane's entry then exit);
+    lanes_total, lanes_planned, left_out: as in ``PlannedPath``.
+    """
+
+    xy: np.ndarray
+    keep: np.ndarray
+    lanes: np.ndarray
+    reverse: np.ndarray
+    waypoints: OrderedWaypoints
+    lanes_total: int
+    lanes_planned: int
+    left_out: list[str] = field(default_factory=list)
+
+    def planned(self) -> PlannedPath:
+        return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out))
+
+
+def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:
+    """The polyline resampled at ``step`` px of arc length (ends kept)."""
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] == 0:
+        return xy[:1]
+    u = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)), 1) + 1)
+    return np.column_stack([np.interp(u, s, xy[:, 0]), np.interp(u, s, xy[:, 1])])
+
+
+def _smooth(xy: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing (sigma in samples) with both ends pinned: odd reflection about
+    each end keeps the ends and any straight stretch unchanged."""
+    r = int(np.ceil(3 * sigma))
+    if r < 1 or len(xy) < 3:
+        return xy
+    r = min(r, len(xy) - 1)
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    head = 2 * xy[0] - xy[r:0:-1]
+    tail = 2 * xy[-1] - xy[-2 : -r - 2 : -1]
+    padded = np.concatenate([head, xy, tail])
+    out = np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(2)])
+    out[0], out[-1] = xy[0], xy[-1]
+    return out
+
+
+def _dense(xy: np.ndarray) -> np.ndarray:
+    return _arc_resample(xy, SAMPLE_STEP_PX) if len(xy) > 1 else xy
+
+
+def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
+    """Headings (rad) of the polyline at its start and at its end, from chords of ``reach``."""
+    seg = np.hypot(*np.diff(line, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    reach = min(reach, s[-1])
+    i = min(int(np.searchsorted(s, reach)), len(line) - 1)
+    j = max(int(np.searchsorted(s, s[-1] - reach)) - 1, 0)
+    d0, d1 = line[i] - line[0], line[-1] - line[j]
+    return float(np.arctan2(d0[1], d0[0])), float(np.arctan2(d1[1], d1[0]))
+
+
+def _free_at(p: np.ndarray, free: np.ndarray) -> bool:
+    return turns.collision_free(np.asarray(p, float).reshape(1, 2), free)
+
+
+def _outwards(p: np.ndarray, away: np.ndarray, free: np.ndarray, reach: float) -> np.ndarray | None:
+    """``p`` moved along the unit vector ``away`` to the first drivable point within
+    ``reach`` px (the clearance covers a row's tip), or None."""
+    for t in np.arange(0.0, reach + 1e-9, 0.5):
+        q = p + t * away
+        if _free_at(q, free):
+            return q
+    return None
+
+
+class CoveragePlanner:
+    """Plans lanes and turns on one drivable grid (see the module docstring)."""
+
+    def __init__(self, free: np.ndarray, spacing: float, radius: float, reverse: bool,
+                 centre_cost: float, weight: float):
+        from ..plan import Grid
+
+        self.free = np.asarray(free, bool)
+        self.spacing = float(spacing)
+        self.radius = float(radius)
+        self.reverse = bool(reverse)
+        self.weight = float(weight)
+        # the A* grid's obstacles are the non-drivable cells, and only them: no fallback
+        # with a smaller clearance exists
+        self.grid = Grid(~self.free, 0.0, centre_cost, self.spacing)
+
+    def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
+        """A drivable centre line (K, 2) px from lane end p to lane end q, or None."""
+        p, q = np.asarray(p, float), np.asarray(q, float)
+        d = q - p
+        norm = float(np.hypot(*d))
+        if norm == 0:
+            return None
+        u = d / norm
+        p2 = _outwards(p, -u, self.free, self.spacing)
+        q2 = _outwards(q, u, self.free, self.spacing)
+        if p2 is None or q2 is None:
+            return None
+        straight = np.stack([p2, q2])
+        if turns.collision_free(_dense(straight), self.free):
+            return straight
+        cells = None
+        if lanes is not None:
+            cells = self.grid.lane(p2, q2, lanes, label, self.weight)
+        if cells is None:
+            cells = self.grid.segment(p2, q2, self.weight)
+        if cells is None:
+            return None
+        raw = np.vstack([p2, cells[:, ::-1] + 0.5, q2])
+        dense = _arc_resample(raw, 1.0)
+        sigma = self.spacing
+        while sigma >= 1.0:
+            smooth = _smooth(dense, sigma)
+            if turns.collision_free(_dense(smooth), self.free):
+                return smooth
+            sigma /= 2
+        return raw
+
+    def turn(self, start_pose, goal_pose) -> turns.Turn | None:
+        """A drivable turn between two poses, or None."""
+        turn = turns.plan_turn(start_pose, goal_pose, self.radius, self.free, SAMPLE_STEP_PX, self.reverse)
+        if turn is not None or self.radius > 0:
+            return turn
+        cells = self.grid.segment(np.asarray(start_pose[:2]), np.asarray(goal_pose[:2]), self.weight)
+        if cells is None:
+            return None
+        xy = np.vstack([start_pose[:2], cells[:, ::-1] + 0.5, goal_pose[:2]])
+        return turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
+
+
+def plan_vehicle_path(
+    free: np.ndarray,
+    waypoints: OrderedWaypoints,
+    spacing: float,
+    radius: float = 0.0,
+    reverse: bool = False,
+    lanes=None,
+    centre_cost: float = 4.0,
+    weight: float = 1.2,
+) -> VehiclePath:
+    """The coverage path through the lanes of ``waypoints`` (ordered, two per lane, net px)
+    on the drivable grid ``free`` (``turns.drivable``), for a vehicle of turning radius
+    ``radius`` px that may reverse in the headland when ``reverse``.
+
+    lanes: the ``order.LaneMap`` (corridors) or None. Never raises on a strange field: lanes
+    and turns that do not fit are listed in ``left_out``.
+    """
+    notes = list(waypoints.left_out)
+    lane_ids = np.asarray(waypoints.lane, int)
+    order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
+    lanes_total = len(order)
+    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight)
+    reach = HEADING_REACH_SPACINGS * spacing
+
+    lines: dict[int, np.ndarray] = {}
+    for lane in order:
+        idx = np.flatnonzero(lane_ids == lane)
+        if len(idx) != 2:
+            notes.append(f"lane {lane}: {len(idx)} ends, not 2")
+            continue
+        label = int(lanes.lane_label[lane]) if lanes is not None and lane < len(lanes.lane_label) else 0
+        a, b = waypoints.xy[idx[0]], waypoints.xy[idx[1]]
+        line = planner.lane_line(a, b, lanes, label)
+        if line is None:
+            notes.append(f"lane {lane}: no centre line keeps the clearance")
+            continue
+        lines[lane] = line
+
+    pieces: list[np.ndarray] = []
+    rev_pieces: list[np.ndarray] = []
+    keep: list[int] = []
+    driven: list[tuple[int, int, int]] = []
+    wp_xy, wp_group, wp_lane = [], [], []
+    count = 0  # vertices so far
+    pending = [lane for lane in order if lane in lines]
+    pose = None  # where the vehicle is: (x, y, heading)
+    while pending:
+        chosen = None
+        tried = pending[: SKIP_LANES + 1]
+        for lane in tried + [lane for lane in pending if lane not in tried]:
+            line = lines[lane]
+            if pose is not None and np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
+                line = line[::-1]
+            h0, h1 = _end_heading(line, reach)
+            if pose is None:
+                chosen = (lane, line, None, h1)
+                break
+            turn = planner.turn(pose, (line[0, 0], line[0, 1], h0))
+            if turn is not None:
+                chosen = (lane, line, turn, h1)
+                break
+        if chosen is None:
+            for lane in pending:
+                notes.append(f"lane {lane}: no turn at the turning radius reaches it")
+            break
+        lane, line, turn, h1 = chosen
+        pending.remove(lane)
+        lane_rev = np.zeros(len(line), bool)
+        if turn is not None:
+            body = turn.xy[1:-1]
+            pieces.append(body)
+            rev_pieces.append(turn.reverse[1:-1])
+            # a cusp: the last sample of a segment driven the other way than the next one
+            cusp = np.flatnonzero(turn.reverse[1:] != turn.reverse[:-1])
+            keep += [count + int(c) - 1 for c in cusp if 1 <= c <= len(body)]
+            count += len(body)
+            lane_rev[0] = turn.reverse[-1]
+        start = count
+        pieces.append(line)
+        rev_pieces.append(lane_rev)
+        count += len(line)
+        keep += [start, count - 1]
+        driven.append((lane, start, count - 1))
+        wp_xy += [line[0], line[-1]]
+        wp_lane += [lane, lane]
+        # which end is A: the waypoint order gave A first for lanes driven A -> B
+        idx = np.flatnonzero(lane_ids == lane)
+        a = waypoints.xy[idx[0]] if waypoints.group[idx[0]] == GROUP_A else waypoints.xy[idx[1]]
+        entry_is_a = np.hypot(*(line[0] - a)) <= np.hypot(*(line[-1] - a))
+        wp_group += [GROUP_A, GROUP_B] if entry_is_a else [GROUP_B, GROUP_A]
+        pose = (line[-1, 0], line[-1, 1], h1)
+
+    if pieces:
+        xy = np.concatenate(pieces)
+        reverse_flags = np.concatenate(rev_pieces)
+    else:
+        xy, reverse_flags = np.zeros((0, 2)), np.zeros(0, bool)
+    n = len(wp_lane)
+    wps = OrderedWaypoints(
+        np.array(wp_xy, float).reshape(-1, 2), np.zeros(n), np.array(wp_group, int), np.array(wp_lane, int),
+        left_out=notes, ignored=list(waypoints.ignored),
+    )
+    return VehiclePath(
+        xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
+        wps, lanes_total, len(driven), notes,
+    )

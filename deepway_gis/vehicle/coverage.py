@@ -124,7 +124,7 @@ class CoveragePlanner:
 
     def __init__(self, free: np.ndarray, spacing: float, radius: float, reverse: bool,
                  centre_cost: float, weight: float):
-        from ..plan import Grid
+        from ..plan.astar import Grid
 
         self.free = np.asarray(free, bool)
         self.spacing = float(spacing)

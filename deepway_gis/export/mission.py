@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
-from .config import DEFAULT
-from .errors import InputError
-from .vehicle import simplify
+from .. import atomic
+from ..config import DEFAULT
+from ..errors import InputError
+from ..vehicle import simplify
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2

@@ -31,12 +31,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..order.lanes import LaneMap
 from ..types import GROUP_A, GROUP_B, OrderedWaypoints, PlannedPath
 from . import turns
 
 SKIP_LANES = 4  # lanes ahead in the order tried when a turn does not fit (skip-row)
+STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
+FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
 SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
 HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
+# straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
+# row, or rows of ragged length; the sample field's need up to ~6 R)
+EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
 
 
 @dataclass(frozen=True)
@@ -90,6 +96,19 @@ def _smooth(xy: np.ndarray, sigma: float) -> np.ndarray:
     return out
 
 
+def _straight_fit(xy: np.ndarray) -> np.ndarray:
+    """The segment (2, 2) along the principal axis of the middle of the points (FIT_TRIM
+    of them left out at each end), from the projection of the first point to that of the
+    last: a straight lane's centre line from its search path (trimmed: a lane end detected
+    beside the lane makes the path hook round a row's tip)."""
+    k = int(FIT_TRIM * len(xy))
+    mid = xy[k : len(xy) - k] if len(xy) - 2 * k >= 2 else xy
+    c = mid.mean(axis=0)
+    _, _, vt = np.linalg.svd(mid - c, full_matrices=False)
+    u = vt[0]
+    return c + np.outer([(xy[0] - c) @ u, (xy[-1] - c) @ u], u)
+
+
 def _dense(xy: np.ndarray) -> np.ndarray:
     return _arc_resample(xy, SAMPLE_STEP_PX) if len(xy) > 1 else xy
 
@@ -122,18 +141,19 @@ def _outwards(p: np.ndarray, away: np.ndarray, free: np.ndarray, reach: float) -
 class CoveragePlanner:
     """Plans lanes and turns on one drivable grid (see the module docstring)."""
 
-    def __init__(self, free: np.ndarray, spacing: float, radius: float, reverse: bool,
-                 centre_cost: float, weight: float):
+    def __init__(self, free: turns.DrivableArea, spacing: float, radius: float, reverse: bool,
+                 centre_cost: float, weight: float, free_curved: turns.DrivableArea | None = None):
         from ..plan.astar import Grid
 
-        self.free = np.asarray(free, bool)
+        self.exact = free  # for straight pieces: the mission keeps them exactly
+        self.free = free if free_curved is None else free_curved  # curves, simplified later
         self.spacing = float(spacing)
         self.radius = float(radius)
         self.reverse = bool(reverse)
         self.weight = float(weight)
         # the A* grid's obstacles are the non-drivable cells, and only them: no fallback
         # with a smaller clearance exists
-        self.grid = Grid(~self.free, 0.0, centre_cost, self.spacing)
+        self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
 
     def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
         """A drivable centre line (K, 2) px from lane end p to lane end q, or None."""
@@ -143,44 +163,131 @@ class CoveragePlanner:
         if norm == 0:
             return None
         u = d / norm
-        p2 = _outwards(p, -u, self.free, self.spacing)
-        q2 = _outwards(q, u, self.free, self.spacing)
+        p2 = _outwards(p, -u, self.exact, self.spacing)
+        q2 = _outwards(q, u, self.exact, self.spacing)
         if p2 is None or q2 is None:
             return None
-        straight = np.stack([p2, q2])
-        if turns.collision_free(_dense(straight), self.free):
+        straight = self._straight_near(np.stack([p2, q2]))
+        if straight is not None:
             return straight
-        cells = None
-        if lanes is not None:
-            cells = self.grid.lane(p2, q2, lanes, label, self.weight)
-        if cells is None:
-            cells = self.grid.segment(p2, q2, self.weight)
-        if cells is None:
-            return None
-        raw = np.vstack([p2, cells[:, ::-1] + 0.5, q2])
+        # only inside the lane (its corridor, else a band along p-q): a search through the
+        # whole grid would drive a neighbouring lane
+        if lanes is None:  # no corridors: the band along p-q alone
+            lanes, label = LaneMap(np.zeros(self.free.shape, np.int32), np.zeros((1, 4), int),
+                                   np.zeros(0, int), self.spacing), 0
+        # the lane's corridor, then the band along p-q (a waypoint's corridor label can be
+        # the neighbouring lane's: its path would drive that lane)
+        for lab in (label, 0) if label > 0 else (0,):
+            cells = self.grid.lane(p2, q2, lanes, lab, self.weight)
+            if cells is None:
+                continue
+            line = self._centre_line(np.vstack([p2, cells[:, ::-1] + 0.5, q2]))
+            if line is not None:
+                return line
+        return None
+
+    def _centre_line(self, raw: np.ndarray) -> np.ndarray | None:
+        """A drivable centre line from a search path (K, 2) px: the straight segment along it
+        when one fits, else the path smoothed (sigma one spacing, halved down to 1 px)."""
         dense = _arc_resample(raw, 1.0)
+        fitted = self._straight_near(_straight_fit(dense))
+        if fitted is not None:
+            return fitted
         sigma = self.spacing
         while sigma >= 1.0:
             smooth = _smooth(dense, sigma)
             if turns.collision_free(_dense(smooth), self.free):
                 return smooth
             sigma /= 2
-        return raw
+        return None
+
+    def _straight_near(self, seg: np.ndarray) -> np.ndarray | None:
+        """A drivable segment whose ends lie within STRAIGHT_SHIFT_SPACINGS of the ends of
+        ``seg`` (2, 2), across it, the least shifted first; None when none is. One vectorised
+        check of every pair of shifts (a quarter-px lattice)."""
+        d = seg[1] - seg[0]
+        length = float(np.hypot(*d))
+        if length == 0:
+            return None
+        n = np.array([-d[1], d[0]]) / length
+        off = np.arange(-STRAIGHT_SHIFT_SPACINGS * self.spacing, STRAIGHT_SHIFT_SPACINGS * self.spacing + 1e-9, 0.25)
+        o0, o1 = (a.ravel() for a in np.meshgrid(off, off))
+        t = np.linspace(0.0, 1.0, int(np.ceil(length / SAMPLE_STEP_PX)) + 1)
+        a = seg[0] + o0[:, None] * n  # (C, 2)
+        b = seg[1] + o1[:, None] * n
+        pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
+        ok = self._ok(pts.reshape(-1, 2)).reshape(len(o0), len(t)).all(axis=1)
+        if not ok.any():
+            return None
+        best = np.flatnonzero(ok)[np.argmin((np.abs(o0) + np.abs(o1))[ok])]
+        return np.stack([a[best], b[best]])
+
+    def _reach(self, p: np.ndarray, u: np.ndarray, limit: float) -> float:
+        """How far (px, at most ``limit``) the vehicle can drive straight from p along u."""
+        t = np.arange(0.0, limit + 1e-9, SAMPLE_STEP_PX)
+        pts = p + t[:, None] * u
+        ok = self._ok(pts)
+        bad = np.flatnonzero(~ok)
+        return float(t[bad[0] - 1]) if len(bad) and bad[0] > 0 else (0.0 if len(bad) else float(t[-1]))
+
+    def _ok(self, pts: np.ndarray) -> np.ndarray:
+        """Drivable flags (K,) of points (K, 2) px."""
+        f = self.exact.factor
+        col = np.floor(pts[:, 0] * f).astype(np.int64)
+        row = np.floor(pts[:, 1] * f).astype(np.int64)
+        h, w = self.exact.fine.shape
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        ok = np.zeros(len(pts), bool)
+        ok[inside] = self.exact.fine[row[inside], col[inside]]
+        return ok
 
     def turn(self, start_pose, goal_pose) -> turns.Turn | None:
-        """A drivable turn between two poses, or None."""
-        turn = turns.plan_turn(start_pose, goal_pose, self.radius, self.free, SAMPLE_STEP_PX, self.reverse)
-        if turn is not None or self.radius > 0:
+        """A drivable turn between two poses, or None.
+
+        The vehicle may drive on straight out of the lane before turning and into the next
+        lane after it (by multiples of R in EXTEND_RADII, as far as that is drivable): a lane
+        beside a short row ends before its other row does, and a turn starting at a row's
+        tip would sweep the neighbouring row's grown tip. Shortest extensions first."""
+        if self.radius <= 0:
+            return self._pivot(start_pose, goal_pose)
+        x0, y0, h0 = start_pose
+        x1, y1, h1 = goal_pose
+        p0, p1 = np.array([x0, y0], float), np.array([x1, y1], float)
+        u0, u1 = np.array([np.cos(h0), np.sin(h0)]), np.array([np.cos(h1), np.sin(h1)])
+        limit = max(EXTEND_RADII) * self.radius
+        r0, r1 = self._reach(p0, u0, limit), self._reach(p1, -u1, limit)
+        ext = np.array(EXTEND_RADII) * self.radius
+        combos = sorted(((e0, e1) for e0 in ext[ext <= r0] for e1 in ext[ext <= r1]), key=sum)
+        for e0, e1 in combos:
+            a, b = p0 + e0 * u0, p1 - e1 * u1
+            turn = turns.plan_turn((a[0], a[1], h0), (b[0], b[1], h1), self.radius, self.free,
+                                   SAMPLE_STEP_PX, self.reverse)
+            if turn is None:
+                continue
+            if e0 == 0 and e1 == 0:
+                return turn
+            xy = np.vstack([p0, turn.xy, p1])
+            theta = np.concatenate([[h0], turn.theta, [h1]])
+            rev = np.concatenate([[False], turn.reverse, [False]])
+            return turns.Turn(turn.segments, turn.radius, xy, theta, rev)
+        return None
+
+    def _pivot(self, start_pose, goal_pose) -> turns.Turn | None:
+        """Radius 0: the straight line when drivable, else an A* path through free cells."""
+        turn = turns.plan_turn(start_pose, goal_pose, 0.0, self.free, SAMPLE_STEP_PX)
+        if turn is not None:
             return turn
         cells = self.grid.segment(np.asarray(start_pose[:2]), np.asarray(goal_pose[:2]), self.weight)
         if cells is None:
             return None
         xy = np.vstack([start_pose[:2], cells[:, ::-1] + 0.5, goal_pose[:2]])
+        if not turns.collision_free(_dense(xy), self.free):
+            return None
         return turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
 
 
 def plan_vehicle_path(
-    free: np.ndarray,
+    free: turns.DrivableArea,
     waypoints: OrderedWaypoints,
     spacing: float,
     radius: float = 0.0,
@@ -188,19 +295,23 @@ def plan_vehicle_path(
     lanes=None,
     centre_cost: float = 4.0,
     weight: float = 1.2,
+    free_curved: turns.DrivableArea | None = None,
 ) -> VehiclePath:
     """The coverage path through the lanes of ``waypoints`` (ordered, two per lane, net px)
     on the drivable grid ``free`` (``turns.drivable``), for a vehicle of turning radius
     ``radius`` px that may reverse in the headland when ``reverse``.
 
-    lanes: the ``order.LaneMap`` (corridors) or None. Never raises on a strange field: lanes
+    lanes: the ``order.LaneMap`` (corridors) or None. free_curved: the drivable area at the
+    clearance plus the mission's simplification tolerance, for every piece that is not
+    straight (a simplified curve moves by up to the tolerance; a straight piece does not);
+    None: ``free`` for all. Never raises on a strange field: lanes
     and turns that do not fit are listed in ``left_out``.
     """
     notes = list(waypoints.left_out)
     lane_ids = np.asarray(waypoints.lane, int)
     order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
     lanes_total = len(order)
-    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight)
+    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved)
     reach = HEADING_REACH_SPACINGS * spacing
 
     lines: dict[int, np.ndarray] = {}

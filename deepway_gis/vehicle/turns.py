@@ -40,6 +40,11 @@ DUBINS_WORDS = {
     "LRL": (LEFT, RIGHT, LEFT),
 }
 _RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
+# The drivable area is built on sub-cells: at most MAX_FACTOR per px and axis (a sub-cell of
+# 0.25 px loses at most 0.35 px of clearance to the grid), and at most DRIVABLE_MAX_CELLS of
+# them (about 6 bytes each while building: ~100 MB)
+MAX_FACTOR = 4
+DRIVABLE_MAX_CELLS = 16_000_000
 
 
 @dataclass(frozen=True)
@@ -192,41 +197,83 @@ def _reeds_shepp(start, goal, radius: float) -> list[tuple[Segment, ...]]:
     return sorted((w for w in words if w), key=lambda w: sum(s.length for s in w))
 
 
-def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = None) -> np.ndarray:
-    """Drivable cells (H, W) bool: every point of the cell is at least ``clearance_px`` from
-    every row pixel's square (its edges, not its centre), and the cell is mapped.
+@dataclass(frozen=True)
+class DrivableArea:
+    """Where the vehicle's centre may be: ``fine`` (H * factor, W * factor) bool, True where
+    every point of the sub-cell keeps the clearance (see ``drivable``); px of the (H, W)
+    grid it was built on."""
+
+    fine: np.ndarray
+    factor: int
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.fine.shape[0] // self.factor, self.fine.shape[1] // self.factor
+
+    def coarse(self) -> np.ndarray:
+        """(H, W) bool: the px cells holding a drivable sub-cell (where a search on the px
+        grid may pass; what it finds is then checked on the sub-cells)."""
+        f = self.factor
+        h, w = self.shape
+        return self.fine.reshape(h, f, w, f).any(axis=(1, 3))
+
+
+def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = None,
+             factor: int | None = None) -> DrivableArea:
+    """The drivable area of a mask at a clearance: sub-cells (``factor`` per px and axis)
+    whose every point is at least ``clearance_px`` from every row pixel's square (its edges,
+    not its centre) and that are mapped.
 
     rows (H, W) bool, True = row; valid (H, W) bool, True = mapped (not nodata), or None.
+    factor None: the finest of 1..MAX_FACTOR within DRIVABLE_MAX_CELLS sub-cells; a sub-cell
+    is at most sqrt(2) / factor px wide, all the clearance ever loses to the grid.
     Exact: the smallest distance between the squares of two cells (dy, dx) apart is
     hypot(max(|dx| - 1, 0), max(|dy| - 1, 0)), which is the centre distance to the nearest
     cell of the rows grown by one cell (a 3 x 3 dilation), so one exact Euclidean distance
     transform of that grown mask measures it (OpenCV's DIST_MASK_PRECISE).
     """
     rows = np.asarray(rows, bool)
-    free = ~rows if valid is None else ~rows & np.asarray(valid, bool)
-    if not rows.any():
-        return free
-    grown = cv2.dilate(rows.astype(np.uint8), np.ones((3, 3), np.uint8))
-    gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
-    return free & (gap >= clearance_px)
+    h, w = rows.shape
+    if factor is None:
+        factor = int(max(1, min(MAX_FACTOR, np.sqrt(DRIVABLE_MAX_CELLS / max(h * w, 1)))))
+    f = int(factor)
+
+    def fine(a: np.ndarray) -> np.ndarray:
+        return np.repeat(np.repeat(a, f, axis=0), f, axis=1) if f > 1 else a
+
+    rows_f = fine(rows)
+    free = ~rows_f if valid is None else ~rows_f & fine(np.asarray(valid, bool))
+    if rows.any():
+        grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))
+        gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
+        free &= gap >= clearance_px * f
+    return DrivableArea(free, f)
 
 
-def collision_free(xy: np.ndarray, free: np.ndarray) -> bool:
-    """Whether every point (K, 2) px lies in a drivable cell of ``free`` (off-grid: not)."""
-    col = np.floor(xy[:, 0]).astype(np.int64)
-    row = np.floor(xy[:, 1]).astype(np.int64)
-    h, w = free.shape
+def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:
+    """Whether every point (K, 2) px lies in a drivable cell (off the grid: not).
+
+    free: a ``DrivableArea`` or an (H, W) bool grid of px cells."""
+    if isinstance(free, DrivableArea):
+        grid, f = free.fine, free.factor
+    else:
+        grid, f = free, 1
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    col = np.floor(xy[:, 0] * f).astype(np.int64)
+    row = np.floor(xy[:, 1] * f).astype(np.int64)
+    h, w = grid.shape
     inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
     if not inside.all():
         return False
-    return bool(free[row, col].all())
+    return bool(grid[row, col].all())
 
 
-def plan_turn(start_pose, goal_pose, radius_px: float, free: np.ndarray, step: float = 0.5,
+def plan_turn(start_pose, goal_pose, radius_px: float, free: DrivableArea | np.ndarray, step: float = 0.25,
               reverse: bool = False) -> Turn | None:
     """The first collision-free turn from ``start_pose`` to ``goal_pose`` (x, y, theta px,
     rad) at turning radius ``radius_px`` (0: pivot turns), every sample (at most ``step`` px
-    apart) in a drivable cell of ``free`` (see ``drivable``); None when none is."""
+    apart) in a drivable cell of ``free`` (a ``drivable`` area or an (H, W) bool grid,
+    True = drivable); None when none is."""
     if radius_px <= 0:  # pivot on the spot, then drive straight
         heading = np.arctan2(goal_pose[1] - start_pose[1], goal_pose[0] - start_pose[0])
         start_pose = (start_pose[0], start_pose[1], heading)

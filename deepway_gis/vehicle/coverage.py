@@ -21,8 +21,9 @@ clearance: a lane or turn that does not fit is left out and reported.
   or an A* path, since the vehicle pivots on the spot).
 - Order: the lanes are taken in the order ``order`` gave (A-B-B-A), each entered at the end
   nearer the vehicle. When the turn to the next lane does not fit (2R above the spacing and
-  no room for a bulb turn), the next lanes in order are tried (up to ``SKIP_LANES`` ahead,
-  and lanes skipped earlier): a skip-row pattern that comes back for the skipped lanes.
+  no room for a bulb turn), the following lanes are tried, nearest first, then the lanes
+  skipped behind, nearest first: a skip-row pattern (0, 2, 4, 6, 3, 5, 1 for seven lanes
+  and one skipped row) that comes back for the skipped lanes.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ from ..order.lanes import LaneMap
 from ..types import GROUP_A, GROUP_B, OrderedWaypoints, PlannedPath
 from . import turns
 
-SKIP_LANES = 4  # lanes ahead in the order tried when a turn does not fit (skip-row)
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
 SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
@@ -335,11 +335,14 @@ def plan_vehicle_path(
     wp_xy, wp_group, wp_lane = [], [], []
     count = 0  # vertices so far
     pending = [lane for lane in order if lane in lines]
+    position = {lane: k for k, lane in enumerate(order)}
     pose = None  # where the vehicle is: (x, y, heading)
     while pending:
         chosen = None
-        tried = pending[: SKIP_LANES + 1]
-        for lane in tried + [lane for lane in pending if lane not in tried]:
+        # the lanes ahead in the order first, nearest first, then those skipped behind
+        at = position[driven[-1][0]] if driven else -1
+        ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
+        for lane in ranked:
             line = lines[lane]
             if pose is not None and np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
                 line = line[::-1]

@@ -1,0 +1,117 @@
+"""Coverage paths a car of given clearance and turning radius can drive, checked by driving
+them with a kinematic car (tests/kinematic.py) (issue 17)."""
+
+import numpy as np
+import pytest
+
+from deepway_gis.order.lanes import order_field
+from deepway_gis.types import Detections
+from deepway_gis.vehicle import coverage, simplify, turns
+from kinematic import pieces, drive, lane_passes, row_edge_distance
+from rowfields import curved_field, straight_field
+
+TOL = 0.2  # px: the mission's simplification tolerance
+
+
+def _plan(mask, a, b, clearance, radius, reverse=False, valid=None):
+    wps, lanes = order_field(mask, Detections(np.vstack([a, b]), np.ones(2 * len(a))))
+    free = turns.drivable(mask, clearance, valid)
+    free_c = turns.drivable(mask, clearance + TOL, valid)
+    vp = coverage.plan_vehicle_path(free, wps, lanes.spacing, radius, reverse, lanes, free_curved=free_c)
+    idx = simplify.simplify_indices(vp.xy, TOL, vp.keep)
+    return vp, idx
+
+
+def _menger(m):
+    """Curvature (N - 2,) of the circle through each three consecutive vertices."""
+    p, q, r = m[:-2], m[1:-1], m[2:]
+    cross = np.abs((q - p)[:, 0] * (r - p)[:, 1] - (q - p)[:, 1] * (r - p)[:, 0])
+    sides = np.hypot(*(q - p).T) * np.hypot(*(r - q).T) * np.hypot(*(r - p).T)
+    return 2 * cross / np.maximum(sides, 1e-12)
+
+
+def _check_drive(mask, vp, idx, lines, clearance, radius, spacing=12.0):
+    """Drive the mission (the path's vertices ``idx``) with the kinematic car and check it."""
+    mission = vp.xy[idx]
+    for piece, _ in pieces(mission, vp.reverse[idx]):  # between cusps
+        assert (_menger(piece) <= (1 + 1e-6) / radius).all()  # the path never turns tighter than R
+    car = drive(mission, radius, vp.reverse[idx])
+    assert car.max_tracking_error < 0.1 * spacing  # the car keeps to the mission's legs
+    assert row_edge_distance(car.xy, mask).min() >= clearance
+    assert (lane_passes(car.xy, lines, spacing) == 1).all()  # every lane driven end to end, once
+    return car
+
+
+def _straight_lines(a, b):
+    return [np.array([a[k] + [8, 0], b[k] - [8, 0]]) for k in range(len(a))]
+
+
+def test_straight_field_lanes_are_two_items_and_turns_respect_r():
+    mask, a, b = straight_field()
+    vp, idx = _plan(mask, a, b, clearance=2.0, radius=4.0)
+    assert vp.lanes_planned == vp.lanes_total == 7 and not vp.left_out
+    for _, i, j in vp.lanes:  # a straight lane: its two ends, nothing between
+        assert np.count_nonzero((idx >= i) & (idx <= j)) == 2
+    assert len(idx) <= 7 * 2 + 6 * 8
+    _check_drive(mask, vp, idx, _straight_lines(a, b), 2.0, 4.0)
+
+
+def test_two_r_above_the_spacing_is_planned_complete():
+    mask, a, b = straight_field()
+    vp, idx = _plan(mask, a, b, clearance=2.0, radius=8.0)  # 2R = 16 px > spacing 12 px
+    assert vp.lanes_planned == 7 and not vp.left_out
+    _check_drive(mask, vp, idx, _straight_lines(a, b), 2.0, 8.0)
+
+
+def test_tight_headland_gives_a_skip_row_order():
+    mask, a, b = straight_field()
+    valid = np.zeros(mask.shape, bool)
+    x0, x1 = int(a[:, 0].min()) - 10, int(b[:, 0].max()) + 10  # 12 px past each row end
+    valid[:, x0:x1] = True
+    vp, idx = _plan(mask, a, b, clearance=2.0, radius=8.0, valid=valid)
+    order = vp.lanes[:, 0]
+    assert vp.lanes_planned == 7 and not vp.left_out
+    assert (np.abs(np.diff(order)) >= 2).any()  # not the plain serpentine: rows were skipped
+    car = _check_drive(mask, vp, idx, _straight_lines(a, b), 2.0, 8.0)
+    cells = np.floor(car.xy).astype(int)
+    assert valid[cells[:, 1], cells[:, 0]].all()  # never off the mapped area
+
+
+def test_reverse_allows_three_point_turns_where_no_forward_turn_fits():
+    mask, a, b = straight_field()
+    valid = np.zeros(mask.shape, bool)
+    x0, x1 = int(a[:, 0].min()) - 6, int(b[:, 0].max()) + 6  # 8 px past each row end
+    valid[:, x0:x1] = True
+    forward, _ = _plan(mask, a, b, clearance=2.0, radius=8.0, valid=valid)
+    assert forward.lanes_planned < 7 and forward.left_out
+    vp, idx = _plan(mask, a, b, clearance=2.0, radius=8.0, reverse=True, valid=valid)
+    assert vp.lanes_planned == 7 and not vp.left_out
+    assert vp.reverse.any()
+    assert np.isin(np.flatnonzero(vp.reverse[1:] != vp.reverse[:-1]), idx).all()  # cusps stay
+    _check_drive(mask, vp, idx, _straight_lines(a, b), 2.0, 8.0)
+
+
+def test_curved_field():
+    mask, a, b = curved_field()
+    vp, idx = _plan(mask, a, b, clearance=2.0, radius=4.0)
+    assert vp.lanes_planned == 7 and not vp.left_out
+    centre = np.array([270.0, 270.0])
+    t = np.linspace(np.pi, 1.5 * np.pi, 60)
+    lines = [centre + (110 + 12 * (k + 0.5)) * np.column_stack([np.cos(t), np.sin(t)]) for k in range(7)]
+    _check_drive(mask, vp, idx, lines, 2.0, 4.0)
+
+
+def test_clearance_too_large_leaves_the_lanes_out():
+    mask, a, b = straight_field()
+    vp, _ = _plan(mask, a, b, clearance=5.5, radius=4.0)  # rows 12 px apart, 2 px thick
+    assert vp.lanes_planned == 0 and len(vp.xy) == 0
+    assert sum("keeps the clearance" in n for n in vp.left_out) == 7
+
+
+@pytest.mark.parametrize("radius", [0.0, 4.0])
+def test_every_vertex_keeps_the_clearance(radius):
+    mask, a, b = straight_field(angle_deg=17.0)
+    vp, idx = _plan(mask, a, b, clearance=2.5, radius=radius)
+    assert vp.lanes_planned == 7
+    dense = np.vstack([np.linspace(p, q, 50) for p, q in zip(vp.xy[idx][:-1], vp.xy[idx][1:])])
+    assert row_edge_distance(dense, mask).min() >= 2.5 - 1e-9

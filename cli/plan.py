@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -28,8 +30,29 @@ def plan(
                                      "folder: gpkg, geojson, kml or shp.")] = "gpkg",
     row_spacing: Annotated[float | None, typer.Option("--row-spacing", help="Row spacing in metres "
                                                       "(default: estimated from the mask).")] = None,
-    clearance: Annotated[float | None, typer.Option("--clearance", help="Clearance from rows in metres "
-                                                    "(default 0.3: half a typical robot width).")] = None,
+    robot_width: Annotated[float | None, typer.Option("--robot-width", help="Vehicle width, m (default 0.6).")] = None,
+    margin: Annotated[float | None, typer.Option("--margin", help="Added to half the width for the default "
+                                                 "clearance, m (default 0).")] = None,
+    clearance: Annotated[float | None, typer.Option("--clearance", help="Distance kept from the vehicle's centre "
+                                                    "line to a row pixel's edge, m (default: width / 2 + "
+                                                    "margin). A lane or turn that cannot keep it is left out "
+                                                    "(exit 1), never driven closer.")] = None,
+    turning_radius: Annotated[float | None, typer.Option("--turning-radius", help="Vehicle turning radius, m "
+                                                         "(default 0: pivot turns).")] = None,
+    reverse: Annotated[bool | None, typer.Option("--reverse/--no-reverse", help="May the vehicle reverse in the "
+                                                 "headland (three-point turns; default no).")] = None,
+    robot: Annotated[Path | None, typer.Option("--robot", help="Vehicle file (TOML: width_m, margin_m, "
+                                               "clearance_m, turning_radius_m, reverse); the options above "
+                                               "override it.")] = None,
+    tolerance: Annotated[float | None, typer.Option("--tolerance", help="Missions' lateral tolerance, m "
+                                                    "(default 0.05).")] = None,
+    implement: Annotated[str | None, typer.Option("--implement", help="Switch an implement on at each lane's "
+                                                  "entry and off at its exit: servo:CH:PWM_ON:PWM_OFF "
+                                                  "(DO_SET_SERVO) or relay:N (DO_SET_RELAY).")] = None,
+    turn_speed: Annotated[float | None, typer.Option("--turn-speed", help="Speed in headland turns, m/s "
+                                                     "(DO_CHANGE_SPEED; needs --speed).")] = None,
+    max_items: Annotated[int | None, typer.Option("--max-items", help="Refuse a mission of more items "
+                                                  "(default 65535, MAVLink's limit).")] = None,
     conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="Waypoint confidence "
                                                          "threshold t_c (default: the model's metadata, else the paper's 0.9).")] = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
@@ -37,7 +60,6 @@ def plan(
     model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
-    simplify: Annotated[float | None, typer.Option(help="Mission simplification tolerance, m (0.1).")] = None,
     vehicle: Annotated[str, typer.Option(help="Mission vehicle: rover or copter.")] = "rover",
     parcels: Annotated[Path | None, typer.Option("--fields", help="Field boundary polygons (.gpkg .shp "
                                                  ".geojson, any CRS): plan inside each parcel, carrying its "
@@ -59,21 +81,27 @@ def plan(
         from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError, OutputError
+        from deepway_gis.export.mission import parse_implement
         from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
 
         t0 = time.perf_counter()
-        config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
-                               conf_threshold=conf_threshold, astar_weight=astar_weight)
+        vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
+            raise InputError(f"--tolerance must be above 0 m, got {tolerance}")
+        if max_items is not None and max_items < 1:
+            raise InputError(f"--max-items must be at least 1, got {max_items}")
+        config = DEFAULT.with_(row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
+                               mission_max_items=max_items, conf_threshold=conf_threshold,
+                               astar_weight=astar_weight)
         if row_spacing is not None and row_spacing <= 0:
             raise InputError(f"--row-spacing must be positive, got {row_spacing}")
-        if config.clearance_m < 0:
-            raise InputError(f"--clearance must not be negative, got {config.clearance_m}")
         if config.conf_threshold is not None and not 0 < config.conf_threshold < 1:
             raise InputError(f"--conf-threshold must be between 0 and 1, got {config.conf_threshold}")
         if workers is not None and workers < 1:
             raise InputError(f"--workers must be at least 1, got {workers}")
-        missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
-                                   vehicle)
+        missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
+                                   parse_implement(implement) if implement else None, turn_speed,
+                                   config.mission_max_items)
         settings = Settings(config, missions, invert, str(model) if model else None, overwrite)
         names = Outputs(None, None, mavlink, qgc, nav2, preview)
         layer = None
@@ -122,6 +150,16 @@ def plan(
 
 
 plan.__doc__ = __doc__ + "\n\n" + EXIT_HELP
+
+
+def _robot(path, width, margin, clearance, turning_radius, reverse):
+    """The vehicle: its file (``--robot``), then the options given on the command line."""
+    from deepway_gis.vehicle.robot import Robot, load_robot
+
+    base = load_robot(path) if path is not None else Robot()
+    given = {"width_m": width, "margin_m": margin, "clearance_m": clearance,
+             "turning_radius_m": turning_radius, "reverse": reverse}
+    return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
 def _run_with_progress(jobs, settings, workers, dask, quiet):

@@ -6,7 +6,9 @@ al. 2022 (arXiv:2206.11623). "Measured" means chosen from a measurement recorded
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+
+from .vehicle.robot import Robot
 
 
 PAPER_CONF_THRESHOLD = 0.9  # paper, "Path Generation Evaluation": t_c = 0.9
@@ -40,11 +42,19 @@ class Config:
 
     # --- plan (paper eq. 5 and issue 5) ---
     astar_weight: float = 1.2  # w in f = g + w*h; measured: 1.2 halves planning time vs 1.0, same CS
-    clearance_m: float = 0.3  # rows are grown by this much: half a typical robot width
+    # the vehicle (issue 17; defaults and their sources in vehicle/robot.py): its clearance
+    # from row pixel edges (0.3 m: half the default 0.6 m width) is a guarantee, and its
+    # turning radius shapes the headland turns
+    robot: Robot = field(default_factory=Robot)
     centre_cost: float = 4.0  # extra cost near rows, so lanes are driven on their centre line
 
     # --- export / missions (issue 6 item 5) ---
     mission_simplify_m: float = 0.1  # Douglas-Peucker tolerance; issue 6: 0.1 m, rows are 2-3 m apart
+    # lateral tolerance of a planned field's missions (lanes and turns), issue 17: 0.05 m;
+    # the path keeps the clearance plus this on curves, so the simplified mission keeps it
+    mission_tolerance_m: float = 0.05
+    # most items a mission may hold: MAVLink's mission count is a uint16 (issue 17)
+    mission_max_items: int = 65535
 
     # --- blocks and parcels (issue 9) ---
     # Gaps bridged when merging rows into blocks, in row spacings: across the rows 2.5 bridges

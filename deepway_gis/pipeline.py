@@ -25,6 +25,8 @@ from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import choose_scale
 from .types import Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
+from .export.mission import Implement
+from .vehicle.coverage import VehiclePath
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,7 @@ class FieldResult:
     plan: FieldPlan
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    vehicle: VehiclePath | None = None  # the drivable path, net px (what the missions drive)
 
 
 _OCCUPANCY: dict = {}
@@ -71,9 +74,9 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
     raster); only it is read and planned, and the plan carries its field_id and attrs."""
     from .rows.blocks import part_row_spacing
-    from .field.parcels import read_part
+    from .field.parcels import read_part_valid
     from .field.raster import open_field, read_mask, resampled_length
-    from .plan.astar import plan_path
+    from .vehicle.coverage import plan_field_path
 
     seconds = {}
     t0 = time.perf_counter()
@@ -90,11 +93,12 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
     grid = georef.NetGrid(scale=factor, col_off=float(c0), row_off=float(r0))
+    valid = None
     if part is None:
         occ, valid = read_mask(info, ratio=ratio)
         mask = occ & valid
     else:
-        mask = read_part(info, part, out_shape, ratio)
+        mask, valid = read_part_valid(info, part, out_shape, ratio)
         if not mask.any():
             raise InputError(f"{info.path}: {part.field_id} holds no occupied pixels")
     seconds["read"] = time.perf_counter() - t0
@@ -104,8 +108,9 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    clearance_px = config.clearance_m / spacing_m * spacing.spacing_px * grid.scale
-    planned = plan_path(mask, det, config, clearance_px=clearance_px)
+    metres_per_px = spacing_m / (spacing.spacing_px * grid.scale)  # net px, the field's one scale value
+    vehicle = plan_field_path(mask, det, config, metres_per_px, valid)
+    planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
@@ -114,7 +119,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds)
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, vehicle)
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
@@ -162,10 +167,17 @@ class Outputs:
 
 @dataclass(frozen=True)
 class MissionSettings:
+    """How a planned field's missions are written. simplify_m: their lateral tolerance (the
+    planner's ``Config.mission_tolerance_m`` for ``deepway plan``); implement, turn_speed,
+    max_items: see ``export.mission.write_missions`` and ``Drive``."""
+
     altitude: float = 0.0
     speed: float | None = None
-    simplify_m: float = DEFAULT.mission_simplify_m
+    simplify_m: float = DEFAULT.mission_tolerance_m
     vehicle: str = "rover"
+    implement: Implement | None = None
+    turn_speed: float | None = None
+    max_items: int = DEFAULT.mission_max_items
 
 
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
@@ -183,7 +195,7 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
     """Write the vector files, missions and preview of one planned field (each atomically)."""
     from .export.vector import write_plans
-    from .export.mission import vertex_indices, write_missions
+    from .export.mission import Drive, write_missions
 
     written = []
     plan = result.plan
@@ -191,10 +203,11 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
         written += write_plans([plan], outputs.path or outputs.waypoints,
                                outputs.waypoints if outputs.path else None, overwrite=overwrite)
     if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
-        keep = vertex_indices(plan.path_lonlat, plan.wp_lonlat) if len(plan.wp_lonlat) else None
-        write_missions(plan.path_lonlat, keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
+        vehicle = result.vehicle
+        drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)
+        write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
                        altitude=missions.altitude, speed=missions.speed, simplify_m=missions.simplify_m,
-                       vehicle=missions.vehicle, overwrite=overwrite)
+                       vehicle=missions.vehicle, overwrite=overwrite, drive=drive, max_items=missions.max_items)
         written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
     if outputs.preview:
         from .export.preview import render_preview, save_png

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import atomic
 from ..config import DEFAULT
-from ..errors import InputError
+from ..errors import InputError, OutputError
 from ..vehicle import simplify
 
 MAV_FRAME_GLOBAL = 0
@@ -40,6 +40,9 @@ MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_RELAY = 181  # param1 relay instance, param2 1 = on / 0 = off
+MAV_CMD_DO_SET_SERVO = 183  # param1 servo channel, param2 PWM (us)
+MAV_CMD_DO_SET_REVERSE = 194  # ArduPilot Rover: param1 1 = reverse, 0 = forward
 MAV_AUTOPILOT_ARDUPILOTMEGA = 12
 MAV_TYPE = {"rover": 10, "copter": 2}  # MAV_TYPE_GROUND_ROVER, MAV_TYPE_QUADROTOR
 SPEED_TYPE_GROUND = 1  # DO_CHANGE_SPEED param 1
@@ -160,9 +163,12 @@ def _check_options(vehicle: str, altitude: float, speed: float | None) -> None:
 
 
 def mission_items(
-    lonlat: np.ndarray, altitude: float = 0.0, speed: float | None = None, vehicle: str = "rover"
+    lonlat: np.ndarray, altitude: float = 0.0, speed: float | None = None, vehicle: str = "rover",
+    after: dict[int, list[MissionItem]] | None = None,
 ) -> list[MissionItem]:
-    """The mission, home excluded: [takeoff (copter)], [change speed], one waypoint per vertex."""
+    """The mission, home excluded: [takeoff (copter)], [change speed], one waypoint per vertex,
+    each followed by the commands ``after`` holds for its vertex index (issue 17: implement
+    on / off at lane ends, speed changes around turns, reverse at cusps)."""
     lonlat = _check_path(lonlat)
     _check_options(vehicle, altitude, speed)
     nan = float("nan")
@@ -176,10 +182,10 @@ def mission_items(
         items.append(
             MissionItem(MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, (SPEED_TYPE_GROUND, speed, -1, 0, 0, 0, 0))
         )
-    items += [
-        MissionItem(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, (0, 0, 0, nan, lat, lon, altitude))
-        for lon, lat in lonlat
-    ]
+    after = after or {}
+    for i, (lon, lat) in enumerate(lonlat):
+        items.append(MissionItem(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT, (0, 0, 0, nan, lat, lon, altitude)))
+        items += after.get(i, [])
     return items
 
 
@@ -191,12 +197,13 @@ def _num(x: float) -> str:
     return str(int(x)) if x.is_integer() and abs(x) < 1e15 else repr(x)
 
 
-def wpl_text(lonlat: np.ndarray, altitude: float = 0.0, speed: float | None = None, vehicle: str = "rover") -> str:
+def wpl_text(lonlat: np.ndarray, altitude: float = 0.0, speed: float | None = None, vehicle: str = "rover",
+             after: dict[int, list[MissionItem]] | None = None) -> str:
     """The QGC WPL 110 text: row 0 is home at the path's start, then the mission items.
 
     Every row has exactly 12 TAB-separated fields; latitude and longitude have 9 decimals.
     """
-    items = mission_items(lonlat, altitude, speed, vehicle)
+    items = mission_items(lonlat, altitude, speed, vehicle, after)
     lon0, lat0 = _check_path(lonlat)[0]
     rows = [(1, MissionItem(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, (0, 0, 0, 0, lat0, lon0, 0)))]
     rows += [(0, it) for it in items]
@@ -220,9 +227,10 @@ def write_wpl(
     speed: float | None = None,
     overwrite: bool = False,
     vehicle: str = "rover",
+    after: dict[int, list[MissionItem]] | None = None,
 ) -> None:
     """Write a QGC WPL 110 mission (see ``wpl_text``) for the path lonlat (M, 2)."""
-    atomic.write_text(path, wpl_text(lonlat, altitude, speed, vehicle), overwrite)
+    atomic.write_text(path, wpl_text(lonlat, altitude, speed, vehicle, after), overwrite)
 
 
 def _json_num(x: float):
@@ -234,10 +242,11 @@ def _json_num(x: float):
 
 
 def qgc_plan(
-    lonlat: np.ndarray, altitude: float = 0.0, speed: float | None = None, vehicle: str = "rover"
+    lonlat: np.ndarray, altitude: float = 0.0, speed: float | None = None, vehicle: str = "rover",
+    after: dict[int, list[MissionItem]] | None = None,
 ) -> dict:
     """The QGroundControl .plan document (a dict ready for json): mission version 2."""
-    items = mission_items(lonlat, altitude, speed, vehicle)
+    items = mission_items(lonlat, altitude, speed, vehicle, after)
     lon0, lat0 = _check_path(lonlat)[0]
     out_items = []
     for jump_id, it in enumerate(items, start=1):
@@ -280,9 +289,10 @@ def write_qgc_plan(
     speed: float | None = None,
     vehicle: str = "rover",
     overwrite: bool = False,
+    after: dict[int, list[MissionItem]] | None = None,
 ) -> None:
     """Write a QGroundControl .plan mission (see ``qgc_plan``) for the path lonlat (M, 2)."""
-    text = json.dumps(qgc_plan(lonlat, altitude, speed, vehicle), indent=4, allow_nan=False)
+    text = json.dumps(qgc_plan(lonlat, altitude, speed, vehicle, after), indent=4, allow_nan=False)
     atomic.write_text(path, text + "\n", overwrite)
 
 
@@ -301,6 +311,77 @@ def write_nav2_yaml(path: Path | str, lonlat: np.ndarray, overwrite: bool = Fals
     atomic.write_text(path, nav2_yaml_text(lonlat), overwrite)
 
 
+@dataclass(frozen=True)
+class Implement:
+    """What switches the implement (sprayer, mower) on at a lane's entry and off at its exit:
+    ``servo`` (channel, PWM on, PWM off: MAV_CMD_DO_SET_SERVO) or ``relay`` (instance:
+    MAV_CMD_DO_SET_RELAY 1 / 0)."""
+
+    kind: str
+    channel: int
+    on: int = 1
+    off: int = 0
+
+    def item(self, on: bool) -> MissionItem:
+        value = self.on if on else self.off
+        command = MAV_CMD_DO_SET_SERVO if self.kind == "servo" else MAV_CMD_DO_SET_RELAY
+        return MissionItem(command, MAV_FRAME_MISSION, (self.channel, value, 0, 0, 0, 0, 0))
+
+
+def parse_implement(text: str) -> Implement:
+    """``servo:CH:PWM_ON:PWM_OFF`` or ``relay:N`` -> Implement; anything else: InputError."""
+    parts = text.split(":")
+    try:
+        if parts[0] == "servo" and len(parts) == 4:
+            channel, on, off = (int(v) for v in parts[1:])
+            if channel >= 1 and 0 <= on <= 65535 and 0 <= off <= 65535:
+                return Implement("servo", channel, on, off)
+        if parts[0] == "relay" and len(parts) == 2 and int(parts[1]) >= 0:
+            return Implement("relay", int(parts[1]))
+    except ValueError:
+        pass
+    raise InputError(f"--implement must be servo:CH:PWM_ON:PWM_OFF or relay:N (whole numbers), got {text!r}")
+
+
+@dataclass(frozen=True)
+class Drive:
+    """How the vehicle drives a path (issue 17): ``lanes`` (K, 2) int, the first and last
+    vertex of each lane (in the path given to ``write_missions``), ``reverse`` (M,) bool,
+    vertex i reached in reverse; the implement and the headland turns' speed, or None."""
+
+    lanes: np.ndarray
+    reverse: np.ndarray | None = None
+    implement: Implement | None = None
+    turn_speed: float | None = None
+
+
+def drive_commands(kept: np.ndarray, drive: Drive, speed: float | None) -> dict[int, list[MissionItem]]:
+    """The commands after each waypoint of the simplified path (``kept``: the indices of the
+    original vertices it keeps, which include every lane end and cusp): implement on after
+    a lane's entry and off after its exit, DO_CHANGE_SPEED to the turn speed after a lane's
+    exit and back to ``speed`` after the next entry, DO_SET_REVERSE at each cusp."""
+    after: dict[int, list[MissionItem]] = {}
+    pos = {int(v): k for k, v in enumerate(kept)}
+
+    def add(vertex: int, item: MissionItem) -> None:
+        after.setdefault(pos[vertex], []).append(item)
+
+    for entry, exit_ in np.asarray(drive.lanes, int).reshape(-1, 2):
+        if drive.implement is not None:
+            add(entry, drive.implement.item(True))
+            add(exit_, drive.implement.item(False))
+        if drive.turn_speed is not None:
+            add(entry, MissionItem(MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, (SPEED_TYPE_GROUND, speed, -1, 0, 0, 0, 0)))
+            add(exit_, MissionItem(MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION,
+                                   (SPEED_TYPE_GROUND, drive.turn_speed, -1, 0, 0, 0, 0)))
+    if drive.reverse is not None:
+        rev = np.asarray(drive.reverse, bool)[kept]
+        for k in np.flatnonzero(rev[1:] != rev[:-1]):  # the leg after waypoint k changes direction
+            after.setdefault(int(k), []).append(
+                MissionItem(MAV_CMD_DO_SET_REVERSE, MAV_FRAME_MISSION, (float(rev[k + 1]), 0, 0, 0, 0, 0, 0)))
+    return after
+
+
 def write_missions(
     lonlat: np.ndarray,
     keep: Sequence[int] | np.ndarray | None = None,
@@ -312,22 +393,43 @@ def write_missions(
     simplify_m: float = DEFAULT.mission_simplify_m,
     vehicle: str = "rover",
     overwrite: bool = False,
+    drive: Drive | None = None,
+    max_items: int = DEFAULT.mission_max_items,
 ) -> np.ndarray:
     """Simplify the path lonlat (M, 2) keeping the vertices ``keep`` and write the missions asked.
 
-    Every output is checked before anything is written (exists without ``overwrite``,
-    folder missing or read-only) and each is written atomically. Returns the simplified
-    path, lonlat (K, 2).
+    drive: the lanes, cusps, implement and turn speed (their vertices are kept and get their
+    commands, see ``drive_commands``). A mission of more than ``max_items`` items (home
+    excluded) is refused (OutputError). Every output is checked before anything is written
+    (exists without ``overwrite``, folder missing or read-only) and each is written
+    atomically. Returns the simplified path, lonlat (K, 2).
     """
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
     lonlat = _check_path(lonlat)
     _check_options(vehicle, altitude, speed)
-    simple = simplify_path(lonlat, simplify_m, keep)
+    if drive is not None and drive.turn_speed is not None:
+        if speed is None:
+            raise InputError("--turn-speed needs --speed (the lane speed to return to after a turn)")
+        _check_options(vehicle, altitude, drive.turn_speed)
+    forced = [] if keep is None else list(np.asarray(keep, int))
+    if drive is not None:
+        forced += list(np.asarray(drive.lanes, int).ravel())
+        if drive.reverse is not None:
+            forced += list(np.flatnonzero(np.diff(np.asarray(drive.reverse, bool))))
+    kept = simplify_indices(lonlat, simplify_m, np.unique(np.asarray(forced, int)) if forced else None)
+    simple = lonlat[kept]
+    after = drive_commands(kept, drive, speed) if drive is not None else None
+    count = len(mission_items(simple, altitude, speed, vehicle, after))
+    if mavlink is not None or qgc is not None:
+        if count > max_items:
+            raise OutputError(f"the mission has {count} items, more than --max-items {max_items} (MAVLink "
+                              f"counts at most 65535; small autopilots store a few hundred): raise the "
+                              f"tolerance or plan fewer lanes per mission")
     if mavlink is not None:
-        write_wpl(mavlink, simple, altitude, speed, overwrite, vehicle)
+        write_wpl(mavlink, simple, altitude, speed, overwrite, vehicle, after)
     if qgc is not None:
-        write_qgc_plan(qgc, simple, altitude, speed, vehicle, overwrite)
+        write_qgc_plan(qgc, simple, altitude, speed, vehicle, overwrite, after)
     if nav2 is not None:
         write_nav2_yaml(nav2, simple, overwrite)
     return simple

@@ -69,13 +69,19 @@ def read_part(info: FieldInfo, part: FieldPart, out_shape: tuple[int, int], rati
     """The occupied pixels of a part: its window resampled to ``out_shape`` (max rule, see
     ``field.read_mask``; with ``ratio``, src px per output px on both axes, the shape it
     gives), background outside its polygon. (rows, cols) bool."""
+    return read_part_valid(info, part, out_shape, ratio)[0]
+
+
+def read_part_valid(info: FieldInfo, part: FieldPart, out_shape: tuple[int, int],
+                    ratio: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``read_part`` and the part's mapped pixels (not nodata), both (rows, cols) bool."""
     from .raster import read_mask
 
     occ, valid = read_mask(info, window=part.rio_window(), out_shape=None if ratio else out_shape, ratio=ratio)
     mask = occ & valid
     if part.polygon is not None:
         mask &= polygon_mask(part.polygon, part.window, mask.shape, ratio)
-    return mask
+    return mask, valid
 
 
 def read_parcels(path) -> object:

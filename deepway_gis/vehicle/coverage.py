@@ -399,3 +399,21 @@ def plan_vehicle_path(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
         wps, lanes_total, len(driven), notes,
     )
+
+
+def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
+                    valid: np.ndarray | None = None) -> VehiclePath:
+    """Order the detections and plan the drivable coverage path of one field (net px).
+
+    mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
+    the field's one scale value (issue 10), which converts ``config.robot`` and
+    ``config.mission_tolerance_m`` to px."""
+    from ..order.lanes import order_field
+
+    robot = config.robot
+    waypoints, lanes = order_field(mask, detections, config)
+    clearance = robot.clearance / metres_per_px
+    tolerance = config.mission_tolerance_m / metres_per_px
+    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid)
+    return plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
+                             robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)

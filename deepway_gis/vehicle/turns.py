@@ -232,6 +232,12 @@ def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = N
     cell of the rows grown by one cell (a 3 x 3 dilation), so one exact Euclidean distance
     transform of that grown mask measures it (OpenCV's DIST_MASK_PRECISE).
     """
+    return drivable_areas(rows, [clearance_px], valid, factor)[0]
+
+
+def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = None,
+                   factor: int | None = None) -> list[DrivableArea]:
+    """``drivable`` at several clearances, from one distance transform."""
     rows = np.asarray(rows, bool)
     h, w = rows.shape
     if factor is None:
@@ -243,11 +249,11 @@ def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = N
 
     rows_f = fine(rows)
     free = ~rows_f if valid is None else ~rows_f & fine(np.asarray(valid, bool))
-    if rows.any():
-        grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))
-        gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
-        free &= gap >= clearance_px * f
-    return DrivableArea(free, f)
+    if not rows.any():
+        return [DrivableArea(free, f) for _ in clearances_px]
+    grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))
+    gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
+    return [DrivableArea(free & (gap >= c * f), f) for c in clearances_px]
 
 
 def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:

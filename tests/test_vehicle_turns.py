@@ -74,10 +74,30 @@ def _brute_drivable(rows, clearance):
 def test_drivable_measures_to_row_pixel_edges(clearance):
     rng = np.random.default_rng(2)
     rows = rng.random((30, 40)) < 0.03
-    assert (turns.drivable(rows, clearance) == _brute_drivable(rows, clearance)).all()
+    area = turns.drivable(rows, clearance, factor=1)
+    assert (area.fine == _brute_drivable(rows, clearance)).all()
     valid = np.ones(rows.shape, bool)
     valid[:, :5] = False
-    assert not turns.drivable(rows, clearance, valid)[:, :5].any()
+    assert not turns.drivable(rows, clearance, valid).coarse()[:, :5].any()
+
+
+def _distance_to_squares(xy, rows):
+    ry, rx = np.nonzero(rows)
+    gx = np.maximum(np.abs(xy[:, :1] - (rx + 0.5)) - 0.5, 0)
+    gy = np.maximum(np.abs(xy[:, 1:] - (ry + 0.5)) - 0.5, 0)
+    return np.hypot(gx, gy).min(axis=1)
+
+
+@pytest.mark.parametrize("factor", [2, 4])
+def test_sub_cell_drivable_area_is_a_guarantee_and_tight(factor):
+    rng = np.random.default_rng(3)
+    rows = rng.random((30, 40)) < 0.03
+    area = turns.drivable(rows, 2.0, factor=factor)
+    pts = rng.uniform([0, 0], [40, 30], (20000, 2))
+    ok = np.array([turns.collision_free(p, area) for p in pts])
+    d = _distance_to_squares(pts, rows)
+    assert (d[ok] >= 2.0).all()  # every drivable point keeps the clearance
+    assert ok[d >= 2.0 + np.sqrt(2) / factor].all()  # and the grid loses at most a sub-cell
 
 
 def test_plan_turn_avoids_obstacles_and_fails_when_boxed_in():

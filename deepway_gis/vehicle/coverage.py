@@ -33,12 +33,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..order.lanes import LaneMap
-from ..types import GROUP_A, GROUP_B, OrderedWaypoints, PlannedPath
+from ..plan.astar import WINDOW_FRACTION
+from ..types import OrderedWaypoints, PlannedPath
 from . import turns
 
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
-SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
+SAMPLE_STEP_PX = 0.25
+# a pivot turn's search box: its ends' box grown by 2 spacings plus 0.3 of their distance
+# (as the A* planner's window, plan.astar.WINDOW_FRACTION)
+PIVOT_MARGIN_SPACINGS = 2.0  # spacing of the collision-check samples along lanes and turns
 HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
 # straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
 # row, or rows of ragged length; the sample field's need up to ~6 R)
@@ -52,7 +56,8 @@ class VehiclePath:
     xy (M, 2): the polyline; keep: vertex indices that must stay vertices (lane ends, cusps);
     lanes (K, 3) int: [lane id, first vertex, last vertex] of each lane driven, in order;
     reverse (M,) bool: vertex i is reached driving in reverse (from vertex i - 1);
-    waypoints: the lane ends in driving order (each lane's entry then exit);
+    waypoints: the ordered waypoints of the lanes driven, in driving order (each lane's entry
+    end, then its exit end);
     lanes_total, lanes_planned, left_out: as in ``PlannedPath``.
     """
 
@@ -128,14 +133,26 @@ def _free_at(p: np.ndarray, free: np.ndarray) -> bool:
     return turns.collision_free(np.asarray(p, float).reshape(1, 2), free)
 
 
-def _outwards(p: np.ndarray, away: np.ndarray, free: np.ndarray, reach: float) -> np.ndarray | None:
+def _outwards(p: np.ndarray, away: np.ndarray, free: turns.DrivableArea, reach: float) -> np.ndarray | None:
     """``p`` moved along the unit vector ``away`` to the first drivable point within
-    ``reach`` px (the clearance covers a row's tip), or None."""
+    ``reach`` px (the clearance covers a row's tip); else the drivable sub-cell centre
+    nearest to p within reach / 2 (a lane end detected beside the lane's axis); or None."""
     for t in np.arange(0.0, reach + 1e-9, 0.5):
         q = p + t * away
         if _free_at(q, free):
             return q
-    return None
+    f = free.factor
+    r = int(np.ceil(reach / 2 * f))
+    cy, cx = int(np.floor(p[1] * f)), int(np.floor(p[0] * f))
+    y0, x0 = max(cy - r, 0), max(cx - r, 0)
+    win = free.fine[y0 : cy + r + 1, x0 : cx + r + 1]
+    ys, xs = np.nonzero(win)
+    if len(ys) == 0:
+        return None
+    pts = np.column_stack([(xs + x0 + 0.5) / f, (ys + y0 + 0.5) / f])
+    d = np.hypot(*(pts - p).T)
+    k = int(np.argmin(d))
+    return pts[k] if d[k] <= reach / 2 else None
 
 
 class CoveragePlanner:
@@ -154,6 +171,29 @@ class CoveragePlanner:
         # the A* grid's obstacles are the non-drivable cells, and only them: no fallback
         # with a smaller clearance exists
         self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
+        self._grid_args = (centre_cost, self.spacing)
+
+    def fine_search(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray | None:
+        """An A* path (K, 2) px from point p to point q through drivable sub-cells of the
+        curves' area, inside the box around p and q grown by ``margin`` px, or None: drivable
+        as it is by a vehicle that pivots (radius 0). The search runs on the sub-cells of
+        that box only, so it costs the box, not the field."""
+        from ..plan.astar import Grid
+
+        f = self.free.factor
+        h, w = self.free.fine.shape
+        lo = np.floor((np.minimum(p, q) - margin) * f).astype(int).clip(0, [w, h])
+        hi = np.ceil((np.maximum(p, q) + margin) * f).astype(int).clip(0, [w, h])
+        win = self.free.fine[lo[1] : hi[1], lo[0] : hi[0]]
+        if win.size == 0:
+            return None
+        grid = Grid(~win, 0.0, self._grid_args[0], self._grid_args[1] * f)
+        origin = lo / f
+        cells = grid.segment((p - origin) * f, (q - origin) * f, self.weight)
+        if cells is None:
+            return None
+        xy = np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
+        return xy if turns.collision_free(_dense(xy), self.free) else None
 
     def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
         """A drivable centre line (K, 2) px from lane end p to lane end q, or None."""
@@ -184,6 +224,10 @@ class CoveragePlanner:
             line = self._centre_line(np.vstack([p2, cells[:, ::-1] + 0.5, q2]))
             if line is not None:
                 return line
+        if self.radius <= 0:
+            # a pivoting vehicle may drive a search path itself (also between ends the
+            # ordering paired across lanes, as the A* planner drove them)
+            return self.fine_search(p2, q2, self.spacing)
         return None
 
     def _centre_line(self, raw: np.ndarray) -> np.ndarray | None:
@@ -277,11 +321,9 @@ class CoveragePlanner:
         turn = turns.plan_turn(start_pose, goal_pose, 0.0, self.free, SAMPLE_STEP_PX)
         if turn is not None:
             return turn
-        cells = self.grid.segment(np.asarray(start_pose[:2]), np.asarray(goal_pose[:2]), self.weight)
-        if cells is None:
-            return None
-        xy = np.vstack([start_pose[:2], cells[:, ::-1] + 0.5, goal_pose[:2]])
-        if not turns.collision_free(_dense(xy), self.free):
+        p, q = np.asarray(start_pose[:2], float), np.asarray(goal_pose[:2], float)
+        xy = self.fine_search(p, q, PIVOT_MARGIN_SPACINGS * self.spacing + WINDOW_FRACTION * np.hypot(*(q - p)))
+        if xy is None:
             return None
         return turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
 
@@ -332,7 +374,7 @@ def plan_vehicle_path(
     rev_pieces: list[np.ndarray] = []
     keep: list[int] = []
     driven: list[tuple[int, int, int]] = []
-    wp_xy, wp_group, wp_lane = [], [], []
+    wp_idx: list[int] = []  # the waypoints in driving order
     count = 0  # vertices so far
     pending = [lane for lane in order if lane in lines]
     position = {lane: k for k, lane in enumerate(order)}
@@ -376,13 +418,11 @@ def plan_vehicle_path(
         count += len(line)
         keep += [start, count - 1]
         driven.append((lane, start, count - 1))
-        wp_xy += [line[0], line[-1]]
-        wp_lane += [lane, lane]
-        # which end is A: the waypoint order gave A first for lanes driven A -> B
+        # the lane's two waypoints (as ordered and detected), the one nearer its entry first
         idx = np.flatnonzero(lane_ids == lane)
-        a = waypoints.xy[idx[0]] if waypoints.group[idx[0]] == GROUP_A else waypoints.xy[idx[1]]
-        entry_is_a = np.hypot(*(line[0] - a)) <= np.hypot(*(line[-1] - a))
-        wp_group += [GROUP_A, GROUP_B] if entry_is_a else [GROUP_B, GROUP_A]
+        if np.hypot(*(line[0] - waypoints.xy[idx[1]])) < np.hypot(*(line[0] - waypoints.xy[idx[0]])):
+            idx = idx[::-1]
+        wp_idx += [int(idx[0]), int(idx[1])]
         pose = (line[-1, 0], line[-1, 1], h1)
 
     if pieces:
@@ -390,10 +430,10 @@ def plan_vehicle_path(
         reverse_flags = np.concatenate(rev_pieces)
     else:
         xy, reverse_flags = np.zeros((0, 2)), np.zeros(0, bool)
-    n = len(wp_lane)
+    w = np.array(wp_idx, int)
     wps = OrderedWaypoints(
-        np.array(wp_xy, float).reshape(-1, 2), np.zeros(n), np.array(wp_group, int), np.array(wp_lane, int),
-        left_out=notes, ignored=list(waypoints.ignored),
+        waypoints.xy[w].reshape(-1, 2), np.asarray(waypoints.conf)[w], np.asarray(waypoints.group)[w],
+        lane_ids[w], left_out=notes, ignored=list(waypoints.ignored),
     )
     return VehiclePath(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,

@@ -217,6 +217,13 @@ class DrivableArea:
         h, w = self.shape
         return self.fine.reshape(h, f, w, f).any(axis=(1, 3))
 
+    def whole(self) -> np.ndarray:
+        """(H, W) bool: the px cells drivable all over (a path through their centres, with
+        diagonal steps only past free corners, is drivable)."""
+        f = self.factor
+        h, w = self.shape
+        return self.fine.reshape(h, f, w, f).all(axis=(1, 3))
+
 
 def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = None,
              factor: int | None = None) -> DrivableArea:

@@ -39,10 +39,11 @@ from . import turns
 
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
-SAMPLE_STEP_PX = 0.25
+SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
+STRAIGHT_BATCH = 16  # shifted straight lines checked at once
 # a pivot turn's search box: its ends' box grown by 2 spacings plus 0.3 of their distance
 # (as the A* planner's window, plan.astar.WINDOW_FRACTION)
-PIVOT_MARGIN_SPACINGS = 2.0  # spacing of the collision-check samples along lanes and turns
+PIVOT_MARGIN_SPACINGS = 2.0
 HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
 # straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
 # row, or rows of ragged length; the sample field's need up to ~6 R)
@@ -256,15 +257,17 @@ class CoveragePlanner:
         n = np.array([-d[1], d[0]]) / length
         off = np.arange(-STRAIGHT_SHIFT_SPACINGS * self.spacing, STRAIGHT_SHIFT_SPACINGS * self.spacing + 1e-9, 0.25)
         o0, o1 = (a.ravel() for a in np.meshgrid(off, off))
+        order = np.argsort(np.abs(o0) + np.abs(o1), kind="stable")  # the least shifted first
         t = np.linspace(0.0, 1.0, int(np.ceil(length / SAMPLE_STEP_PX)) + 1)
-        a = seg[0] + o0[:, None] * n  # (C, 2)
-        b = seg[1] + o1[:, None] * n
-        pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
-        ok = self._ok(pts.reshape(-1, 2)).reshape(len(o0), len(t)).all(axis=1)
-        if not ok.any():
-            return None
-        best = np.flatnonzero(ok)[np.argmin((np.abs(o0) + np.abs(o1))[ok])]
-        return np.stack([a[best], b[best]])
+        for batch in np.array_split(order, max(1, len(order) // STRAIGHT_BATCH)):
+            a = seg[0] + o0[batch, None] * n  # (C, 2)
+            b = seg[1] + o1[batch, None] * n
+            pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
+            ok = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+            if ok.any():
+                k = int(np.argmax(ok))
+                return np.stack([a[k], b[k]])
+        return None
 
     def _reach(self, p: np.ndarray, u: np.ndarray, limit: float) -> float:
         """How far (px, at most ``limit``) the vehicle can drive straight from p along u."""
@@ -310,10 +313,9 @@ class CoveragePlanner:
                 continue
             if e0 == 0 and e1 == 0:
                 return turn
-            xy = np.vstack([p0, turn.xy, p1])
-            theta = np.concatenate([[h0], turn.theta, [h1]])
-            rev = np.concatenate([[False], turn.reverse, [False]])
-            return turns.Turn(turn.segments, turn.radius, xy, theta, rev)
+            return turns.Turn(turn.segments, turn.radius, np.vstack([p0, turn.xy, p1]),
+                              np.concatenate([[h0], turn.theta, [h1]]),
+                              np.concatenate([[False], turn.reverse, [False]]))
         return None
 
     def _pivot(self, start_pose, goal_pose) -> turns.Turn | None:

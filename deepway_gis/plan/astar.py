@@ -29,9 +29,10 @@ the 8-connected pixel grid, from each waypoint to the next.
   its cost grows with the segment, not with the field; the whole grid is searched only when
   the window holds no path. A search gives up after MAX_EXPAND expansions (windowed ones
   after WINDOW_EXPAND_PER_PX per px of the segment).
-- Fallbacks: a waypoint inside a grown row is moved to the nearest free pixel; a segment
-  with no path at the requested clearance is searched again with the rows only (clearance
-  0). Only a segment that has no path even then is left out (and reported).
+- Fallbacks: a waypoint inside a grown row is moved to the nearest free pixel. The clearance
+  is never reduced (issue 17): a segment with no path at the requested clearance is left
+  out (and reported). The pipeline plans with ``vehicle.coverage``, which also measures the
+  clearance to the rows' pixel edges; this planner stays for callers of ``plan_path``.
 
 Implementation: the A* is a small function compiled with numba (binary heap, flat arrays;
 compiled once and cached on disk). Why not an existing library: scikit-image's MCP is a
@@ -208,18 +209,17 @@ class Grid:
         return self.snap(np.floor(p[::-1]).astype(int), blocked), self.snap(np.floor(q[::-1]).astype(int), blocked)
 
     def _obstacles(self) -> tuple[np.ndarray, ...]:
-        return (self.blocked, self.rows) if self.clearance > 0 else (self.rows,)
+        return (self.blocked,)
 
     def bridge(self, s: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray | None:
-        """Cells (K, 2) [row, col] from cell s to cell g (both free of rows) with the rows alone
-        as obstacles, on the whole grid; None when none exists."""
-        return self._search(np.asarray(s), np.asarray(g), self.rows, (0, 0, *self.shape), weight)
+        """Cells (K, 2) [row, col] from cell s to cell g (both free) with the grown rows as
+        obstacles, on the whole grid; None when none exists."""
+        return self._search(np.asarray(s), np.asarray(g), self.blocked, (0, 0, *self.shape), weight)
 
     def segment(self, p: np.ndarray, q: np.ndarray, weight: float) -> np.ndarray | None:
         """Cells (K, 2) [row, col] of a path from point p to point q (x, y px), or None.
 
-        Tries the window at the requested clearance, then with the rows alone as obstacles,
-        then the same on the whole grid.
+        Tries the window at the requested clearance, then the whole grid.
         """
         for whole in (False, True):
             for blocked in self._obstacles():
@@ -351,7 +351,7 @@ def plan_ordered(
             continue
         if last is not None and np.abs(cells[0] - last).max() > 1:
             # the two searches snapped the shared waypoint to different free cells: join them
-            # through free cells (rows alone as obstacles), never by a straight jump
+            # through free cells (the grown rows as obstacles), never by a straight jump
             bridge = grid.bridge(last, cells[0], config.astar_weight)
             if bridge is None:
                 failed.add(lane)

@@ -1,0 +1,75 @@
+"""`deepway plan` with a vehicle (issue 17): the sample field planned for a 1 m wide car of
+1.5 m turning radius, driven by the kinematic car; bad vehicle options are one line, exit 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from kinematic import drive, row_edge_distance
+from typer.testing import CliRunner
+
+from deepway_gis import georef
+from deepway_gis.cli.app import app
+from deepway_gis.detect.onnx import default_model_path
+from deepway_gis.field.raster import open_field, read_mask
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+
+
+def _plan(*args):
+    return CliRunner().invoke(app, ["plan", str(SAMPLE), *map(str, args)])
+
+
+def _wpl(path: Path):
+    rows = [line.split("\t") for line in path.read_text().splitlines()[2:]]  # after the header, home
+    nav = np.array([[float(r[9]), float(r[8])] for r in rows if r[3] == "16"])  # lon, lat
+    return rows, nav
+
+
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_sample_field_for_a_car(tmp_path):
+    r = _plan("-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--robot-width", "1.0",
+              "--turning-radius", "1.5", "--implement", "relay:0")  # fmt: skip
+    # some lanes leave less than 0.5 m between the car's centre line and a row's pixel edge:
+    # they are left out and reported (exit 1), never driven closer
+    assert r.exit_code == 1, r.output
+    assert "no centre line keeps the clearance" in r.output
+    rows, nav = _wpl(tmp_path / "m.waypoints")
+    relays = [r for r in rows if r[3] == "181"]
+    lanes = len(relays) // 2
+    assert lanes >= 28 and len(relays) == 2 * lanes
+    assert len(nav) <= 13 * lanes  # waypoints per lane, turns included (a straight lane has 2)
+    info = open_field(SAMPLE)
+    occ, _ = read_mask(info)
+    xy = georef.lonlat_to_src(nav, info.transform, info.crs)  # src px: 0.25 m
+    car = drive(xy, 1.5 / 0.25)
+    assert car.max_tracking_error < 0.5 / 0.25
+    assert row_edge_distance(car.xy, occ).min() >= 0.5 / 0.25 - car.max_tracking_error
+
+
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_clearance_too_large_leaves_every_lane_out(tmp_path):
+    r = _plan("-o", tmp_path / "p.gpkg", "--clearance", "2.0")
+    assert r.exit_code == 1, r.output
+    assert "0 of 35 lanes" in r.output and "keeps the clearance" in r.output
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--robot-width", "0"], "--robot-width must be above 0"),
+    (["--turning-radius", "-1"], "--turning-radius must be 0 m or more"),
+    (["--implement", "pump"], "--implement must be"),
+    (["--tolerance", "0"], "--tolerance must be above 0"),
+    (["--max-items", "0"], "--max-items must be at least 1"),
+])
+def test_bad_vehicle_options(tmp_path, args, match):
+    r = _plan("-o", tmp_path / "p.gpkg", *args)
+    assert r.exit_code == 2 and match in r.output and "Traceback" not in r.output
+
+
+def test_robot_file(tmp_path):
+    bad = tmp_path / "robot.toml"
+    bad.write_text("width_m = 1.0\nwheels = 4\n")
+    r = _plan("-o", tmp_path / "p.gpkg", "--robot", bad)
+    assert r.exit_code == 2 and "unknown key 'wheels'" in r.output

@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..order.lanes import LaneMap
-from ..plan.astar import WINDOW_FRACTION
 from ..types import OrderedWaypoints, PlannedPath
 from . import turns
 
@@ -41,9 +40,12 @@ STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this 
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
 SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
 STRAIGHT_BATCH = 16  # shifted straight lines checked at once
-# a pivot turn's search box: its ends' box grown by 2 spacings plus 0.3 of their distance
-# (as the A* planner's window, plan.astar.WINDOW_FRACTION)
+# a pivot turn searched on sub-cells (when the px cells drivable all over hold no path):
+# only between ends at most 6 spacings apart, in their box grown by 2 spacings
+PIVOT_FINE_SPACINGS = 6.0
 PIVOT_MARGIN_SPACINGS = 2.0
+# lanes tried from where the vehicle is before the rest are left out (each try costs searches)
+LANE_TRIES = 8
 HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
 # straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
 # row, or rows of ragged length; the sample field's need up to ~6 R)
@@ -173,6 +175,7 @@ class CoveragePlanner:
         # with a smaller clearance exists
         self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
         self._grid_args = (centre_cost, self.spacing)
+        self._strict = None
 
     def fine_search(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray | None:
         """An A* path (K, 2) px from point p to point q through drivable sub-cells of the
@@ -204,8 +207,9 @@ class CoveragePlanner:
         if norm == 0:
             return None
         u = d / norm
-        p2 = _outwards(p, -u, self.exact, self.spacing)
-        q2 = _outwards(q, u, self.exact, self.spacing)
+        # the ends are where turns start and end: in the curves' area
+        p2 = _outwards(p, -u, self.free, self.spacing)
+        q2 = _outwards(q, u, self.free, self.spacing)
         if p2 is None or q2 is None:
             return None
         straight = self._straight_near(np.stack([p2, q2]))
@@ -264,6 +268,9 @@ class CoveragePlanner:
             b = seg[1] + o1[batch, None] * n
             pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
             ok = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+            # its ends start and end turns: in the curves' area
+            ok &= [turns.collision_free(np.stack([a[k], b[k]]), self.free) if ok[k] else False
+                   for k in range(len(batch))]
             if ok.any():
                 k = int(np.argmax(ok))
                 return np.stack([a[k], b[k]])
@@ -318,16 +325,43 @@ class CoveragePlanner:
                               np.concatenate([[False], turn.reverse, [False]]))
         return None
 
+    @property
+    def strict(self):
+        """The A* grid on the px cells drivable all over (the curves' area), built when first
+        needed: a path through their centres is drivable by a vehicle that pivots."""
+        if self._strict is None:
+            from ..plan.astar import Grid
+
+            self._strict = Grid(~self.free.whole(), 0.0, *self._grid_args)
+        return self._strict
+
     def _pivot(self, start_pose, goal_pose) -> turns.Turn | None:
-        """Radius 0: the straight line when drivable, else an A* path through free cells."""
+        """Radius 0: the straight line when drivable, else an A* path through the cells
+        drivable all over, joined to the two poses through drivable sub-cells."""
         turn = turns.plan_turn(start_pose, goal_pose, 0.0, self.free, SAMPLE_STEP_PX)
         if turn is not None:
             return turn
         p, q = np.asarray(start_pose[:2], float), np.asarray(goal_pose[:2], float)
-        xy = self.fine_search(p, q, PIVOT_MARGIN_SPACINGS * self.spacing + WINDOW_FRACTION * np.hypot(*(q - p)))
-        if xy is None:
+        xy = None
+        cells = self.strict.segment(p, q, self.weight)
+        if cells is not None:
+            centres = cells[:, ::-1] + 0.5
+            head = self._join(p, centres[0])
+            tail = self._join(centres[-1], q)
+            if head is not None and tail is not None:
+                xy = np.vstack([head[:-1], centres, tail[1:]])
+        if xy is None and np.hypot(*(q - p)) <= PIVOT_FINE_SPACINGS * self.spacing:
+            xy = self.fine_search(p, q, PIVOT_MARGIN_SPACINGS * self.spacing)
+        if xy is None or not turns.collision_free(_dense(xy), self.free):
             return None
         return turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
+
+    def _join(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """A drivable polyline from a to b, two points apart by a cell or so."""
+        line = np.stack([a, b])
+        if turns.collision_free(_dense(line), self.free):
+            return line
+        return self.fine_search(a, b, 2.0)
 
 
 def plan_vehicle_path(
@@ -386,7 +420,7 @@ def plan_vehicle_path(
         # the lanes ahead in the order first, nearest first, then those skipped behind
         at = position[driven[-1][0]] if driven else -1
         ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
-        for lane in ranked:
+        for lane in ranked[:LANE_TRIES]:
             line = lines[lane]
             if pose is not None and np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
                 line = line[::-1]

@@ -36,16 +36,19 @@ def test_small_inputs_and_zero_tolerance():
         simplify_indices(pts, 0.1, keep=[60])
 
 
+# timings are CPU seconds of this process (the machine is shared: wall time measures the others)
+
+
 def test_zigzag_200k_is_fast_and_exact():
     pts = zigzag(200_000, 1.0)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     kept = simplify_indices(pts, 0.05)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     assert elapsed < 2.0, elapsed
     assert len(kept) == len(pts)  # every corner deviates by 1 > 0.05
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     kept = simplify_indices(pts, 1.5)  # within tolerance: the two ends are enough
-    assert time.perf_counter() - t0 < 2.0
+    assert time.process_time() - t0 < 2.0
     assert kept.tolist() == [0, len(pts) - 1]
 
 
@@ -53,9 +56,9 @@ def test_random_walk_1m_within_tolerance():
     rng = np.random.default_rng(1)
     pts = np.cumsum(rng.normal(size=(1_000_000, 2)), axis=0)
     keep = np.sort(rng.choice(len(pts), 100, replace=False))
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     kept = simplify_indices(pts, 2.0, keep)
-    assert time.perf_counter() - t0 < 20.0
+    assert time.process_time() - t0 < 20.0
     assert np.isin(keep, kept).all() and kept[0] == 0 and kept[-1] == len(pts) - 1
     assert max_deviation(pts, kept) <= 2.0 + 1e-9
     assert len(kept) < len(pts) / 2
@@ -65,9 +68,9 @@ def test_spiral_with_growing_deviation_stays_bounded():
     # the adversarial case: the farthest vertex is always next to a range end
     t = np.linspace(0, 400 * np.pi, 100_000)
     pts = np.column_stack([t * np.cos(t), t * np.sin(t)])
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     kept = simplify_indices(pts, 0.01)
-    assert time.perf_counter() - t0 < 10.0
+    assert time.process_time() - t0 < 10.0
     assert max_deviation(pts, kept) <= 0.01 + 1e-9
 
 

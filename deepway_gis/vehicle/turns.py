@@ -45,6 +45,7 @@ _RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
 # them (about 6 bytes each while building: ~100 MB)
 MAX_FACTOR = 4
 DRIVABLE_MAX_CELLS = 16_000_000
+PRECHECK_STEPS = 8  # a turn is first checked at this many sample steps apart
 
 
 @dataclass(frozen=True)
@@ -291,6 +292,9 @@ def plan_turn(start_pose, goal_pose, radius_px: float, free: DrivableArea | np.n
         heading = np.arctan2(goal_pose[1] - start_pose[1], goal_pose[0] - start_pose[0])
         start_pose = (start_pose[0], start_pose[1], heading)
     for segments in candidates(start_pose, goal_pose, radius_px, reverse):
+        # most candidates hit a row: a sparse sampling rejects them for a fraction of the cost
+        if not collision_free(sample(start_pose, segments, radius_px, PRECHECK_STEPS * step).xy, free):
+            continue
         turn = sample(start_pose, segments, radius_px, step)
         if collision_free(turn.xy, free):
             return turn

@@ -12,7 +12,7 @@ planned path live in it; ``georef`` maps them to src px, the raster CRS and WGS8
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,7 @@ from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
-from .rows.scale import choose_scale
+from .rows.scale import FieldScale, choose_scale
 from .types import Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
 from .export.mission import Implement
 from .vehicle.coverage import VehiclePath
@@ -35,7 +35,8 @@ class FieldResult:
 
     mask: (H, W) bool net px (True = row); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
-    notes: sentences for the user (what scale was used and why); seconds: time per stage.
+    notes: sentences for the user (what scale was used and why); warnings: what the user must
+    see even with -q (a mask that looks inverted); seconds: time per stage.
     """
 
     info: FieldInfo
@@ -48,6 +49,8 @@ class FieldResult:
     plan: FieldPlan
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    scale: FieldScale | None = None
+    warnings: list[str] = field(default_factory=list)
     vehicle: VehiclePath | None = None  # the drivable path, net px (what the missions drive)
 
 
@@ -67,28 +70,60 @@ def field_occupancy(info: FieldInfo, config: Config):
     return _OCCUPANCY[key]
 
 
+def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                 spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+    """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
+    ``config.robot`` (issue 17): every option in metres becomes net px through the field's
+    ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
+    the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable).
+    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
+    from .vehicle.coverage import plan_field_path
+
+    return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+
+
+def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                    spacing_px: float | None = None) -> PlannedPath:
+    """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores)."""
+    return plan_vehicle(mask, detections, config, scale, spacing_px).planned()
+
+
+def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
+                   config: Config) -> tuple[Detections, str | None]:
+    """At most ``config.max_detections_per_spacing2`` detections per spacing_px^2 of a net px
+    grid of ``shape`` (and never fewer than ``config.min_detections_cap``): the most
+    confident, and a sentence saying so when some were dropped (else None)."""
+    area = shape[0] * shape[1] / max(spacing_px, 1.0) ** 2
+    cap = max(config.min_detections_cap, int(config.max_detections_per_spacing2 * area))
+    if len(det) <= cap:
+        return det, None
+    keep = np.sort(np.argsort(-det.conf, kind="stable")[:cap])
+    return Detections(det.xy[keep], det.conf[keep]), (
+        f"the network found {len(det)} waypoints, more than a mask of rows gives ({cap} for this area); "
+        f"planned with the {cap} most confident: is the mask clean (grey levels, JPEG noise, speckle)?")
+
+
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
-               part=None) -> FieldResult:
+               part=None, info: FieldInfo | None = None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
 
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
-    raster); only it is read and planned, and the plan carries its field_id and attrs."""
-    from .rows.blocks import part_row_spacing
+    raster); only it is read and planned, and the plan carries its field_id and attrs.
+    info: the raster's ``FieldInfo`` when it was opened already (``blocks.split_field``)."""
     from .field.parcels import read_part_valid
     from .field.raster import open_field, read_mask, resampled_length
-    from .vehicle.coverage import plan_field_path
+    from .rows.blocks import part_row_spacing
 
     seconds = {}
     t0 = time.perf_counter()
-    info = open_field(path, invert=invert)
+    if info is None:
+        info = open_field(path, invert=invert)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
-    if config.conf_threshold is None:
-        config = config.with_(conf_threshold=detector.conf_threshold)
+    config = detector.thresholds(config)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
     spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
-    notes = list(occupancy.warnings) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
@@ -105,11 +140,12 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 
     t0 = time.perf_counter()
     det = detect_tiled(detector, mask, config, progress)
+    det, too_many = cap_detections(det, mask.shape, spacing.spacing_px * grid.scale, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    metres_per_px = spacing_m / (spacing.spacing_px * grid.scale)  # net px, the field's one scale value
-    vehicle = plan_field_path(mask, det, config, metres_per_px, valid)
+    scale = FieldScale.of(spacing, spacing_m, factor)
+    vehicle = plan_vehicle(mask, det, config, scale, spacing.spacing_px * factor, valid)
     planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:
@@ -119,7 +155,9 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, vehicle)
+    warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
+                       vehicle)
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
@@ -234,17 +272,28 @@ class FieldReport:
     message: str = ""
     notes: tuple[str, ...] = ()
     written: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()  # what the user must see even with -q (a mask that looks inverted)
+    skipped: bool = False  # planned by an earlier run whose outputs are complete; status is that run's
+    # the georeferenced plan (for the batch's parent, which writes a raster's vector files);
+    # not part of the report's JSON
+    plan: FieldPlan | None = field(default=None, repr=False, compare=False)
+
+    def summary(self) -> dict:
+        """The report as JSON-ready values (without ``plan``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "plan"}
 
 
 def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: MissionSettings = MissionSettings(),
               invert: bool = False, model_path=None, overwrite: bool = False, progress=None,
-              part=None) -> FieldReport:
-    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs.
+              part=None, info: FieldInfo | None = None) -> FieldReport:
+    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs: the one
+    function that runs a field, for the CLI, the batch workers and QGIS (through the CLI).
     Raises the library's typed errors; a plan that left lanes out still writes what it
-    planned and is reported as "incomplete"."""
+    planned and is reported as "incomplete". The report carries the plan (``plan``)."""
     t0 = time.perf_counter()
     check_outputs(outputs, overwrite)
-    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part)
+    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
+                        info=info)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
         written = write_outputs(result, outputs, missions, overwrite)
     return field_report(path, result, written, time.perf_counter() - t0)
@@ -259,7 +308,7 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written))
+                       tuple(str(p) for p in written), tuple(result.warnings), plan=result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

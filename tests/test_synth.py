@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 
 from deepway_gis.cli.app import app
 from deepway_gis.errors import InputError
-from deepway_gis.learn.synth import MIN_ROWS, SPACING_PX, field_location, generate_field, write_geotiff
+from deepway_gis.learn.synth import MIN_ROWS, SPACING_PX, generate_field
+from deepway_gis.learn.synth_files import field_location, write_geotiff
 
 FIELDS = range(12)
 
@@ -56,6 +57,7 @@ def test_waypoints_inside_the_image_and_off_the_rows(straight, curved):
         assert on_row <= allowed * total
 
 
+@pytest.mark.slow
 def test_waypoints_lie_between_the_two_rows_of_their_lane(straight):
     for f in straight:
         for (x, y), lane in zip(f.waypoints, f.lane):
@@ -147,6 +149,7 @@ def test_label_depth_past_the_shorter_row_end(placement, lo, hi):
     assert np.all(depth[:, 1] >= depth[:, 0])
 
 
+@pytest.mark.slow
 def test_single_rows_are_cut_short_and_labelled_at_their_end():
     """Single short rows occur in the public sets (about 1 % of lane-end pairs step by more than
     a spacing); the generator draws them about twice as often, and the lanes beside such a row
@@ -265,7 +268,7 @@ def test_preview_draws_rows_and_two_waypoint_colours(tmp_path):
 
 def test_row_cut_rate_is_an_option_and_is_checked(tmp_path):
     from deepway_gis.errors import OutputError
-    from deepway_gis.learn.synth import SynthOptions, write_dataset
+    from deepway_gis.learn.synth_files import SynthOptions, write_dataset
 
     cut = generate_field(31, 0, row_cut_rate=1.0)
     plain = generate_field(31, 0, row_cut_rate=0.0)

@@ -478,16 +478,17 @@ def plan_vehicle_path(
 
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
-                    valid: np.ndarray | None = None) -> VehiclePath:
+                    valid: np.ndarray | None = None, spacing_px: float | None = None) -> VehiclePath:
     """Order the detections and plan the drivable coverage path of one field (net px).
 
     mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
     the field's one scale value (issue 10), which converts ``config.robot`` and
-    ``config.mission_tolerance_m`` to px."""
+    ``config.mission_tolerance_m`` to px; spacing_px: the row spacing in net px, measured
+    once by the pipeline (None: the ordering measures it)."""
     from ..order.lanes import order_field
 
     robot = config.robot
-    waypoints, lanes = order_field(mask, detections, config)
+    waypoints, lanes = order_field(mask, detections, config, spacing_px)
     clearance = robot.clearance / metres_per_px
     tolerance = config.mission_tolerance_m / metres_per_px
     free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid)

@@ -1,0 +1,129 @@
+"""The user's options, checked before any work: numeric and mission options in their
+ranges, and output names that neither repeat each other nor name an input.
+
+Every check raises ``InputError`` with one sentence that names the option as the user typed
+it (``--row-spacing``), so ``deepway plan`` and ``deepway export`` refuse a bad value in a
+fraction of a second instead of after minutes of planning (or, worse, with exit 0 and a
+wrong mission: ``--simplify nan`` used to keep only the lane ends). NaN and infinities are
+refused everywhere; the ranges below say where their bounds come from.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import InputError
+
+VEHICLES = ("rover", "copter")  # mission.MAV_TYPE's keys
+
+
+@dataclass(frozen=True)
+class Range:
+    """low <= value <= high (``open_low``: low < value; ``open_high``: value < high)."""
+
+    low: float
+    high: float
+    open_low: bool = False
+    open_high: bool = False
+
+    def describe(self) -> str:
+        low = f"above {self.low:g}" if self.open_low else f"at least {self.low:g}"
+        high = f"below {self.high:g}" if self.open_high else f"at most {self.high:g}"
+        return f"{low} and {high}"
+
+    def holds(self, v: float) -> bool:
+        above = v > self.low if self.open_low else v >= self.low
+        below = v < self.high if self.open_high else v <= self.high
+        return math.isfinite(v) and above and below
+
+
+# Row spacing: vineyards 1.5-3.5 m, orchards 3-8 m; 50 m is far beyond any row crop and keeps
+# the resample factor finite (the factor checks of pipeline.choose_scale come after).
+ROW_SPACING_M = Range(0.0, 50.0, open_low=True)
+# Clearance from the rows: half a vehicle's width; 10 m is half the widest farm machinery.
+CLEARANCE_M = Range(0.0, 10.0)
+# A* heuristic weight w (paper eq. 5): below 1 only slows the search down (1 is optimal A*);
+# above 10 the search is greedy and the paths stray far from the shortest.
+ASTAR_WEIGHT = Range(1.0, 10.0)
+# Confidence threshold t_c: a probability strictly between 0 and 1 (paper: 0.9).
+CONF_THRESHOLD = Range(0.0, 1.0, open_low=True, open_high=True)
+# Mission simplification (Douglas-Peucker) tolerance: 0 keeps every vertex; above 10 m (four
+# row spacings of a vineyard) a simplified lane would cut through the rows beside it.
+SIMPLIFY_M = Range(0.0, 10.0)
+# Altitude above home: MAVLink stores it as float32; 10 km is above any ArduPilot mission.
+ALTITUDE_M = Range(-1000.0, 10_000.0)
+# Speed: MAV_CMD_DO_CHANGE_SPEED needs a positive speed; 100 m/s is beyond every rover and copter.
+SPEED_MS = Range(0.0, 100.0, open_low=True)
+# Local worker processes.
+WORKERS = Range(1, 4096)
+# Ground resolution given to ``deepway evaluate``: 1 mm to 1 km per pixel.
+M_PER_PX = Range(0.001, 1000.0)
+
+# option name (as a Python identifier) -> its range, for cli.options.check_numbers
+RANGES = {
+    "row_spacing": ROW_SPACING_M, "clearance": CLEARANCE_M, "astar_weight": ASTAR_WEIGHT,
+    "conf_threshold": CONF_THRESHOLD, "simplify": SIMPLIFY_M, "altitude": ALTITUDE_M, "speed": SPEED_MS,
+    "workers": WORKERS, "m_per_px": M_PER_PX,
+}
+
+
+def check(option: str, value: float | None, limits: Range) -> None:
+    """InputError unless ``value`` (None: not given) is finite and inside ``limits``."""
+    if value is None:
+        return
+    if not limits.holds(float(value)):
+        raise InputError(f"{option} must be {limits.describe()}, got {value}")
+
+
+def check_mission(vehicle: str, altitude: float, speed: float | None, simplify_m: float | None,
+                  prefix: str = "--") -> None:
+    """The mission options of ``plan`` and ``export``."""
+    if vehicle not in VEHICLES:
+        raise InputError(f"{prefix}vehicle must be one of {', '.join(VEHICLES)}, got {vehicle!r}")
+    check(f"{prefix}altitude", altitude, ALTITUDE_M)
+    check(f"{prefix}speed", speed, SPEED_MS)
+    check(f"{prefix}simplify", simplify_m, SIMPLIFY_M)
+    if vehicle == "copter" and not altitude > 0:
+        raise InputError(f"a copter mission needs {prefix}altitude above 0 m (its height above home)")
+
+
+def _file_key(path: Path) -> tuple:
+    """The same key for two names of one file: its inode when it exists, else its real path."""
+    try:
+        st = path.stat()
+        return ("inode", st.st_dev, st.st_ino)
+    except OSError:
+        return ("path", os.path.realpath(path))
+
+
+def check_output_names(named: dict[str, Path | None], inputs: Sequence[Path], folder: bool = False) -> None:
+    """Before any work: no output names an input, and no two options name one file (a
+    Shapefile counts with its sidecar files), so nothing is written twice or over an input,
+    with or without --overwrite.
+
+    named: {option as typed: path or None}. folder: several rasters, -o names a folder and
+    the per-field options are names inside it (compared by name); --report stays a path.
+    -o and --waypoints may name one .gpkg or .kml (it holds both layers)."""
+    from .atomic import sidecars
+    from .export.formats import VECTOR_FORMATS
+
+    multi_layer = {f.extension for f in VECTOR_FORMATS.values() if f.multi_layer}
+
+    given = {k: Path(v) for k, v in named.items() if v is not None and not (folder and k == "-o")}
+    shared = {k for k in ("-o", "--waypoints") if k in given and given[k].suffix.lower() in multi_layer}
+    ins = {_file_key(Path(p)): Path(p) for p in inputs}
+    seen: dict[tuple, str] = {}
+    for option, path in given.items():
+        by_name = folder and option != "--report"
+        for part in sidecars(path):
+            key = ("name", part.name) if by_name else _file_key(part)
+            if key in ins:
+                raise InputError(f"{option} {path} is the input {ins[key]}; choose another output name")
+            other = seen.get(key)
+            if other is not None and other != option and not {other, option} <= shared:
+                raise InputError(f"{other} and {option} both name {path}; give each output its own file")
+            seen[key] = option

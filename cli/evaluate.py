@@ -5,6 +5,8 @@ DATASET_DIR holds imgN.png masks (rows black) and waypoints.csv (N_img,x_wp,y_wp
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
@@ -58,7 +60,8 @@ def evaluate(
         if json_out is not None:
             check_writable([json_out], overwrite)
         check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px)
-        config = DEFAULT.with_(conf_threshold=conf_threshold, clearance_m=clearance)
+        robot = replace(DEFAULT.robot, clearance_m=clearance) if clearance is not None else None
+        config = DEFAULT.with_(conf_threshold=conf_threshold, robot=robot)
         model_det = None if gt_as_prediction else model_detector(model, scale)
         scale_used = None if gt_as_prediction else scale
         planner = None if no_plan else pipeline_planner(config, m_per_px)
@@ -81,7 +84,7 @@ def evaluate(
         if json_out is not None:
             import json
 
-            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.clearance_m)
+            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.robot.clearance)
             write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)

@@ -26,6 +26,8 @@ from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
 from .types import Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
+from .export.mission import Implement
+from .vehicle.coverage import VehiclePath
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,7 @@ class FieldResult:
     seconds: dict = field(default_factory=dict)
     scale: FieldScale | None = None
     warnings: list[str] = field(default_factory=list)
+    vehicle: VehiclePath | None = None  # the drivable path, net px (what the missions drive)
 
 
 _OCCUPANCY: dict = {}
@@ -68,15 +71,22 @@ def field_occupancy(info: FieldInfo, config: Config):
     return _OCCUPANCY[key]
 
 
+def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                 spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+    """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
+    ``config.robot`` (issue 17): every option in metres becomes net px through the field's
+    ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
+    the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable).
+    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
+    from .vehicle.coverage import plan_field_path
+
+    return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+
+
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
                     spacing_px: float | None = None) -> PlannedPath:
-    """Order and plan one field's detections (net px) as ``deepway plan`` does: every option in
-    metres becomes net px through the field's ``scale``; ``spacing_px``: the row spacing in
-    net px measured once for the field (None: the ordering measures it on the mask).
-    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
-    from .plan.astar import plan_path
-
-    return plan_path(mask, detections, config, clearance_px=scale.px(config.clearance_m), spacing_px=spacing_px)
+    """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores)."""
+    return plan_vehicle(mask, detections, config, scale, spacing_px).planned()
 
 
 def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
@@ -101,7 +111,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
     raster); only it is read and planned, and the plan carries its field_id and attrs.
     info: the raster's ``FieldInfo`` when it was opened already (``blocks.split_field``)."""
-    from .field.parcels import read_part
+    from .field.parcels import read_part_valid
     from .field.raster import open_field, read_mask, resampled_length
     from .rows.blocks import part_row_spacing
     from .rows.rowmap import row_map
@@ -120,11 +130,12 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
     grid = georef.NetGrid(scale=factor, col_off=float(c0), row_off=float(r0))
+    valid = None
     if part is None:
         occ, valid = read_mask(info, ratio=ratio)
         mask = occ & valid
     else:
-        mask = read_part(info, part, out_shape, ratio)
+        mask, valid = read_part_valid(info, part, out_shape, ratio)
         if not mask.any():
             raise InputError(f"{info.path}: {part.field_id} holds no occupied pixels")
     seconds["read"] = time.perf_counter() - t0
@@ -136,7 +147,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 
     t0 = time.perf_counter()
     scale = FieldScale.of(spacing, spacing_m, factor)
-    planned = plan_detections(mask, det, config, scale, spacing.spacing_px * factor)
+    vehicle = plan_vehicle(mask, det, config, scale, spacing.spacing_px * factor, valid)
+    planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
@@ -154,7 +166,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
     warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings)
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
+                       vehicle)
 
 
 def field_lines(info: FieldInfo, grid: georef.NetGrid, rm) -> tuple[list[FieldLine], list[FieldLine]]:
@@ -231,10 +244,17 @@ class Outputs:
 
 @dataclass(frozen=True)
 class MissionSettings:
+    """How a planned field's missions are written. simplify_m: their lateral tolerance (the
+    planner's ``Config.mission_tolerance_m`` for ``deepway plan``); implement, turn_speed,
+    max_items: see ``export.mission.write_missions`` and ``Drive``."""
+
     altitude: float = 0.0
     speed: float | None = None
-    simplify_m: float = DEFAULT.mission_simplify_m
+    simplify_m: float = DEFAULT.mission_tolerance_m
     vehicle: str = "rover"
+    implement: Implement | None = None
+    turn_speed: float | None = None
+    max_items: int = DEFAULT.mission_max_items
 
 
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
@@ -253,7 +273,7 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
     """Write the vector files, missions and preview of one planned field (each atomically)."""
     from .export.vector import write_plans
-    from .export.mission import vertex_indices, write_missions
+    from .export.mission import Drive, write_missions
 
     written = []
     plan = result.plan
@@ -262,10 +282,11 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
                                outputs.waypoints if outputs.path else None, overwrite=overwrite,
                                rows_out=outputs.rows, lanes_out=outputs.lanes)  # fmt: skip
     if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
-        keep = vertex_indices(plan.path_lonlat, plan.wp_lonlat) if len(plan.wp_lonlat) else None
-        write_missions(plan.path_lonlat, keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
+        vehicle = result.vehicle
+        drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)
+        write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
                        altitude=missions.altitude, speed=missions.speed, simplify_m=missions.simplify_m,
-                       vehicle=missions.vehicle, overwrite=overwrite)
+                       vehicle=missions.vehicle, overwrite=overwrite, drive=drive, max_items=missions.max_items)
         written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
     if outputs.preview:
         from .export.preview import render_preview, save_png

@@ -44,6 +44,8 @@ def test_deepway_plan_loads_no_training_code(tmp_path):
     out = subprocess.run([sys.executable, "-c", PROBE, str(SAMPLE), str(tmp_path / "p.geojson"),
                           str(tmp_path / "m.waypoints")], capture_output=True, text=True, timeout=300)
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result["code"] in (0, None), out.stderr
+    # 1: planned, some lanes left out (the sample field's 3 lanes without a centre line at the
+    # default clearance to the rows' pixel edges, issue 17)
+    assert result["code"] in (0, 1, None), out.stderr
     assert (tmp_path / "p.geojson").exists()
     assert result["loaded"] == [], result["loaded"]

@@ -60,13 +60,21 @@ class CorridorConfig:
     # A corridor more than this many times wider than the widest neighbour sharing one of its
     # rows is the track between two blocks, not a lane; a fan's neighbours differ by < 10 %.
     max_width_ratio: float = 1.6
+    # Centre lines inside one row component (rows touching) must be at least this many typical
+    # half widths from the rows: a fan's narrowest lanes are half the typical width, notches
+    # in a ragged row edge a pixel or two.
+    min_half_ratio: float = 0.3
     # Centre-line pixels farther than this from both rows (in typical half widths) are open
     # headland, whatever the angle test says.
     max_half_width_ratio: float = 3.0
     # Breaks in a centre line up to this many typical half widths are bridged.
-    bridge_half_widths: float = 0.5
+    bridge_half_widths: float = 1.0
     # Polyline vertices every this many px along a centre line (a spacing holds 2-4 of them).
     vertex_step_px: float = 4.0
+    # The centre line's test ends a little past the shorter row's tip (see opposite_cos); the
+    # lane's entrance is this far inside. Measured on satellite_curved_dev: its labels lie a
+    # median 0.32 spacings inside the untrimmed ends (quartiles 0.19-0.45), 0.05 across.
+    end_inset_spacings: float = 0.3
     # A detection matches a corridor end within this many local spacings (neighbouring ends
     # are one spacing apart, so half of it keeps them apart).
     match_radius_spacings: float = 0.5
@@ -138,17 +146,43 @@ def _row_width(rows: np.ndarray) -> float:
     return max(1.0, 4.0 * (float(inner[rows].mean()) - 0.5))
 
 
+TENSOR_SCALE = 4  # the smoothed structure tensor varies slowly: kept at 1/4 resolution
+
+
+def _ridge_half_width(mask: np.ndarray, max_half: float) -> float | None:
+    """A first look at the lanes' half width, before the rows are labelled: the median of
+    the free space's distance to the rows on its ridges (local maxima), ignoring open
+    ground farther than ``max_half``. Within 0.6 px of the centre lines' own median on every
+    satellite_curved_dev field (measured), and it sets only the scale of the clean-ups."""
+    d = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5)
+    ridge = (d >= cv2.dilate(d, np.ones((3, 3), np.uint8))) & (d > 0) & (d < max_half)
+    return float(np.median(d[ridge])) if ridge.any() else None
+
+
 def _directions(rows: np.ndarray, sigma: float) -> np.ndarray:
     """Local row direction (H, W) in radians modulo pi: the structure tensor of the rows
-    smoothed by a Gaussian of ``sigma`` px (normal to the dominant gradient)."""
+    smoothed by a Gaussian of ``sigma`` px (normal to the dominant gradient), computed at
+    1/TENSOR_SCALE resolution and read back at the nearest small pixel."""
+    h, w = rows.shape
     img = cv2.GaussianBlur(rows.astype(np.float32), (0, 0), 1.0)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-    jxx, jxy, jyy = (cv2.GaussianBlur(a, (0, 0), sigma) for a in (gx * gx, gx * gy, gy * gy))
-    return np.mod(0.5 * np.arctan2(2 * jxy, jxx - jyy) + np.pi / 2, np.pi)
+    size = (max(1, w // TENSOR_SCALE), max(1, h // TENSOR_SCALE))
+    small_sigma = max(sigma / TENSOR_SCALE, 1.0)
+    jxx, jxy, jyy = (
+        cv2.GaussianBlur(cv2.resize(a, size, interpolation=cv2.INTER_AREA), (0, 0), small_sigma)
+        for a in (gx * gx, gx * gy, gy * gy)
+    )
+    angle = np.mod(0.5 * np.arctan2(2 * jxy, jxx - jyy) + np.pi / 2, np.pi).astype(np.float32)
+    return cv2.resize(angle, (w, h), interpolation=cv2.INTER_NEAREST)
 
 
-N_ORIENTATIONS = 12  # orientations of the line closing: 15 degrees apart, finer than any bend over a gap
+N_ORIENTATIONS = 8  # orientations of the line closing, 22.5 degrees apart: over a gap of 0.6 spacings the
+# element strays at most 0.06 spacings from the row's axis
+# The first look at the free width ignores ground farther than this share of the image
+# side from every row (open ground; the widest lanes of the public sets are 1/16 of it).
+FIRST_MAX_HALF_FRACTION = 1 / 16
+MIN_REACH_PX = 2  # centre-line pixels this close are always neighbours (a one-pixel break)
 
 
 def _close_along(rows: np.ndarray, length: int, sigma: float) -> np.ndarray:
@@ -227,39 +261,67 @@ def _trace(ids, reach):  # pragma: no cover - compiled
     return piece, hops
 
 
-def _medial(rows_lab: np.ndarray, opposite_cos: float):
+@njit(cache=True)
+def _medial_kernel(rows_lab, dist, lab, row_pix, opposite_cos, min_half, max_half):  # pragma: no cover - compiled
+    """The centre-line test on every pair of 4-neighbouring free pixels (see ``_medial``);
+    pixels farther than ``max_half`` from every row are skipped.
+
+    Returns (key (H, W) int64, 0 = not a centre-line pixel; half (H, W) float32, the
+    distance to the nearest row pixel on centre-line pixels, 0 elsewhere)."""
+    h, w = rows_lab.shape
+    n = np.int64(rows_lab.max()) + 1
+    key = np.zeros((h, w), np.int64)
+    half = np.zeros((h, w), np.float32)
+    for y in range(h):
+        for x in range(w):
+            if rows_lab[y, x] != 0 or dist[y, x] > max_half:
+                continue
+            p = row_pix[lab[y, x] - 1]
+            py, px = p // w, p % w
+            lp = rows_lab[py, px]
+            vx, vy = px - x, py - y
+            hp = np.sqrt(vx * vx + vy * vy)
+            for k in range(2):
+                qy, qx = y + k, x + 1 - k
+                if qy >= h or qx >= w or rows_lab[qy, qx] != 0 or dist[qy, qx] > max_half:
+                    continue
+                q = row_pix[lab[qy, qx] - 1]
+                ry, rx = q // w, q % w
+                lq = rows_lab[ry, rx]
+                ux, uy = rx - qx, ry - qy
+                hq = np.sqrt(ux * ux + uy * uy)
+                if lp == lq and (min_half < 0 or min(hp, hq) < min_half):
+                    continue
+                if vx * ux + vy * uy >= opposite_cos * hp * hq:
+                    continue
+                kk = min(lp, lq) * n + max(lp, lq)
+                key[y, x] = kk
+                key[qy, qx] = kk
+                half[y, x] = hp
+                half[qy, qx] = hq
+    return key, half
+
+
+def _medial(rows_lab: np.ndarray, opposite_cos: float, min_half: float | None, max_half: float):
     """Centre-line pixels between pairs of rows.
 
-    Returns (flat pixel index (P,), pair key (P,) int64 = i * (n + 1) + j with row labels
-    i < j, half width (P,) float px: distance to the nearest row pixel)."""
-    h, w = rows_lab.shape
-    free = rows_lab == 0
-    _, lab = cv2.distanceTransformWithLabels(
-        free.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5, labelType=cv2.DIST_LABEL_PIXEL
-    )
-    row_pix = np.flatnonzero(~free.ravel())  # OpenCV numbers the zero pixels in raster order
-    near = row_pix[np.maximum(lab.ravel(), 1) - 1]
-    near_lab = rows_lab.ravel()[near].reshape(h, w)
-    yy, xx = np.divmod(np.arange(h * w), w)
-    vx = (near % w - xx).reshape(h, w).astype(np.float32)
-    vy = (near // w - yy).reshape(h, w).astype(np.float32)
-    norm = np.hypot(vx, vy)
-    n = int(rows_lab.max()) + 1
-    idx, keys, half = [], [], []
-    for (sy, sx) in ((0, 1), (1, 0)):
-        p = (slice(0, h - sy), slice(0, w - sx))
-        q = (slice(sy, h), slice(sx, w))
-        lp, lq = near_lab[p], near_lab[q]
-        ok = free[p] & free[q] & (lp != lq)
-        dot = vx[p] * vx[q] + vy[p] * vy[q]
-        ok &= dot < opposite_cos * norm[p] * norm[q]
-        ry, rx = np.nonzero(ok)
-        key = np.minimum(lp[ok], lq[ok]).astype(np.int64) * n + np.maximum(lp[ok], lq[ok])
-        for oy, ox in ((0, 0), (sy, sx)):
-            idx.append((ry + oy) * w + rx + ox)
-            keys.append(key)
-            half.append(norm[ry + oy, rx + ox])
-    return np.concatenate(idx), np.concatenate(keys), np.concatenate(half)
+    Every free pixel gets its nearest row pixel from OpenCV's distance transform (5x5 mask,
+    labels per pixel). Two 4-neighbouring free pixels lie on the centre line between rows i
+    and j when their nearest row pixels are on rows i != j and in opposite directions (the
+    cosine of the angle between the two vectors below ``opposite_cos``). min_half: None,
+    only borders between two different rows; else also centre lines between two parts of one
+    row component (rows that touch somewhere, or a comb of rows joined at their ends), where
+    both nearest points are at least ``min_half`` px away (the notches of a ragged row edge
+    are closer).
+
+    Returns (key (H, W) int64: i * n + j for rows i <= j (n = labels + 1), 0 elsewhere;
+    half (H, W) float32: a centre-line pixel's distance to its nearest row pixel). Pixels
+    farther than ``max_half`` from every row are open ground, skipped."""
+    free = (rows_lab == 0).astype(np.uint8)
+    dist, lab = cv2.distanceTransformWithLabels(free, cv2.DIST_L2, cv2.DIST_MASK_5, labelType=cv2.DIST_LABEL_PIXEL)
+    row_pix = np.flatnonzero(free.ravel() == 0)  # OpenCV numbers the zero pixels in raster order
+    return _medial_kernel(rows_lab.astype(np.int32), dist, lab, row_pix.astype(np.int64), opposite_cos,
+                          -1.0 if min_half is None else float(min_half), float(max_half))
 
 
 def find_corridors(mask: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS) -> Corridors:
@@ -274,13 +336,10 @@ def find_corridors(mask: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS)
     if mask.sum() < 4 or mask.all():
         return empty
     row_width = _row_width(mask)
-    # A first look at the free width (before closing, with a provisional spacing) sets the
-    # scale of everything else: the median half width of the centre lines.
-    n0, lab0 = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    _, _, half0 = _medial(lab0, config.opposite_cos)
-    if len(half0) == 0:
+    h_first = _ridge_half_width(mask, FIRST_MAX_HALF_FRACTION * max(h, w))
+    if h_first is None:
         return empty
-    spacing = 2.0 * float(np.median(half0)) + row_width
+    spacing = 2.0 * h_first + row_width
     rows = _close_along(mask, int(round(config.gap_close_spacings * spacing)) | 1, spacing)
     n_rows, rows_lab, stats, _ = cv2.connectedComponentsWithStats(rows.astype(np.uint8), connectivity=8)
     small = stats[:, cv2.CC_STAT_AREA] < config.min_row_area_spacings * spacing * row_width
@@ -288,31 +347,31 @@ def find_corridors(mask: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS)
     if small.any():
         keep = np.concatenate([[0], np.cumsum(~small[1:])]) * ~small
         rows_lab = keep[rows_lab].astype(np.int32)
-    idx, keys, half = _medial(rows_lab, config.opposite_cos)
+    keyimg, halfimg = _medial(rows_lab, config.opposite_cos, config.min_half_ratio * h_first,
+                              config.max_half_width_ratio * h_first)
+    idx = np.flatnonzero(keyimg)
     if len(idx) == 0:
         return Corridors([], rows_lab, spacing, row_width)
+    keys, half = keyimg.ravel()[idx], halfimg.ravel()[idx]
     h0 = float(np.median(half))
     spacing = 2.0 * h0 + row_width
-    near = half <= config.max_half_width_ratio * h0
-    idx, keys, half = idx[near], keys[near], half[near]
     ukeys, pair = np.unique(keys, return_inverse=True)
     ids = np.zeros(h * w, np.int32)
     ids[idx] = pair + 1
-    halfimg = np.zeros(h * w, np.float32)
-    halfimg[idx] = half
+    halfimg = halfimg.ravel()
     ids = ids.reshape(h, w)
     # breaks of a few px in a centre line (ragged rows make the angle test flicker) are
     # bridged: pixels of one pair of rows this close are neighbours
-    reach = max(1, int(round(config.bridge_half_widths * h0)))
+    reach = max(MIN_REACH_PX, int(round(config.bridge_half_widths * h0)))
     piece, hops = _trace(ids, reach)
     step = max(1, int(round(config.vertex_step_px / reach)))  # hops per polyline vertex
-    corridors = _polylines(piece.ravel(), hops.ravel(), ids.ravel(), halfimg, ukeys, int(rows_lab.max()) + 1, w, spacing, step, config)
+    corridors = _polylines(piece.ravel(), hops.ravel(), ids.ravel(), halfimg, ukeys, int(rows_lab.max()) + 1, w, spacing, step, reach, config)
     corridors = _drop_tracks(corridors, config)
-    corridors = _orient_rows(corridors, rows_lab)
-    return Corridors(_blocks(corridors), rows_lab, spacing, row_width)
+    corridors = _orient_ends(_blocks(corridors))
+    return Corridors(_orient_rows(corridors, rows_lab), rows_lab, spacing, row_width)
 
 
-def _polylines(piece, hops, ids, halfimg, ukeys, n_lab, w, spacing, step, config) -> list[Corridor]:
+def _polylines(piece, hops, ids, halfimg, ukeys, n_lab, w, spacing, step, reach, config) -> list[Corridor]:
     """One provisional Corridor per long enough piece (rows in pair order, block 0)."""
     sel = np.flatnonzero(piece)
     if len(sel) == 0:
@@ -330,7 +389,8 @@ def _polylines(piece, hops, ids, halfimg, ukeys, n_lab, w, spacing, step, config
     x = np.bincount(b, weights=sel % w + 0.5, minlength=total)
     y = np.bincount(b, weights=sel // w + 0.5, minlength=total)
     out = []
-    for p in range(1, n_piece + 1):
+    long_enough = np.flatnonzero(max_hops * reach >= config.min_length_spacings * spacing)
+    for p in long_enough[long_enough > 0]:
         lo, hi = offset[p - 1], offset[p]
         c = cnt[lo:hi]
         ok = c > 0
@@ -344,8 +404,19 @@ def _polylines(piece, hops, ids, halfimg, ukeys, n_lab, w, spacing, step, config
         key = int(ukeys[ids[member[0]] - 1])
         half = halfimg[member]
         width = 2.0 * float(np.median(half[half > 0]))
+        xy = _trim(xy, config.end_inset_spacings * spacing)
         out.append(Corridor(len(out), xy, width, xy[0], xy[-1], key // n_lab, key % n_lab, 0))
     return out
+
+
+def _trim(xy: np.ndarray, inset: float) -> np.ndarray:
+    """The polyline xy (K, 2) without its first and last ``inset`` px of arc length (never
+    shorter than a third of it)."""
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    inset = min(inset, s[-1] / 3)
+    keep = np.concatenate([[inset], s[(s > inset) & (s < s[-1] - inset)], [s[-1] - inset]])
+    return np.stack([np.interp(keep, s, xy[:, 0]), np.interp(keep, s, xy[:, 1])], axis=1)
 
 
 def _drop_tracks(corridors: list[Corridor], config: CorridorConfig) -> list[Corridor]:
@@ -412,3 +483,201 @@ def _blocks(corridors: list[Corridor]) -> list[Corridor]:
     block_of = root[pairs[:, 0]]
     _, block = np.unique(block_of, return_inverse=True)
     return [_renumber(c, c.id, block=int(b)) for c, b in zip(corridors, block)]
+
+
+def _neighbours(corridors: list[Corridor]) -> np.ndarray:
+    """(L, L) bool: corridors sharing a row (never a corridor with itself)."""
+    pairs = np.array([[c.row_left, c.row_right] for c in corridors]).reshape(-1, 2)
+    share = (pairs[:, None, :, None] == pairs[None, :, None, :]).any(axis=(2, 3))
+    np.fill_diagonal(share, False)
+    return share
+
+
+def _orient_ends(corridors: list[Corridor]) -> list[Corridor]:
+    """Give neighbouring corridors the same sense: end_a of each on the side where its
+    neighbour's end_a is (so end_a is one side of a block, the A group, however the rows
+    bend). Breadth-first over the neighbours from the first corridor of each block."""
+    if not corridors:
+        return corridors
+    share = _neighbours(corridors)
+    a = np.array([c.end_a for c in corridors])
+    b = np.array([c.end_b for c in corridors])
+    flip = np.zeros(len(corridors), bool)
+    seen = np.zeros(len(corridors), bool)
+    for start in range(len(corridors)):
+        if seen[start]:
+            continue
+        seen[start] = True
+        queue = [start]
+        while queue:
+            k = queue.pop(0)
+            ak, bk = (b[k], a[k]) if flip[k] else (a[k], b[k])
+            new = np.flatnonzero(share[k] & ~seen)
+            same = np.linalg.norm(a[new] - ak, axis=1) + np.linalg.norm(b[new] - bk, axis=1)
+            swapped = np.linalg.norm(b[new] - ak, axis=1) + np.linalg.norm(a[new] - bk, axis=1)
+            flip[new] = swapped < same
+            seen[new] = True
+            queue.extend(new.tolist())
+    return [
+        _renumber(c, c.id, xy=c.xy[::-1].copy(), end_a=c.end_b, end_b=c.end_a) if f else c
+        for c, f in zip(corridors, flip)
+    ]
+
+
+# ------------------------------------------------------------------------------- matching
+
+
+@dataclass(frozen=True)
+class LaneEnds:
+    """The two ends of every corridor, from the detections where they match.
+
+    xy: (L, 2, 2) float, net px: xy[k, 0] the end at corridor k's end_a, xy[k, 1] at end_b:
+    the matched detection's position, or the corridor's own end where none matched.
+    conf: (L, 2) the detection's confidence, 0 where inferred. detection: (L, 2) int, index
+    of the matched detection, -1 where inferred. inferred: (L, 2) bool, the end comes from
+    the geometry (where the corridor opens into the headland). spurious: (S,) int, indices of
+    the detections that match no corridor end.
+    """
+
+    xy: np.ndarray
+    conf: np.ndarray
+    detection: np.ndarray
+    inferred: np.ndarray
+    spurious: np.ndarray
+
+    @property
+    def n_spurious(self) -> int:
+        return len(self.spurious)
+
+
+def match_detections(corridors: Corridors, detections, config: CorridorConfig = DEFAULT_CORRIDORS) -> LaneEnds:
+    """Assign detections (``types.Detections``, net px) to corridor ends, one to one.
+
+    A detection can match an end closer than ``match_radius_spacings`` local spacings (the
+    corridor's free width plus the row width); pairs are taken by increasing distance (the
+    greedy matching, found as rounds of mutual nearest pairs, vectorised). An end with no
+    detection is inferred from the geometry and flagged; a detection matching no end is
+    spurious.
+    """
+    ends = corridors.ends()
+    n_ends = len(ends)
+    xy = np.asarray(detections.xy, float).reshape(-1, 2)
+    conf = np.asarray(detections.conf, float).reshape(-1)
+    radius = np.repeat([config.match_radius_spacings * (c.width_px + corridors.row_width_px) for c in corridors.corridors], 2)
+    det_of_end = np.full(n_ends, -1)
+    if n_ends and len(xy):
+        d = np.linalg.norm(xy[:, None, :] - ends[None, :, :], axis=2)
+        d[d >= radius[None, :]] = np.inf
+        while np.isfinite(d).any():
+            best_end = np.argmin(d, axis=1)
+            best_det = np.argmin(d, axis=0)
+            dets = np.flatnonzero(np.isfinite(d[np.arange(len(xy)), best_end]))
+            mutual = dets[best_det[best_end[dets]] == dets]
+            det_of_end[best_end[mutual]] = mutual
+            d[mutual, :] = np.inf
+            d[:, best_end[mutual]] = np.inf
+    matched = det_of_end >= 0
+    out_xy = ends.copy()
+    out_xy[matched] = xy[det_of_end[matched]]
+    out_conf = np.where(matched, conf[np.maximum(det_of_end, 0)] if len(conf) else 0.0, 0.0)
+    used = np.zeros(len(xy), bool)
+    used[det_of_end[matched]] = True
+    shape = (len(corridors), 2)
+    return LaneEnds(
+        out_xy.reshape(shape + (2,)), out_conf.reshape(shape), det_of_end.reshape(shape),
+        ~matched.reshape(shape), np.flatnonzero(~used),
+    )
+
+
+# ---------------------------------------------------------------------------------- route
+
+
+@dataclass(frozen=True)
+class Route:
+    """The order the corridors are driven in.
+
+    order: (L,) int, corridor indices in driving order; forward: (L,) bool, driven from
+    end_a to end_b (else b to a); headland_px: the straight-line length of the moves
+    between lanes (turns and moves between blocks), net px.
+    """
+
+    order: np.ndarray
+    forward: np.ndarray
+    headland_px: float
+
+
+@njit(cache=True)
+def _two_opt(entry, exit_, order, forward, max_passes):  # pragma: no cover - compiled
+    """2-opt on a sequence of directed lanes: reversing positions i..j reverses their order
+    and the sense of each, so only the two moves at its borders change (the moves inside
+    are the same straight lines driven backwards). Best improvement per pass.
+
+    entry, exit_: (L, 2, 2) [lane, sense] -> point (sense 1 = forward: enter at a, leave at b).
+    Returns the improved order and forward (int arrays)."""
+    n = len(order)
+    for _ in range(max_passes):
+        best, bi, bj = -1e-9, -1, -1
+        for i in range(n):
+            li, fi = order[i], forward[i]
+            ein = entry[li, fi]
+            for j in range(i, n):
+                lj, fj = order[j], forward[j]
+                xout = exit_[lj, fj]
+                old = 0.0
+                new = 0.0
+                if i > 0:
+                    prev = exit_[order[i - 1], forward[i - 1]]
+                    old += np.sqrt(((prev - ein) ** 2).sum())
+                    new += np.sqrt(((prev - entry[lj, 1 - fj]) ** 2).sum())
+                if j < n - 1:
+                    nxt = entry[order[j + 1], forward[j + 1]]
+                    old += np.sqrt(((xout - nxt) ** 2).sum())
+                    new += np.sqrt(((exit_[li, 1 - fi] - nxt) ** 2).sum())
+                if new - old < best:
+                    best, bi, bj = new - old, i, j
+        if bi < 0:
+            break
+        order[bi : bj + 1] = order[bi : bj + 1][::-1].copy()
+        forward[bi : bj + 1] = 1 - forward[bi : bj + 1][::-1]
+    return order, forward
+
+
+def route(ends: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS) -> Route:
+    """The order of lanes with the least headland travel (straight-line moves between the
+    end where a lane is left and the end where the next is entered).
+
+    ends: (L, 2, 2) net px, the two ends of each lane (``LaneEnds.xy`` or the corridors'
+    own ends). A nearest-neighbour tour from the lane end farthest from the field's centre
+    (a corner), then 2-opt over directed lanes (``_two_opt``) until no reversal shortens it.
+    Why not an exact solver: the problem is a travelling salesman over pairs of ends; on a
+    block whose neighbouring lanes share an end side the greedy tour already is the
+    serpentine (each turn to the nearest end is to the neighbour), which no reversal
+    improves, and 2-opt removes what the greedy start gets wrong at block borders and
+    between blocks (O(L^2) per pass, compiled; a few hundred lanes in milliseconds).
+    """
+    ends = np.asarray(ends, float).reshape(-1, 2, 2)
+    n = len(ends)
+    if n == 0:
+        return Route(np.zeros(0, int), np.zeros(0, bool), 0.0)
+    flat = ends.reshape(-1, 2)
+    centre = flat.mean(axis=0)
+    start = int(np.argmax(np.linalg.norm(flat - centre, axis=1)))
+    order = np.zeros(n, np.int64)
+    forward = np.zeros(n, np.int64)
+    free = np.ones(2 * n, bool)
+    pos = flat[start]
+    for k in range(n):
+        d = np.where(free, np.linalg.norm(flat - pos, axis=1), np.inf)
+        e = start if k == 0 else int(np.argmin(d))
+        lane, side = divmod(e, 2)
+        order[k], forward[k] = lane, 1 - side  # entered at a (side 0): forward
+        free[2 * lane : 2 * lane + 2] = False
+        pos = ends[lane, 1 - side]
+    # entry[lane, f]: where lane is entered when driven with forward = f; exit_ likewise
+    entry = np.stack([ends[:, 1], ends[:, 0]], axis=1)
+    exit_ = np.stack([ends[:, 0], ends[:, 1]], axis=1)
+    order, forward = _two_opt(entry, exit_, order, forward, config.max_route_passes)
+    leave = exit_[order, forward]
+    enter = entry[order, forward]
+    headland = float(np.linalg.norm(enter[1:] - leave[:-1], axis=1).sum())
+    return Route(order.astype(int), forward.astype(bool), headland)

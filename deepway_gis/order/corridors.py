@@ -20,8 +20,8 @@ direction, so straight, curved, S-shaped, L-shaped rows, fans and several blocks
 3. Each border piece (8-connected pixels of one pair of rows) is ordered along its length
    by two breadth-first searches (the farthest pixel from any pixel is an end; hops from it
    give the order; compiled with numba) and averaged into a polyline every few pixels.
-   Pieces shorter than ``min_length_spacings`` and borders far wider than their neighbours
-   (the track between two blocks facing each other) are not lanes.
+   Pieces shorter than ``min_length_spacings`` are not lanes (junction artefacts); a lane
+   twice as wide as its neighbours (a row missing) is still one.
 4. Blocks: corridors sharing a row are neighbours; the connected groups are blocks.
 
 ``match_detections`` gives every corridor end the nearest detection within a radius (or one
@@ -57,16 +57,15 @@ class CorridorConfig:
     # Pieces of centre line shorter than this are junction artefacts, not lanes: two spacings
     # (the shortest real lanes on satellite_curved_dev, img104's, are longer than 3).
     min_length_spacings: float = 2.0
-    # A corridor more than this many times wider than the widest neighbour sharing one of its
-    # rows is the track between two blocks, not a lane; a fan's neighbours differ by < 10 %.
-    max_width_ratio: float = 1.6
     # Centre lines inside one row component (rows touching) must be at least this many typical
     # half widths from the rows: a fan's narrowest lanes are half the typical width, notches
     # in a ragged row edge a pixel or two.
     min_half_ratio: float = 0.3
     # Centre-line pixels farther than this from both rows (in typical half widths) are open
-    # headland, whatever the angle test says.
-    max_half_width_ratio: float = 3.0
+    # headland, whatever the angle test says. Measured on satellite_curved_dev: its labels
+    # count lanes twice as wide as their neighbours (a row missing, img104, img120); 3 lost
+    # 12 of its 436 lanes, 6 none of those.
+    max_half_width_ratio: float = 6.0
     # Breaks in a centre line up to this many typical half widths are bridged.
     bridge_half_widths: float = 1.0
     # Polyline vertices every this many px along a centre line (a spacing holds 2-4 of them).
@@ -366,7 +365,6 @@ def find_corridors(mask: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS)
     piece, hops = _trace(ids, reach)
     step = max(1, int(round(config.vertex_step_px / reach)))  # hops per polyline vertex
     corridors = _polylines(piece.ravel(), hops.ravel(), ids.ravel(), halfimg, ukeys, int(rows_lab.max()) + 1, w, spacing, step, reach, config)
-    corridors = _drop_tracks(corridors, config)
     corridors = _orient_ends(_blocks(corridors))
     return Corridors(_orient_rows(corridors, rows_lab), rows_lab, spacing, row_width)
 
@@ -417,21 +415,6 @@ def _trim(xy: np.ndarray, inset: float) -> np.ndarray:
     inset = min(inset, s[-1] / 3)
     keep = np.concatenate([[inset], s[(s > inset) & (s < s[-1] - inset)], [s[-1] - inset]])
     return np.stack([np.interp(keep, s, xy[:, 0]), np.interp(keep, s, xy[:, 1])], axis=1)
-
-
-def _drop_tracks(corridors: list[Corridor], config: CorridorConfig) -> list[Corridor]:
-    """Drop corridors far wider than every neighbour sharing a row with them (the track
-    between two blocks facing each other); a corridor with no neighbour stays."""
-    if len(corridors) < 2:
-        return corridors
-    left = np.array([c.row_left for c in corridors])
-    right = np.array([c.row_right for c in corridors])
-    width = np.array([c.width_px for c in corridors])
-    share = (left[:, None] == left[None]) | (left[:, None] == right[None]) | (right[:, None] == left[None]) | (right[:, None] == right[None])
-    np.fill_diagonal(share, False)
-    widest = np.where(share, width[None], 0.0).max(axis=1)
-    keep = (widest == 0) | (width <= config.max_width_ratio * widest)
-    return [_renumber(c, k) for k, c in enumerate(c for c, ok in zip(corridors, keep) if ok)]
 
 
 def _renumber(c: Corridor, new_id: int, **changes) -> Corridor:

@@ -31,7 +31,13 @@ class Config:
     # are 1.3-22 % of the pixels on the public datasets, their inverse 78-99 %
     inverted_warn_fraction: float = 0.6
 
-    # --- order (paper, "Waypoint Refinement and Path Generation") ---
+    # --- order ---
+    # "corridors" (issue 16, order.corridors): lanes are the mask's free corridors between
+    # neighbouring rows, detections matched to their ends, route by tour + 2-opt; measured on
+    # satellite_curved_dev and satellite (README). "clusters": the paper's pipeline below
+    # (order.lanes: Hough angle, DBSCAN, A/B groups), also the fallback on a mask with no corridor.
+    ordering: str = "corridors"
+    # (paper, "Waypoint Refinement and Path Generation")
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP
     hough_min_line_frac: float = 0.05  # min line length, fraction of the image diagonal
     hough_max_gap_px: int = 10  # max gap bridged inside one row

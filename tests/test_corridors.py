@@ -235,7 +235,7 @@ def test_route_is_a_serpentine_on_one_block():
     mask, ends = straight(10)
     cs = find_corridors(mask)
     le = match_detections(cs, Detections(ends.reshape(-1, 2), np.ones(2 * len(ends))))
-    rt = route(le.xy)
+    rt = route(cs, le.xy)
     assert sorted(rt.order.tolist()) == list(range(len(cs)))
     turns = _serpentine_ok(le.xy, rt)
     assert np.all(turns < 1.5 * SPACING)  # every turn to the neighbour, never across the block
@@ -246,23 +246,36 @@ def test_route_is_a_serpentine_on_one_block():
 def test_route_finishes_a_block_before_the_next():
     mask, ends, sizes = two_blocks()
     cs = find_corridors(mask)
-    rt = route(cs.ends().reshape(-1, 2, 2))
+    rt = route(cs)
     blocks = np.array([cs.corridors[k].block for k in rt.order])
     assert np.count_nonzero(np.diff(blocks)) == 1  # one move between the blocks
 
 
-def test_route_2opt_repairs_a_bad_start():
-    # lanes given in shuffled order and senses: the route is still the serpentine's length
-    rng = np.random.default_rng(0)
-    n = 30
-    a = np.stack([np.zeros(n), np.arange(n) * SPACING], axis=1)
-    b = a + np.array([200.0, 0.0])
-    ends = np.stack([a, b], axis=1)
-    perm = rng.permutation(n)
-    flip = rng.random(n) < 0.5
-    shuffled = np.where(flip[:, None, None], ends[perm][:, ::-1], ends[perm])
-    rt = route(shuffled)
-    assert rt.headland_px == pytest.approx((n - 1) * SPACING, rel=1e-6)
+@pytest.mark.parametrize("field", [irregular, l_shaped, fan, s_shaped], ids=lambda f: f.__name__)
+def test_route_goes_lane_by_neighbouring_lane(field):
+    mask, _ = field()
+    cs = find_corridors(mask)
+    rt = route(cs)
+    rows = [{cs.corridors[k].row_left, cs.corridors[k].row_right} for k in rt.order]
+    assert all(p & q for p, q in zip(rows[:-1], rows[1:]))  # each next lane shares a row
+    xy = np.array([cs.ends()[2 * k : 2 * k + 2][:: 1 if f else -1] for k, f in zip(rt.order, rt.forward)])
+    turns = np.linalg.norm(xy[1:, 0] - xy[:-1, 1], axis=1)
+    assert np.all(turns < 2.5 * SPACING)  # a turn at the same side, never across the field
+
+
+def test_route_senses_are_the_cheapest_for_the_order():
+    # staggered ends: the dynamic programme's total equals the best of all 2^n senses
+    import itertools
+
+    mask, _ = irregular(n_rows=7)
+    cs = find_corridors(mask)
+    rt = route(cs)
+    ends = cs.ends().reshape(-1, 2, 2)[rt.order]
+    best = np.inf
+    for senses in itertools.product([True, False], repeat=len(ends)):
+        xy = np.array([e if f else e[::-1] for e, f in zip(ends, senses)])
+        best = min(best, np.linalg.norm(xy[1:, 0] - xy[:-1, 1], axis=1).sum())
+    assert rt.headland_px == pytest.approx(best)
 
 
 def test_config_is_honoured():

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from rowfields import curved_field, straight_field
 
+from deepway_gis.config import DEFAULT
 from deepway_gis.learn.metrics import coverage_score
 from deepway_gis.plan.astar import Grid, plan_ordered, plan_path
 from deepway_gis.types import GROUP_A, GROUP_B, Detections, OrderedWaypoints
@@ -133,10 +134,18 @@ def test_unreachable_lane_is_reported():
     assert path.left_out and "lane 1" in path.left_out[0]
 
 
-def test_too_few_detections_give_an_empty_incomplete_path():
+def test_too_few_detections_give_an_empty_incomplete_path_with_clusters():
+    mask, a, _ = straight_field()
+    path = plan_path(mask, _det(a[:1]), DEFAULT.with_(ordering="clusters"))
+    assert len(path.xy) == 0 and not path.complete
+
+
+def test_corridors_plan_lanes_without_detections_from_the_geometry():
+    # issue 16: the lanes come from the mask; ends without a detection are inferred (conf 0)
     mask, a, _ = straight_field()
     path = plan_path(mask, _det(a[:1]))
-    assert len(path.xy) == 0 and not path.complete
+    assert path.complete and path.lanes_total == path.lanes_planned == len(a)
+    assert np.count_nonzero(path.waypoints.conf == 0) == 2 * len(a) - 1
 
 
 def test_search_cost_follows_the_segment_not_the_field():

@@ -26,7 +26,8 @@ direction, so straight, curved, S-shaped, L-shaped rows, fans and several blocks
 
 ``match_detections`` gives every corridor end the nearest detection within a radius (or one
 from the geometry, flagged ``inferred``) and counts the detections that match no end.
-``route`` orders the corridors for the least headland travel (see its docstring).
+``route`` orders the corridors: across each block lane by neighbouring lane, the senses by
+a dynamic programme, blocks nearest first (see its docstring).
 """
 
 from __future__ import annotations
@@ -74,12 +75,12 @@ class CorridorConfig:
     # lane's entrance is this far inside. Measured on satellite_curved_dev: its labels lie a
     # median 0.32 spacings inside the untrimmed ends (quartiles 0.19-0.45), 0.05 across.
     end_inset_spacings: float = 0.3
+    # An end is against rows (not open to the headland) when a row other than the corridor's
+    # own lies in a disc of this many half free widths just ahead of it (past the end inset).
+    end_reach_widths: float = 1.0
     # A detection matches a corridor end within this many local spacings (neighbouring ends
     # are one spacing apart, so half of it keeps them apart).
     match_radius_spacings: float = 0.5
-    # 2-opt passes of the route: each applies the best improving reversal; a serpentine of
-    # n lanes from a greedy tour needs far fewer than n.
-    max_route_passes: int = 1000
 
 
 DEFAULT_CORRIDORS = CorridorConfig()
@@ -365,6 +366,7 @@ def find_corridors(mask: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS)
     piece, hops = _trace(ids, reach)
     step = max(1, int(round(config.vertex_step_px / reach)))  # hops per polyline vertex
     corridors = _polylines(piece.ravel(), hops.ravel(), ids.ravel(), halfimg, ukeys, int(rows_lab.max()) + 1, w, spacing, step, reach, config)
+    corridors = _drop_continuations(corridors, rows_lab, spacing, config)
     corridors = _orient_ends(_blocks(corridors))
     return Corridors(_orient_rows(corridors, rows_lab), rows_lab, spacing, row_width)
 
@@ -415,6 +417,39 @@ def _trim(xy: np.ndarray, inset: float) -> np.ndarray:
     inset = min(inset, s[-1] / 3)
     keep = np.concatenate([[inset], s[(s > inset) & (s < s[-1] - inset)], [s[-1] - inset]])
     return np.stack([np.interp(keep, s, xy[:, 0]), np.interp(keep, s, xy[:, 1])], axis=1)
+
+
+def _blocked_ends(corridors: list[Corridor], rows_lab: np.ndarray, spacing: float, reach: float) -> np.ndarray:
+    """(L, 2) bool: ahead of the end (end_a, end_b) of each corridor, in a disc of radius
+    ``reach`` half free widths just beyond the end inset, lies a row other than its own two:
+    the corridor does not open into the headland there but into the tips of rows between
+    its rows."""
+    h, w = rows_lab.shape
+    out = np.zeros((len(corridors), 2), bool)
+    for k, c in enumerate(corridors):
+        r = max(1.0, reach * 0.5 * c.width_px)
+        g = np.arange(-np.ceil(r), np.ceil(r) + 1)
+        disc = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+        disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r]
+        for e, (tip, before) in enumerate(((c.xy[0], c.xy[min(2, len(c.xy) - 1)]), (c.xy[-1], c.xy[max(-3, -len(c.xy))]))):
+            d = tip - before
+            d = d / max(float(np.linalg.norm(d)), 1e-9)
+            pts = tip + (r + 0.3 * spacing) * d + disc
+            col, row = np.floor(pts[:, 0]).astype(int), np.floor(pts[:, 1]).astype(int)
+            ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            lab = rows_lab[row[ok], col[ok]]
+            out[k, e] = bool(np.any((lab != 0) & (lab != c.row_left) & (lab != c.row_right)))
+    return out
+
+
+def _drop_continuations(corridors, rows_lab, spacing, config: CorridorConfig) -> list[Corridor]:
+    """Drop the corridors that end against the tips of rows between their own two rows (the
+    wide strip beyond shorter rows, or before a row that starts inside the field): it is
+    headland inside the block, entered from the lanes that end there, not a lane."""
+    if not corridors:
+        return corridors
+    blocked = _blocked_ends(corridors, rows_lab, spacing, config.end_reach_widths).any(axis=1)
+    return [_renumber(c, k) for k, c in enumerate(c for c, b in zip(corridors, blocked) if not b)]
 
 
 def _renumber(c: Corridor, new_id: int, **changes) -> Corridor:
@@ -589,78 +624,154 @@ class Route:
     headland_px: float
 
 
-@njit(cache=True)
-def _two_opt(entry, exit_, order, forward, max_passes):  # pragma: no cover - compiled
-    """2-opt on a sequence of directed lanes: reversing positions i..j reverses their order
-    and the sense of each, so only the two moves at its borders change (the moves inside
-    are the same straight lines driven backwards). Best improvement per pass.
-
-    entry, exit_: (L, 2, 2) [lane, sense] -> point (sense 1 = forward: enter at a, leave at b).
-    Returns the improved order and forward (int arrays)."""
-    n = len(order)
-    for _ in range(max_passes):
-        best, bi, bj = -1e-9, -1, -1
-        for i in range(n):
-            li, fi = order[i], forward[i]
-            ein = entry[li, fi]
-            for j in range(i, n):
-                lj, fj = order[j], forward[j]
-                xout = exit_[lj, fj]
-                old = 0.0
-                new = 0.0
-                if i > 0:
-                    prev = exit_[order[i - 1], forward[i - 1]]
-                    old += np.sqrt(((prev - ein) ** 2).sum())
-                    new += np.sqrt(((prev - entry[lj, 1 - fj]) ** 2).sum())
-                if j < n - 1:
-                    nxt = entry[order[j + 1], forward[j + 1]]
-                    old += np.sqrt(((xout - nxt) ** 2).sum())
-                    new += np.sqrt(((exit_[li, 1 - fi] - nxt) ** 2).sum())
-                if new - old < best:
-                    best, bi, bj = new - old, i, j
-        if bi < 0:
-            break
-        order[bi : bj + 1] = order[bi : bj + 1][::-1].copy()
-        forward[bi : bj + 1] = 1 - forward[bi : bj + 1][::-1]
-    return order, forward
+def _levels(adj: np.ndarray, start: int) -> np.ndarray:
+    """Breadth-first levels (hops) from ``start`` over a boolean adjacency matrix (-1 where
+    unreachable); one vectorised step per level."""
+    level = np.full(len(adj), -1)
+    level[start] = 0
+    frontier = np.zeros(len(adj), bool)
+    frontier[start] = True
+    k = 0
+    while frontier.any():
+        k += 1
+        frontier = adj[frontier].any(axis=0) & (level < 0)
+        level[frontier] = k
+    return level
 
 
-def route(ends: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS) -> Route:
-    """The order of lanes with the least headland travel (straight-line moves between the
-    end where a lane is left and the end where the next is entered).
+def _chain(adj: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """The lanes of one block in order across it: breadth-first levels from an outermost
+    lane (the farthest, in hops, from any lane: the double sweep), ties (a lane that splits
+    in two) broken by the distance of the lanes' middles from that outermost one."""
+    far = int(np.argmax(_levels(adj, 0)))
+    level = _levels(adj, far)
+    return np.lexsort((np.linalg.norm(mid - mid[far], axis=1), level))
 
-    ends: (L, 2, 2) net px, the two ends of each lane (``LaneEnds.xy`` or the corridors'
-    own ends). A nearest-neighbour tour from the lane end farthest from the field's centre
-    (a corner), then 2-opt over directed lanes (``_two_opt``) until no reversal shortens it.
-    Why not an exact solver: the problem is a travelling salesman over pairs of ends; on a
-    block whose neighbouring lanes share an end side the greedy tour already is the
-    serpentine (each turn to the nearest end is to the neighbour), which no reversal
-    improves, and 2-opt removes what the greedy start gets wrong at block borders and
-    between blocks (O(L^2) per pass, compiled; a few hundred lanes in milliseconds).
+
+def _senses(ends: np.ndarray, chain: np.ndarray, pos: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """The sense of each lane of a chain with the least turning, exactly: a dynamic
+    programme over the chain with two states per lane (entered at a or at b).
+
+    ends (L, 2, 2); pos: where the vehicle is before the first lane (None: anywhere).
+    Returns (forward (C,) bool, the length of the moves including the one from pos)."""
+    e = ends[chain]  # (C, 2, 2): [lane, end a / end b]
+    entry = e  # entry[k, s]: entered at end s
+    leave = e[:, ::-1]  # leave[k, s]: left at the other end
+    cost = np.zeros(2) if pos is None else np.linalg.norm(entry[0] - pos, axis=1)
+    back = np.zeros((len(chain), 2), int)
+    for k in range(1, len(chain)):
+        step = np.linalg.norm(leave[k - 1][:, None, :] - entry[k][None, :, :], axis=2)  # [s_prev, s]
+        total = cost[:, None] + step
+        back[k] = np.argmin(total, axis=0)
+        cost = total[back[k], [0, 1]]
+    s = int(np.argmin(cost))
+    best = float(cost[s])
+    sides = np.zeros(len(chain), int)
+    for k in range(len(chain) - 1, -1, -1):
+        sides[k] = s
+        s = back[k, s]
+    return sides == 0, best
+
+
+def route(corridors: Corridors, ends: np.ndarray | None = None) -> Route:
+    """The order of lanes with the least headland travel that never crosses a row.
+
+    Inside a block the lanes are driven in order across it (``_chain``: each lane is a
+    neighbour, sharing a row, of the one before, so every turn goes round the tip of the row
+    between them), in the senses a dynamic programme makes cheapest (``_senses``: exact for
+    that order; where neighbours share an end side it is the serpentine, and where their ends
+    are staggered it still takes the shorter turn). Blocks are driven one after the other:
+    next is the block, and the end of its chain, nearest to where the last one was left (a
+    straight move through the headland). O(L^2) for the neighbour matrix, O(L) for the
+    programme: a few hundred lanes in milliseconds.
+
+    ends: (L, 2, 2) net px, the two ends of each lane (``LaneEnds.xy``); default the
+    corridors' own ends.
     """
-    ends = np.asarray(ends, float).reshape(-1, 2, 2)
-    n = len(ends)
+    n = len(corridors)
     if n == 0:
         return Route(np.zeros(0, int), np.zeros(0, bool), 0.0)
-    flat = ends.reshape(-1, 2)
-    centre = flat.mean(axis=0)
-    start = int(np.argmax(np.linalg.norm(flat - centre, axis=1)))
-    order = np.zeros(n, np.int64)
-    forward = np.zeros(n, np.int64)
-    free = np.ones(2 * n, bool)
-    pos = flat[start]
-    for k in range(n):
-        d = np.where(free, np.linalg.norm(flat - pos, axis=1), np.inf)
-        e = start if k == 0 else int(np.argmin(d))
-        lane, side = divmod(e, 2)
-        order[k], forward[k] = lane, 1 - side  # entered at a (side 0): forward
-        free[2 * lane : 2 * lane + 2] = False
-        pos = ends[lane, 1 - side]
-    # entry[lane, f]: where lane is entered when driven with forward = f; exit_ likewise
-    entry = np.stack([ends[:, 1], ends[:, 0]], axis=1)
-    exit_ = np.stack([ends[:, 0], ends[:, 1]], axis=1)
-    order, forward = _two_opt(entry, exit_, order, forward, config.max_route_passes)
-    leave = exit_[order, forward]
-    enter = entry[order, forward]
-    headland = float(np.linalg.norm(enter[1:] - leave[:-1], axis=1).sum())
-    return Route(order.astype(int), forward.astype(bool), headland)
+    ends = corridors.ends().reshape(-1, 2, 2) if ends is None else np.asarray(ends, float).reshape(-1, 2, 2)
+    share = _neighbours(corridors.corridors)
+    block = np.array([c.block for c in corridors.corridors])
+    mid = ends.mean(axis=1)
+    chains = []
+    for b in np.unique(block):
+        idx = np.flatnonzero(block == b)
+        chains.append(idx[_chain(share[np.ix_(idx, idx)], mid[idx])])
+    centre = ends.reshape(-1, 2).mean(axis=0)
+    pos = None
+    order, forward, headland = [], [], 0.0
+    while chains:
+        if pos is None:  # start at the chain end with the lane end farthest from the centre
+            reach = [-np.linalg.norm(ends[[c[0], c[-1]]] - centre, axis=2).max(axis=1) for c in chains]
+        else:
+            reach = [np.linalg.norm(ends[[c[0], c[-1]]] - pos, axis=2).min(axis=1) for c in chains]
+        k, flip = divmod(int(np.argmin(np.concatenate(reach))), 2)
+        chain = chains.pop(k)
+        chain = chain[::-1] if flip else chain
+        fwd, moved = _senses(ends, chain, pos)
+        headland += moved
+        order.append(chain)
+        forward.append(fwd)
+        last = ends[chain[-1]]
+        pos = last[1] if fwd[-1] else last[0]
+    return Route(np.concatenate(order), np.concatenate(forward), headland)
+
+
+# ------------------------------------------------------------------- the ordering stage
+
+
+def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: CorridorConfig = DEFAULT_CORRIDORS):
+    """The ordering stage by corridors: lanes from the mask, ends from the detections (or
+    the geometry), the route; what ``plan.astar.plan_ordered`` drives.
+
+    mask (H, W) bool, True = row, in the frame of ``detections`` (net px). Returns
+    (``types.OrderedWaypoints``, ``order.lanes.LaneMap``): two waypoints per corridor in
+    driving order (conf 0 for an inferred end, group A at a corridor's end_a, lane = the
+    position in the route) and the corridors rasterised as lane labels (label k + 1 for
+    corridor k, the width of its free strip). A mask with no corridor falls back to the
+    clusters' ordering (``order.lanes.order_field``). Spurious detections are one note in
+    ``ignored`` (a count, no positions). Never raises on a strange field.
+    """
+    from ..config import DEFAULT
+    from ..types import GROUP_A, GROUP_B, OrderedWaypoints
+    from .lanes import LaneMap, order_field
+
+    config = DEFAULT if config is None else config
+    mask = np.asarray(mask, bool)
+    cs = find_corridors(mask, corridor_config)
+    if len(cs) == 0:
+        return order_field(mask, detections, config)
+    ends = match_detections(cs, detections, corridor_config)
+    rt = route(cs, ends.xy)
+    side = np.where(rt.forward[:, None], [0, 1], [1, 0])  # entry side, then exit side
+    lane = rt.order[:, None]
+    xy = ends.xy[lane, side].reshape(-1, 2)
+    conf = ends.conf[lane, side].reshape(-1)
+    group = np.where(side == 0, GROUP_A, GROUP_B).reshape(-1)
+    position = np.repeat(np.arange(len(rt.order)), 2)
+    ignored = [f"{ends.n_spurious} detection(s) matched no lane end (spurious)"] if ends.n_spurious else []
+    wps = OrderedWaypoints(xy, conf, group, position, left_out=[], ignored=ignored)
+    labels, boxes = _lane_labels(cs, mask)
+    return wps, LaneMap(labels, boxes, rt.order + 1, cs.spacing_px)
+
+
+def _lane_labels(cs: Corridors, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corridor k drawn as label k + 1 along its centre line, as wide as its free strip, on
+    the free pixels; and (L + 1, 4) [x, y, width, height] boxes of each label."""
+    h, w = mask.shape
+    labels = np.zeros((h, w), np.int32)
+    boxes = np.zeros((len(cs) + 1, 4), int)
+    for k, c in enumerate(cs.corridors):
+        thick = max(1, int(round(c.width_px)))
+        pts = np.round((c.xy - 0.5) * (1 << DRAW_SHIFT)).astype(np.int32)
+        cv2.polylines(labels, [pts], False, k + 1, thick, cv2.LINE_8, DRAW_SHIFT)
+        lo = np.floor(c.xy.min(axis=0) - thick).astype(int).clip(0)
+        hi = np.minimum(np.ceil(c.xy.max(axis=0) + thick).astype(int), (w, h))
+        boxes[k + 1] = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
+    labels[mask] = 0
+    return labels, boxes
+
+
+DRAW_SHIFT = 4  # cv2 sub-pixel bits when drawing corridors

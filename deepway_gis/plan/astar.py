@@ -52,6 +52,7 @@ from numba import njit
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
+from ..order.corridors import order_corridors
 from ..order.lanes import LaneMap, order_field
 from ..types import Detections, OrderedWaypoints, PlannedPath
 
@@ -301,14 +302,18 @@ def plan_path(
     config: Config = DEFAULT,
     clearance_px: float | None = None,
 ) -> PlannedPath:
-    """Order the detections (``order.order_field``) and plan the path through them.
+    """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
+    ``order.lanes.order_field``) and plan the path through them.
 
     mask (H, W) bool, True = row, in the frame of the detections (net px). clearance_px:
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
     field's ground resolution); None: DEFAULT_CLEARANCE_PX. Never raises on a strange
     field: what is missing is listed in ``PlannedPath.left_out``.
     """
-    waypoints, lanes = order_field(mask, detections, config)
+    if config.ordering == "corridors":
+        waypoints, lanes = order_corridors(mask, detections, config)
+    else:
+        waypoints, lanes = order_field(mask, detections, config)
     return plan_ordered(mask, waypoints, config, clearance_px, lanes)
 
 

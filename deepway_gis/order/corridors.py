@@ -81,6 +81,9 @@ class CorridorConfig:
     # A detection matches a corridor end within this many local spacings (neighbouring ends
     # are one spacing apart, so half of it keeps them apart).
     match_radius_spacings: float = 0.5
+    # ... and within this many along the lane (nothing else is there; the public sets'
+    # placements differ by 0.3-0.5 spacings along the lane, see the README of the datasets).
+    match_along_spacings: float = 1.0
 
 
 DEFAULT_CORRIDORS = CorridorConfig()
@@ -568,12 +571,24 @@ class LaneEnds:
         return len(self.spurious)
 
 
+def _end_directions(corridors: Corridors) -> np.ndarray:
+    """(2 L, 2) unit vectors leaving each corridor at its ends (the order of ``ends``)."""
+    out = []
+    for c in corridors.corridors:
+        out.append(c.xy[0] - c.xy[min(2, len(c.xy) - 1)])
+        out.append(c.xy[-1] - c.xy[max(-3, -len(c.xy))])
+    out = np.array(out, float)
+    return out / np.maximum(np.linalg.norm(out, axis=1), 1e-9)[:, None]
+
+
 def match_detections(corridors: Corridors, detections, config: CorridorConfig = DEFAULT_CORRIDORS) -> LaneEnds:
     """Assign detections (``types.Detections``, net px) to corridor ends, one to one.
 
-    A detection can match an end closer than ``match_radius_spacings`` local spacings (the
-    corridor's free width plus the row width); pairs are taken by increasing distance (the
-    greedy matching, found as rounds of mutual nearest pairs, vectorised). An end with no
+    A detection can match an end inside an ellipse around it: ``match_radius_spacings``
+    local spacings (the corridor's free width plus the row width) across the lane, where the
+    neighbouring ends are, and ``match_along_spacings`` along it (placements differ: some put
+    the waypoint at the row tips, some beyond them). Pairs are taken by increasing distance
+    in those units (the greedy matching, found as rounds of mutual nearest pairs, vectorised). An end with no
     detection is inferred from the geometry and flagged; a detection matching no end is
     spurious.
     """
@@ -581,11 +596,16 @@ def match_detections(corridors: Corridors, detections, config: CorridorConfig = 
     n_ends = len(ends)
     xy = np.asarray(detections.xy, float).reshape(-1, 2)
     conf = np.asarray(detections.conf, float).reshape(-1)
-    radius = np.repeat([config.match_radius_spacings * (c.width_px + corridors.row_width_px) for c in corridors.corridors], 2)
+    local = np.repeat([c.width_px + corridors.row_width_px for c in corridors.corridors], 2)
     det_of_end = np.full(n_ends, -1)
     if n_ends and len(xy):
-        d = np.linalg.norm(xy[:, None, :] - ends[None, :, :], axis=2)
-        d[d >= radius[None, :]] = np.inf
+        out = _end_directions(corridors)
+        v = xy[:, None, :] - ends[None, :, :]
+        along = np.einsum("dek,ek->de", v, out)
+        across = np.abs(v[..., 0] * out[None, :, 1] - v[..., 1] * out[None, :, 0])
+        # distance in units of each end's radius: an ellipse, longer along the lane
+        d = np.hypot(along / (config.match_along_spacings * local), across / (config.match_radius_spacings * local))
+        d[d >= 1.0] = np.inf
         while np.isfinite(d).any():
             best_end = np.argmin(d, axis=1)
             best_det = np.argmin(d, axis=0)

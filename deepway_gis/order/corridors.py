@@ -55,9 +55,10 @@ class CorridorConfig:
     gap_close_spacings: float = 0.6
     # Components smaller than this (px, as a share of spacing x row width x 2) are specks, not rows.
     min_row_area_spacings: float = 2.0
-    # Pieces of centre line shorter than this are junction artefacts, not lanes: two spacings
-    # (the shortest real lanes on satellite_curved_dev, img104's, are longer than 3).
-    min_length_spacings: float = 2.0
+    # Pieces of centre line shorter than this are junction artefacts, not lanes. Measured on
+    # satellite_curved_dev (lanes whose both ends match a label, of 436): 1.0 finds 425 with
+    # 433 corridors, 2.0 finds 424 (img118's last lanes are 1.2 spacings long).
+    min_length_spacings: float = 1.0
     # Centre lines inside one row component (rows touching) must be at least this many typical
     # half widths from the rows: a fan's narrowest lanes are half the typical width, notches
     # in a ragged row edge a pixel or two.
@@ -334,10 +335,27 @@ def find_corridors(mask: np.ndarray, config: CorridorConfig = DEFAULT_CORRIDORS)
     corridors.
     """
     mask = np.asarray(mask, bool)
+    full = np.zeros(mask.shape, np.int32)
+    if mask.sum() < 4 or mask.all():
+        return Corridors([], full, 0.0, 0.0)
+    # work on the rows' bounding box (plus a margin): nothing outside it is between two rows
+    ys, xs = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    y0, x0 = max(ys[0] - CROP_MARGIN_PX, 0), max(xs[0] - CROP_MARGIN_PX, 0)
+    y1, x1 = min(ys[-1] + CROP_MARGIN_PX + 1, mask.shape[0]), min(xs[-1] + CROP_MARGIN_PX + 1, mask.shape[1])
+    found = _find_in(mask[y0:y1, x0:x1], config)
+    full[y0:y1, x0:x1] = found.rows
+    shift = np.array([x0, y0], float)
+    moved = [_renumber(c, c.id, xy=c.xy + shift, end_a=c.end_a + shift, end_b=c.end_b + shift) for c in found.corridors]
+    return Corridors(moved, full, found.spacing_px, found.row_width_px)
+
+
+CROP_MARGIN_PX = 4  # free pixels kept around the rows' bounding box
+
+
+def _find_in(mask: np.ndarray, config: CorridorConfig) -> Corridors:
+    """``find_corridors`` on a mask cropped to its rows."""
     h, w = mask.shape
     empty = Corridors([], np.zeros((h, w), np.int32), 0.0, 0.0)
-    if mask.sum() < 4 or mask.all():
-        return empty
     row_width = _row_width(mask)
     h_first = _ridge_half_width(mask, FIRST_MAX_HALF_FRACTION * max(h, w))
     if h_first is None:
@@ -392,6 +410,8 @@ def _polylines(piece, hops, ids, halfimg, ukeys, n_lab, w, spacing, step, reach,
     x = np.bincount(b, weights=sel % w + 0.5, minlength=total)
     y = np.bincount(b, weights=sel // w + 0.5, minlength=total)
     out = []
+    by_piece = np.argsort(pc, kind="stable")
+    starts = np.searchsorted(pc[by_piece], np.arange(n_piece + 2))
     long_enough = np.flatnonzero(max_hops * reach >= config.min_length_spacings * spacing)
     for p in long_enough[long_enough > 0]:
         lo, hi = offset[p - 1], offset[p]
@@ -403,7 +423,7 @@ def _polylines(piece, hops, ids, halfimg, ukeys, n_lab, w, spacing, step, reach,
         length = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
         if length < config.min_length_spacings * spacing:
             continue
-        member = sel[pc == p]
+        member = sel[by_piece[starts[p] : starts[p + 1]]]
         key = int(ukeys[ids[member[0]] - 1])
         half = halfimg[member]
         width = 2.0 * float(np.median(half[half > 0]))
@@ -426,23 +446,22 @@ def _blocked_ends(corridors: list[Corridor], rows_lab: np.ndarray, spacing: floa
     """(L, 2) bool: ahead of the end (end_a, end_b) of each corridor, in a disc of radius
     ``reach`` half free widths just beyond the end inset, lies a row other than its own two:
     the corridor does not open into the headland there but into the tips of rows between
-    its rows."""
+    its rows. All ends at once: one disc of the largest radius, masked per end."""
     h, w = rows_lab.shape
-    out = np.zeros((len(corridors), 2), bool)
-    for k, c in enumerate(corridors):
-        r = max(1.0, reach * 0.5 * c.width_px)
-        g = np.arange(-np.ceil(r), np.ceil(r) + 1)
-        disc = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
-        disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r]
-        for e, (tip, before) in enumerate(((c.xy[0], c.xy[min(2, len(c.xy) - 1)]), (c.xy[-1], c.xy[max(-3, -len(c.xy))]))):
-            d = tip - before
-            d = d / max(float(np.linalg.norm(d)), 1e-9)
-            pts = tip + (r + 0.3 * spacing) * d + disc
-            col, row = np.floor(pts[:, 0]).astype(int), np.floor(pts[:, 1]).astype(int)
-            ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-            lab = rows_lab[row[ok], col[ok]]
-            out[k, e] = bool(np.any((lab != 0) & (lab != c.row_left) & (lab != c.row_right)))
-    return out
+    tmp = Corridors(corridors, rows_lab, spacing, 0.0)
+    tips, out_dir = tmp.ends(), _end_directions(tmp)
+    r = np.maximum(1.0, reach * 0.5 * np.repeat([c.width_px for c in corridors], 2))
+    g = np.arange(-np.ceil(r.max()), np.ceil(r.max()) + 1)
+    disc = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r.max()]
+    inside = np.hypot(disc[:, 0], disc[:, 1])[None, :] <= r[:, None]  # (E, D)
+    pts = (tips + (r + 0.3 * spacing)[:, None] * out_dir)[:, None, :] + disc[None]
+    col, row = np.floor(pts[..., 0]).astype(int), np.floor(pts[..., 1]).astype(int)
+    ok = inside & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    lab = np.where(ok, rows_lab[row.clip(0, h - 1), col.clip(0, w - 1)], 0)
+    own = np.repeat([[c.row_left, c.row_right] for c in corridors], 2, axis=0)
+    other = (lab != 0) & (lab != own[:, :1]) & (lab != own[:, 1:])
+    return other.any(axis=1).reshape(-1, 2)
 
 
 def _drop_continuations(corridors, rows_lab, spacing, config: CorridorConfig) -> list[Corridor]:

@@ -769,8 +769,9 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
     (``types.OrderedWaypoints``, ``order.lanes.LaneMap``): two waypoints per corridor in
     driving order (conf 0 for an inferred end, group A at a corridor's end_a, lane = the
     position in the route) and the corridors rasterised as lane labels (label k + 1 for
-    corridor k, the width of its free strip). A mask with no corridor falls back to the
-    clusters' ordering (``order.lanes.order_field``). Spurious detections are one note in
+    corridor k, the width of its free strip). A mask with no corridor, or where no detection
+    matches any corridor end (the network sees no lane), falls back to the clusters'
+    ordering (``order.lanes.order_field``), which reports what it cannot order. Spurious detections are one note in
     ``ignored`` (a count, no positions). Never raises on a strange field.
     """
     from ..config import DEFAULT
@@ -783,6 +784,10 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
     if len(cs) == 0:
         return order_field(mask, detections, config)
     ends = match_detections(cs, detections, corridor_config)
+    if ends.inferred.all():
+        # not one detection at a lane end: the network does not see this mask as a field of
+        # lanes, and the corridors alone are not trusted
+        return order_field(mask, detections, config)
     rt = route(cs, ends.xy)
     side = np.where(rt.forward[:, None], [0, 1], [1, 0])  # entry side, then exit side
     lane = rt.order[:, None]

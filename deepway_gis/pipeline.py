@@ -113,7 +113,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     t0 = time.perf_counter()
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
     seconds["georef"] = time.perf_counter() - t0
-    notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
+    notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds)
 
 

@@ -440,7 +440,7 @@ def _take_inferred_ends(fld: _Field, xy, conf, group, lanes: list[Lane], left: l
                     best, best_d = k, d
         if best < 0:
             side, other = ("A", "B") if group[i] == GROUP_A else ("B", "A")
-            notes.append(f"waypoint {_pt(xy[i])} ({side}): no lane and no {other} end to pair with")
+            notes.append(f"waypoint {_pt(xy[i])} ({side}), net px: no lane and no {other} end to pair with")
             continue
         lane = lanes[best]
         if group[i] == GROUP_A:

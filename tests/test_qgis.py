@@ -232,6 +232,8 @@ def describe(uri):
                 ":" + symbol.symbolLayer(i).subSymbol().symbolLayer(0).properties()["name"]
                 if symbol.symbolLayer(i).subSymbol() else "")
             for i in range(symbol.symbolLayerCount())]
+        info["line_style"] = symbol.symbolLayer(0).properties().get("line_style")
+        info["color"] = symbol.symbolLayer(0).properties().get("line_color")
     return info
 
 app = QgsApplication([], False)
@@ -393,18 +395,21 @@ def _tiny_raster(path: Path) -> str:
 def test_qgis_process_plan_runs_the_installed_deepway(qgis_profile, tmp_path):
     env, fake = qgis_profile
     raster = _tiny_raster(tmp_path / "field.tif")
-    out, wpl = tmp_path / "out.gpkg", tmp_path / "mission.waypoints"
-    done = _qgis_process(env, "deepway:plan", f"--INPUT={raster}", f"--OUTPUT={out}",
+    path, waypoints, wpl = tmp_path / "path.shp", tmp_path / "waypoints.gpkg", tmp_path / "mission.waypoints"
+    done = _qgis_process(env, "deepway:plan", f"--INPUT={raster}", f"--PATH={path}", f"--WAYPOINTS={waypoints}",
                          "--ROW_SPACING=2.5", f"--MAVLINK={wpl}", "--INVERT=true")
     assert done.returncode == 0, done.stdout + done.stderr
-    assert json.loads(Path(fake + ".args.json").read_text()) == [
-        "plan", raster, "-o", str(out), "--invert", "--mavlink", str(wpl), "--row-spacing", "2.5",
-        "--overwrite"]
+    args = json.loads(Path(fake + ".args.json").read_text())
+    assert args[:3] == ["plan", raster, "-o"] and args[3].endswith(".gpkg")  # a temporary GeoPackage
+    assert args[4:] == ["--invert", "--mavlink", str(wpl), "--row-spacing", "2.5", "--overwrite"]
     assert "planning 0%" in done.stdout  # the rich bar, shown once
-    assert f"PATH:\t{out}|layername=path" in done.stdout
+    assert f"PATH:\t{path}" in done.stdout and f"WAYPOINTS:\t{waypoints}" in done.stdout
     assert wpl.read_text() == "mission\n"
-    infos = _pyqgis(tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints")
-    _assert_styled(*infos, N_WAYPOINTS)
+    # any format Processing offers: the layers are copied there (a Shapefile, a GeoPackage)
+    path_info, wp_info = _pyqgis(tmp_path, _DESCRIBE_ALL, str(path), str(waypoints))
+    assert path_info["valid"] and wp_info["valid"]
+    assert (path_info["count"], wp_info["count"]) == (1, N_WAYPOINTS)
+    assert path_info["crs"] == wp_info["crs"] == "EPSG:4326"
 
 
 @needs_qgis_process
@@ -450,9 +455,9 @@ def check(plugins, raster, out):
     import deepway
     plugin = deepway.classFactory(None)
     plugin.initProcessing()
-    processing.runAndLoadResults("deepway:plan", {"INPUT": raster, "OUTPUT": out})
+    processing.runAndLoadResults("deepway:plan", {"INPUT": raster, "PATH": out, "WAYPOINTS": "memory:"})
     layers = sorted(QgsProject.instance().mapLayers().values(), key=lambda l: l.name())
-    found = {l.name(): l.renderer().type() for l in layers}
+    found = {l.name(): (l.renderer().type(), l.providerType()) for l in layers}
     del layers
     QgsProject.instance().removeAllMapLayers()
     plugin.unload()
@@ -466,8 +471,9 @@ def test_processing_loads_outputs_with_their_style(qgis_profile, tmp_path):
     env, _ = qgis_profile
     raster = _tiny_raster(tmp_path / "field.tif")
     found = _pyqgis(tmp_path, _LOAD_RESULTS, env["QGIS_PLUGINPATH"], raster,
-                    str(tmp_path / "out.gpkg"), env=env)
-    assert found == {"Coverage path": "singleSymbol", "Waypoints": "categorizedSymbol"}
+                    str(tmp_path / "path.shp"), env=env)
+    # a Shapefile and a temporary (memory) layer, each with deepway's style
+    assert found == {"Coverage path": ["singleSymbol", "ogr"], "Waypoints": ["categorizedSymbol", "memory"]}
 
 
 def _sample_plan():
@@ -560,13 +566,45 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
     env, _ = qgis_profile
     field = _sample_field()
     out = tmp_path / "planned.gpkg"
+    layers = [f"--{key}=ogr:dbname='{out}' table=\"{key.lower()}\" (geom)" for key in ("PATH", "WAYPOINTS")]
+    rows, lanes = tmp_path / "rows.shp", tmp_path / "lanes.geojson"
     done = _qgis_process({**env, runner.ENV_EXECUTABLE: DEEPWAY}, "deepway:plan",
-                         f"--INPUT={field}", f"--OUTPUT={out}")
+                         f"--INPUT={field}", *layers, f"--ROWS={rows}", f"--LANES={lanes}")
     said = done.stdout + done.stderr
     if "being written" in said or ("model" in said and "not found" in said):
         pytest.skip("deepway plan cannot run here yet (not implemented, or no model)")
     assert done.returncode == 0, said
-    path_info, wp_info = _pyqgis(tmp_path, _DESCRIBE_ALL, f"{out}|layername=path",
-                                 f"{out}|layername=waypoints")
-    assert wp_info["count"] >= 2
-    _assert_styled(path_info, wp_info, wp_info["count"])
+    path_info, wp_info, row_info, lane_info = _pyqgis(
+        tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints", str(rows), str(lanes))
+    assert path_info["valid"] and path_info["count"] == 1 and wp_info["count"] >= 2
+    assert row_info["valid"] and lane_info["valid"] and row_info["count"] > lane_info["count"] > 0
+
+
+@needs_pyqgis
+@pytest.mark.qgis
+def test_rows_and_lanes_layers_open_valid_and_styled(tmp_path):
+    """Issue 19: the rows (thin green) and lanes (dashed, labelled by order) layers of a
+    GeoPackage, and their Shapefiles with .qml sidecars, load valid and styled in QGIS."""
+    from dataclasses import replace
+
+    from deepway_gis.export.vector import write_plans
+    from deepway_gis.types import FieldLine
+
+    ends = sample_lane_ends()
+    rows = [FieldLine(ends[[0, 1]] + [0, d], {"row_id": k, "block": 1, "length_m": 30.0, "gaps": 0})
+            for k, d in enumerate((-1e-5, 1e-5), start=1)]
+    lanes = [FieldLine(ends[[0, 1]], {"lane_id": 0, "order": 0, "direction": "AB", "length_m": 30.0,
+                                      "width_m": 2.5, "block": 1})]
+    plan = replace(_sample_plan(), rows=rows, lanes=lanes)
+    write_plans([plan], tmp_path / "p.gpkg")
+    write_plans([plan], tmp_path / "p.geojson", rows_out=tmp_path / "rows.shp", lanes_out=tmp_path / "lanes.shp")
+    infos = _pyqgis(tmp_path, _DESCRIBE_ALL, f"{tmp_path / 'p.gpkg'}|layername=rows",
+                    f"{tmp_path / 'p.gpkg'}|layername=lanes", str(tmp_path / "rows.shp"), str(tmp_path / "lanes.shp"))
+    for row_info, lane_info in (infos[:2], infos[2:]):
+        assert row_info["valid"] and lane_info["valid"]
+        assert row_info["crs"] == lane_info["crs"] == "EPSG:4326"
+        assert (row_info["count"], lane_info["count"]) == (2, 1)
+        assert row_info["symbol_layers"] == lane_info["symbol_layers"] == ["SimpleLine"]
+        assert row_info["line_style"] == "solid" and row_info["color"].startswith("51,160,44")
+        assert lane_info["line_style"] == "dash" and lane_info["labels"] == "order"
+        assert not row_info["labels"]

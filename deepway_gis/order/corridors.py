@@ -761,7 +761,8 @@ def route(corridors: Corridors, ends: np.ndarray | None = None) -> Route:
 # ------------------------------------------------------------------- the ordering stage
 
 
-def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: CorridorConfig = DEFAULT_CORRIDORS):
+def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: CorridorConfig = DEFAULT_CORRIDORS,
+                    spacing_px: float | None = None):
     """The ordering stage by corridors: lanes from the mask, ends from the detections (or
     the geometry), the route; what ``plan.astar.plan_ordered`` drives.
 
@@ -772,7 +773,9 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
     corridor k, the width of its free strip). A mask with no corridor, or where no detection
     matches any corridor end (the network sees no lane), falls back to the clusters'
     ordering (``order.lanes.order_field``), which reports what it cannot order. Spurious detections are one note in
-    ``ignored`` (a count, no positions). Never raises on a strange field.
+    ``ignored`` (a count, no positions). spacing_px: the pipeline's row spacing (net px),
+    for the fallback only (the corridors measure their own, locally). Never raises on a
+    strange field.
     """
     from ..config import DEFAULT
     from ..types import GROUP_A, GROUP_B, OrderedWaypoints
@@ -782,12 +785,12 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
     mask = np.asarray(mask, bool)
     cs = find_corridors(mask, corridor_config)
     if len(cs) == 0:
-        return order_field(mask, detections, config)
+        return order_field(mask, detections, config, spacing_px)
     ends = match_detections(cs, detections, corridor_config)
     if ends.inferred.all():
         # not one detection at a lane end: the network does not see this mask as a field of
         # lanes, and the corridors alone are not trusted
-        return order_field(mask, detections, config)
+        return order_field(mask, detections, config, spacing_px)
     rt = route(cs, ends.xy)
     side = np.where(rt.forward[:, None], [0, 1], [1, 0])  # entry side, then exit side
     lane = rt.order[:, None]

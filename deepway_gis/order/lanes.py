@@ -53,17 +53,20 @@ import cv2
 import numpy as np
 
 from ..rows.direction import (DEFAULT_SPACING_PX, RowDirections, _doubled_mean, _spacing_from_points, _unit,
-                              gradients, row_angle, row_spacing)
+                              gradients, row_angle)
 from .cluster import dbscan
 from ..config import DEFAULT, Config
 from ..rows.geometry import count_crossings
-from ..rows.geometry import inward_sign, sample_at
+from ..rows.geometry import close_gaps, field_region, inward_sign, sample_at
 from ..types import GROUP_A, GROUP_B, Detections, OrderedWaypoints
 
 # Measured (bench, perturbed ground truth): placing the other end of a lane joined to another
 # through a hole raises CS on synthetic straight 0.994 -> 1.000 and curved 0.996 -> 0.997, but
 # on the 6 px satellite fields (img26, img92) the extra ends are mislabelled neighbours.
 MIN_MERGED_SPACING_PX = 8.0
+# Bs tried for each A by the chord pairing (the nearest along the normal within half a
+# spacing): a clean field has one there, two or three where ends are duplicated.
+CHORD_CANDIDATES = 8
 
 
 def _refine_side(
@@ -103,32 +106,6 @@ def _refine_side(
     return np.concatenate(parts_xy), np.concatenate(parts_conf)
 
 
-def _close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
-    """Rows with their holes closed along the row direction (a line structuring element
-    0.8 row spacings long), so a hole in a row does not join two lanes."""
-    length = max(3, int(round(0.8 * spacing)) | 1)
-    kernel = np.zeros((length, length), np.uint8)
-    c = length // 2
-    d = _unit(angle) * c
-    cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
-    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
-
-
-def _field_region(rows: np.ndarray, spacing: float) -> np.ndarray:
-    """The field: the rows closed with a disc two row spacings wide, which fills the lanes and
-    shuts their ends along the line of the row tips. Computed at half resolution (the
-    closing's cost grows with area times disc size; half a pixel at the tips is of no
-    consequence)."""
-    h, w = rows.shape
-    small = cv2.resize(rows.astype(np.uint8), ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA) > 0
-    size = int(spacing) | 1
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    pad = size
-    padded = cv2.copyMakeBorder(small.astype(np.uint8), pad, pad, pad, pad, cv2.BORDER_CONSTANT, 0)
-    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disk)[pad:-pad, pad:-pad]
-    return cv2.resize(closed, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) | rows
-
-
 class _Field:
     """The mask's geometry the ordering needs: lanes, blocks, directions (pixel frame)."""
 
@@ -139,13 +116,13 @@ class _Field:
         self.u = _unit(angle)
         self.n = _unit(angle + np.pi / 2)
         self.dirs = RowDirections(mask, spacing, grads)
-        self.rows = _close_gaps(mask, angle, spacing)
+        self.rows = close_gaps(mask, angle, spacing)
         # Share of row pixels in a square of one spacing: sampled on a grid half a spacing
         # apart it still sees every row, however thin.
         size = int(spacing) | 1
         self.density = cv2.blur(self.rows.astype(np.float32), (size, size))
         self.rows_dil = cv2.dilate(self.rows.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        field = _field_region(self.rows, spacing)
+        field = field_region(self.rows, spacing)
         self.n_blocks, self.blocks = cv2.connectedComponents(field.astype(np.uint8), connectivity=8)
         free = (field & ~self.rows).astype(np.uint8)
         self.n_lanes, self.lanes, self.lane_stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
@@ -234,20 +211,25 @@ class LaneMap:
     spacing: float
 
 
-def order_waypoints(mask: np.ndarray, detections: Detections, config: Config = DEFAULT) -> OrderedWaypoints:
+def order_waypoints(mask: np.ndarray, detections: Detections, config: Config = DEFAULT,
+                    spacing_px: float | None = None) -> OrderedWaypoints:
     """Refine, group and order waypoints into the A-B-B-A driving order.
 
     mask (H, W) bool, True = row, in the frame of ``detections`` (net px). Returns the
     waypoints in driving order, two per lane; what could not be ordered is described in
     ``left_out``. Never raises on a strange field.
     """
-    return order_field(mask, detections, config)[0]
+    return order_field(mask, detections, config, spacing_px)[0]
 
 
 def order_field(
-    mask: np.ndarray, detections: Detections, config: Config = DEFAULT
+    mask: np.ndarray, detections: Detections, config: Config = DEFAULT, spacing_px: float | None = None
 ) -> tuple[OrderedWaypoints, LaneMap]:
-    """``order_waypoints`` and the lane corridors it found (what ``plan`` drives through)."""
+    """``order_waypoints`` and the lane corridors it found (what ``plan`` drives through).
+
+    spacing_px: the field's row spacing in the mask's px, measured once by the pipeline (or
+    given with --row-spacing); None measures it here with the same estimator
+    (``rows.spacing.estimate_row_spacing``), else from the points."""
     mask = np.asarray(mask, bool)
     xy = np.asarray(detections.xy, float).reshape(-1, 2)
     conf = np.asarray(detections.conf, float).reshape(-1)
@@ -258,7 +240,9 @@ def order_field(
     angle = row_angle(mask, config, grads)
     if angle is None:
         return _empty(["the mask holds no rows"]), no_lanes
-    spacing = row_spacing(mask, angle) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
+    from ..rows.spacing import measured_spacing_px  # rasterio: imported when needed
+
+    spacing = spacing_px or measured_spacing_px(mask) or _spacing_from_points(xy) or DEFAULT_SPACING_PX
     fld = _Field(mask, angle, spacing, grads)
 
     u = fld.directions(xy)
@@ -402,26 +386,52 @@ def _merged_lanes(fld: _Field, xy, conf, group, proj, pairs, rest, lab: int) -> 
 
 def _pair_by_chord(fld: _Field, xy, conf, group, used) -> tuple[list[Lane], list[int]]:
     """Pair the waypoints no lane label took: an A with the B it reaches crossing no row,
-    nearest along the normal (straight rows). Returns the lanes and the waypoints left."""
+    nearest along the normal (straight rows). Returns the lanes and the waypoints left.
+
+    Only the CHORD_CANDIDATES Bs nearest along the normal, within half a spacing, are tried
+    for each A, so the chords checked are O(N_A), not N_A x N_B (a noisy mask gives thousands
+    of unpaired ends; every pair used to be sampled at once)."""
     ia = np.nonzero(~used & (group == GROUP_A))[0]
     ib = np.nonzero(~used & (group == GROUP_B))[0]
-    lanes = []
-    cost = np.full((len(ia), len(ib)), np.inf)
+    lanes, left_a = [], []
+    paired_b = np.zeros(len(ib), bool)
     if len(ia) and len(ib):
-        crossed = count_crossings(fld.rows, np.repeat(xy[ia], len(ib), axis=0), np.tile(xy[ib], (len(ia), 1)))
-        dn = np.abs((xy[ia] @ fld.n)[:, None] - (xy[ib] @ fld.n)[None])
-        cost = np.where((crossed.reshape(len(ia), len(ib)) == 0) & (dn < 0.5 * fld.spacing), dn, np.inf)
-    paired_a, paired_b = set(), set()
-    for r in range(len(ia)):
-        j = int(np.argmin(cost[r])) if len(ib) else 0
-        if len(ib) and np.isfinite(cost[r, j]):
-            cost[:, j] = np.inf
-            paired_a.add(r)
-            paired_b.add(j)
+        cand, dn = _chord_candidates(xy[ia] @ fld.n, xy[ib] @ fld.n, 0.5 * fld.spacing)
+        rows, cols = np.nonzero(cand >= 0)
+        crossed = count_crossings(fld.rows, xy[ia[rows]], xy[ib[cand[rows, cols]]])
+        dn[rows[crossed > 0], cols[crossed > 0]] = np.inf
+        for r in range(len(ia)):  # greedy in A order, as the nearest free B along the normal
+            ok = (cand[r] >= 0) & np.isfinite(dn[r])
+            ok[ok] = ~paired_b[cand[r][ok]]
+            if not ok.any():
+                left_a.append(int(ia[r]))
+                continue
+            best = np.flatnonzero(ok)[np.lexsort((cand[r][ok], dn[r][ok]))[0]]
+            j = int(cand[r, best])
+            paired_b[j] = True
             lanes.append(Lane(xy[ia[r]], xy[ib[j]], conf[ia[r]], conf[ib[j]], 0, int(ia[r]), int(ib[j])))
-    left = [int(ia[r]) for r in range(len(ia)) if r not in paired_a]
-    left += [int(ib[j]) for j in range(len(ib)) if j not in paired_b]
-    return lanes, left
+    else:
+        left_a = [int(i) for i in ia]
+    return lanes, left_a + [int(i) for i in ib[~paired_b]]
+
+
+def _chord_candidates(pa: np.ndarray, pb: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each A (its position ``pa`` along the normal), the indices into ``pb`` of its at
+    most CHORD_CANDIDATES nearest Bs strictly within ``reach``, and their distances; (N_A,
+    CHORD_CANDIDATES) each, -1 and inf where there are fewer."""
+    k = CHORD_CANDIDATES
+    order = np.argsort(pb, kind="stable")
+    sorted_b = pb[order]
+    centre = np.searchsorted(sorted_b, pa)
+    pos = centre[:, None] + np.arange(-k, k)[None, :]  # the k on each side hold the k nearest
+    inside = (pos >= 0) & (pos < len(pb))
+    pos = np.clip(pos, 0, len(pb) - 1)
+    dist = np.where(inside, np.abs(sorted_b[pos] - pa[:, None]), np.inf)
+    dist[dist >= reach] = np.inf
+    pick = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    dn = np.take_along_axis(dist, pick, axis=1)
+    cand = np.where(np.isfinite(dn), order[np.take_along_axis(pos, pick, axis=1)], -1)
+    return cand, dn
 
 
 def _take_inferred_ends(fld: _Field, xy, conf, group, lanes: list[Lane], left: list[int]) -> tuple[list[Lane], list[str]]:

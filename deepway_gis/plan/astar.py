@@ -301,6 +301,7 @@ def plan_path(
     detections: Detections,
     config: Config = DEFAULT,
     clearance_px: float | None = None,
+    spacing_px: float | None = None,
 ) -> PlannedPath:
     """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
     ``order.lanes.order_field``) and plan the path through them.
@@ -308,12 +309,13 @@ def plan_path(
     mask (H, W) bool, True = row, in the frame of the detections (net px). clearance_px:
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
     field's ground resolution); None: DEFAULT_CLEARANCE_PX. Never raises on a strange
-    field: what is missing is listed in ``PlannedPath.left_out``.
+    field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
+    in net px when measured already (``order.order_field``).
     """
     if config.ordering == "corridors":
-        waypoints, lanes = order_corridors(mask, detections, config)
+        waypoints, lanes = order_corridors(mask, detections, config, spacing_px=spacing_px)
     else:
-        waypoints, lanes = order_field(mask, detections, config)
+        waypoints, lanes = order_field(mask, detections, config, spacing_px)
     return plan_ordered(mask, waypoints, config, clearance_px, lanes)
 
 
@@ -374,5 +376,5 @@ def plan_ordered(
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
     cells = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
     path = cells[:, ::-1].astype(float) + 0.5
-    return PlannedPath(path, waypoints, lanes_total, len(driven), notes)
+    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)))
 

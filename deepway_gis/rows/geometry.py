@@ -4,10 +4,14 @@ y = row, pixel centres at +0.5)."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 CS_STEP_PX = 0.5  # sampling step along a CS segment: finer than the thinnest row (2 px)
 CS_MIN_GAP_PX = 1.5  # free gaps shorter than this along a segment stay inside one row: hand-drawn
+# Samples held at once by count_crossings (about 50 bytes each in temporaries: 100 MB); it
+# samples its segments in chunks, so S segments of L samples need O(min(S L, this)) memory.
+CS_MAX_SAMPLES = 2_000_000
 SIDE_REACH_SPACINGS = (0.5, 3.0)  # along the row, where occupancy is compared on both sides
 
 def inward_sign(mask: np.ndarray, xy: np.ndarray, u: np.ndarray, spacing: float) -> np.ndarray:
@@ -50,6 +54,15 @@ def count_crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
         return np.zeros(0, int)
     length = np.linalg.norm(b - a, axis=1)
     n = max(int(np.ceil(length.max() / CS_STEP_PX)) + 1, 2)
+    chunk = max(1, CS_MAX_SAMPLES // n)  # segments sampled at once: memory bounded, same result
+    if len(a) > chunk:
+        return np.concatenate([_crossings(mask, a[s : s + chunk], b[s : s + chunk], length[s : s + chunk], n)
+                               for s in range(0, len(a), chunk)])
+    return _crossings(mask, a, b, length, n)
+
+
+def _crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: np.ndarray, n: int) -> np.ndarray:
+    """``count_crossings`` of segments (S, 2) sampled at ``n`` points each."""
     t = np.linspace(0.0, 1.0, n)
     pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
     col = np.floor(pts[..., 0]).astype(int)
@@ -66,3 +79,27 @@ def count_crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
     return new_row.sum(axis=1) + occ[:, 0]
 
 
+def close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
+    """Rows with their holes closed along the row direction (a line structuring element
+    0.8 row spacings long), so a hole in a row does not join two lanes."""
+    length = max(3, int(round(0.8 * spacing)) | 1)
+    kernel = np.zeros((length, length), np.uint8)
+    c = length // 2
+    d = np.array([np.cos(angle), np.sin(angle)]) * c
+    cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+
+
+def field_region(rows: np.ndarray, spacing: float) -> np.ndarray:
+    """The field: the rows closed with a disc two row spacings wide, which fills the lanes and
+    shuts their ends along the line of the row tips. Computed at half resolution (the
+    closing's cost grows with area times disc size; half a pixel at the tips is of no
+    consequence)."""
+    h, w = rows.shape
+    small = cv2.resize(rows.astype(np.uint8), ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA) > 0
+    size = int(spacing) | 1
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    pad = size
+    padded = cv2.copyMakeBorder(small.astype(np.uint8), pad, pad, pad, pad, cv2.BORDER_CONSTANT, 0)
+    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disk)[pad:-pad, pad:-pad]
+    return cv2.resize(closed, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) | rows

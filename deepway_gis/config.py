@@ -45,7 +45,15 @@ class Config:
     max_detections_per_spacing2: float = 0.25
     min_detections_cap: int = 64  # never fewer than this are kept (fields of a few rows)
 
-    # --- order (paper, "Waypoint Refinement and Path Generation") ---
+    # --- order ---
+    # "corridors" (issue 16, order.corridors): lanes are the mask's free corridors between
+    # neighbouring rows, detections matched to their ends, driven lane by neighbouring lane.
+    # Measured with deepway evaluate (shipped model): satellite_curved_dev CS 0.656 -> 0.958
+    # (complete plans 4 -> 19 of 20), satellite 0.989 -> 0.993. "clusters": the paper's
+    # pipeline below (order.lanes: Hough angle, DBSCAN, A/B groups), also the fallback on a
+    # mask with no corridor or no detection at any corridor end.
+    ordering: str = "corridors"
+    # (paper, "Waypoint Refinement and Path Generation")
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP
     hough_min_line_frac: float = 0.05  # min line length, fraction of the image diagonal
     hough_max_gap_px: int = 10  # max gap bridged inside one row

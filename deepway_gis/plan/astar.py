@@ -53,6 +53,7 @@ from numba import njit
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
+from ..order.corridors import order_corridors
 from ..order.lanes import LaneMap, order_field
 from ..types import Detections, OrderedWaypoints, PlannedPath
 
@@ -302,7 +303,8 @@ def plan_path(
     clearance_px: float | None = None,
     spacing_px: float | None = None,
 ) -> PlannedPath:
-    """Order the detections (``order.order_field``) and plan the path through them.
+    """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
+    ``order.lanes.order_field``) and plan the path through them.
 
     mask (H, W) bool, True = row, in the frame of the detections (net px). clearance_px:
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
@@ -310,7 +312,10 @@ def plan_path(
     field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
     in net px when measured already (``order.order_field``).
     """
-    waypoints, lanes = order_field(mask, detections, config, spacing_px)
+    if config.ordering == "corridors":
+        waypoints, lanes = order_corridors(mask, detections, config, spacing_px=spacing_px)
+    else:
+        waypoints, lanes = order_field(mask, detections, config, spacing_px)
     return plan_ordered(mask, waypoints, config, clearance_px, lanes)
 
 

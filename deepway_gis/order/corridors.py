@@ -32,7 +32,7 @@ a dynamic programme, blocks nearest first (see its docstring).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np

@@ -53,8 +53,8 @@ from numba import njit
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
-from ..order.corridors import order_corridors
-from ..order.lanes import LaneMap, order_field
+from ..order import order_detections
+from ..order.lanes import LaneMap
 from ..types import Detections, OrderedWaypoints, PlannedPath
 
 DEFAULT_CLEARANCE_PX = 1.0  # when the caller knows no ground resolution
@@ -312,10 +312,7 @@ def plan_path(
     field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
     in net px when measured already (``order.order_field``).
     """
-    if config.ordering == "corridors":
-        waypoints, lanes = order_corridors(mask, detections, config, spacing_px=spacing_px)
-    else:
-        waypoints, lanes = order_field(mask, detections, config, spacing_px)
+    waypoints, lanes = order_detections(mask, detections, config, spacing_px)
     return plan_ordered(mask, waypoints, config, clearance_px, lanes)
 
 

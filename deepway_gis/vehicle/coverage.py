@@ -485,10 +485,10 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     the field's one scale value (issue 10), which converts ``config.robot`` and
     ``config.mission_tolerance_m`` to px; spacing_px: the row spacing in net px, measured
     once by the pipeline (None: the ordering measures it)."""
-    from ..order.lanes import order_field
+    from ..order import order_detections
 
     robot = config.robot
-    waypoints, lanes = order_field(mask, detections, config, spacing_px)
+    waypoints, lanes = order_detections(mask, detections, config, spacing_px)
     clearance = robot.clearance / metres_per_px
     tolerance = config.mission_tolerance_m / metres_per_px
     free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid)

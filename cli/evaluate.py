@@ -38,11 +38,22 @@ def evaluate(
     conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="t_c for planning "
                                                          "and the coverage score (default: the model's "
                                                          "metadata, else the paper's 0.9).")] = None,
-    scale: Annotated[str, typer.Option("--scale", help="auto: as `deepway plan`, resample only masks whose "
-                                       "row spacing is outside the model's training range; native: detect on "
-                                       "the masks as they are; network: resample each mask to the model's "
-                                       "median training row spacing (results mapped back to the mask's px).")
+    scale: Annotated[str, typer.Option("--scale", help="auto: as `deepway plan`, resample every mask so its rows "
+                                       "are the model's target spacing apart; native: detect on the masks as "
+                                       "they are; network: resample each mask to --target-spacing (default the "
+                                       "model's median training row spacing); results mapped back to the "
+                                       "mask's px.")
                      ] = "auto",
+    resample: Annotated[float, typer.Option("--resample", help="Resample every mask by this factor first "
+                                            "(> 1 finer: nearest; < 1 coarser: area, then threshold 0.5), labels "
+                                            "scaled, as if the fields had been drawn at another ground resolution; "
+                                            "AP and CS stay in the dataset's own px.")] = 1.0,
+    max_gap: Annotated[float | None, typer.Option("--max-gap-spacings", help="Bridge gaps along the rows "
+                                                  "shorter than this many row spacings before detection, as "
+                                                  "`deepway plan` (default: its default; 0: none).")] = None,
+    target_spacing: Annotated[float | None, typer.Option("--target-spacing", help="With --scale network: the "
+                                                         "row spacing (px) to resample every mask to (default: "
+                                                         "the model's target).")] = None,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -58,7 +69,7 @@ def evaluate(
             from deepway_gis.errors import InputError
 
             raise InputError(f"--scale must be one of {', '.join(SCALES)}, got {scale}")
-        detector, model_placement, model_tc = (None, None, None) if gt_as_prediction else _detector(model, scale)
+        detector, scaler, model_placement, model_tc = _detector(model, scale, gt_as_prediction, target_spacing)
         scale_used = None if gt_as_prediction else scale
         planner = None if no_plan else _planner()
         total = count_images(dataset_dir, limit)
@@ -73,6 +84,9 @@ def evaluate(
                 progress=advance,
                 model_placement=model_placement,
                 config=DEFAULT.with_(conf_threshold=conf_threshold if conf_threshold is not None else model_tc),
+                resample=resample,
+                scaler=scaler,
+                max_gap_spacings=DEFAULT.max_gap_spacings if max_gap is None else max_gap,
             )
         if not quiet:
             _print_table(res, scale_used)
@@ -88,22 +102,33 @@ def evaluate(
 SCALES = ("auto", "native", "network")
 
 
-def _detector(model: Path | None, scale: str):
-    """(detector callable, its placement, its t_c) from the ONNX model: raw detections above the lowest
-    t_c, not suppressed (the AP protocol suppresses at d_c itself)."""
+def _detector(model: Path | None, scale: str, gt_as_prediction: bool, target_spacing: float | None = None):
+    """(detector callable, scaler, the model's placement, its t_c). The detector gives raw
+    detections above the lowest t_c, not suppressed (the AP protocol suppresses at d_c
+    itself), on tiles as ``deepway plan`` (``pipeline.detect_tiled``); the scaler is the rule
+    of ``--scale`` (row spacing px -> net px per px). Ground truth as prediction: no
+    detector, and the scale rule of the shipped model's metadata is not needed (native)."""
+    if gt_as_prediction:
+        return None, None, None, None
+    from deepway_gis.config import DEFAULT
     from deepway_gis.detect import Detector
-    from deepway_gis.evaluate import RAW_CONF, at_network_scale, at_pipeline_scale
+    from deepway_gis.evaluate import RAW_CONF
+    from deepway_gis.pipeline import detect_tiled
 
     det = Detector(model_path=model)
+    raw = DEFAULT.with_(conf_threshold=RAW_CONF, suppression_px=0.0)
 
     def detect(mask):
-        return det.detect(mask, conf_threshold=RAW_CONF, suppression_px=0.0)
+        return detect_tiled(det, mask, raw)
 
     if scale == "network":
-        return at_network_scale(detect, det.row_spacing_px), det.placement, det.conf_threshold
+        target = target_spacing or det.row_spacing_px
+        return detect, (lambda spacing: target / spacing), det.placement, det.conf_threshold
     if scale == "auto":
-        return at_pipeline_scale(detect, det.row_spacing_range), det.placement, det.conf_threshold
-    return detect, det.placement, det.conf_threshold
+        from deepway_gis.pipeline import scale_rule
+
+        return detect, (lambda spacing: scale_rule(spacing, det)), det.placement, det.conf_threshold
+    return detect, None, det.placement, det.conf_threshold
 
 
 def _planner():
@@ -162,7 +187,7 @@ def _print_table(res, scale: str | None = None) -> None:
     if res.detector == "model":
         conv = "converted to the annotation's" if res.converted else "same as the annotation's"
         console.print(f"placement: model {res.model_placement or 'unknown'} ({conv}), annotation {res.annotation_placement}; "
-                      f"scale: {scale}")
+                      f"scale: {scale}; masks resampled by {res.resample:g} first")
     else:
         console.print(f"placement: ground truth as prediction, annotation {res.annotation_placement}")
     if res.coverage is None:
@@ -177,6 +202,6 @@ def _print_table(res, scale: str | None = None) -> None:
         f" / {res.stage_seconds_max.get(k, 0.0) * 1000:.1f}" for k in res.stage_seconds
     )
     console.print(
-        f"seconds per image (detect + placement + plan): mean {res.seconds_per_image:.4f}, "
+        f"seconds per image (scale + detect + placement + plan): mean {res.seconds_per_image:.4f}, "
         f"median {res.seconds_per_image_median:.4f}; per stage, mean / median / max ms: {stages}"
     )

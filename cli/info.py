@@ -41,7 +41,7 @@ def _describe(path: Path, invert: bool) -> dict:
         "row_spacing_m": scale.row_spacing_m(info, rs),
         "row_angle_deg": math.degrees(rs.angle),
         "row_spacing_quality": rs.quality,
-        "warnings": occ.warnings,
+        "warnings": occ.warnings + ([info.values_note] if info.values_note else []),
     }
 
 

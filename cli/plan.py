@@ -34,6 +34,11 @@ def plan(
                                                          "threshold t_c (default: the model's metadata, else the paper's 0.9).")] = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
+    threshold: Annotated[float | None, typer.Option("--threshold", help="Soft mask (probabilities, grey "
+                                                    "levels): rows are the values >= T (default: half way "
+                                                    "between the smallest and largest value).")] = None,
+    rows_value: Annotated[float | None, typer.Option("--rows-value", help="Classed mask (e.g. 0/1/2): "
+                                                     "rows are the pixels of this value.")] = None,
     model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
@@ -63,7 +68,8 @@ def plan(
 
         t0 = time.perf_counter()
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
-                               conf_threshold=conf_threshold, astar_weight=astar_weight)
+                               conf_threshold=conf_threshold, astar_weight=astar_weight,
+                               mask_threshold=threshold, rows_value=rows_value)
         if row_spacing is not None and row_spacing <= 0:
             raise InputError(f"--row-spacing must be positive, got {row_spacing}")
         if config.clearance_m < 0:
@@ -162,15 +168,22 @@ def _stage_printer():
 
 
 def _print_reports(reports, quiet: bool) -> None:
-    if quiet:
-        return
+    """Warnings (notes marked ``pipeline.WARNING``) always; the other notes and the table
+    unless quiet."""
     from rich.console import Console
     from rich.table import Table
+
+    from deepway_gis.pipeline import WARNING
 
     console = Console(stderr=True)
     for r in reports:
         for note in r.notes:
-            warn(note) if note.startswith("mask looks") else console.print(f"[dim]{r.field_id}: {note}[/dim]")
+            if note.startswith(WARNING):
+                warn(note[len(WARNING):])
+            elif not quiet:
+                console.print(f"[dim]{r.field_id}: {note}[/dim]")
+    if quiet:
+        return
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)

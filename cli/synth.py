@@ -32,6 +32,10 @@ def synth(
     row_cut_rate: Annotated[
         float, typer.Option("--row-cut-rate", help="Share of row ends cut 0.7-2.7 spacings short (single short rows).")
     ] = 0.04,
+    gap_rate: Annotated[
+        float, typer.Option("--gap-rate", help="Gaps of 0.4-1.6 row spacings (missing plants) per spacing of row "
+                            "length, e.g. 0.03; not row ends.")
+    ] = 0.0,
     workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 2,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
@@ -42,7 +46,7 @@ def synth(
 
         from deepway_gis.synth import SynthOptions, write_dataset
 
-        options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate)
+        options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate, gap_rate)
         with Progress(disable=quiet, transient=True) as bar:
             task = bar.add_task("fields", total=n)
             seconds = write_dataset(

@@ -72,7 +72,7 @@ def split_field(path, config: Config = DEFAULT, invert: bool = False,
     its blocks (``find_blocks``)."""
     from .field import check_occupancy, open_field
 
-    info = open_field(path, invert=invert)
+    info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     check_occupancy(info, config)
     if parcels is not None:
         return info, parcel_parts(info, parcels, config)

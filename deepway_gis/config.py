@@ -27,9 +27,26 @@ class Config:
     tile_px: int = 1024
     tile_overlap_px: int = 128  # overlap between tiles: > 2 d_c plus several row spacings of context
     row_spacing_m: float | None = None  # None: estimate from the mask
+    # every field is resampled so its rows are this many net px apart, for a model whose ONNX
+    # metadata has no deepway.target_spacing_px (the shipped model's: README "Model card")
+    target_spacing_px: float = 16.0
+    # a row spacing outside this many metres gets a warning: vineyards are 1.5-3.5 m apart,
+    # orchards 3-8 m (issue 15)
+    row_spacing_warn_m: tuple[float, float] = (0.8, 12.0)
     # warn "mask looks inverted" above this occupied share of valid pixels; measured: rows
     # are 1.3-22 % of the pixels on the public datasets, their inverse 78-99 %
     inverted_warn_fraction: float = 0.6
+    # how mask values say "row" (issue 15; ``field.mask_values``): None = non-zero for a
+    # binary mask, half way between the smallest and largest value for a soft one
+    # (``--threshold``); rows_value: the rows' value in a classed mask (``--rows-value``)
+    mask_threshold: float | None = None
+    rows_value: float | None = None
+
+    # --- gaps in rows (issue 15, ``gaps.bridge_gaps``): gaps along a row shorter than max_gap_m
+    # (``--max-gap``; None: max_gap_spacings row spacings) are bridged before detection and
+    # ordering; longer ones stay row ends (cross-row passages)
+    max_gap_m: float | None = None
+    max_gap_spacings: float = 1.5
 
     # --- order (paper, "Waypoint Refinement and Path Generation") ---
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP

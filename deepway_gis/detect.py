@@ -99,6 +99,10 @@ class Detector:
             float(self.metadata.get("deepway.row_spacing_px_min", self.row_spacing_px)),
             float(self.metadata.get("deepway.row_spacing_px_max", self.row_spacing_px)),
         )
+        # the row spacing (net px) at which the model is most accurate (measured when it was
+        # shipped, README "Model card"); None: pipeline.target_spacing_px falls back on config
+        target = self.metadata.get("deepway.target_spacing_px")
+        self.target_spacing_px = float(target) if target else None
         from .config import PAPER_CONF_THRESHOLD
 
         self.conf_threshold = float(self.metadata.get("deepway.conf_threshold", PAPER_CONF_THRESHOLD))

@@ -16,20 +16,24 @@ detection, not the convention. The annotation's placement is "paper" for a file 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .config import DEFAULT, PAPER_CONF_THRESHOLD, Config
 from .dataset import DEFAULT_ANNOTATION, image_names, read_dataset
 from .detect import suppress
 from .errors import DeepwayError, InputError
+from .gaps import bridge_gaps
 from .metrics import APAccumulator, APResult, coverage_score, rows_between_lanes
+from .pipeline import NO_RESAMPLE_TOLERANCE
 from .placement import convert_placement
-from .scale import estimate_row_spacing
+from .scale import estimate_row_spacing, resample_mask
 from .synth import PLACEMENTS
 from .types import Detections, PlannedPath
 
@@ -37,6 +41,14 @@ RAW_CONF = 0.1  # detections are taken above the lowest t_c of the AP curve (pap
 
 Detector = Callable[[np.ndarray], Detections]
 Planner = Callable[[np.ndarray, Detections], PlannedPath]
+Scaler = Callable[[float], float]  # row spacing (px of the pipeline's input) -> net px per input px
+
+# --resample's range: 1/8 makes the public set's 800 px masks 100 px (rows about 1.3 px
+# apart, nothing left to detect); 8 makes them 6400 px (0.03 m/px, the finest drones)
+MIN_RESAMPLE, MAX_RESAMPLE = 0.125, 8.0
+# the stages of the pipeline whose time is the per-image time (not reading, resampling the
+# dataset mask to simulate another resolution, or scoring)
+PIPELINE_STAGES = ("scale", "detect", "placement", "plan")
 
 
 def annotation_placement(annotation: str | Path | None) -> str:
@@ -59,7 +71,7 @@ class EvalResult:
     ap: AP at every r_c, with the precision/recall curves (``metrics.APResult``).
     coverage: mean CS over the images (None without a planner); coverage_lenient the same
     with the original DeepWay code's rule; coverage_per_image by image name.
-    seconds_per_image: mean wall time of the pipeline per image (detect + placement
+    seconds_per_image: mean wall time of the pipeline per image (scale + detect + placement
     conversion + plan), and its median; stage_seconds, stage_seconds_median: mean and median
     seconds per image of every stage, including reading the PNG and computing the metrics;
     stage_seconds_max: the slowest image's seconds of every stage.
@@ -67,6 +79,9 @@ class EvalResult:
     annotation_placement: the annotation's; converted: whether detections were converted.
     plan_failures: images whose planning raised a deepway error (CS 0 for them);
     plan_incomplete: images planned with lanes left out, with the planner's first note.
+    resample: the factor every mask was resampled by first; spacing_px: the row spacing
+    measured on each resampled mask (px of it; None: not measurable); factor: net px per
+    px of the dataset's own mask, by image.
     """
 
     n_images: int
@@ -87,6 +102,9 @@ class EvalResult:
     plan_incomplete: dict[str, str] = field(default_factory=dict)
     conf_threshold: float = PAPER_CONF_THRESHOLD
     stage_seconds_max: dict[str, float] = field(default_factory=dict)
+    resample: float = 1.0
+    spacing_px: dict[str, float | None] = field(default_factory=dict)
+    factor: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The issue's summary keys (n_images, ap, coverage, seconds_per_image) plus details."""
@@ -118,6 +136,11 @@ class EvalResult:
             "model_placement": self.model_placement,
             "converted": self.converted,
             "detector": self.detector,
+            "resample": self.resample,
+            "spacing_px_per_image": self.spacing_px,
+            "spacing_dataset_px_per_image": {k: None if v is None else v / self.resample
+                                             for k, v in self.spacing_px.items()},
+            "net_factor_per_image": self.factor,
         }
 
 
@@ -141,6 +164,9 @@ def evaluate_dataset(
     progress: Callable[[int, int], None] | None = None,
     model_placement: str | None = None,
     config: Config = DEFAULT,
+    resample: float = 1.0,
+    scaler: Scaler | None = None,
+    max_gap_spacings: float = 0.0,
 ) -> EvalResult:
     """AP (and, with a planner, CS) of a detector on a dataset folder.
 
@@ -151,49 +177,81 @@ def evaluate_dataset(
     ``Detector.metadata["placement"]``). planner: mask, Detections -> PlannedPath, called with
     the detections above t_c = ``config.conf_threshold`` after suppression at d_c; CS is
     scored against the rows of the ground truth. progress(done, total) after each image.
+
+    resample: each mask is first resampled by this factor (``resample_dataset_mask``: as if
+    the field had been drawn at 1 / resample times the dataset's ground resolution), with its
+    labels scaled alike; this is the input of the pipeline. scaler: the pipeline's rule,
+    row spacing measured on that input (px) -> net px per input px (None: 1, the input as it
+    is); the mask is resampled to net px (``scale.resample_mask``), detected and planned
+    there. AP and CS are always scored in the dataset's own px (detections and paths mapped
+    back), so r_c means the same ground distance at every ``resample``. max_gap_spacings:
+    gaps along the rows shorter than this many row spacings are bridged on the net mask
+    before detection and planning (``gaps.bridge_gaps``, as ``deepway plan``); 0: none.
     """
     ann_placement = placement or annotation_placement(annotation)
     if ann_placement not in PLACEMENTS:
         raise InputError(f"placement must be one of {', '.join(PLACEMENTS)}, not {ann_placement!r}")
     if model_placement is not None and model_placement not in PLACEMENTS:
         raise InputError(f"the model's placement {model_placement!r} is not one of {', '.join(PLACEMENTS)}")
+    if not (math.isfinite(resample) and MIN_RESAMPLE <= resample <= MAX_RESAMPLE):
+        raise InputError(f"--resample must be between {MIN_RESAMPLE:g} and {MAX_RESAMPLE:g}, got {resample:g}")
     tc = PAPER_CONF_THRESHOLD if config.conf_threshold is None else config.conf_threshold
     convert = detector is not None and model_placement is not None and model_placement != ann_placement
     total = count_images(directory, limit)
     acc = APAccumulator(suppression_px=config.suppression_px)
-    stages: dict[str, list[float]] = {k: [] for k in ("read", "detect", "placement", "plan", "metrics")}
+    stages: dict[str, list[float]] = {k: [] for k in ("read", "resample", "scale", "detect", "placement", "plan",
+                                                      "metrics")}
     cs, cs_lenient, failures, incomplete = {}, {}, {}, {}
+    spacing_px, factors = {}, {}
     n = 0
     t = time.perf_counter()
     for rec in read_dataset(directory, None if annotation is None else str(annotation), limit):
         for times in stages.values():
             times.append(0.0)
         t = _lap(stages, "read", t)
-        det = ground_truth_as_prediction(rec.xy) if detector is None else detector(rec.mask)
+        source, fxy = resample_dataset_mask(rec.mask, resample)
+        t = _lap(stages, "resample", t)
+        spacing = _spacing_px(source)
+        factor = 1.0 if scaler is None or spacing is None else float(scaler(spacing))
+        net = source if abs(factor - 1.0) < NO_RESAMPLE_TOLERANCE else resample_mask(source, factor)
+        to_net = fxy * (factor if net is not source else 1.0)  # dataset px -> net px, per axis
+        if max_gap_spacings > 0 and spacing is not None:
+            spacing_net = spacing * float(to_net[0] / fxy[0])
+            net = bridge_gaps(net, max_gap_spacings * spacing_net, spacing_net)
+        spacing_px[rec.name] = spacing
+        factors[rec.name] = float(to_net[0] / fxy[0])
+        t = _lap(stages, "scale", t)
+        if detector is None:
+            det = ground_truth_as_prediction(rec.xy * to_net)
+        else:
+            det = detector(net)
         t = _lap(stages, "detect", t)
+        det_own = Detections(det.xy / to_net, det.conf)  # dataset px
         if convert and len(det):
-            det = _converted(det, rec.mask, model_placement, ann_placement)
+            det_own = _converted(det_own, rec.mask, model_placement, ann_placement,
+                                 None if spacing is None else spacing / float(fxy.mean()))
+            det = Detections(det_own.xy * to_net, det.conf)
             t = _lap(stages, "placement", t)
         path = None
         if planner is not None:
-            kept = suppress(_above(det, tc), config.suppression_px)
+            kept = suppress(_above(det, tc), config.suppression_px)  # d_c in net px, as deepway plan
             try:
-                path = planner(rec.mask, kept)
+                path = planner(net, kept)
             except DeepwayError as exc:
                 failures[rec.name] = str(exc)
             if path is not None and path.left_out:
                 incomplete[rec.name] = path.left_out[0]
             t = _lap(stages, "plan", t)
-        acc.add(det.xy, det.conf, rec.xy)
+        acc.add(det_own.xy, det_own.conf, rec.xy)
         if planner is not None:
-            score, lenient = _coverage(rec.mask, path, len(rec.xy))
+            score, lenient = _coverage(rec.mask, None if path is None else _mapped(path, 1.0 / to_net), len(rec.xy))
             cs[rec.name], cs_lenient[rec.name] = score, lenient
         t = _lap(stages, "metrics", t)
         n += 1
         if progress is not None:
             progress(n, total)
     per_image = {k: float(np.mean(v)) if v else 0.0 for k, v in stages.items()}
-    pipeline = np.sum([stages[k] for k in ("detect", "placement", "plan")], axis=0)
+    pipeline = np.sum([stages[k] for k in PIPELINE_STAGES], axis=0)
     return EvalResult(
         n_images=n,
         ap=acc.result(),
@@ -213,7 +271,44 @@ def evaluate_dataset(
         plan_incomplete=incomplete,
         conf_threshold=tc,
         stage_seconds_max={k: float(np.max(v)) if v else 0.0 for k, v in stages.items()},
+        resample=float(resample),
+        spacing_px=spacing_px,
+        factor=factors,
     )
+
+
+def resample_dataset_mask(mask: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """A dataset mask as if drawn at ``factor`` times its resolution: (mask, (fx, fy)).
+
+    factor > 1: nearest neighbour (``scale.resample_mask``: out = in * factor exactly);
+    factor < 1: the area average of each output pixel (cv2.INTER_AREA), then occupied where
+    it is at least 0.5, as a coarser drawing of the same rows would be. (fx, fy): output px
+    per input px along x and y (continuous coordinates, pixel centre at index + 0.5), which
+    scale the labels.
+    """
+    mask = np.asarray(mask, bool)
+    if abs(factor - 1.0) < 1e-9:
+        return mask, np.ones(2)
+    if factor > 1.0:
+        return resample_mask(mask, factor), np.full(2, float(factor))
+    h, w = mask.shape
+    oh, ow = max(1, round(h * factor)), max(1, round(w * factor))
+    area = cv2.resize(mask.astype(np.float32), (ow, oh), interpolation=cv2.INTER_AREA)
+    return area >= 0.5, np.array([ow / w, oh / h])
+
+
+def _spacing_px(mask: np.ndarray) -> float | None:
+    """The row spacing (px) of a mask, None when it cannot be measured (too few rows)."""
+    try:
+        return float(estimate_row_spacing(mask).spacing_px)
+    except InputError:
+        return None
+
+
+def _mapped(path: PlannedPath, s: np.ndarray) -> PlannedPath:
+    """A planned path with its points scaled by s (x, y) into another px frame."""
+    wp = path.waypoints
+    return replace(path, xy=np.asarray(path.xy, float) * s, waypoints=replace(wp, xy=np.asarray(wp.xy, float) * s))
 
 
 def _lap(stages: dict[str, list[float]], name: str, t0: float) -> float:
@@ -228,13 +323,11 @@ def _above(det: Detections, threshold: float) -> Detections:
     return Detections(det.xy[keep], det.conf[keep])
 
 
-def _converted(det: Detections, mask: np.ndarray, src: str, dst: str) -> Detections:
-    """Detections moved from placement src to dst; the row spacing is measured on the mask
-    (raw detections hold near-duplicates that would spoil an estimate from the points)."""
-    try:
-        spacing = estimate_row_spacing(mask).spacing_px
-    except InputError:
-        spacing = None  # too few rows to measure: convert_placement estimates it from the points
+def _converted(det: Detections, mask: np.ndarray, src: str, dst: str, spacing: float | None) -> Detections:
+    """Detections moved from placement src to dst; the row spacing (px of the mask) is the one
+    measured on the mask (raw detections hold near-duplicates that would spoil an estimate
+    from the points); None (too few rows to measure): convert_placement estimates it from the
+    points."""
     return Detections(convert_placement(det.xy, mask, src, dst, spacing), det.conf)
 
 
@@ -244,42 +337,3 @@ def _coverage(mask: np.ndarray, path: PlannedPath | None, n_gt: int) -> tuple[fl
         return 0.0, 0.0
     res = coverage_score(mask, path.xy, path.waypoints.xy, path.waypoints.group, rows_between_lanes(n_gt))
     return res.score, res.score_lenient
-
-
-def at_network_scale(detect: Callable[[np.ndarray], Detections], target_px: float,
-                     max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
-    """Wrap a detector so it sees each mask resampled so the row spacing
-    (``scale.estimate_row_spacing``) is ``target_px`` (e.g. the model's training median; an
-    experiment beside ``deepway plan``'s rule, ``at_pipeline_scale``)."""
-    return rescaled(detect, lambda spacing: target_px, max_factor)
-
-
-def at_pipeline_scale(detect: Callable[[np.ndarray], Detections], spacing_range: tuple[float, float],
-                      max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
-    """Wrap a detector with ``deepway plan``'s rule (``pipeline.choose_scale``): a mask whose
-    row spacing lies in the model's training range (``Detector.row_spacing_range``) is used as
-    it is; another is resampled so its spacing lands on the nearer end of the range."""
-    lo, hi = spacing_range
-    return rescaled(detect, lambda spacing: float(np.clip(spacing, lo, hi)), max_factor)
-
-
-def rescaled(detect: Callable[[np.ndarray], Detections], target: Callable[[float], float],
-             max_factor: float = 3.0) -> Callable[[np.ndarray], Detections]:
-    """Wrap a detector so it sees each mask resampled from its row spacing s
-    (``scale.estimate_row_spacing``, px) to ``target(s)`` px. Detections come back in the
-    mask's own px (continuous: src = net / factor). The factor is kept within
-    [1 / max_factor, max_factor]; a mask whose spacing cannot be measured is used as it is."""
-    from .scale import resample_mask
-
-    def scaled(mask: np.ndarray) -> Detections:
-        try:
-            spacing = estimate_row_spacing(mask).spacing_px
-        except InputError:
-            return detect(mask)
-        factor = float(np.clip(target(spacing) / spacing, 1 / max_factor, max_factor))
-        if abs(factor - 1) < 0.02:
-            return detect(mask)
-        det = detect(resample_mask(mask, factor))
-        return Detections(det.xy / factor, det.conf)
-
-    return scaled

@@ -32,6 +32,11 @@ MAX_ABS_LAT = 85.0  # Web Mercator's limit; closer to a pole metres per degree c
 WEB_MERCATOR_EPSG = (3857, 3785, 900913, 102100, 102113)
 STRIP_PIXELS = 1 << 24  # pixels read at once: bounds memory on huge rasters (~16 M)
 SAMPLE_MAX_SIDE = 4096  # occupancy of larger rasters is measured on a decimated read
+# Mask values (``mask_values``): read on a decimated sample of this side (enough to see the
+# grey edges of a JPEG-compressed mask); a mask of 3 to MAX_CLASSES distinct integers is
+# classed (0 / 1 / 2 ...), of more, soft (grey levels, probabilities)
+VALUES_SAMPLE_SIDE = 1024
+MAX_CLASSES = 8
 GDAL_CACHE_MB = 128  # GDAL's default (5 % of RAM) doubled the peak memory of a 20k x 20k read
 
 
@@ -134,9 +139,13 @@ def resample_axis(a: np.ndarray, axis: int, ratio: float, n_out: int | None = No
     return np.take(a, idx, axis=axis)
 
 
-def open_field(path, invert: bool = False) -> FieldInfo:
-    """Open a GeoTIFF occupancy mask and check what its metadata can tell (no pixels read
-    except one, to catch truncated files).
+def open_field(path, invert: bool = False, threshold: float | None = None,
+               rows_value: float | None = None) -> FieldInfo:
+    """Open a GeoTIFF occupancy mask and check what its metadata can tell, and how its values
+    say "row" (``mask_values`` on a decimated read: binary, soft, or classed).
+
+    threshold: a soft mask's rows are the values >= it (``--threshold``); rows_value: a
+    classed mask's rows are the values equal to it (``--rows-value``).
 
     Raises InputError for a missing file, a directory, a file that is not a raster, a
     truncated one, an image without georeference, more than one band, a raster without CRS,
@@ -166,6 +175,7 @@ def open_field(path, invert: bool = False) -> FieldInfo:
             raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
         nodata = ds.nodata
         dtype = ds.dtypes[0]
+        rule = mask_values(path, ds, threshold, rows_value, invert)
         crs_name = crs.to_string() if crs.to_epsg() is None else _crs_name(crs)
         epsg = crs.to_epsg()
 
@@ -214,7 +224,48 @@ def open_field(path, invert: bool = False) -> FieldInfo:
         centre_lonlat=(float(ll[4, 0]), float(ll[4, 1])),
         gsd_note=note,
         invert=invert,
+        **rule,
     )
+
+
+def mask_values(path: Path, ds, threshold: float | None, rows_value: float | None, invert: bool) -> dict:
+    """How the values of a mask say "row": the ``threshold`` / ``rows_value`` / ``values_note``
+    fields of its FieldInfo, from the distinct valid values of a decimated read (at most
+    VALUES_SAMPLE_SIDE px a side, nearest neighbour).
+
+    Binary (two values at most, e.g. 0 / 1 or 0 / 255): occupied = non-zero, as always. Soft
+    (float values between the integers, or more than MAX_CLASSES distinct values: a
+    probability map, a JPEG-compressed mask with grey edges): occupied = values >= the
+    threshold, by default half way between the smallest and largest value, with a note.
+    Classed (3 to MAX_CLASSES distinct integers, e.g. 0 / 1 / 2): an InputError naming the
+    values and ``--rows-value``. An explicit ``rows_value`` (it must occur) or ``threshold``
+    is taken as given.
+    """
+    f = max(ds.width, ds.height) / VALUES_SAMPLE_SIDE
+    shape = (max(1, round(ds.height / f)), max(1, round(ds.width / f))) if f > 1 else (ds.height, ds.width)
+    data = ds.read(1, out_shape=shape, resampling=Resampling.nearest)
+    valid = np.ones(data.shape, bool) if not np.issubdtype(data.dtype, np.floating) else ~np.isnan(data)
+    if ds.nodata is not None and not math.isnan(ds.nodata):
+        valid &= data != ds.nodata
+    values = np.unique(data[valid])
+    shown = ", ".join(f"{v:g}" for v in values[:MAX_CLASSES])
+    if rows_value is not None:
+        if not np.any(values == rows_value):
+            raise _fail(path, f"no pixel has the value {rows_value:g} of --rows-value (values found: {shown}"
+                        f"{', ...' if len(values) > MAX_CLASSES else ''})")
+        return {"rows_value": float(rows_value)}
+    if threshold is not None:
+        return {"threshold": float(threshold), "values_note": f"rows = values {'<' if invert else '>='} "
+                f"{threshold:g} (--threshold)"}
+    if len(values) <= 2:
+        return {}
+    fractional = np.issubdtype(values.dtype, np.floating) and np.any(values != np.round(values))
+    if not fractional and len(values) <= MAX_CLASSES:
+        raise _fail(path, f"has {len(values)} distinct values ({shown}), not two: a classed mask? Say which "
+                    "value is the rows with --rows-value V (or --threshold T for a soft mask)")
+    t = float(values[0] + values[-1]) / 2
+    return {"threshold": t, "values_note": f"soft mask ({len(values)} distinct values from {values[0]:g} to "
+            f"{values[-1]:g}): rows = values {'<' if invert else '>='} {t:g}, half way (set --threshold T)"}
 
 
 def _crs_name(crs) -> str:
@@ -223,21 +274,27 @@ def _crs_name(crs) -> str:
     return CRS.from_user_input(crs).name
 
 
-def _classify_values(ds, data: np.ndarray, invert: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(occupied, valid) bool arrays from band-1 values: valid = not NaN and not nodata."""
+def _classify_values(ds, data: np.ndarray, info: FieldInfo) -> tuple[np.ndarray, np.ndarray]:
+    """(occupied, valid) bool arrays from band-1 values: valid = not NaN and not nodata;
+    occupied by the field's value rule (FieldInfo: rows_value, threshold, invert)."""
     valid = np.ones(data.shape, bool)
     if np.issubdtype(data.dtype, np.floating):
         valid &= ~np.isnan(data)
     nodata = ds.nodata
     if nodata is not None and not math.isnan(nodata):
         valid &= data != nodata
-    occupied = (data == 0) if invert else (data != 0)
+    if info.rows_value is not None:
+        occupied = data == info.rows_value
+    elif info.threshold is not None:
+        occupied = (data < info.threshold) if info.invert else (data >= info.threshold)
+    else:
+        occupied = (data == 0) if info.invert else (data != 0)
     return occupied & valid, valid
 
 
-def _classify(ds, data: np.ndarray, window: Window, invert: bool) -> tuple[np.ndarray, np.ndarray]:
+def _classify(ds, data: np.ndarray, window: Window, info: FieldInfo) -> tuple[np.ndarray, np.ndarray]:
     """(occupied, valid) of one window of band 1, honouring an internal mask band if any."""
-    occupied, valid = _classify_values(ds, data, invert)
+    occupied, valid = _classify_values(ds, data, info)
     if MaskFlags.per_dataset in ds.mask_flag_enums[0]:
         valid &= ds.read_masks(1, window=window) > 0
         occupied &= valid
@@ -283,7 +340,7 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
                 e = min(e, n_rows)
                 s0, s1 = int(bounds[r]), int(bounds[e])
                 strip = Window(col_off, row_off + s0, width, s1 - s0)
-                o, v = _classify(ds, ds.read(1, window=strip), strip, info.invert)
+                o, v = _classify(ds, ds.read(1, window=strip), strip, info)
                 if shrink_rows:
                     o, v = (_or_segments(a, 0, bounds[r:e] - s0) for a in (o, v))
                 if out_w != width:
@@ -323,7 +380,7 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
         with _open(path) as ds:
             if sampled:
                 data = ds.read(1, out_shape=shape, resampling=Resampling.nearest)
-                o, v = _classify_values(ds, data, info.invert)
+                o, v = _classify_values(ds, data, info)
                 if MaskFlags.per_dataset in ds.mask_flag_enums[0]:
                     v &= ds.read_masks(1, out_shape=shape, resampling=Resampling.nearest) > 0
                     o &= v
@@ -332,7 +389,7 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
                 rows_per_strip = max(1, STRIP_PIXELS // info.width)
                 for s0 in range(0, info.height, rows_per_strip):
                     strip = Window(0, s0, info.width, min(info.height, s0 + rows_per_strip) - s0)
-                    o, v = _classify(ds, ds.read(1, window=strip), strip, info.invert)
+                    o, v = _classify(ds, ds.read(1, window=strip), strip, info)
                     n_valid += int(v.sum())
                     n_occ += int(o.sum())
     except RasterioError as exc:

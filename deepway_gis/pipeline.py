@@ -37,13 +37,14 @@ PROCESS_MB = 450
 # or the field holds too few pixels per row spacing to be a mask of rows (coarser).
 MAX_UPSCALE = 8.0
 MIN_DOWNSCALE = 1 / 32
+NO_RESAMPLE_TOLERANCE = 0.02  # a factor within 2 % of 1: the field is used at its own resolution
 
 
 @dataclass(frozen=True)
 class FieldResult:
     """Everything ``plan_field`` learned about one field.
 
-    mask: (H, W) bool net px (True = row); grid: net px -> src px; spacing: the row spacing
+    mask: (H, W) bool net px (True = row; as read, gaps not bridged); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
     notes: sentences for the user (what scale was used and why); seconds: time per stage.
     """
@@ -59,6 +60,9 @@ class FieldResult:
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
 
+
+# Notes that start with this are warnings: the CLI shows them even with --quiet (issue 15)
+WARNING = "warning: "
 
 _DETECTORS: dict = {}
 
@@ -83,26 +87,42 @@ def field_occupancy(info: FieldInfo, config: Config):
     from .field import check_occupancy
 
     st = Path(info.path).stat()
-    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, config.inverted_warn_fraction)
+    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold,
+           info.rows_value, config.inverted_warn_fraction)
     if key not in _OCCUPANCY:
         _OCCUPANCY.clear()
         _OCCUPANCY[key] = check_occupancy(info, config)
     return _OCCUPANCY[key]
 
 
-def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Config,
+def target_spacing_px(detector, config: Config = DEFAULT) -> float:
+    """The row spacing (net px) every field is brought to: the model's own
+    (``deepway.target_spacing_px`` in its ONNX metadata), else ``config.target_spacing_px``."""
+    return detector.target_spacing_px or config.target_spacing_px
+
+
+def scale_rule(spacing_px: float, detector, config: Config = DEFAULT) -> float:
+    """Net px per src px for rows ``spacing_px`` src px apart: target / measured spacing, for
+    every field whatever its resolution (issue 15), the target being the spacing at which the
+    model is most accurate (``target_spacing_px``). ``deepway evaluate --scale auto`` calls it
+    too."""
+    from .scale import resample_factor
+
+    return resample_factor(spacing_px, target_spacing_px(detector, config))
+
+
+def choose_scale(info: FieldInfo, detector, config: Config,
                  estimated: RowSpacing | None = None,
                  shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
     """Row spacing (src px), in metres, and the resample factor (net px per src px).
 
-    spacing_range: (low, high) row spacing in px the network was trained on (its ONNX
-    metadata). A field whose rows already lie in it is used at its own resolution (no
-    resampling: nothing is lost and nothing is added to the planner's grid); otherwise it is
-    resampled so its spacing lands on the nearer end of the range.
+    Every field is resampled so its rows are ``target_spacing_px(detector)`` net px apart
+    (``scale_rule``); within 2 % of 1 the field is used as it is. A spacing in metres outside
+    ``config.row_spacing_warn_m`` gets a warning note (``WARNING``).
 
     estimated: the row spacing measured on the part planned (default: on the whole field);
     shape: (rows, cols) src px of that part (default: the whole field)."""
-    from .scale import estimate_field_row_spacing, resample_factor, row_spacing_m
+    from .scale import estimate_field_row_spacing, row_spacing_m
 
     notes = []
     estimated = estimated or estimate_field_row_spacing(info)
@@ -115,8 +135,12 @@ def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Co
     else:
         spacing, spacing_m = estimated, row_spacing_m(info, estimated)
         notes.append(f"row spacing {spacing_m:.2f} m = {spacing.spacing_px:.1f} px (estimated from the mask)")
-    target_px = float(np.clip(spacing.spacing_px, *spacing_range))
-    factor = resample_factor(spacing.spacing_px, target_px)
+    lo_m, hi_m = config.row_spacing_warn_m
+    if not lo_m <= spacing_m <= hi_m:
+        notes.append(f"{WARNING}{info.name}: rows {spacing_m:.2f} m apart, outside the {lo_m:g}-{hi_m:g} m of "
+                     "vineyards and orchards: is the georeference right? (--row-spacing M sets it)")
+    target_px = target_spacing_px(detector, config)
+    factor = scale_rule(spacing.spacing_px, detector, config)
     if factor > MAX_UPSCALE:
         raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "
                          f"{target_px:.0f} px; refusing to upsample {factor:.0f}x (is --row-spacing right, or "
@@ -134,9 +158,11 @@ def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Co
                          f"it whole would need about {gb(net_pixels):.1f} GB of memory (deepway plans at most "
                          f"{MAX_NET_PIXELS / 1e6:.0f} M px, {gb(MAX_NET_PIXELS):.1f} GB, at once); split it into "
                          "fields (--fields PARCELS) or crop it")
-    if abs(factor - 1) > 0.02:
-        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, inside the network's "
-                     f"training range ({spacing_range[0]:.1f} to {spacing_range[1]:.1f} px)")
+    if abs(factor - 1) > NO_RESAMPLE_TOLERANCE:
+        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, the network's most "
+                     "accurate spacing")
+    else:
+        factor = 1.0
     return spacing, spacing_m, factor, notes
 
 
@@ -163,19 +189,20 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     raster); only it is read and planned, and the plan carries its field_id and attrs."""
     from .blocks import part_row_spacing, read_part
     from .field import open_field, read_mask, resampled_length
+    from .gaps import bridge_gaps
     from .plan import plan_path
 
     seconds = {}
     t0 = time.perf_counter()
-    info = open_field(path, invert=invert)
+    info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
     if config.conf_threshold is None:
         config = config.with_(conf_threshold=detector.conf_threshold)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
-    spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
-    notes = list(occupancy.warnings) + notes
+    spacing, spacing_m, factor, notes = choose_scale(info, detector, config, estimated, (h, w))
+    notes = [WARNING + w for w in occupancy.warnings] + ([info.values_note] if info.values_note else []) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
@@ -190,12 +217,19 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["read"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    det = detect_tiled(detector, mask, config, progress)
+    spacing_net = spacing.spacing_px * grid.scale
+    gap_spacings = config.max_gap_spacings if config.max_gap_m is None else config.max_gap_m / spacing_m
+    bridged = bridge_gaps(mask, gap_spacings * spacing_net, spacing_net)
+    seconds["bridge"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    det = detect_tiled(detector, bridged, config, progress)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    clearance_px = config.clearance_m / spacing_m * spacing.spacing_px * grid.scale
-    planned = plan_path(mask, det, config, clearance_px=clearance_px)
+    clearance_px = config.clearance_m / spacing_m * spacing_net
+    # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
+    planned = plan_path(bridged, det, config, clearance_px=clearance_px)
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)

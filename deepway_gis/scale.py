@@ -26,6 +26,10 @@ MIN_GAPS = 3  # a row spacing needs a few neighbouring rows
 # Smoothing of the local row direction on curved rows, in spacings; the public curved test
 # set's accuracy is the same from 0.75 to 3 (measured).
 CURVE_SIGMA_SPACINGS = 1.5
+# Rows farther apart than MEASURE_MAX_PX are measured again at MEASURE_PX (about the public
+# sets' and the training fields' median spacing, 11-16 px), ``estimate_row_spacing``
+MEASURE_PX = 16.0
+MEASURE_MAX_PX = 24.0
 
 
 def resample_factor(spacing_px: float, target_px: float) -> float:
@@ -216,7 +220,31 @@ def _normal_angle(jxx, jyy, jxy):
 
 
 def estimate_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
-    """Row spacing and direction of an occupancy mask, from the mask alone.
+    """Row spacing and direction of an occupancy mask, from the mask alone, the same in
+    metres whatever the mask's resolution (issue 15).
+
+    mask: (H, W) bool, True = occupied (rows), in any pixel grid; the result is in that grid.
+    max_px: the largest window side analysed (``measure_row_spacing``).
+
+    Rows found more than MEASURE_MAX_PX apart are measured again on the mask shrunk (max
+    rule, ``resample_mask``) so they are MEASURE_PX apart: a fine mask is then measured in
+    the same detail, and over the same ground, as a coarse one (at full resolution the
+    ``max_px`` window of a 0.03 m/px mask holds a corner of the field; a curved field's
+    spacing changes across it).
+    """
+    first = measure_row_spacing(mask, max_px)
+    if first.spacing_px <= MEASURE_MAX_PX:
+        return first
+    factor = MEASURE_PX / first.spacing_px
+    try:
+        again = measure_row_spacing(resample_mask(mask, factor), max_px)
+    except InputError:
+        return first
+    return RowSpacing(again.spacing_px / factor, again.angle, again.quality)
+
+
+def measure_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
+    """Row spacing and direction of an occupancy mask at its own resolution.
 
     mask: (H, W) bool, True = occupied (rows), in any pixel grid; the result is in that grid.
     max_px: the largest window side analysed; a larger mask is analysed on the ``max_px``
@@ -276,11 +304,29 @@ def estimate_field_row_spacing(info: FieldInfo, max_px: int = 1024) -> RowSpacin
     (max rule) to find where the rows are densest, then the ``max_px`` square around that
     place is read at full resolution and measured (spacing is a local property). If that
     window holds too few rows (very coarse rows), the decimated read is measured instead
-    and scaled back to src px.
+    and scaled back to src px. Rows more than MEASURE_MAX_PX apart are then measured again
+    on the whole field read decimated so they are MEASURE_PX apart (as
+    ``estimate_row_spacing``).
     """
+    est = _field_row_spacing(info, max_px)
+    if est.spacing_px <= MEASURE_MAX_PX:
+        return est
+    # rows far apart in src px (a fine raster): the whole field read decimated (max rule,
+    # as the pipeline reads it) so they are MEASURE_PX apart, measured over the same ground
+    ratio = est.spacing_px / MEASURE_PX
+    occ, valid = field.read_mask(info, ratio=ratio)
+    try:
+        again = measure_row_spacing(occ & valid, max_px=max_px)
+    except InputError:
+        return est
+    return RowSpacing(again.spacing_px * ratio, again.angle, again.quality)
+
+
+def _field_row_spacing(info: FieldInfo, max_px: int) -> RowSpacing:
+    """``estimate_field_row_spacing``'s first measure, at the raster's resolution."""
     if max(info.width, info.height) <= max_px:
         occ, _ = field.read_mask(info)
-        return estimate_row_spacing(occ, max_px=max_px)
+        return measure_row_spacing(occ, max_px=max_px)
     shape = field.sample_shape(info, max_px)
     coarse, _ = field.read_mask(info, out_shape=shape)
     if not coarse.any():
@@ -294,7 +340,7 @@ def estimate_field_row_spacing(info: FieldInfo, max_px: int = 1024) -> RowSpacin
     r0 = min(max(0, cy - wh // 2), info.height - wh)
     occ, _ = field.read_mask(info, window=Window(c0, r0, ww, wh))
     try:
-        return estimate_row_spacing(occ, max_px=max_px)
+        return measure_row_spacing(occ, max_px=max_px)
     except InputError:
-        est = estimate_row_spacing(coarse, max_px=max_px)
+        est = measure_row_spacing(coarse, max_px=max_px)
         return RowSpacing(est.spacing_px * ratio, est.angle, est.quality)

@@ -102,6 +102,12 @@ ROW_CUT_SPACINGS = (0.7, 2.7)
 HOLE_RATE = (0.0, 1.0 / 200.0)  # holes per px of row
 HOLE_LEN_PX = (3, 9)
 HOLE_FRAME_PX = 12  # no hole this close to a row end, so the row ends stay where drawn
+# Real-like gaps (issue 15, ``deepway synth --gap-rate``): missing plants and dead stretches of
+# vine leave gaps of 1-4 m in a row, 0.4-1.6 spacings of a 2.5 m vineyard; GAP_RATE gaps per
+# row spacing of row length (0 by default: the training sets' commands reproduce as they were)
+GAP_RATE = 0.0
+GAP_SPACINGS = (0.4, 1.6)
+GAP_FRAME_SPACINGS = 1.0  # no gap this close to a row end (the row end stays a row end)
 MIN_ROW_PX = 24.0
 MIN_ROWS = 6  # fewer kept rows: draw again (the public sets have 10 or more)
 P_ARC = 0.6  # curved fields: concentric arcs, else rows translated along a wave
@@ -151,22 +157,27 @@ def generate_field(
     curved: bool = False,
     placement: str = "followup",
     row_cut_rate: float = P_ROW_CUT,
+    gap_rate: float = GAP_RATE,
 ) -> SynthField:
     """Field ``index`` of the set ``seed``: always the same field for the same arguments.
 
-    row_cut_rate: the share of row ends cut short by ROW_CUT_SPACINGS (single short rows)."""
+    row_cut_rate: the share of row ends cut short by ROW_CUT_SPACINGS (single short rows).
+    gap_rate: gaps of GAP_SPACINGS row spacings per spacing of row length (missing plants;
+    not row ends: the waypoints stay at the rows' ends)."""
     if placement not in PLACEMENTS:
         raise ValueError(f"placement must be one of {PLACEMENTS}, not {placement!r}")
     if not 0.0 <= row_cut_rate <= 1.0:
         raise ValueError(f"row_cut_rate must lie in [0, 1], not {row_cut_rate}")
+    if not gap_rate >= 0.0:
+        raise ValueError(f"gap_rate must not be negative, not {gap_rate}")
     rng = np.random.default_rng([seed, index])
     while True:
-        field = _try_field(rng, height, width, curved, placement, row_cut_rate)
+        field = _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate)
         if field is not None:
             return field
 
 
-def _try_field(rng, height, width, curved, placement, row_cut_rate) -> SynthField | None:
+def _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate) -> SynthField | None:
     import cv2
 
     border = _border(rng, height, width)
@@ -216,7 +227,10 @@ def _try_field(rng, height, width, curved, placement, row_cut_rate) -> SynthFiel
         s, e = int(starts[r]), int(ends[r])
         line = pts[r, s : e + 1]
         rows.append(line)
-        segments.extend(_split_holes(rng, line, hole_rate))
+        pieces = _split_holes(rng, line, hole_rate)
+        if gap_rate > 0:  # no draws otherwise: the sets made without gaps stay the same
+            pieces = [g for piece in pieces for g in _cut_gaps(rng, piece, line, spacing, gap_rate)]
+        segments.extend(pieces)
 
     canvas = np.zeros((height, width), np.uint8)
     # OpenCV's thickness 2r draws a line 2r + 1 px wide: the paper's filled circles of radius r.
@@ -454,6 +468,23 @@ def _split_holes(rng, line: np.ndarray, rate: float) -> list[np.ndarray]:
     return [line[a:b] for a, b in zip(change[0::2], change[1::2]) if b - a >= 2]
 
 
+def _cut_gaps(rng, piece: np.ndarray, line: np.ndarray, spacing: float, rate: float) -> list[np.ndarray]:
+    """Gaps of GAP_SPACINGS spacings cut into one drawn piece of a row (1 px samples), at
+    least GAP_FRAME_SPACINGS from the whole row's ends (``line``)."""
+    frame = GAP_FRAME_SPACINGS * spacing
+    t = np.linalg.norm(piece - line[0], axis=1)  # distance from the row's start (straight enough)
+    t_end = float(np.linalg.norm(line[-1] - line[0]))
+    n_gaps = int(rng.poisson(rate * len(piece) / spacing))
+    keep = np.ones(len(piece), bool)
+    for at, size in zip(rng.uniform(0, len(piece), n_gaps), rng.uniform(*GAP_SPACINGS, n_gaps) * spacing):
+        a, b = int(at), int(at + size)
+        if t[min(a, len(t) - 1)] >= frame and t[min(b, len(t) - 1)] <= t_end - frame:
+            keep[a:b] = False
+    padded = np.concatenate([[False], keep, [False]])
+    change = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [piece[a:b] for a, b in zip(change[0::2], change[1::2]) if b - a >= 2]
+
+
 # Plausible vineyard locations (lon, lat, WGS84) to place a georeferenced field in a CRS: the
 # first one inside the CRS's area of use is taken (Piedmont, Livermore Valley, Napa, Bordeaux,
 # Rioja, Douro, Mosel, Mendoza, Barossa, Yarra Valley, Marlborough, Stellenbosch).
@@ -558,6 +589,7 @@ class SynthOptions:
     crs: str = "EPSG:32632"
     gsd_m: float = 0.25
     row_cut_rate: float = P_ROW_CUT
+    gap_rate: float = GAP_RATE
 
 
 def write_dataset(
@@ -594,6 +626,8 @@ def write_dataset(
         raise OutputError("need n >= 1 and size >= 64")
     if not 0.0 <= options.row_cut_rate <= 1.0:
         raise OutputError("the row cut rate must lie between 0 and 1")
+    if not options.gap_rate >= 0.0:
+        raise OutputError("the gap rate must not be negative")
     if options.geotiff:
         _parse_crs(options.crs, __import__("pyproj").CRS)
     out = Path(out_dir)
@@ -633,7 +667,7 @@ def _write_one(job):
     from .dataset import write_field_png
 
     field = generate_field(seed, index, options.size, options.size, options.curved, options.placement,
-                           options.row_cut_rate)
+                           options.row_cut_rate, options.gap_rate)
     name = f"img{index}"
     write_field_png(out / f"{name}.png", field.mask, overwrite)
     if options.geotiff:

@@ -118,6 +118,9 @@ class FieldInfo:
     metres east and north per src px step along x and y at the centre (for lengths in any
     pixel direction). centre_lonlat: WGS84 (lon, lat) of the raster's centre. gsd_note: a
     sentence on scale distortion (Web Mercator), or None. invert: occupied = zero pixels.
+    threshold: occupied = values >= threshold (< with invert), for soft masks; rows_value:
+    occupied = values equal to it, for classed masks; both None: occupied = non-zero.
+    values_note: how the values were read (soft mask thresholded), or None.
     """
 
     path: str
@@ -137,6 +140,9 @@ class FieldInfo:
     centre_lonlat: tuple[float, float]
     gsd_note: str | None = None
     invert: bool = False
+    threshold: float | None = None
+    rows_value: float | None = None
+    values_note: str | None = None
 
     def metres_per_px(self, angle: float) -> float:
         """Ground metres of one src px step in direction ``angle`` (radians from +x, y down)."""

@@ -215,22 +215,33 @@ def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset,
     assert data["scale"] == "auto"
 
 
-def test_pipeline_scale_resamples_only_outside_the_training_range():
-    from deepway_gis.evaluate import at_pipeline_scale
-    from deepway_gis.synth import generate_field
-    from deepway_gis.types import Detections
-
-    seen = []
-
+def _gt_detector(seen):
+    """A detector that returns the ground truth of the image it gets, in that mask's px."""
     def detect(mask):
         seen.append(mask.shape)
-        return Detections(np.array([[40.0, 20.0]]), np.array([0.9]))
+        y = mask.shape[0] // 2
+        n_rows = int(np.sum(mask[y, 1:] & ~mask[y, :-1]))
+        xy = _field(n_rows)[1] * np.array([mask.shape[1], mask.shape[0]]) / 100
+        return Detections(xy, np.full(len(xy), 0.95))
+    return detect
 
-    f = generate_field(3, 0, 400, 400)
-    spacing = f.row_spacing_px
-    at_pipeline_scale(detect, (spacing / 2, spacing * 2))(f.mask)  # inside: as it is
-    assert seen[-1] == (400, 400)
-    det = at_pipeline_scale(detect, (spacing * 1.5, spacing * 3))(f.mask)  # finer: upsampled
-    assert seen[-1][0] > 560
-    factor = seen[-1][0] / 400
-    assert np.allclose(det.xy, [[40.0 / factor, 20.0 / factor]], rtol=0.02)
+
+def test_resample_scales_masks_and_labels_and_scores_in_dataset_px(dataset):
+    from deepway_gis.evaluate import resample_dataset_mask
+
+    seen = []
+    for f in (0.5, 2.0, 3.0):
+        res = evaluate_dataset(dataset, _gt_detector(seen), resample=f)
+        assert seen[-1] == (round(100 * f), round(100 * f))
+        assert res.ap.ap[2] == 1.0 and res.resample == f  # scored in the dataset's px
+        assert all(v == pytest.approx(15.0 * f, rel=0.1) for v in res.spacing_px.values())
+        assert res.to_json()["spacing_dataset_px_per_image"]["img0"] == pytest.approx(15.0, rel=0.1)
+    # a scaler brings every mask to its target spacing; detections come back to dataset px
+    res = evaluate_dataset(dataset, _gt_detector(seen), resample=3.0, scaler=lambda s: 15.0 / s)
+    assert seen[-1][0] == pytest.approx(100, abs=12) and res.ap.ap[2] == 1.0
+    assert res.factor["img0"] == pytest.approx(1.0, rel=0.1)
+    coarse, fxy = resample_dataset_mask(_field(6)[0], 0.5)  # area then 0.5: 3 px rows stay
+    assert coarse.shape == (50, 50) and list(fxy) == [0.5, 0.5]
+    assert int(np.sum(coarse[25, 1:] & ~coarse[25, :-1])) == 6
+    with pytest.raises(InputError):
+        evaluate_dataset(dataset, None, resample=0.0)

@@ -1,0 +1,76 @@
+"""Gaps in rows are not row ends (issue 15): ``gaps.bridge_gaps`` and the pipeline on a field
+with 2 m gaps in several rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deepway_gis.gaps import bridge_gaps, row_direction
+from rowfields import curved_field, straight_field
+
+GAPS = [(1, 60), (3, 120), (4, 90), (6, 150)]  # (row, px from the row's start) of each 10 px gap
+
+
+def _gapped(angle_deg=0.0, gap_px=10, spacing=12.0, length=200.0, size=300, n_rows=9):
+    """A straight field with a ``gap_px`` gap cut across rows of GAPS; (mask, gapped, gap
+    centres (x, y))."""
+    mask, a, _ = straight_field(n_rows, spacing, length, angle_deg, size)
+    t = np.radians(angle_deg)
+    u, n = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+    c = np.array([size / 2, size / 2])
+    offs = (np.arange(n_rows) - (n_rows - 1) / 2) * spacing
+    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    gapped = mask.copy()
+    centres = []
+    for row, at in GAPS:
+        centre = c + offs[row] * n + (at - length / 2 + gap_px / 2) * u
+        along = (xx - centre[0]) * u[0] + (yy - centre[1]) * u[1]
+        across = (xx - centre[0]) * n[0] + (yy - centre[1]) * n[1]
+        gapped &= ~((np.abs(along) <= gap_px / 2) & (np.abs(across) <= spacing / 3))
+        centres.append(centre)
+    return mask, gapped, np.array(centres)
+
+
+@pytest.mark.parametrize("angle", [0.0, 20.0, 63.0, 90.0, 135.0])
+def test_short_gaps_are_bridged_long_ones_and_lanes_kept(angle):
+    mask, gapped, _ = _gapped(angle)
+    assert (mask & ~gapped).sum() > 4 * 10
+    bridged = bridge_gaps(gapped, max_gap_px=18.0, spacing_px=12.0)
+    assert not (gapped & ~bridged).any()  # only adds
+    assert (mask & ~bridged).sum() <= 4  # every 10 px gap filled (up to a few edge pixels)
+    assert (bridged & ~mask).sum() <= 0.02 * mask.sum()  # nothing else: lanes stay free
+    assert (bridge_gaps(gapped, max_gap_px=6.0, spacing_px=12.0) & ~gapped).sum() <= 8  # longer gaps stay
+
+
+def test_row_direction_follows_curved_rows():
+    mask, _, _ = curved_field(n_rows=8, spacing=12.0)
+    d = row_direction(mask, 12.0)
+    yy, xx = np.nonzero(mask)
+    centre = np.array([270.0, 270.0])
+    radial = np.arctan2(yy + 0.5 - centre[1], xx + 0.5 - centre[0])
+    tangent = (radial + np.pi / 2) % np.pi
+    err = np.abs((d[yy, xx] - tangent + np.pi / 2) % np.pi - np.pi / 2)
+    assert np.median(np.degrees(err)) < 5
+
+
+def test_plan_with_2m_gaps_has_no_extra_lane_and_no_waypoint_at_a_gap(tmp_path):
+    from deepway_gis import georef
+    from deepway_gis.detect import default_model_path
+    from deepway_gis.pipeline import plan_field
+    from deepway_gis.synth import write_geotiff
+
+    if not default_model_path().is_file():
+        pytest.skip("no shipped model")
+    gsd = 0.2  # rows 12 px = 2.4 m apart, gaps 10 px = 2 m
+    mask, gapped, centres = _gapped()
+    whole, cut = tmp_path / "whole.tif", tmp_path / "gaps.tif"
+    write_geotiff(whole, mask, gsd_m=gsd)
+    write_geotiff(cut, gapped, gsd_m=gsd)
+    ref = plan_field(whole)
+    res = plan_field(cut)
+    assert ref.planned.lanes_total == 8 and ref.planned.complete
+    assert res.planned.lanes_total == 8 and res.planned.complete
+    wp_src = georef.net_to_src(res.planned.waypoints.xy, res.grid)
+    d = np.linalg.norm(wp_src[:, None, :] - centres[None, :, :], axis=2)
+    assert d.min() > 3 * 12  # no waypoint near a gap: they are all at the rows' ends

@@ -1,0 +1,56 @@
+"""How mask values say "row" (issue 15): binary, soft (thresholded, with a note), classed
+(a clear error naming the values, or --rows-value)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deepway_gis import field
+from deepway_gis.errors import InputError
+
+from test_field import rows, write_tif
+
+
+def _soft(m: np.ndarray) -> np.ndarray:
+    """A probability map of a 0/1 mask: rows 0.6-1.0, background 0.0-0.4, grey edges."""
+    rng = np.random.default_rng(3)
+    return np.where(m > 0, rng.uniform(0.6, 1.0, m.shape), rng.uniform(0.0, 0.4, m.shape)).astype(np.float32)
+
+
+def test_soft_float_mask_is_thresholded_half_way_with_a_note(tmp_path):
+    m = rows()
+    info = field.open_field(write_tif(tmp_path / "p.tif", _soft(m)))
+    assert info.threshold == pytest.approx(0.5, abs=0.01)
+    assert "soft mask" in info.values_note and "--threshold" in info.values_note
+    occ, _ = field.read_mask(info)
+    np.testing.assert_array_equal(occ, m > 0)
+    info = field.open_field(tmp_path / "p.tif", threshold=0.95)
+    assert field.read_mask(info)[0].sum() < (m > 0).sum() / 4
+
+
+def test_grey_edged_uint8_mask_is_soft(tmp_path):
+    m = rows().astype(np.float32) * 255
+    grey = np.clip(m + np.random.default_rng(1).integers(-30, 31, m.shape), 0, 255).astype(np.uint8)
+    info = field.open_field(write_tif(tmp_path / "jpeg_like.tif", grey))
+    assert info.threshold == pytest.approx(127.5) and "soft mask" in info.values_note
+    np.testing.assert_array_equal(field.read_mask(info)[0], m > 0)
+
+
+def test_three_valued_mask_is_refused_naming_the_values_unless_rows_value(tmp_path):
+    m = rows().astype(np.uint8)
+    m[:5] = 2  # a third class: a track along the top
+    path = write_tif(tmp_path / "classes.tif", m)
+    with pytest.raises(InputError) as err:
+        field.open_field(path)
+    msg = str(err.value)
+    assert "3 distinct values (0, 1, 2)" in msg and "--rows-value" in msg and "\n" not in msg
+    info = field.open_field(path, rows_value=1)
+    np.testing.assert_array_equal(field.read_mask(info)[0], m == 1)
+    with pytest.raises(InputError, match="no pixel has the value 7"):
+        field.open_field(path, rows_value=7)
+
+
+def test_binary_masks_are_unchanged(tmp_path):
+    info = field.open_field(write_tif(tmp_path / "b.tif", rows() * 255))
+    assert info.threshold is None and info.rows_value is None and info.values_note is None

@@ -61,7 +61,7 @@ def evaluate(
     def body():
         from deepway_gis.atomic import check_writable, write_text
         from deepway_gis.config import DEFAULT
-        from deepway_gis.evaluate import count_images, evaluate_dataset
+        from deepway_gis.learn.evaluate import count_images, evaluate_dataset
 
         if json_out is not None:
             check_writable([json_out], overwrite)
@@ -105,15 +105,15 @@ SCALES = ("auto", "native", "network")
 def _detector(model: Path | None, scale: str, gt_as_prediction: bool, target_spacing: float | None = None):
     """(detector callable, scaler, the model's placement, its t_c). The detector gives raw
     detections above the lowest t_c, not suppressed (the AP protocol suppresses at d_c
-    itself), on tiles as ``deepway plan`` (``pipeline.detect_tiled``); the scaler is the rule
+    itself), on tiles as ``deepway plan`` (``detect.tiles.detect_tiled``); the scaler is the rule
     of ``--scale`` (row spacing px -> net px per px). Ground truth as prediction: no
     detector, and the scale rule of the shipped model's metadata is not needed (native)."""
     if gt_as_prediction:
         return None, None, None, None
     from deepway_gis.config import DEFAULT
-    from deepway_gis.detect import Detector
-    from deepway_gis.evaluate import RAW_CONF
-    from deepway_gis.pipeline import detect_tiled
+    from deepway_gis.detect.onnx import Detector
+    from deepway_gis.learn.evaluate import RAW_CONF
+    from deepway_gis.detect.tiles import detect_tiled
 
     det = Detector(model_path=model)
     raw = DEFAULT.with_(conf_threshold=RAW_CONF, suppression_px=0.0)
@@ -125,14 +125,14 @@ def _detector(model: Path | None, scale: str, gt_as_prediction: bool, target_spa
         target = target_spacing or det.row_spacing_px
         return detect, (lambda spacing: target / spacing), det.placement, det.conf_threshold
     if scale == "auto":
-        from deepway_gis.pipeline import scale_rule
+        from deepway_gis.rows.scale import scale_rule
 
         return detect, (lambda spacing: scale_rule(spacing, det)), det.placement, det.conf_threshold
     return detect, None, det.placement, det.conf_threshold
 
 
 def _planner():
-    from deepway_gis.plan import plan_path
+    from deepway_gis.plan.astar import plan_path
 
     return plan_path
 

@@ -17,6 +17,8 @@ import numpy as np
 
 GROUP_A = 0  # row starts (class 0 in the public datasets)
 GROUP_B = 1  # row ends (class 1)
+# Notes for the user that start with this are warnings: the CLI shows them even with --quiet
+WARNING = "warning: "
 
 
 @dataclass(frozen=True)

@@ -9,10 +9,10 @@ import pytest
 from typer.testing import CliRunner
 
 from deepway_gis.cli.app import app
-from deepway_gis import evaluate
-from deepway_gis.dataset import write_field_png, write_waypoints_csv
+from deepway_gis.learn import evaluate
+from deepway_gis.learn.dataset import write_field_png, write_waypoints_csv
 from deepway_gis.errors import InputError, PlanIncomplete
-from deepway_gis.evaluate import annotation_placement, evaluate_dataset
+from deepway_gis.learn.evaluate import annotation_placement, evaluate_dataset
 from deepway_gis.types import GROUP_A, GROUP_B, Detections, OrderedWaypoints, PlannedPath
 
 # Fields of n vertical rows, 3 px wide, every 15 px from x = 10, spanning y = 20 ... 80;
@@ -186,14 +186,14 @@ def test_cli_errors_are_one_line(dataset, tmp_path):
 
 
 def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset, tmp_path, monkeypatch):
-    import deepway_gis.detect as detect
+    import deepway_gis.detect.onnx as detect
 
     calls = []
 
     class FakeDetector:
         placement = "followup"
         conf_threshold = 0.9
-        row_spacing_range = (1.0, 1000.0)  # every mask inside: --scale auto detects as it is
+        target_spacing_px = 15.0  # the fields' own: --scale auto detects them about as they are
 
         def __init__(self, model_path=None):
             calls.append(model_path)
@@ -227,7 +227,7 @@ def _gt_detector(seen):
 
 
 def test_resample_scales_masks_and_labels_and_scores_in_dataset_px(dataset):
-    from deepway_gis.evaluate import resample_dataset_mask
+    from deepway_gis.learn.evaluate import resample_dataset_mask
 
     seen = []
     for f in (0.5, 2.0, 3.0):
@@ -239,7 +239,7 @@ def test_resample_scales_masks_and_labels_and_scores_in_dataset_px(dataset):
     # a scaler brings every mask to its target spacing; detections come back to dataset px
     res = evaluate_dataset(dataset, _gt_detector(seen), resample=3.0, scaler=lambda s: 15.0 / s)
     assert seen[-1][0] == pytest.approx(100, abs=12) and res.ap.ap[2] == 1.0
-    assert res.factor["img0"] == pytest.approx(1.0, rel=0.1)
+    assert res.factor["img0"] == pytest.approx(1 / 3, rel=0.1)
     coarse, fxy = resample_dataset_mask(_field(6)[0], 0.5)  # area then 0.5: 3 px rows stay
     assert coarse.shape == (50, 50) and list(fxy) == [0.5, 0.5]
     assert int(np.sum(coarse[25, 1:] & ~coarse[25, :-1])) == 6

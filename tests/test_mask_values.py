@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deepway_gis import field
+from deepway_gis.field import raster as field
 from deepway_gis.errors import InputError
 
 from test_field import rows, write_tif

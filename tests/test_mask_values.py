@@ -54,3 +54,18 @@ def test_three_valued_mask_is_refused_naming_the_values_unless_rows_value(tmp_pa
 def test_binary_masks_are_unchanged(tmp_path):
     info = field.open_field(write_tif(tmp_path / "b.tif", rows() * 255))
     assert info.threshold is None and info.rows_value is None and info.values_note is None
+
+
+def test_cli_says_so_soft_note_three_values_error_and_inverted_warning_with_quiet(tmp_path):
+    from test_plan_cli import _one_line, deepway, tiny_model
+
+    model = tiny_model(tmp_path / "tiny.onnx")
+    m = rows(200, 240, spacing=12)
+    classes = m.copy()
+    classes[:5] = 2
+    _one_line(deepway("plan", "--model", model, write_tif(tmp_path / "c.tif", classes), "-o", tmp_path / "c.geojson"),
+              2, "3 distinct values (0, 1, 2)")
+    res = deepway("plan", "--model", model, write_tif(tmp_path / "p.tif", _soft(m)), "-o", tmp_path / "p.geojson")
+    assert "soft mask" in " ".join(res.stderr.split()) and "Traceback" not in res.output
+    res = deepway("plan", "--model", model, write_tif(tmp_path / "i.tif", 1 - m), "-o", tmp_path / "i.geojson", "-q")
+    assert "deepway: warning:" in res.stderr and "looks inverted" in res.stderr

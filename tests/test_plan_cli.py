@@ -50,7 +50,8 @@ def tiny_model(path: Path, slow_layers: int = 0) -> Path:
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
     model.ir_version = 8
-    helper.set_model_props(model, {"deepway.k": "8", "deepway.row_spacing_px_median": str(TARGET_PX)})
+    helper.set_model_props(model, {"deepway.k": "8", "deepway.row_spacing_px_median": str(TARGET_PX),
+                                   "deepway.target_spacing_px": str(TARGET_PX)})
     onnx.save(model, path)
     return path
 

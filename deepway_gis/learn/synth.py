@@ -103,11 +103,13 @@ HOLE_RATE = (0.0, 1.0 / 200.0)  # holes per px of row
 HOLE_LEN_PX = (3, 9)
 HOLE_FRAME_PX = 12  # no hole this close to a row end, so the row ends stay where drawn
 # Real-like gaps (issue 15, ``deepway synth --gap-rate``): missing plants and dead stretches of
-# vine leave gaps of 1-4 m in a row, 0.4-1.6 spacings of a 2.5 m vineyard; GAP_RATE gaps per
-# row spacing of row length (0 by default: the training sets' commands reproduce as they were)
+# vine leave gaps of 1-3.5 m in a row, 0.4-1.4 spacings of a 2.5 m vineyard (shorter than
+# the 1.5 spacings ``deepway plan`` bridges by default, config.max_gap_spacings); GAP_RATE
+# gaps per row spacing of row length (0 by default: the training sets' commands reproduce as
+# they were). Gaps are at least GAP_FRAME_SPACINGS from a row end and from each other.
 GAP_RATE = 0.0
-GAP_SPACINGS = (0.4, 1.6)
-GAP_FRAME_SPACINGS = 1.0  # no gap this close to a row end (the row end stays a row end)
+GAP_SPACINGS = (0.4, 1.4)
+GAP_FRAME_SPACINGS = 1.0
 MIN_ROW_PX = 24.0
 MIN_ROWS = 6  # fewer kept rows: draw again (the public sets have 10 or more)
 P_ARC = 0.6  # curved fields: concentric arcs, else rows translated along a wave
@@ -470,16 +472,19 @@ def _split_holes(rng, line: np.ndarray, rate: float) -> list[np.ndarray]:
 
 def _cut_gaps(rng, piece: np.ndarray, line: np.ndarray, spacing: float, rate: float) -> list[np.ndarray]:
     """Gaps of GAP_SPACINGS spacings cut into one drawn piece of a row (1 px samples), at
-    least GAP_FRAME_SPACINGS from the whole row's ends (``line``)."""
+    least GAP_FRAME_SPACINGS from the whole row's ends (``line``) and from each other."""
     frame = GAP_FRAME_SPACINGS * spacing
     t = np.linalg.norm(piece - line[0], axis=1)  # distance from the row's start (straight enough)
     t_end = float(np.linalg.norm(line[-1] - line[0]))
     n_gaps = int(rng.poisson(rate * len(piece) / spacing))
     keep = np.ones(len(piece), bool)
-    for at, size in zip(rng.uniform(0, len(piece), n_gaps), rng.uniform(*GAP_SPACINGS, n_gaps) * spacing):
+    last = -np.inf
+    starts = np.sort(rng.uniform(0, len(piece), n_gaps))
+    for at, size in zip(starts, rng.uniform(*GAP_SPACINGS, n_gaps) * spacing):
         a, b = int(at), int(at + size)
-        if t[min(a, len(t) - 1)] >= frame and t[min(b, len(t) - 1)] <= t_end - frame:
+        if at - last >= frame and t[min(a, len(t) - 1)] >= frame and t[min(b, len(t) - 1)] <= t_end - frame:
             keep[a:b] = False
+            last = at + size
     padded = np.concatenate([[False], keep, [False]])
     change = np.flatnonzero(np.diff(padded.astype(np.int8)))
     return [piece[a:b] for a, b in zip(change[0::2], change[1::2]) if b - a >= 2]

@@ -202,6 +202,6 @@ def _print_table(res, scale: str | None = None) -> None:
         f" / {res.stage_seconds_max.get(k, 0.0) * 1000:.1f}" for k in res.stage_seconds
     )
     console.print(
-        f"seconds per image (scale + detect + placement + plan): mean {res.seconds_per_image:.4f}, "
+        f"seconds per image (spacing + bridge + detect + placement + plan): mean {res.seconds_per_image:.4f}, "
         f"median {res.seconds_per_image_median:.4f}; per stage, mean / median / max ms: {stages}"
     )

@@ -46,9 +46,10 @@ Scaler = Callable[[float], float]  # row spacing (px of the pipeline's input) ->
 # --resample's range: 1/8 makes the public set's 800 px masks 100 px (rows about 1.3 px
 # apart, nothing left to detect); 8 makes them 6400 px (0.03 m/px, the finest drones)
 MIN_RESAMPLE, MAX_RESAMPLE = 0.125, 8.0
-# the stages of the pipeline whose time is the per-image time (not reading, resampling the
-# dataset mask to simulate another resolution, or scoring)
-PIPELINE_STAGES = ("scale", "detect", "placement", "plan")
+# the stages of the pipeline whose time is the per-image time: not reading, resampling the
+# dataset mask to simulate another resolution, bringing it to net px (what deepway plan's
+# decimated read does, so it counts with the read) or scoring
+PIPELINE_STAGES = ("spacing", "bridge", "detect", "placement", "plan")
 
 
 def annotation_placement(annotation: str | Path | None) -> str:
@@ -71,8 +72,8 @@ class EvalResult:
     ap: AP at every r_c, with the precision/recall curves (``metrics.APResult``).
     coverage: mean CS over the images (None without a planner); coverage_lenient the same
     with the original DeepWay code's rule; coverage_per_image by image name.
-    seconds_per_image: mean wall time of the pipeline per image (scale + detect + placement
-    conversion + plan), and its median; stage_seconds, stage_seconds_median: mean and median
+    seconds_per_image: mean wall time of the pipeline per image (PIPELINE_STAGES: row
+    spacing, gap bridging, detect, placement conversion, plan), and its median; stage_seconds, stage_seconds_median: mean and median
     seconds per image of every stage, including reading the PNG and computing the metrics;
     stage_seconds_max: the slowest image's seconds of every stage.
     model_placement: the detector's placement (None for ground truth as prediction);
@@ -199,8 +200,8 @@ def evaluate_dataset(
     convert = detector is not None and model_placement is not None and model_placement != ann_placement
     total = count_images(directory, limit)
     acc = APAccumulator(suppression_px=config.suppression_px)
-    stages: dict[str, list[float]] = {k: [] for k in ("read", "resample", "scale", "detect", "placement", "plan",
-                                                      "metrics")}
+    stages: dict[str, list[float]] = {k: [] for k in ("read", "resample", "spacing", "to_net", "bridge", "detect",
+                                                      "placement", "plan", "metrics")}
     cs, cs_lenient, failures, incomplete = {}, {}, {}, {}
     spacing_px, factors = {}, {}
     n = 0
@@ -213,14 +214,16 @@ def evaluate_dataset(
         t = _lap(stages, "resample", t)
         spacing = _spacing_px(source)
         factor = 1.0 if scaler is None or spacing is None else float(scaler(spacing))
+        t = _lap(stages, "spacing", t)
         net = source if abs(factor - 1.0) < NO_RESAMPLE_TOLERANCE else resample_mask(source, factor)
         to_net = fxy * (factor if net is not source else 1.0)  # dataset px -> net px, per axis
-        if max_gap_spacings > 0 and spacing is not None:
-            spacing_net = spacing * float(to_net[0] / fxy[0])
-            net = bridge_gaps(net, max_gap_spacings * spacing_net, spacing_net)
         spacing_px[rec.name] = spacing
         factors[rec.name] = float(to_net[0] / fxy[0])
-        t = _lap(stages, "scale", t)
+        t = _lap(stages, "to_net", t)
+        if max_gap_spacings > 0 and spacing is not None:
+            spacing_net = spacing * factors[rec.name]
+            net = bridge_gaps(net, max_gap_spacings * spacing_net, spacing_net)
+            t = _lap(stages, "bridge", t)
         if detector is None:
             det = ground_truth_as_prediction(rec.xy * to_net)
         else:

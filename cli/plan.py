@@ -39,6 +39,9 @@ def plan(
                                                     "between the smallest and largest value).")] = None,
     rows_value: Annotated[float | None, typer.Option("--rows-value", help="Classed mask (e.g. 0/1/2): "
                                                      "rows are the pixels of this value.")] = None,
+    max_gap: Annotated[float | None, typer.Option("--max-gap", help="Gaps along a row shorter than this many "
+                                                  "metres (missing plants) are not row ends (default: 1.5 row "
+                                                  "spacings); 0: every gap is a row end.")] = None,
     model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
@@ -69,9 +72,11 @@ def plan(
         t0 = time.perf_counter()
         config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
                                conf_threshold=conf_threshold, astar_weight=astar_weight,
-                               mask_threshold=threshold, rows_value=rows_value)
+                               mask_threshold=threshold, rows_value=rows_value, max_gap_m=max_gap)
         if row_spacing is not None and row_spacing <= 0:
             raise InputError(f"--row-spacing must be positive, got {row_spacing}")
+        if max_gap is not None and max_gap < 0:
+            raise InputError(f"--max-gap must not be negative, got {max_gap}")
         if config.clearance_m < 0:
             raise InputError(f"--clearance must not be negative, got {config.clearance_m}")
         if config.conf_threshold is not None and not 0 < config.conf_threshold < 1:

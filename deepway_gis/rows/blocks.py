@@ -98,15 +98,15 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     """Split a raster into its separate blocks of rows, in a stable order (by the top, then
     the left edge of each block), ``field_id`` ``<name>-1``, ``<name>-2``, ...
 
-    spacing: the raster's row spacing (src px; default: estimated). One block (or none big
+    spacing: the raster's row spacing (src px; default: estimated; --row-spacing wins). One block (or none big
     enough) gives ``[whole_raster(info)]``. Raises InputError for an unreadable raster.
     """
     import cv2
 
     from ..field.raster import read_mask
-    from .spacing import estimate_field_row_spacing
+    from .spacing import estimate_field_row_spacing, given_row_spacing
 
-    spacing = spacing or estimate_field_row_spacing(info)
+    spacing = given_row_spacing(info, spacing or estimate_field_row_spacing(info), config)
     s = spacing.spacing_px
     d = max(1.0, s / BLOCK_SAMPLE_SPACING_PX, max(info.width, info.height) / BLOCK_SAMPLE_MAX_SIDE)
     shape = (max(1, round(info.height / d)), max(1, round(info.width / d)))
@@ -186,9 +186,9 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
         if src.is_empty or src.area <= 0:
             continue
         if spacing is None:
-            from .spacing import estimate_field_row_spacing
+            from .spacing import estimate_field_row_spacing, given_row_spacing
 
-            spacing = estimate_field_row_spacing(info)
+            spacing = given_row_spacing(info, estimate_field_row_spacing(info), config)
         attrs = parcel_attrs(records[i], columns)
         fid = _parcel_id(attrs, f"{info.name}-{i + 1}")
         seen[fid] = seen.get(fid, 0) + 1

@@ -3,8 +3,6 @@ value per field through which every metric option is converted to net px (``Fiel
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..config import DEFAULT, Config
@@ -85,13 +83,12 @@ def choose_scale(info: FieldInfo, detector, config: Config,
 
     estimated: the row spacing measured on the part planned (default: on the whole field);
     shape: (rows, cols) src px of that part (default: the whole field)."""
-    from .spacing import estimate_field_row_spacing, row_spacing_m
+    from .spacing import estimate_field_row_spacing, given_row_spacing, row_spacing_m
 
     notes = []
     estimated = estimated or estimate_field_row_spacing(info)
     if config.row_spacing_m is not None:
-        across = info.metres_per_px(estimated.angle + math.pi / 2)
-        spacing = RowSpacing(config.row_spacing_m / across, estimated.angle, 1.0)
+        spacing = given_row_spacing(info, estimated, config)
         spacing_m = float(config.row_spacing_m)
         notes.append(f"row spacing {spacing_m:.2f} m (--row-spacing; estimated "
                      f"{row_spacing_m(info, estimated):.2f} m)")

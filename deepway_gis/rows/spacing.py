@@ -15,6 +15,7 @@ import numpy as np
 from rasterio.windows import Window
 
 from ..field import raster as field
+from ..config import Config
 from ..errors import InputError
 from ..types import FieldInfo, RowSpacing
 from .scale import resample_mask
@@ -214,6 +215,15 @@ def measure_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
 def row_spacing_m(info: FieldInfo, spacing: RowSpacing) -> float:
     """A row spacing measured in src px, in metres on the ground (across the rows)."""
     return spacing.spacing_px * info.metres_per_px(spacing.angle + math.pi / 2)
+
+
+def given_row_spacing(info: FieldInfo, estimated: RowSpacing, config: Config) -> RowSpacing:
+    """The row spacing every stage uses (src px): ``--row-spacing`` (config.row_spacing_m,
+    metres across the estimated direction) when given, else the estimate."""
+    if config.row_spacing_m is None:
+        return estimated
+    across = info.metres_per_px(estimated.angle + math.pi / 2)
+    return RowSpacing(config.row_spacing_m / across, estimated.angle, 1.0)
 
 
 def estimate_field_row_spacing(info: FieldInfo, max_px: int = 1024) -> RowSpacing:

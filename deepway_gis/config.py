@@ -28,8 +28,11 @@ class Config:
     tile_overlap_px: int = 128  # overlap between tiles: > 2 d_c plus several row spacings of context
     row_spacing_m: float | None = None  # None: estimate from the mask
     # every field is resampled so its rows are this many net px apart, for a model whose ONNX
-    # metadata has no deepway.target_spacing_px (the shipped model's: README "Model card")
-    target_spacing_px: float = 16.0
+    # metadata has no deepway.target_spacing_px. Measured for the shipped model (README "Model
+    # card"; benchmarks/target_spacing.py on 30 + 30 of our validation fields, seeds 901 / 902):
+    # AP at 1/8, 1/4, 1/2 spacing 0.825 / 0.964 / 0.974 at 10 px, 0.887 / 0.963 / 0.965 at 12,
+    # 0.883 / 0.947 / 0.950 at 14, 0.847 / 0.909 / 0.914 at 16, 0.671 / 0.724 / 0.736 at 20
+    target_spacing_px: float = 12.0
     # a row spacing outside this many metres gets a warning: vineyards are 1.5-3.5 m apart,
     # orchards 3-8 m (issue 15)
     row_spacing_warn_m: tuple[float, float] = (0.8, 12.0)

@@ -75,7 +75,8 @@ class EvalResult:
     seconds_per_image: mean wall time of the pipeline per image (PIPELINE_STAGES: row
     spacing, gap bridging, detect, placement conversion, plan), and its median; stage_seconds, stage_seconds_median: mean and median
     seconds per image of every stage, including reading the PNG and computing the metrics;
-    stage_seconds_max: the slowest image's seconds of every stage.
+    stage_seconds_max: the slowest image's seconds of every stage. cpu_*: the same medians in
+    CPU seconds of this process (all its threads): comparable between runs on a loaded machine.
     model_placement: the detector's placement (None for ground truth as prediction);
     annotation_placement: the annotation's; converted: whether detections were converted.
     plan_failures: images whose planning raised a deepway error (CS 0 for them);
@@ -103,6 +104,8 @@ class EvalResult:
     plan_incomplete: dict[str, str] = field(default_factory=dict)
     conf_threshold: float = PAPER_CONF_THRESHOLD
     stage_seconds_max: dict[str, float] = field(default_factory=dict)
+    cpu_seconds_per_image_median: float = 0.0
+    cpu_stage_seconds_median: dict[str, float] = field(default_factory=dict)
     resample: float = 1.0
     spacing_px: dict[str, float | None] = field(default_factory=dict)
     factor: dict[str, float] = field(default_factory=dict)
@@ -137,6 +140,8 @@ class EvalResult:
             "model_placement": self.model_placement,
             "converted": self.converted,
             "detector": self.detector,
+            "cpu_seconds_per_image_median": self.cpu_seconds_per_image_median,
+            "cpu_stage_seconds_median": self.cpu_stage_seconds_median,
             "resample": self.resample,
             "spacing_px_per_image": self.spacing_px,
             "spacing_dataset_px_per_image": {k: None if v is None else v / self.resample
@@ -204,37 +209,38 @@ def evaluate_dataset(
                                                       "placement", "plan", "metrics")}
     cs, cs_lenient, failures, incomplete = {}, {}, {}, {}
     spacing_px, factors = {}, {}
+    cpu: dict[str, list[float]] = {k: [] for k in stages}
     n = 0
-    t = time.perf_counter()
+    t = (time.perf_counter(), time.process_time())
     for rec in read_dataset(directory, None if annotation is None else str(annotation), limit):
-        for times in stages.values():
+        for times in (*stages.values(), *cpu.values()):
             times.append(0.0)
-        t = _lap(stages, "read", t)
+        t = _lap(stages, cpu, "read", t)
         source, fxy = resample_dataset_mask(rec.mask, resample)
-        t = _lap(stages, "resample", t)
+        t = _lap(stages, cpu, "resample", t)
         spacing = _spacing_px(source)
         factor = 1.0 if scaler is None or spacing is None else float(scaler(spacing))
-        t = _lap(stages, "spacing", t)
+        t = _lap(stages, cpu, "spacing", t)
         net = source if abs(factor - 1.0) < NO_RESAMPLE_TOLERANCE else resample_mask(source, factor)
         to_net = fxy * (factor if net is not source else 1.0)  # dataset px -> net px, per axis
         spacing_px[rec.name] = spacing
         factors[rec.name] = float(to_net[0] / fxy[0])
-        t = _lap(stages, "to_net", t)
+        t = _lap(stages, cpu, "to_net", t)
         if max_gap_spacings > 0 and spacing is not None:
             spacing_net = spacing * factors[rec.name]
             net = bridge_gaps(net, max_gap_spacings * spacing_net, spacing_net)
-            t = _lap(stages, "bridge", t)
+            t = _lap(stages, cpu, "bridge", t)
         if detector is None:
             det = ground_truth_as_prediction(rec.xy * to_net)
         else:
             det = detector(net)
-        t = _lap(stages, "detect", t)
+        t = _lap(stages, cpu, "detect", t)
         det_own = Detections(det.xy / to_net, det.conf)  # dataset px
         if convert and len(det):
             det_own = _converted(det_own, rec.mask, model_placement, ann_placement,
                                  None if spacing is None else spacing / float(fxy.mean()))
             det = Detections(det_own.xy * to_net, det.conf)
-            t = _lap(stages, "placement", t)
+            t = _lap(stages, cpu, "placement", t)
         path = None
         if planner is not None:
             kept = suppress(_above(det, tc), config.suppression_px)  # d_c in net px, as deepway plan
@@ -244,17 +250,18 @@ def evaluate_dataset(
                 failures[rec.name] = str(exc)
             if path is not None and path.left_out:
                 incomplete[rec.name] = path.left_out[0]
-            t = _lap(stages, "plan", t)
+            t = _lap(stages, cpu, "plan", t)
         acc.add(det_own.xy, det_own.conf, rec.xy)
         if planner is not None:
             score, lenient = _coverage(rec.mask, None if path is None else _mapped(path, 1.0 / to_net), len(rec.xy))
             cs[rec.name], cs_lenient[rec.name] = score, lenient
-        t = _lap(stages, "metrics", t)
+        t = _lap(stages, cpu, "metrics", t)
         n += 1
         if progress is not None:
             progress(n, total)
     per_image = {k: float(np.mean(v)) if v else 0.0 for k, v in stages.items()}
     pipeline = np.sum([stages[k] for k in PIPELINE_STAGES], axis=0)
+    pipeline_cpu = np.sum([cpu[k] for k in PIPELINE_STAGES], axis=0)
     return EvalResult(
         n_images=n,
         ap=acc.result(),
@@ -274,6 +281,8 @@ def evaluate_dataset(
         plan_incomplete=incomplete,
         conf_threshold=tc,
         stage_seconds_max={k: float(np.max(v)) if v else 0.0 for k, v in stages.items()},
+        cpu_seconds_per_image_median=float(np.median(pipeline_cpu)) if n else 0.0,
+        cpu_stage_seconds_median={k: float(np.median(v)) if v else 0.0 for k, v in cpu.items()},
         resample=float(resample),
         spacing_px=spacing_px,
         factor=factors,
@@ -314,10 +323,13 @@ def _mapped(path: PlannedPath, s: np.ndarray) -> PlannedPath:
     return replace(path, xy=np.asarray(path.xy, float) * s, waypoints=replace(wp, xy=np.asarray(wp.xy, float) * s))
 
 
-def _lap(stages: dict[str, list[float]], name: str, t0: float) -> float:
-    """Add the time since t0 to this image's entry of a stage; returns the time now."""
-    t1 = time.perf_counter()
-    stages[name][-1] += t1 - t0
+def _lap(stages: dict[str, list[float]], cpu: dict[str, list[float]], name: str,
+         t0: tuple[float, float]) -> tuple[float, float]:
+    """Add the wall and CPU (this process, all threads) time since t0 to this image's entry of
+    a stage; returns the times now."""
+    t1 = (time.perf_counter(), time.process_time())
+    stages[name][-1] += t1[0] - t0[0]
+    cpu[name][-1] += t1[1] - t0[1]
     return t1
 
 

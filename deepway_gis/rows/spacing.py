@@ -29,6 +29,10 @@ CURVE_SIGMA_SPACINGS = 1.5
 # sets' and the training fields' median spacing, 11-16 px), ``estimate_row_spacing``
 MEASURE_PX = 16.0
 MEASURE_MAX_PX = 24.0
+# A larger mask is measured first on a copy shrunk to this side, when its rows are still this
+# far apart there (the shrink would merge finer rows)
+PRESHRINK_PX = 2048
+PRESHRINK_MIN_SPACING_PX = 8.0
 
 
 def _crop_window(occ: np.ndarray, side: int) -> tuple[slice, slice]:
@@ -150,17 +154,33 @@ def estimate_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
     rule, ``resample_mask``) so they are MEASURE_PX apart: a fine mask is then measured in
     the same detail, and over the same ground, as a coarse one (at full resolution the
     ``max_px`` window of a 0.03 m/px mask holds a corner of the field; a curved field's
-    spacing changes across it).
+    spacing changes across it). A mask larger than PRESHRINK_PX a side is first shrunk to it
+    (max rule) and measured there when its rows stay at least PRESHRINK_MIN_SPACING_PX apart,
+    so a 0.03 m/px mask costs about what its 0.24 m/px version costs.
     """
-    first = measure_row_spacing(mask, max_px)
-    if first.spacing_px <= MEASURE_MAX_PX:
-        return first
-    factor = MEASURE_PX / first.spacing_px
-    try:
-        again = measure_row_spacing(resample_mask(mask, factor), max_px)
-    except InputError:
-        return first
-    return RowSpacing(again.spacing_px / factor, again.angle, again.quality)
+    occ = np.asarray(mask, bool)
+    pre = 1.0
+    first = None
+    if max(occ.shape) > PRESHRINK_PX:
+        pre = PRESHRINK_PX / max(occ.shape)
+        small = resample_mask(occ, pre)
+        try:
+            first = measure_row_spacing(small, max_px)
+        except InputError:
+            first = None
+        if first is not None and first.spacing_px >= PRESHRINK_MIN_SPACING_PX:
+            occ = small
+        else:
+            pre, first = 1.0, None
+    first = first or measure_row_spacing(occ, max_px)
+    if first.spacing_px > MEASURE_MAX_PX:
+        factor = MEASURE_PX / first.spacing_px
+        try:
+            first = measure_row_spacing(resample_mask(occ, factor), max_px)
+        except InputError:
+            factor = 1.0
+        first = RowSpacing(first.spacing_px / factor, first.angle, first.quality)
+    return RowSpacing(first.spacing_px / pre, first.angle, first.quality)
 
 
 def measure_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:

@@ -50,7 +50,7 @@ def _describe(path: Path, invert: bool) -> dict:
         "row_spacing_mean_m": stats.spacing_mean_m,
         "row_spacing_std_m": stats.spacing_std_m,
         "block_areas_m2": stats.block_areas_m2,
-        "warnings": occ.warnings,
+        "warnings": occ.warnings + ([info.values_note] if info.values_note else []),
     }
 
 

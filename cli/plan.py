@@ -62,6 +62,14 @@ def plan(
     conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
+    threshold: Annotated[float | None, typer.Option("--threshold", help="Soft mask (probabilities, grey "
+                                                    "levels): rows are the values >= T (default: half way "
+                                                    "between the smallest and largest value).")] = None,
+    rows_value: Annotated[float | None, typer.Option("--rows-value", help="Classed mask (e.g. 0/1/2): "
+                                                     "rows are the pixels of this value.")] = None,
+    max_gap: Annotated[float | None, typer.Option("--max-gap", help="Gaps along a row shorter than this many "
+                                                  "metres (missing plants) are not row ends (default: 1.5 row "
+                                                  "spacings); 0: every gap is a row end.")] = None,
     model: Model = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
@@ -95,9 +103,15 @@ def plan(
             raise InputError(f"--tolerance must be above 0 m, got {tolerance}")
         if max_items is not None and max_items < 1:
             raise InputError(f"--max-items must be at least 1, got {max_items}")
+        for name, value in (("--max-gap", max_gap), ("--threshold", threshold), ("--rows-value", rows_value)):
+            if value is not None and not math.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value}")
+        if max_gap is not None and max_gap < 0:
+            raise InputError(f"--max-gap must not be negative, got {max_gap}")
         config = DEFAULT.with_(row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
                                mission_max_items=max_items, conf_threshold=conf_threshold,
-                               astar_weight=astar_weight)
+                               astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
+                               max_gap_m=max_gap)
         missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
                                    parse_implement(implement) if implement else None, turn_speed,
                                    config.mission_max_items)

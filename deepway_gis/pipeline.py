@@ -25,7 +25,7 @@ from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
-from .types import Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
+from .types import WARNING, Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
 from .export.mission import Implement
 from .vehicle.coverage import VehiclePath
 
@@ -34,7 +34,7 @@ from .vehicle.coverage import VehiclePath
 class FieldResult:
     """Everything ``plan_field`` learned about one field.
 
-    mask: (H, W) bool net px (True = row); grid: net px -> src px; spacing: the row spacing
+    mask: (H, W) bool net px (True = row; as read, gaps not bridged); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
     notes: sentences for the user (what scale was used and why); warnings: what the user must
     see even with -q (a mask that looks inverted); seconds: time per stage.
@@ -64,7 +64,8 @@ def field_occupancy(info: FieldInfo, config: Config):
     from .field.raster import check_occupancy
 
     st = Path(info.path).stat()
-    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, config.inverted_warn_fraction)
+    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold,
+           info.rows_value, config.inverted_warn_fraction)
     if key not in _OCCUPANCY:
         _OCCUPANCY.clear()
         _OCCUPANCY[key] = check_occupancy(info, config)
@@ -114,18 +115,20 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     from .field.parcels import read_part_valid
     from .field.raster import open_field, read_mask, resampled_length
     from .rows.blocks import part_row_spacing
+    from .rows.gaps import bridge_gaps
     from .rows.rowmap import row_map
 
     seconds = {}
     t0 = time.perf_counter()
     if info is None:
-        info = open_field(path, invert=invert)
+        info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
     config = detector.thresholds(config)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
-    spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
+    spacing, spacing_m, factor, notes = choose_scale(info, detector, config, estimated, (h, w))
+    notes = ([info.values_note] if info.values_note else []) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
@@ -141,13 +144,20 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["read"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    det = detect_tiled(detector, mask, config, progress)
-    det, too_many = cap_detections(det, mask.shape, spacing.spacing_px * grid.scale, config)
+    spacing_net = spacing.spacing_px * grid.scale
+    gap_spacings = config.max_gap_spacings if config.max_gap_m is None else config.max_gap_m / spacing_m
+    bridged = bridge_gaps(mask, gap_spacings * spacing_net, spacing_net)
+    seconds["bridge"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    det = detect_tiled(detector, bridged, config, progress)
+    det, too_many = cap_detections(det, mask.shape, spacing_net, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     scale = FieldScale.of(spacing, spacing_m, factor)
-    vehicle = plan_vehicle(mask, det, config, scale, spacing.spacing_px * factor, valid)
+    # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
+    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid)
     planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:
@@ -165,7 +175,10 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None, rm)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored]
-    warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
+    # what the user must see even with -q: the occupancy's warnings, the scale's (notes marked WARNING)
+    warnings = (list(occupancy.warnings) + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
+                + ([f"{info.name}: {too_many}"] if too_many else []))
+    notes = [n for n in notes if not n.startswith(WARNING)]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
                        vehicle)
 

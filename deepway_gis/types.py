@@ -17,6 +17,8 @@ import numpy as np
 
 GROUP_A = 0  # row starts (class 0 in the public datasets)
 GROUP_B = 1  # row ends (class 1)
+# Notes for the user that start with this are warnings: the CLI shows them even with --quiet
+WARNING = "warning: "
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,9 @@ class FieldInfo:
     metres east and north per src px step along x and y at the centre (for lengths in any
     pixel direction). centre_lonlat: WGS84 (lon, lat) of the raster's centre. gsd_note: a
     sentence on scale distortion (Web Mercator), or None. invert: occupied = zero pixels.
+    threshold: occupied = values >= threshold (< with invert), for soft masks; rows_value:
+    occupied = values equal to it, for classed masks; both None: occupied = non-zero.
+    values_note: how the values were read (soft mask thresholded), or None.
     """
 
     path: str
@@ -153,6 +158,9 @@ class FieldInfo:
     centre_lonlat: tuple[float, float]
     gsd_note: str | None = None
     invert: bool = False
+    threshold: float | None = None
+    rows_value: float | None = None
+    values_note: str | None = None
 
     def metres_per_px(self, angle: float) -> float:
         """Ground metres of one src px step in direction ``angle`` (radians from +x, y down)."""

@@ -74,6 +74,10 @@ class Detector:
         # t_c and d_c the model was shipped with (None: not recorded); ``thresholds`` applies the rule
         self.conf_threshold = _float_or_none(self.metadata.get("deepway.conf_threshold"))
         self.suppression_px = _float_or_none(self.metadata.get("deepway.suppression_px"))
+        # the row spacing (net px) at which the model is most accurate (measured when it was
+        # shipped, README "Model card"); None: rows.scale.target_spacing_px falls back on config
+        target = self.metadata.get("deepway.target_spacing_px")
+        self.target_spacing_px = float(target) if target else None
         self.input_name = self.session.get_inputs()[0].name
 
     def raw(self, mask: np.ndarray) -> np.ndarray:

@@ -102,6 +102,14 @@ ROW_CUT_SPACINGS = (0.7, 2.7)
 HOLE_RATE = (0.0, 1.0 / 200.0)  # holes per px of row
 HOLE_LEN_PX = (3, 9)
 HOLE_FRAME_PX = 12  # no hole this close to a row end, so the row ends stay where drawn
+# Real-like gaps (issue 15, ``deepway synth --gap-rate``): missing plants and dead stretches of
+# vine leave gaps of 1-3.5 m in a row, 0.4-1.4 spacings of a 2.5 m vineyard (shorter than
+# the 1.5 spacings ``deepway plan`` bridges by default, config.max_gap_spacings); GAP_RATE
+# gaps per row spacing of row length (0 by default: the training sets' commands reproduce as
+# they were). Gaps are at least GAP_FRAME_SPACINGS from a row end and from each other.
+GAP_RATE = 0.0
+GAP_SPACINGS = (0.4, 1.4)
+GAP_FRAME_SPACINGS = 1.0
 MIN_ROW_PX = 24.0
 MIN_ROWS = 6  # fewer kept rows: draw again (the public sets have 10 or more)
 P_ARC = 0.6  # curved fields: concentric arcs, else rows translated along a wave
@@ -151,22 +159,27 @@ def generate_field(
     curved: bool = False,
     placement: str = "followup",
     row_cut_rate: float = P_ROW_CUT,
+    gap_rate: float = GAP_RATE,
 ) -> SynthField:
     """Field ``index`` of the set ``seed``: always the same field for the same arguments.
 
-    row_cut_rate: the share of row ends cut short by ROW_CUT_SPACINGS (single short rows)."""
+    row_cut_rate: the share of row ends cut short by ROW_CUT_SPACINGS (single short rows).
+    gap_rate: gaps of GAP_SPACINGS row spacings per spacing of row length (missing plants;
+    not row ends: the waypoints stay at the rows' ends)."""
     if placement not in PLACEMENTS:
         raise ValueError(f"placement must be one of {PLACEMENTS}, not {placement!r}")
     if not 0.0 <= row_cut_rate <= 1.0:
         raise ValueError(f"row_cut_rate must lie in [0, 1], not {row_cut_rate}")
+    if not gap_rate >= 0.0:
+        raise ValueError(f"gap_rate must not be negative, not {gap_rate}")
     rng = np.random.default_rng([seed, index])
     while True:
-        field = _try_field(rng, height, width, curved, placement, row_cut_rate)
+        field = _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate)
         if field is not None:
             return field
 
 
-def _try_field(rng, height, width, curved, placement, row_cut_rate) -> SynthField | None:
+def _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate) -> SynthField | None:
     import cv2
 
     border = _border(rng, height, width)
@@ -216,7 +229,10 @@ def _try_field(rng, height, width, curved, placement, row_cut_rate) -> SynthFiel
         s, e = int(starts[r]), int(ends[r])
         line = pts[r, s : e + 1]
         rows.append(line)
-        segments.extend(_split_holes(rng, line, hole_rate))
+        pieces = _split_holes(rng, line, hole_rate)
+        if gap_rate > 0:  # no draws otherwise: the sets made without gaps stay the same
+            pieces = [g for piece in pieces for g in _cut_gaps(rng, piece, line, spacing, gap_rate)]
+        segments.extend(pieces)
 
     canvas = np.zeros((height, width), np.uint8)
     # OpenCV's thickness 2r draws a line 2r + 1 px wide: the paper's filled circles of radius r.
@@ -454,3 +470,21 @@ def _split_holes(rng, line: np.ndarray, rate: float) -> list[np.ndarray]:
     return [line[a:b] for a, b in zip(change[0::2], change[1::2]) if b - a >= 2]
 
 
+def _cut_gaps(rng, piece: np.ndarray, line: np.ndarray, spacing: float, rate: float) -> list[np.ndarray]:
+    """Gaps of GAP_SPACINGS spacings cut into one drawn piece of a row (1 px samples), at
+    least GAP_FRAME_SPACINGS from the whole row's ends (``line``) and from each other."""
+    frame = GAP_FRAME_SPACINGS * spacing
+    t = np.linalg.norm(piece - line[0], axis=1)  # distance from the row's start (straight enough)
+    t_end = float(np.linalg.norm(line[-1] - line[0]))
+    n_gaps = int(rng.poisson(rate * len(piece) / spacing))
+    keep = np.ones(len(piece), bool)
+    last = -np.inf
+    starts = np.sort(rng.uniform(0, len(piece), n_gaps))
+    for at, size in zip(starts, rng.uniform(*GAP_SPACINGS, n_gaps) * spacing):
+        a, b = int(at), int(at + size)
+        if at - last >= frame and t[min(a, len(t) - 1)] >= frame and t[min(b, len(t) - 1)] <= t_end - frame:
+            keep[a:b] = False
+            last = at + size
+    padded = np.concatenate([[False], keep, [False]])
+    change = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [piece[a:b] for a, b in zip(change[0::2], change[1::2]) if b - a >= 2]

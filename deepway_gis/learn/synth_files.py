@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .synth import P_ROW_CUT, PLACEMENTS, generate_field
+from .synth import GAP_RATE, P_ROW_CUT, PLACEMENTS, generate_field
 
 # Plausible vineyard locations (lon, lat, WGS84) to place a georeferenced field in a CRS: the
 # first one inside the CRS's area of use is taken (Piedmont, Livermore Valley, Napa, Bordeaux,
@@ -113,6 +113,7 @@ class SynthOptions:
     crs: str = "EPSG:32632"
     gsd_m: float = 0.25
     row_cut_rate: float = P_ROW_CUT
+    gap_rate: float = GAP_RATE
 
 
 def write_dataset(
@@ -149,6 +150,8 @@ def write_dataset(
         raise OutputError("need n >= 1 and size >= 64")
     if not 0.0 <= options.row_cut_rate <= 1.0:
         raise OutputError("the row cut rate must lie between 0 and 1")
+    if not options.gap_rate >= 0.0:
+        raise OutputError("the gap rate must not be negative")
     if options.geotiff:
         _parse_crs(options.crs, __import__("pyproj").CRS)
     out = Path(out_dir)
@@ -188,7 +191,7 @@ def _write_one(job):
     from .dataset import write_field_png
 
     field = generate_field(seed, index, options.size, options.size, options.curved, options.placement,
-                           options.row_cut_rate)
+                           options.row_cut_rate, options.gap_rate)
     name = f"img{index}"
     write_field_png(out / f"{name}.png", field.mask, overwrite)
     if options.geotiff:

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import Config
+from ..config import DEFAULT, Config
 from ..errors import InputError
 from ..field.raster import resample_axis
-from ..types import FieldInfo, RowSpacing
+from ..types import WARNING, FieldInfo, RowSpacing
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,7 @@ PROCESS_MB = 450
 # or the field holds too few pixels per row spacing to be a mask of rows (coarser).
 MAX_UPSCALE = 8.0
 MIN_DOWNSCALE = 1 / 32
+NO_RESAMPLE_TOLERANCE = 0.02  # a factor within 2 % of 1: the field is used at its own resolution
 
 
 def field_spacing(info: FieldInfo, config: Config,
@@ -88,7 +89,7 @@ def field_spacing(info: FieldInfo, config: Config,
     estimate (``spacing.estimate_field_row_spacing``, or ``estimated`` when the part planned
     was measured already), whose angle is kept. Every stage that needs a spacing gets it
     from here (the scale, the blocks, the ordering)."""
-    from .spacing import estimate_field_row_spacing, row_spacing_m
+    from .spacing import estimate_field_row_spacing, given_row_spacing, row_spacing_m
 
     if estimated is None:
         estimated = estimate_field_row_spacing(info)
@@ -96,35 +97,44 @@ def field_spacing(info: FieldInfo, config: Config,
         spacing_m = row_spacing_m(info, estimated)
         return estimated, spacing_m, (f"row spacing {spacing_m:.2f} m = {estimated.spacing_px:.1f} px "
                                       "(estimated from the mask)")
-    across = info.metres_per_px(estimated.angle + math.pi / 2)
     spacing_m = float(config.row_spacing_m)
-    return (RowSpacing(spacing_m / across, estimated.angle, 1.0), spacing_m,
+    return (given_row_spacing(info, estimated, config), spacing_m,
             f"row spacing {spacing_m:.2f} m (--row-spacing; estimated {row_spacing_m(info, estimated):.2f} m)")
 
 
-def target_spacing_px(spacing_px: float, spacing_range: tuple[float, float]) -> float:
-    """The scale rule: the row spacing (net px) a field of ``spacing_px`` px is resampled to.
-    A spacing inside the network's training range (its ONNX metadata) is kept; another is
-    brought to the nearer end of the range. ``choose_scale`` and ``deepway evaluate`` use it."""
-    return float(np.clip(spacing_px, *spacing_range))
+def target_spacing_px(detector, config: Config = DEFAULT) -> float:
+    """The row spacing (net px) every field is brought to: the model's own
+    (``deepway.target_spacing_px`` in its ONNX metadata), else ``config.target_spacing_px``."""
+    return detector.target_spacing_px or config.target_spacing_px
 
 
-def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Config,
+def scale_rule(spacing_px: float, detector, config: Config = DEFAULT) -> float:
+    """Net px per src px for rows ``spacing_px`` src px apart: target / measured spacing, for
+    every field whatever its resolution (issue 15), the target being the spacing at which the
+    model is most accurate (``target_spacing_px``). ``deepway evaluate --scale auto`` calls it
+    too."""
+    return resample_factor(spacing_px, target_spacing_px(detector, config))
+
+
+def choose_scale(info: FieldInfo, detector, config: Config,
                  estimated: RowSpacing | None = None,
                  shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
     """Row spacing (src px), in metres, and the resample factor (net px per src px).
 
-    spacing_range: (low, high) row spacing in px the network was trained on (its ONNX
-    metadata). A field whose rows already lie in it is used at its own resolution (no
-    resampling: nothing is lost and nothing is added to the planner's grid); otherwise it is
-    resampled so its spacing lands on the nearer end of the range.
+    Every field is resampled so its rows are ``target_spacing_px(detector)`` net px apart
+    (``scale_rule``); within 2 % of 1 the field is used as it is. A spacing in metres outside
+    ``config.row_spacing_warn_m`` gets a warning note (``WARNING``).
 
     estimated: the row spacing measured on the part planned (default: on the whole field);
     shape: (rows, cols) src px of that part (default: the whole field)."""
     spacing, spacing_m, note = field_spacing(info, config, estimated)
     notes = [note]
-    target_px = target_spacing_px(spacing.spacing_px, spacing_range)
-    factor = resample_factor(spacing.spacing_px, target_px)
+    lo_m, hi_m = config.row_spacing_warn_m
+    if not lo_m <= spacing_m <= hi_m:
+        notes.append(f"{WARNING}{info.name}: rows {spacing_m:.2f} m apart, outside the {lo_m:g}-{hi_m:g} m of "
+                     "vineyards and orchards: is the georeference right? (--row-spacing M sets it)")
+    target_px = target_spacing_px(detector, config)
+    factor = scale_rule(spacing.spacing_px, detector, config)
     if factor > MAX_UPSCALE:
         raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "
                          f"{target_px:.0f} px; refusing to upsample {factor:.0f}x (is --row-spacing right, or "
@@ -142,7 +152,9 @@ def choose_scale(info: FieldInfo, spacing_range: tuple[float, float], config: Co
                          f"it whole would need about {gb(net_pixels):.1f} GB of memory (deepway plans at most "
                          f"{MAX_NET_PIXELS / 1e6:.0f} M px, {gb(MAX_NET_PIXELS):.1f} GB, at once); split it into "
                          "fields (--fields PARCELS) or crop it")
-    if abs(factor - 1) > 0.02:
-        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, inside the network's "
-                     f"training range ({spacing_range[0]:.1f} to {spacing_range[1]:.1f} px)")
+    if abs(factor - 1) > NO_RESAMPLE_TOLERANCE:
+        notes.append(f"rescaled by {factor:.3f} so rows are {target_px:.1f} px apart, the network's most "
+                     "accurate spacing")
+    else:
+        factor = 1.0
     return spacing, spacing_m, factor, notes

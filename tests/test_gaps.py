@@ -62,7 +62,7 @@ def test_plan_with_2m_gaps_has_no_extra_lane_and_no_waypoint_at_a_gap(tmp_path):
     from deepway_gis import georef
     from deepway_gis.detect.onnx import default_model_path
     from deepway_gis.pipeline import plan_field
-    from deepway_gis.learn.synth import write_geotiff
+    from deepway_gis.learn.synth_files import write_geotiff
 
     if not default_model_path().is_file():
         pytest.skip("no shipped model")

@@ -46,8 +46,9 @@ class Config:
     # --- order ---
     # "corridors" (issue 16, order.corridors): lanes are the mask's free corridors between
     # neighbouring rows, detections matched to their ends, driven lane by neighbouring lane.
-    # Measured with deepway evaluate (shipped model): satellite_curved_dev CS 0.656 -> 0.958
-    # (complete plans 4 -> 19 of 20), satellite 0.989 -> 0.993. "clusters": the paper's
+    # Measured with evaluate's pipeline planner (shipped model), clusters -> corridors:
+    # satellite_curved_dev CS 0.571 -> 0.958 (complete plans 4 -> 19 of 20), satellite
+    # 0.950 -> 0.993 (70 -> 97 of 100). "clusters": the paper's
     # pipeline below (order.lanes: Hough angle, DBSCAN, A/B groups), also the fallback on a
     # mask with no corridor or no detection at any corridor end.
     ordering: str = "corridors"

@@ -48,7 +48,7 @@ def perturb(xy: np.ndarray, rng: np.random.Generator) -> Detections:
 def run(directory: str, limit: int | None, do_perturb: bool, seed: int, m_per_px: float = PUBLIC_SET_M_PER_PX) -> dict:
     """Time and score every field, planned with ``deepway plan``'s clearance in metres (converted
     at ``m_per_px``, as ``deepway evaluate`` does); returns the summary printed by ``main``."""
-    clearance_px = FieldScale(m_per_px).px(DEFAULT.clearance_m)
+    clearance_px = FieldScale(m_per_px).px(DEFAULT.robot.clearance)
     rng = np.random.default_rng(seed)
     t_order, t_plan, cpu, scores, incomplete = [], [], [], [], []
     warm = True

@@ -5,6 +5,8 @@ DATASET_DIR holds imgN.png masks (rows black) and waypoints.csv (N_img,x_wp,y_wp
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
@@ -36,11 +38,22 @@ def evaluate(
     ] = False,
     no_plan: Annotated[bool, typer.Option("--no-plan", help="AP only: skip planning and the coverage score.")] = False,
     conf_threshold: ConfThreshold = None,
-    scale: Annotated[str, typer.Option("--scale", help="auto: as `deepway plan`, resample only masks whose "
-                                       "row spacing is outside the model's training range; native: detect on "
-                                       "the masks as they are; network: resample each mask to the model's "
-                                       "median training row spacing (results mapped back to the mask's px).")
+    scale: Annotated[str, typer.Option("--scale", help="auto: as `deepway plan`, resample every mask so its rows "
+                                       "are the model's target spacing apart; native: detect on the masks as "
+                                       "they are; network: resample each mask to --target-spacing (default the "
+                                       "model's median training row spacing); results mapped back to the "
+                                       "mask's px.")
                      ] = "auto",
+    resample: Annotated[float, typer.Option("--resample", help="Resample every mask by this factor first "
+                                            "(> 1 finer: nearest; < 1 coarser: area, then threshold 0.5), labels "
+                                            "scaled, as if the fields had been drawn at another ground resolution; "
+                                            "AP and CS stay in the dataset's own px.")] = 1.0,
+    max_gap: Annotated[float | None, typer.Option("--max-gap-spacings", help="Bridge gaps along the rows "
+                                                  "shorter than this many row spacings before detection, as "
+                                                  "`deepway plan` (default: its default; 0: none).")] = None,
+    target_spacing: Annotated[float | None, typer.Option("--target-spacing", help="With --scale network: the "
+                                                         "row spacing (px) to resample every mask to (default: "
+                                                         "the model's target).")] = None,
     m_per_px: Annotated[float, typer.Option("--m-per-px", help="Ground metres per px of the masks, which "
                                             "have no georeference: the clearance in metres is converted "
                                             "with it, as `deepway plan` does (default: the satellite set's "
@@ -58,10 +71,11 @@ def evaluate(
         if json_out is not None:
             check_writable([json_out], overwrite)
         check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px)
-        config = DEFAULT.with_(conf_threshold=conf_threshold, clearance_m=clearance)
-        model_det = None if gt_as_prediction else model_detector(model, scale)
+        robot = replace(DEFAULT.robot, clearance_m=clearance) if clearance is not None else None
+        config = DEFAULT.with_(conf_threshold=conf_threshold, robot=robot)
+        model_det = None if gt_as_prediction else model_detector(model, scale, target_spacing)
         scale_used = None if gt_as_prediction else scale
-        planner = None if no_plan else pipeline_planner(config, m_per_px)
+        planner = None if no_plan else pipeline_planner(config)
         total = count_images(dataset_dir, limit)
         with _progress(quiet, total) as advance:
             res = evaluate_dataset(
@@ -75,13 +89,17 @@ def evaluate(
                 model_placement=None if model_det is None else model_det.placement,
                 config=config,
                 model_thresholds=(None, None) if model_det is None else model_det.thresholds,
+                resample=resample,
+                scaler=None if model_det is None else model_det.scaler,
+                max_gap_spacings=DEFAULT.max_gap_spacings if max_gap is None else max_gap,
+                m_per_px=m_per_px,
             )
         if not quiet:
             _print_table(res, scale_used)
         if json_out is not None:
             import json
 
-            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.clearance_m)
+            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.robot.clearance)
             write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)
@@ -137,7 +155,7 @@ def _print_table(res, scale: str | None = None) -> None:
     if res.detector == "model":
         conv = "converted to the annotation's" if res.converted else "same as the annotation's"
         console.print(f"placement: model {res.model_placement or 'unknown'} ({conv}), annotation {res.annotation_placement}; "
-                      f"scale: {scale}")
+                      f"scale: {scale}; masks resampled by {res.resample:g} first")
     else:
         console.print(f"placement: ground truth as prediction, annotation {res.annotation_placement}")
     if res.coverage is None:
@@ -152,6 +170,6 @@ def _print_table(res, scale: str | None = None) -> None:
         f" / {res.stage_seconds_max.get(k, 0.0) * 1000:.1f}" for k in res.stage_seconds
     )
     console.print(
-        f"seconds per image (detect + placement + plan): mean {res.seconds_per_image:.4f}, "
+        f"seconds per image (spacing + bridge + detect + placement + plan): mean {res.seconds_per_image:.4f}, "
         f"median {res.seconds_per_image_median:.4f}; per stage, mean / median / max ms: {stages}"
     )

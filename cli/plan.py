@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -10,7 +12,7 @@ import typer
 
 from deepway_gis.export.formats import VECTOR_FORMATS
 
-from .common import (EXIT_HELP, Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers,
+from .common import (EXIT_HELP, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers,
                      check_numbers, error_line, run, warn)
 
 FORMATS = tuple(VECTOR_FORMATS)
@@ -34,14 +36,43 @@ def plan(
     fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
                                      f"folder: {', '.join(FORMATS)}.")] = "gpkg",
     row_spacing: RowSpacing = None,
-    clearance: Clearance = None,
+    robot_width: Annotated[float | None, typer.Option("--robot-width", help="Vehicle width, m (default 0.6).")] = None,
+    margin: Annotated[float | None, typer.Option("--margin", help="Added to half the width for the default "
+                                                 "clearance, m (default 0).")] = None,
+    clearance: Annotated[float | None, typer.Option("--clearance", help="Distance kept from the vehicle's centre "
+                                                    "line to a row pixel's edge, m (default: width / 2 + "
+                                                    "margin). A lane or turn that cannot keep it is left out "
+                                                    "(exit 1), never driven closer.")] = None,
+    turning_radius: Annotated[float | None, typer.Option("--turning-radius", help="Vehicle turning radius, m "
+                                                         "(default 0: pivot turns).")] = None,
+    reverse: Annotated[bool | None, typer.Option("--reverse/--no-reverse", help="May the vehicle reverse in the "
+                                                 "headland (three-point turns; default no).")] = None,
+    robot: Annotated[Path | None, typer.Option("--robot", help="Vehicle file (TOML: width_m, margin_m, "
+                                               "clearance_m, turning_radius_m, reverse); the options above "
+                                               "override it.")] = None,
+    tolerance: Annotated[float | None, typer.Option("--tolerance", help="Missions' lateral tolerance, m "
+                                                    "(default 0.05).")] = None,
+    implement: Annotated[str | None, typer.Option("--implement", help="Switch an implement on at each lane's "
+                                                  "entry and off at its exit: servo:CH:PWM_ON:PWM_OFF "
+                                                  "(DO_SET_SERVO) or relay:N (DO_SET_RELAY).")] = None,
+    turn_speed: Annotated[float | None, typer.Option("--turn-speed", help="Speed in headland turns, m/s "
+                                                     "(DO_CHANGE_SPEED; needs --speed).")] = None,
+    max_items: Annotated[int | None, typer.Option("--max-items", help="Refuse a mission of more items "
+                                                  "(default 65535, MAVLink's limit).")] = None,
     conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
+    threshold: Annotated[float | None, typer.Option("--threshold", help="Soft mask (probabilities, grey "
+                                                    "levels): rows are the values >= T (default: half way "
+                                                    "between the smallest and largest value).")] = None,
+    rows_value: Annotated[float | None, typer.Option("--rows-value", help="Classed mask (e.g. 0/1/2): "
+                                                     "rows are the pixels of this value.")] = None,
+    max_gap: Annotated[float | None, typer.Option("--max-gap", help="Gaps along a row shorter than this many "
+                                                  "metres (missing plants) are not row ends (default: 1.5 row "
+                                                  "spacings); 0: every gap is a row end.")] = None,
     model: Model = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
-    simplify: Annotated[float | None, typer.Option(help="Mission simplification tolerance, m (0.1).")] = None,
     vehicle: Annotated[str, typer.Option(help="Mission vehicle: rover or copter.")] = "rover",
     parcels: Annotated[Path | None, typer.Option("--fields", help="Field boundary polygons (.gpkg .shp "
                                                  ".geojson, any CRS): plan inside each parcel, carrying its "
@@ -59,16 +90,31 @@ def plan(
     def body():
         from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
         from deepway_gis.config import DEFAULT
+        from deepway_gis.errors import InputError
+        from deepway_gis.export.mission import parse_implement
         from deepway_gis.options import check_mission
         from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
 
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
                       astar_weight=astar_weight, workers=workers)
-        check_mission(vehicle, altitude, speed, simplify)
-        config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
-                               conf_threshold=conf_threshold, astar_weight=astar_weight)
-        missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
-                                   vehicle)
+        check_mission(vehicle, altitude, speed, None)
+        vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
+            raise InputError(f"--tolerance must be above 0 m, got {tolerance}")
+        if max_items is not None and max_items < 1:
+            raise InputError(f"--max-items must be at least 1, got {max_items}")
+        for name, value in (("--max-gap", max_gap), ("--threshold", threshold), ("--rows-value", rows_value)):
+            if value is not None and not math.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value}")
+        if max_gap is not None and max_gap < 0:
+            raise InputError(f"--max-gap must not be negative, got {max_gap}")
+        config = DEFAULT.with_(row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
+                               mission_max_items=max_items, conf_threshold=conf_threshold,
+                               astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
+                               max_gap_m=max_gap)
+        missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
+                                   parse_implement(implement) if implement else None, turn_speed,
+                                   config.mission_max_items)
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),
                               waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
@@ -89,6 +135,16 @@ def plan(
 
 
 plan.__doc__ = __doc__ + "\n\n" + EXIT_HELP
+
+
+def _robot(path, width, margin, clearance, turning_radius, reverse):
+    """The vehicle: its file (``--robot``), then the options given on the command line."""
+    from deepway_gis.robot import Robot, load_robot
+
+    base = load_robot(path) if path is not None else Robot()
+    given = {"width_m": width, "margin_m": margin, "clearance_m": clearance,
+             "turning_radius_m": turning_radius, "reverse": reverse}
+    return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
 class _Progress:

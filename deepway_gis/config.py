@@ -6,7 +6,9 @@ al. 2022 (arXiv:2206.11623). "Measured" means chosen from a measurement recorded
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+
+from .robot import Robot
 
 
 PAPER_CONF_THRESHOLD = 0.9  # paper, "Path Generation Evaluation": t_c = 0.9
@@ -33,9 +35,29 @@ class Config:
     tile_px: int = 1024
     tile_overlap_px: int = 128  # overlap between tiles: > 2 d_c plus several row spacings of context
     row_spacing_m: float | None = None  # None: estimate from the mask
+    # every field is resampled so its rows are this many net px apart, for a model whose ONNX
+    # metadata has no deepway.target_spacing_px. Measured for the shipped model (README "Model
+    # card"; benchmarks/target_spacing.py on 30 + 30 of our validation fields, seeds 901 / 902):
+    # AP at 1/8, 1/4, 1/2 spacing 0.825 / 0.964 / 0.974 at 10 px, 0.887 / 0.963 / 0.965 at 12,
+    # 0.883 / 0.947 / 0.950 at 14, 0.847 / 0.909 / 0.914 at 16, 0.671 / 0.724 / 0.736 at 20
+    target_spacing_px: float = 12.0
+    # a row spacing outside this many metres gets a warning: vineyards are 1.5-3.5 m apart,
+    # orchards 3-8 m (issue 15)
+    row_spacing_warn_m: tuple[float, float] = (0.8, 12.0)
     # warn "mask looks inverted" above this occupied share of valid pixels; measured: rows
     # are 1.3-22 % of the pixels on the public datasets, their inverse 78-99 %
     inverted_warn_fraction: float = 0.6
+    # how mask values say "row" (issue 15; ``field.mask_values``): None = non-zero for a
+    # binary mask, half way between the smallest and largest value for a soft one
+    # (``--threshold``); rows_value: the rows' value in a classed mask (``--rows-value``)
+    mask_threshold: float | None = None
+    rows_value: float | None = None
+
+    # --- gaps in rows (issue 15, ``gaps.bridge_gaps``): gaps along a row shorter than max_gap_m
+    # (``--max-gap``; None: max_gap_spacings row spacings) are bridged before detection and
+    # ordering; longer ones stay row ends (cross-row passages)
+    max_gap_m: float | None = None
+    max_gap_spacings: float = 1.5
 
     # detections kept per row spacing squared of the field (net px area / spacing^2); more are
     # noise (grey or JPEG-compressed masks): the most confident are kept, with a warning.
@@ -61,11 +83,19 @@ class Config:
 
     # --- plan (paper eq. 5 and issue 5) ---
     astar_weight: float = 1.2  # w in f = g + w*h; measured: 1.2 halves planning time vs 1.0, same CS
-    clearance_m: float = 0.3  # rows are grown by this much: half a typical robot width
+    # the vehicle (issue 17; defaults and their sources in vehicle/robot.py): its clearance
+    # from row pixel edges (0.3 m: half the default 0.6 m width) is a guarantee, and its
+    # turning radius shapes the headland turns
+    robot: Robot = field(default_factory=Robot)
     centre_cost: float = 4.0  # extra cost near rows, so lanes are driven on their centre line
 
     # --- export / missions (issue 6 item 5) ---
     mission_simplify_m: float = 0.1  # Douglas-Peucker tolerance; issue 6: 0.1 m, rows are 2-3 m apart
+    # lateral tolerance of a planned field's missions (lanes and turns), issue 17: 0.05 m;
+    # the path keeps the clearance plus this on curves, so the simplified mission keeps it
+    mission_tolerance_m: float = 0.05
+    # most items a mission may hold: MAVLink's mission count is a uint16 (issue 17)
+    mission_max_items: int = 65535
 
     # --- blocks and parcels (issue 9) ---
     # Gaps bridged when merging rows into blocks, in row spacings: across the rows 2.5 bridges

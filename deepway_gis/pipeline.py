@@ -25,14 +25,16 @@ from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
-from .types import Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
+from .types import WARNING, Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
+from .export.mission import Implement
+from .vehicle.coverage import VehiclePath
 
 
 @dataclass(frozen=True)
 class FieldResult:
     """Everything ``plan_field`` learned about one field.
 
-    mask: (H, W) bool net px (True = row); grid: net px -> src px; spacing: the row spacing
+    mask: (H, W) bool net px (True = row; as read, gaps not bridged); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
     notes: sentences for the user (what scale was used and why); warnings: what the user must
     see even with -q (a mask that looks inverted); seconds: time per stage.
@@ -50,6 +52,7 @@ class FieldResult:
     seconds: dict = field(default_factory=dict)
     scale: FieldScale | None = None
     warnings: list[str] = field(default_factory=list)
+    vehicle: VehiclePath | None = None  # the drivable path, net px (what the missions drive)
 
 
 _OCCUPANCY: dict = {}
@@ -61,22 +64,30 @@ def field_occupancy(info: FieldInfo, config: Config):
     from .field.raster import check_occupancy
 
     st = Path(info.path).stat()
-    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, config.inverted_warn_fraction)
+    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold,
+           info.rows_value, config.inverted_warn_fraction)
     if key not in _OCCUPANCY:
         _OCCUPANCY.clear()
         _OCCUPANCY[key] = check_occupancy(info, config)
     return _OCCUPANCY[key]
 
 
+def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                 spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+    """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
+    ``config.robot`` (issue 17): every option in metres becomes net px through the field's
+    ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
+    the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable).
+    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
+    from .vehicle.coverage import plan_field_path
+
+    return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+
+
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
                     spacing_px: float | None = None) -> PlannedPath:
-    """Order and plan one field's detections (net px) as ``deepway plan`` does: every option in
-    metres becomes net px through the field's ``scale``; ``spacing_px``: the row spacing in
-    net px measured once for the field (None: the ordering measures it on the mask).
-    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
-    from .plan.astar import plan_path
-
-    return plan_path(mask, detections, config, clearance_px=scale.px(config.clearance_m), spacing_px=spacing_px)
+    """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores)."""
+    return plan_vehicle(mask, detections, config, scale, spacing_px).planned()
 
 
 def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
@@ -101,42 +112,53 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
     raster); only it is read and planned, and the plan carries its field_id and attrs.
     info: the raster's ``FieldInfo`` when it was opened already (``blocks.split_field``)."""
-    from .field.parcels import read_part
+    from .field.parcels import read_part_valid
     from .field.raster import open_field, read_mask, resampled_length
     from .rows.blocks import part_row_spacing
+    from .rows.gaps import bridge_gaps
     from .rows.rowmap import row_map
 
     seconds = {}
     t0 = time.perf_counter()
     if info is None:
-        info = open_field(path, invert=invert)
+        info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
     config = detector.thresholds(config)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
-    spacing, spacing_m, factor, notes = choose_scale(info, detector.row_spacing_range, config, estimated, (h, w))
+    spacing, spacing_m, factor, notes = choose_scale(info, detector, config, estimated, (h, w))
+    notes = ([info.values_note] if info.values_note else []) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
     grid = georef.NetGrid(scale=factor, col_off=float(c0), row_off=float(r0))
+    valid = None
     if part is None:
         occ, valid = read_mask(info, ratio=ratio)
         mask = occ & valid
     else:
-        mask = read_part(info, part, out_shape, ratio)
+        mask, valid = read_part_valid(info, part, out_shape, ratio)
         if not mask.any():
             raise InputError(f"{info.path}: {part.field_id} holds no occupied pixels")
     seconds["read"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    det = detect_tiled(detector, mask, config, progress)
-    det, too_many = cap_detections(det, mask.shape, spacing.spacing_px * grid.scale, config)
+    spacing_net = spacing.spacing_px * grid.scale
+    gap_spacings = config.max_gap_spacings if config.max_gap_m is None else config.max_gap_m / spacing_m
+    bridged = bridge_gaps(mask, gap_spacings * spacing_net, spacing_net)
+    seconds["bridge"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    det = detect_tiled(detector, bridged, config, progress)
+    det, too_many = cap_detections(det, mask.shape, spacing_net, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     scale = FieldScale.of(spacing, spacing_m, factor)
-    planned = plan_detections(mask, det, config, scale, spacing.spacing_px * factor)
+    # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
+    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid)
+    planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
@@ -153,8 +175,12 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None, rm)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored]
-    warnings = list(occupancy.warnings) + ([f"{info.name}: {too_many}"] if too_many else [])
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings)
+    # what the user must see even with -q: the occupancy's warnings, the scale's (notes marked WARNING)
+    warnings = (list(occupancy.warnings) + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
+                + ([f"{info.name}: {too_many}"] if too_many else []))
+    notes = [n for n in notes if not n.startswith(WARNING)]
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
+                       vehicle)
 
 
 def field_lines(info: FieldInfo, grid: georef.NetGrid, rm) -> tuple[list[FieldLine], list[FieldLine]]:
@@ -231,10 +257,17 @@ class Outputs:
 
 @dataclass(frozen=True)
 class MissionSettings:
+    """How a planned field's missions are written. simplify_m: their lateral tolerance (the
+    planner's ``Config.mission_tolerance_m`` for ``deepway plan``); implement, turn_speed,
+    max_items: see ``export.mission.write_missions`` and ``Drive``."""
+
     altitude: float = 0.0
     speed: float | None = None
-    simplify_m: float = DEFAULT.mission_simplify_m
+    simplify_m: float = DEFAULT.mission_tolerance_m
     vehicle: str = "rover"
+    implement: Implement | None = None
+    turn_speed: float | None = None
+    max_items: int = DEFAULT.mission_max_items
 
 
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
@@ -253,7 +286,7 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
     """Write the vector files, missions and preview of one planned field (each atomically)."""
     from .export.vector import write_plans
-    from .export.mission import vertex_indices, write_missions
+    from .export.mission import Drive, write_missions
 
     written = []
     plan = result.plan
@@ -262,10 +295,11 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
                                outputs.waypoints if outputs.path else None, overwrite=overwrite,
                                rows_out=outputs.rows, lanes_out=outputs.lanes)  # fmt: skip
     if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
-        keep = vertex_indices(plan.path_lonlat, plan.wp_lonlat) if len(plan.wp_lonlat) else None
-        write_missions(plan.path_lonlat, keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
+        vehicle = result.vehicle
+        drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)
+        write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
                        altitude=missions.altitude, speed=missions.speed, simplify_m=missions.simplify_m,
-                       vehicle=missions.vehicle, overwrite=overwrite)
+                       vehicle=missions.vehicle, overwrite=overwrite, drive=drive, max_items=missions.max_items)
         written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
     if outputs.preview:
         from .export.preview import render_preview, save_png

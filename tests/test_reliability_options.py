@@ -120,3 +120,22 @@ def test_every_export_option_value_is_exit_0_1_or_2(tmp_path_factory, option, va
     res = deepway("export", path, "--mavlink", folder / "m.waypoints", "--qgc", folder / "m.plan",
                   "--nav2", folder / "m.yaml", *vehicle, option, value)
     _property(res, time.perf_counter() - t0)
+
+
+@pytest.mark.parametrize("option, value", [("--gsd", "nan"), ("--gsd", "-1"), ("--gsd", "inf"), ("--workers", "0")])
+def test_a_bad_synth_option_is_refused_before_any_field(tmp_path, option, value):
+    """--gsd nan used to write GeoTIFFs with a NaN transform, exit 0; --gsd -1 failed after
+    a hundred fields."""
+    res = deepway("synth", tmp_path / "set", "--n", "2", "--geotiff", "-q", option, value)
+    one_line(res, 2, option)
+    assert not (tmp_path / "set").exists()
+
+
+def test_a_missing_model_is_refused_before_any_field(tmp_path):
+    """In a batch it used to fail every field, one after the other, exit 1."""
+    a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
+    t0 = time.perf_counter()
+    res = deepway("plan", a, b, "-o", tmp_path / "out", "--model", tmp_path / "nope.onnx")
+    assert time.perf_counter() - t0 < 1.0
+    one_line(res, 2, str(tmp_path / "nope.onnx"), "not found")
+    assert not (tmp_path / "out").exists()

@@ -43,7 +43,7 @@ def split_field(path, config: Config = DEFAULT, invert: bool = False,
     its blocks (``find_blocks``)."""
     from ..field.raster import check_occupancy, open_field
 
-    info = open_field(path, invert=invert)
+    info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     check_occupancy(info, config)
     if parcels is not None:
         return info, parcel_parts(info, parcels, config)
@@ -99,7 +99,7 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     """Split a raster into its separate blocks of rows, in a stable order (by the top, then
     the left edge of each block), ``field_id`` ``<name>-1``, ``<name>-2``, ...
 
-    spacing: the raster's row spacing (src px; default: estimated). One block (or none big
+    spacing: the raster's row spacing (src px; default: estimated; --row-spacing wins). One block (or none big
     enough) gives ``[whole_raster(info)]``. Raises InputError for an unreadable raster.
     """
     import cv2
@@ -107,7 +107,7 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     from ..field.raster import read_mask
     from .scale import field_spacing
 
-    spacing = spacing or field_spacing(info, config)[0]  # --row-spacing wins
+    spacing = field_spacing(info, config, spacing)[0]  # --row-spacing wins
     s = spacing.spacing_px
     d = max(1.0, s / BLOCK_SAMPLE_SPACING_PX, max(info.width, info.height) / BLOCK_SAMPLE_MAX_SIDE)
     shape = (max(1, round(info.height / d)), max(1, round(info.width / d)))

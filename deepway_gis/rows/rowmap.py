@@ -173,6 +173,7 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     keys, means, ms, cnt = _slice_means(lab * nbin + np.floor((s - s_lo[lab]) / step).astype(np.int64), xy, s)
     owner = keys // nbin
     full = cnt >= 0.5 * np.median(cnt)  # a thin slice (a tip, a ragged edge) is off-centre
+    full |= ~(np.bincount(owner[full], minlength=n_comp) > 0)[owner]  # a row of thin slices only keeps them
     keys, means, ms, owner = keys[full], means[full], ms[full], owner[full]
     starts = np.searchsorted(owner, np.arange(n_comp + 1))
 

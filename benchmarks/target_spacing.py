@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
 
 from deepway_gis.config import DEFAULT
 from deepway_gis.detect.onnx import Detector

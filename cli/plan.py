@@ -59,6 +59,10 @@ def plan(
                                                      "(DO_CHANGE_SPEED; needs --speed).")] = None,
     max_items: Annotated[int | None, typer.Option("--max-items", help="Refuse a mission of more items "
                                                   "(default 65535, MAVLink's limit).")] = None,
+    planner: Annotated[str, typer.Option("--planner", help="grid: the A* path on the rows grown by the "
+                                         "clearance (the default); vehicle: the drivable path of the vehicle "
+                                         "(smooth lanes, turns of its radius), chosen whenever a vehicle option "
+                                         "above is given.")] = "grid",
     conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
@@ -108,7 +112,11 @@ def plan(
                 raise InputError(f"{name} must be a finite number, got {value}")
         if max_gap is not None and max_gap < 0:
             raise InputError(f"--max-gap must not be negative, got {max_gap}")
-        config = DEFAULT.with_(row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
+        if planner not in ("grid", "vehicle"):
+            raise InputError(f"--planner must be grid or vehicle, got {planner}")
+        vehicle_given = any(v is not None for v in (robot, robot_width, margin, clearance, turning_radius, reverse))
+        config = DEFAULT.with_(planner="vehicle" if vehicle_given or planner == "vehicle" else planner,
+                               row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
                                mission_max_items=max_items, conf_threshold=conf_threshold,
                                astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
                                max_gap_m=max_gap)

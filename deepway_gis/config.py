@@ -74,6 +74,15 @@ class Config:
     # pipeline below (order.lanes: Hough angle, DBSCAN, A/B groups), also the fallback on a
     # mask with no corridor or no detection at any corridor end.
     ordering: str = "corridors"
+    # The planner. "grid": the A* path on the rows grown by the clearance (lanes on their centre
+    # line, the clearance never reduced), the default. "vehicle" (issue 17, vehicle.coverage):
+    # the drivable path of ``robot`` (smooth lanes, turns of its radius, clearance to row pixel
+    # edges), chosen by ``deepway plan`` when any vehicle option is given. Measured with deepway
+    # evaluate on satellite_curved_dev (corridors ordering, shipped model, native scale, no gap
+    # bridging): grid CS 0.890 (3 of 20 incomplete), vehicle CS 0.757 (10 incomplete: "no centre
+    # line keeps the clearance" of a 0.6 m vehicle in the masks' narrowest lanes), and the
+    # vehicle planner takes 4-5x the CPU time; so it is not the default yet.
+    planner: str = "grid"
     # (paper, "Waypoint Refinement and Path Generation")
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP
     hough_min_line_frac: float = 0.05  # min line length, fraction of the image diagonal

@@ -81,7 +81,36 @@ def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale
     ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
     from .vehicle.coverage import plan_field_path
 
-    return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+    if config.planner == "vehicle":
+        return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+    return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid)
+
+
+def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                      spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+    """The "grid" planner (``plan.astar.plan_path``: A* on the rows grown by the robot's
+    clearance; nodata, when ``valid`` is given, is an obstacle too) as a ``VehiclePath``: every
+    waypoint is a kept vertex, each driven lane runs from its entry to its exit waypoint,
+    nothing is driven in reverse."""
+    from .plan.astar import plan_path
+
+    blocked = mask if valid is None else (mask | ~valid)
+    planned = plan_path(blocked, detections, config, clearance_px=scale.px(config.robot.clearance),
+                        spacing_px=spacing_px)
+    xy, wp = planned.xy, planned.waypoints
+    if len(xy) == 0 or len(wp) == 0:
+        keep = np.zeros(0, int)
+    else:  # the waypoints are vertices of the path (the planner keeps them): the nearest one, in order
+        d = np.linalg.norm(xy[None, :, :] - wp.xy[:, None, :], axis=2) if len(wp) * len(xy) < 5e7 else None
+        keep = (np.argmin(d, axis=1) if d is not None
+                else np.array([int(np.argmin(np.linalg.norm(xy - p, axis=1))) for p in wp.xy]))
+        keep = np.maximum.accumulate(keep)
+    lanes = []
+    for i in range(len(wp) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)
+        if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
+            lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
+    return VehiclePath(xy, np.unique(keep), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
+                       planned.lanes_total, planned.lanes_planned, list(planned.left_out))
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,

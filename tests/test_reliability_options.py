@@ -22,7 +22,7 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32
 BAD_PLAN = [
     ("--row-spacing", "nan"), ("--row-spacing", "inf"), ("--row-spacing", "-inf"), ("--row-spacing", "0"),
     ("--clearance", "nan"), ("--clearance", "inf"), ("--clearance", "-1"),
-    ("--simplify", "nan"), ("--simplify", "-5"), ("--simplify", "inf"),
+    ("--tolerance", "nan"), ("--tolerance", "-5"), ("--tolerance", "inf"),
     ("--astar-weight", "nan"), ("--astar-weight", "inf"), ("--astar-weight", "-1"), ("--astar-weight", "0"),
     ("--conf-threshold", "nan"), ("--conf-threshold", "1.5"),
     ("--altitude", "nan"), ("--altitude", "inf"),
@@ -85,7 +85,7 @@ NUMBERS = st.one_of(
     st.integers(-10**30, 10**30).map(str),
 )
 PLAN_OPTIONS = ["--row-spacing", "--clearance", "--conf-threshold", "--astar-weight", "--altitude", "--speed",
-                "--simplify", "--workers"]
+                "--tolerance", "--workers"]
 EXPORT_OPTIONS = ["--altitude", "--speed", "--simplify"]
 
 

@@ -74,7 +74,8 @@ class VehiclePath:
     left_out: list[str] = field(default_factory=list)
 
     def planned(self) -> PlannedPath:
-        return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out))
+        return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out),
+                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})))
 
 
 def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
-from typing import Annotated, TypeVar
+from typing import TypeVar
 
 import typer
 
@@ -13,12 +13,14 @@ T = TypeVar("T")
 
 EXIT_HELP = (
     "Exit status: 0 success; 1 planning incomplete (some lanes or blocks left out, "
-    "the rest written); 2 bad input or usage; 3 internal error; 130 interrupted."
+    "the rest written); 2 bad input or usage; 3 internal error; 130 interrupted (Ctrl-C); "
+    "143 terminated (SIGTERM)."
 )
 
-Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace existing outputs.")]
-Verbose = Annotated[bool, typer.Option("--verbose", "-v", help="Details (and tracebacks) on errors.")]
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars or tables.")]
+from .options import Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers, check_numbers
+
+__all__ = ["Clearance", "ConfThreshold", "Model", "Overwrite", "Quiet", "RowSpacing", "Verbose", "Workers",
+           "check_numbers", "error_line", "run", "warn", "EXIT_HELP"]
 
 
 def error_line(message: str) -> None:
@@ -33,11 +35,15 @@ def warn(message: str) -> None:
 
 def run(fn: Callable[[], T], verbose: bool = False) -> T:
     """Run a command body; typed library errors become one line and their exit status."""
-    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, DeepwayError
+    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED, DeepwayError, Terminated
 
     verbose = verbose or bool(os.environ.get("DEEPWAY_VERBOSE"))
+    _terminate_like_ctrl_c()
     try:
         return fn()
+    except Terminated:
+        error_line("terminated (SIGTERM); no partial outputs were left")
+        raise typer.Exit(EXIT_TERMINATED) from None
     except DeepwayError as exc:
         if verbose:
             import traceback
@@ -57,3 +63,18 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
             traceback.print_exc()
         error_line(f"internal error: {type(exc).__name__}: {exc} (run with --verbose for details)")
         raise typer.Exit(EXIT_INTERNAL) from None
+
+
+def _terminate_like_ctrl_c() -> None:
+    """SIGTERM raises ``errors.Terminated`` (a KeyboardInterrupt) in the main thread, so a
+    run stopped by systemd, docker, ``timeout`` or Slurm cleans up as after Ctrl-C."""
+    import signal
+    import threading
+
+    from deepway_gis.errors import Terminated
+
+    def handler(_signum, _frame):
+        raise Terminated()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)

@@ -1,6 +1,6 @@
-"""Write robot missions (MAVLink WPL, QGroundControl .plan, Nav2 YAML) from a planned path.
+"""Write robot missions (MAVLink WPL, QGroundControl .plan, Nav2 YAML) and guidance lines for farm machinery (ISOXML, zipped Shapefile, AgOpenGPS, Nav2 row coverage) from a planned path.
 
-PATH_FILE is a path written by `deepway plan` (.geojson, .kml, .shp or .gpkg, any CRS).
+PATH_FILE is a path written by `deepway plan` (.geojson, .kml, .shp or .gpkg, any CRS). The guidance outputs need its rows and lanes layers: a .gpkg or .kml written by `deepway plan`.
 
 The path is simplified to --simplify metres, keeping every lane end: the waypoints in PATH_FILE (a .gpkg or .kml holds them) or in --waypoints.
 
@@ -18,22 +18,6 @@ from deepway_gis.config import DEFAULT
 
 from .common import Overwrite, Verbose, run
 
-VEHICLES = ("rover", "copter")  # deepway_gis.mission.VEHICLES, not imported to keep --help fast
-
-
-def _safe(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text) or "field"
-
-
-def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
-    """One set of outputs per field: the names as given for one field, else `stem_<id>.ext`."""
-    if len(field_ids) == 1:
-        return [dict(outputs)]
-    ids = [_safe(f) for f in field_ids]
-    if len(set(ids)) < len(ids):
-        ids = [f"{i}_{f}" for i, f in enumerate(ids, start=1)]
-    return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
-
 
 def export(
     path_file: Annotated[Path, typer.Argument(help="Path written by deepway plan (.geojson/.kml/.shp/.gpkg).")],
@@ -48,6 +32,14 @@ def export(
     ] = None,
     altitude: Annotated[float, typer.Option("--altitude", help="Metres above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option("--speed", help="Speed in m/s (DO_CHANGE_SPEED).")] = None,
+    isoxml: Annotated[Path | None, typer.Option("--isoxml", help="ISOXML folder (TASKDATA.XML): boundary "
+                                                "and one AB or curve guidance pattern per lane.")] = None,
+    agopengps: Annotated[Path | None, typer.Option("--agopengps", help="AgOpenGPS field folder (Field.txt, "
+                                                   "Boundary.txt, TrackLines.txt).")] = None,
+    guidance: Annotated[Path | None, typer.Option("--guidance", help="Zipped Shapefile (.shp.zip) of the "
+                                                  "boundary and the lane guidance lines.")] = None,
+    nav2_rows: Annotated[Path | None, typer.Option("--nav2-rows", help="Nav2 row coverage field (.gml: "
+                                                   "boundary polygon and row lines).")] = None,
     simplify: Annotated[
         float, typer.Option("--simplify", help="Simplification tolerance in metres.")
     ] = DEFAULT.mission_simplify_m,
@@ -56,33 +48,24 @@ def export(
     verbose: Verbose = False,
 ) -> None:
     outputs = {k: p for k, p in (("mavlink", mavlink), ("qgc", qgc), ("nav2", nav2)) if p is not None}
-    if not outputs:
-        raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2", param_hint="outputs")
-    if vehicle not in VEHICLES:
-        raise typer.BadParameter(f"use one of {', '.join(VEHICLES)}", param_hint="--vehicle")
+    lines_out = {k: p for k, p in (("isoxml", isoxml), ("agopengps", agopengps), ("guidance", guidance),
+                                   ("nav2_rows", nav2_rows)) if p is not None}  # fmt: skip
+    if not outputs and not lines_out:
+        raise typer.BadParameter("give at least one of --mavlink, --qgc, --nav2, --isoxml, --agopengps, "
+                                 "--guidance, --nav2-rows", param_hint="outputs")
 
     def body():
-        from deepway_gis import atomic
-        from deepway_gis.export import vector as ex
-        from deepway_gis.export import mission
-        atomic.check_writable(list(outputs.values()), overwrite)
-        paths = ex.read_paths(path_file)
-        wps = ex.read_waypoints(path_file)
-        if waypoints is not None:
-            wps.update(ex.read_waypoints(waypoints))
-        field_ids = [str(attrs.get("field_id") or "") for _, attrs in paths]
-        names = mission_names(outputs, field_ids)
-        atomic.check_writable([p for n in names for p in n.values()], overwrite)
-        for (lonlat, _), fid, out in zip(paths, field_ids, names):
-            lane_ends = wps.get(fid)
-            if lane_ends is None and len(paths) == 1 and len(wps) == 1:
-                (lane_ends,) = wps.values()
-            keep = mission.vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
-            simple = mission.write_missions(
-                lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify, vehicle=vehicle,
-                overwrite=overwrite, **out,
-            )  # fmt: skip
-            written = ", ".join(str(p) for p in out.values())
-            typer.echo(f"{fid or path_file.stem}: {len(lonlat)} -> {len(simple)} points: {written}")
+        from deepway_gis.export.guidance import export_guidance
+        from deepway_gis.export.mission import export_missions
+        from deepway_gis.options import check_mission
+
+        if lines_out:
+            for g in export_guidance(path_file, lines_out, overwrite):
+                typer.echo(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: {', '.join(str(p) for p in g.files)}")
+        if not outputs:
+            return
+        check_mission(vehicle, altitude, speed, simplify)
+        for m in export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite):
+            typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
 
     run(body, verbose)

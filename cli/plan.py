@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from .common import EXIT_HELP, Overwrite, Quiet, Verbose, error_line, run, warn
+from deepway_gis.export.formats import VECTOR_FORMATS
 
-FORMATS = ("gpkg", "geojson", "kml", "shp")
+from .common import (EXIT_HELP, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers,
+                     check_numbers, error_line, run, warn)
+
+FORMATS = tuple(VECTOR_FORMATS)
 
 
 def plan(
@@ -24,14 +29,37 @@ def plan(
     qgc: Annotated[Path | None, typer.Option("--qgc", help="QGroundControl mission (.plan).")] = None,
     nav2: Annotated[Path | None, typer.Option("--nav2", help="ROS 2 Nav2 GPS waypoints (.yaml).")] = None,
     preview: Annotated[Path | None, typer.Option("--preview", help="PNG picture of the planned field.")] = None,
+    rows: Annotated[Path | None, typer.Option("--rows", help="Row centre lines (.geojson .kml .shp .gpkg; a "
+                                              ".gpkg/.kml path output holds them already).")] = None,
+    lanes: Annotated[Path | None, typer.Option("--lanes", help="Lane centre lines in route order (.geojson "
+                                               ".kml .shp .gpkg; a .gpkg/.kml path output holds them).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
-                                     "folder: gpkg, geojson, kml or shp.")] = "gpkg",
-    row_spacing: Annotated[float | None, typer.Option("--row-spacing", help="Row spacing in metres "
-                                                      "(default: estimated from the mask).")] = None,
-    clearance: Annotated[float | None, typer.Option("--clearance", help="Clearance from rows in metres "
-                                                    "(default 0.3: half a typical robot width).")] = None,
-    conf_threshold: Annotated[float | None, typer.Option("--conf-threshold", help="Waypoint confidence "
-                                                         "threshold t_c (default: the model's metadata, else the paper's 0.9).")] = None,
+                                     f"folder: {', '.join(FORMATS)}.")] = "gpkg",
+    row_spacing: RowSpacing = None,
+    robot_width: Annotated[float | None, typer.Option("--robot-width", help="Vehicle width, m (default 0.6).")] = None,
+    margin: Annotated[float | None, typer.Option("--margin", help="Added to half the width for the default "
+                                                 "clearance, m (default 0).")] = None,
+    clearance: Annotated[float | None, typer.Option("--clearance", help="Distance kept from the vehicle's centre "
+                                                    "line to a row pixel's edge, m (default: width / 2 + "
+                                                    "margin). A lane or turn that cannot keep it is left out "
+                                                    "(exit 1), never driven closer.")] = None,
+    turning_radius: Annotated[float | None, typer.Option("--turning-radius", help="Vehicle turning radius, m "
+                                                         "(default 0: pivot turns).")] = None,
+    reverse: Annotated[bool | None, typer.Option("--reverse/--no-reverse", help="May the vehicle reverse in the "
+                                                 "headland (three-point turns; default no).")] = None,
+    robot: Annotated[Path | None, typer.Option("--robot", help="Vehicle file (TOML: width_m, margin_m, "
+                                               "clearance_m, turning_radius_m, reverse); the options above "
+                                               "override it.")] = None,
+    tolerance: Annotated[float | None, typer.Option("--tolerance", help="Missions' lateral tolerance, m "
+                                                    "(default 0.05).")] = None,
+    implement: Annotated[str | None, typer.Option("--implement", help="Switch an implement on at each lane's "
+                                                  "entry and off at its exit: servo:CH:PWM_ON:PWM_OFF "
+                                                  "(DO_SET_SERVO) or relay:N (DO_SET_RELAY).")] = None,
+    turn_speed: Annotated[float | None, typer.Option("--turn-speed", help="Speed in headland turns, m/s "
+                                                     "(DO_CHANGE_SPEED; needs --speed).")] = None,
+    max_items: Annotated[int | None, typer.Option("--max-items", help="Refuse a mission of more items "
+                                                  "(default 65535, MAVLink's limit).")] = None,
+    conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
     threshold: Annotated[float | None, typer.Option("--threshold", help="Soft mask (probabilities, grey "
@@ -42,87 +70,61 @@ def plan(
     max_gap: Annotated[float | None, typer.Option("--max-gap", help="Gaps along a row shorter than this many "
                                                   "metres (missing plants) are not row ends (default: 1.5 row "
                                                   "spacings); 0: every gap is a row end.")] = None,
-    model: Annotated[Path | None, typer.Option("--model", help="ONNX model (default: the shipped one).")] = None,
+    model: Model = None,
     altitude: Annotated[float, typer.Option(help="Mission altitude, m above home.")] = 0.0,
     speed: Annotated[float | None, typer.Option(help="Mission speed, m/s.")] = None,
-    simplify: Annotated[float | None, typer.Option(help="Mission simplification tolerance, m (0.1).")] = None,
     vehicle: Annotated[str, typer.Option(help="Mission vehicle: rover or copter.")] = "rover",
     parcels: Annotated[Path | None, typer.Option("--fields", help="Field boundary polygons (.gpkg .shp "
                                                  ".geojson, any CRS): plan inside each parcel, carrying its "
                                                  "id/name into the outputs. Default: each separate block of "
                                                  "rows of a raster is planned on its own.")] = None,
-    workers: Annotated[int | None, typer.Option("--workers", help="Local worker processes (default: all "
-                                                "cores; 1 plans in this process).")] = None,
+    workers: Workers = None,
     dask: Annotated[str | None, typer.Option("--dask", help="Run on an existing Dask distributed cluster at "
                                              "this scheduler address (e.g. tcp://scheduler:8786).")] = None,
     report: Annotated[Path | None, typer.Option("--report", help="JSON report of every field (status, lanes, "
-                                                "time); replaced on every run.")] = None,
+                                                "time); an existing one is replaced only with --overwrite.")] = None,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
 ) -> None:
     def body():
-        import time
-
-        from deepway_gis.batch import RasterJob, Settings, exit_status, folder_job, write_report
+        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
         from deepway_gis.config import DEFAULT
-        from deepway_gis.errors import InputError, OutputError
-        from deepway_gis.pipeline import MissionSettings, Outputs, check_outputs, raise_if_incomplete, run_field
+        from deepway_gis.errors import InputError
+        from deepway_gis.export.mission import parse_implement
+        from deepway_gis.options import check_mission
+        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
 
-        t0 = time.perf_counter()
-        config = DEFAULT.with_(row_spacing_m=row_spacing, clearance_m=clearance,
-                               conf_threshold=conf_threshold, astar_weight=astar_weight,
-                               mask_threshold=threshold, rows_value=rows_value, max_gap_m=max_gap)
-        if row_spacing is not None and row_spacing <= 0:
-            raise InputError(f"--row-spacing must be positive, got {row_spacing}")
+        check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
+                      astar_weight=astar_weight, workers=workers)
+        check_mission(vehicle, altitude, speed, None)
+        vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
+            raise InputError(f"--tolerance must be above 0 m, got {tolerance}")
+        if max_items is not None and max_items < 1:
+            raise InputError(f"--max-items must be at least 1, got {max_items}")
+        for name, value in (("--max-gap", max_gap), ("--threshold", threshold), ("--rows-value", rows_value)):
+            if value is not None and not math.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value}")
         if max_gap is not None and max_gap < 0:
             raise InputError(f"--max-gap must not be negative, got {max_gap}")
-        if config.clearance_m < 0:
-            raise InputError(f"--clearance must not be negative, got {config.clearance_m}")
-        if config.conf_threshold is not None and not 0 < config.conf_threshold < 1:
-            raise InputError(f"--conf-threshold must be between 0 and 1, got {config.conf_threshold}")
-        if workers is not None and workers < 1:
-            raise InputError(f"--workers must be at least 1, got {workers}")
-        missions = MissionSettings(altitude, speed, DEFAULT.mission_simplify_m if simplify is None else simplify,
-                                   vehicle)
-        settings = Settings(config, missions, invert, str(model) if model else None, overwrite)
-        names = Outputs(None, None, mavlink, qgc, nav2, preview)
-        layer = None
-        if parcels is not None:
-            from deepway_gis.field.parcels import read_parcels
-
-            layer = read_parcels(parcels)
-        if len(fields) == 1 and not (out.exists() and out.is_dir()):
-            from deepway_gis.rows.blocks import split_field
-
-            outputs = Outputs(out, waypoints, mavlink, qgc, nav2, preview)
-            check_outputs(outputs, overwrite)
-            _, parts = split_field(fields[0], config, invert, layer)
-            if len(parts) == 1:
-                one = run_field(fields[0], outputs, config, missions, invert, model, overwrite,
-                                progress=None if quiet else _stage_printer(), part=parts[0])
-                _print_reports([one], quiet)
-                if report:
-                    write_report(report, [one], time.perf_counter() - t0)
-                raise_if_incomplete(one)
-                return
-            jobs = [RasterJob(str(fields[0]), out, waypoints, names, parts=tuple(parts))]
-        else:
-            if fmt not in FORMATS:
-                raise OutputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt}")
-            if out.exists() and not out.is_dir():
-                raise OutputError(f"with several fields, -o must name a folder; {out} is a file")
-            stems = [Path(f).stem for f in fields]
-            twice = sorted({s for s in stems if stems.count(s) > 1})
-            if twice:
-                raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {out} would "
-                                 "collide (rename them or run them separately)")
-            out.mkdir(parents=True, exist_ok=True)
-            jobs = [folder_job(f, out, fmt, waypoints, names, layer) for f in fields]
-        reports = _run_with_progress(jobs, settings, workers, dask, quiet)
+        config = DEFAULT.with_(row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
+                               mission_max_items=max_items, conf_threshold=conf_threshold,
+                               astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
+                               max_gap_m=max_gap)
+        missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
+                                   parse_implement(implement) if implement else None, turn_speed,
+                                   config.mission_max_items)
+        request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
+                                                          overwrite),
+                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
+                              parcels, workers,
+                              dask, report)
+        with _Progress(quiet) as progress:
+            reports = plan_rasters(request, progress)
         _print_reports(reports, quiet)
-        if report:
-            write_report(report, reports, time.perf_counter() - t0)
+        if len(reports) == 1 and not reports[0].skipped:
+            raise_if_incomplete(reports[0])  # one field: the message names its lanes
         status = exit_status(reports)
         if status:
             bad = [r for r in reports if r.status in ("failed", "incomplete")]
@@ -135,64 +137,82 @@ def plan(
 plan.__doc__ = __doc__ + "\n\n" + EXIT_HELP
 
 
-def _run_with_progress(jobs, settings, workers, dask, quiet):
-    """``batch.run_batch`` with one rich progress bar over the fields (and one over the tiles
-    of a field planned in this process)."""
-    from deepway_gis.batch import run_batch
+def _robot(path, width, margin, clearance, turning_radius, reverse):
+    """The vehicle: its file (``--robot``), then the options given on the command line."""
+    from deepway_gis.robot import Robot, load_robot
 
-    if quiet:
-        return run_batch(jobs, settings, workers, dask)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
-        fields = bar.add_task("fields", total=len(jobs))
-        tiles = bar.add_task("tiles", total=None, visible=False)
-
-        def on_field(_report) -> None:
-            bar.advance(fields)
-            bar.update(tiles, visible=False)
-
-        def on_total(extra: int) -> None:
-            bar.update(fields, total=bar.tasks[fields].total + extra)
-
-        def on_tile(stage: str, done: int, total: int) -> None:
-            if total > 1:
-                bar.update(tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
-
-        return run_batch(jobs, settings, workers, dask, on_field, on_total, on_tile)
+    base = load_robot(path) if path is not None else Robot()
+    given = {"width_m": width, "margin_m": margin, "clearance_m": clearance,
+             "turning_radius_m": turning_radius, "reverse": reverse}
+    return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
-def _stage_printer():
-    def show(stage: str, done: int, total: int) -> None:
-        if total > 1:
-            print(f"{stage}: tile {done}/{total}", file=sys.stderr, flush=True)
+class _Progress:
+    """``batch.PlanProgress`` on the terminal: tile lines for a single field, and one rich
+    progress bar over the fields (and one over the tiles of a field planned in this process)
+    once several fields are planned. Nothing when quiet."""
 
-    return show
+    def __init__(self, quiet: bool):
+        self.quiet, self.bar = quiet, None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
+
+    def stage(self, name: str, done: int, total: int) -> None:
+        if not self.quiet and total > 1:
+            print(f"{name}: tile {done}/{total}", file=sys.stderr, flush=True)
+
+    def batch(self, n_fields: int) -> None:
+        if self.quiet:
+            return
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        self.bar = Progress(*columns, console=Console(stderr=True), transient=True)
+        self.fields = self.bar.add_task("fields", total=n_fields)
+        self.tiles = self.bar.add_task("tiles", total=None, visible=False)
+        self.bar.start()
+
+    def field(self, _report) -> None:
+        if self.bar is not None:
+            self.bar.advance(self.fields)
+            self.bar.update(self.tiles, visible=False)
+
+    def total(self, extra: int) -> None:
+        if self.bar is not None:
+            self.bar.update(self.fields, total=self.bar.tasks[self.fields].total + extra)
+
+    def tile(self, stage: str, done: int, total: int) -> None:
+        if self.bar is not None and total > 1:
+            self.bar.update(self.tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
 
 
 def _print_reports(reports, quiet: bool) -> None:
-    """Warnings (notes marked ``pipeline.WARNING``) always; the other notes and the table
-    unless quiet."""
+    """Warnings always (a mask that looks inverted plans a wrong path that exits 0), even for
+    fields an earlier run planned; notes and the table unless ``quiet``."""
+    for r in reports:
+        for w in r.warnings:
+            warn(w)  # names the raster already
+    if quiet:
+        return
     from rich.console import Console
     from rich.table import Table
-
-    from deepway_gis.pipeline import WARNING
 
     console = Console(stderr=True)
     for r in reports:
         for note in r.notes:
-            if note.startswith(WARNING):
-                warn(note[len(WARNING):])
-            elif not quiet:
-                console.print(f"[dim]{r.field_id}: {note}[/dim]")
-    if quiet:
-        return
+            console.print(f"[dim]{r.field_id}: {note}[/dim]")
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)
     for r in reports:
-        table.add_row(r.field_id, r.status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
-                      f"{r.seconds:.2f}", r.message)
+        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([r.message] if r.message else [])])
+        status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
+        table.add_row(r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
+                      f"{r.seconds:.2f}", note)
     console.print(table)

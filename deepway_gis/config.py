@@ -6,19 +6,27 @@ al. 2022 (arXiv:2206.11623). "Measured" means chosen from a measurement recorded
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+
+from .robot import Robot
 
 
 PAPER_CONF_THRESHOLD = 0.9  # paper, "Path Generation Evaluation": t_c = 0.9
+PAPER_SUPPRESSION_PX = 8.0  # paper, "Waypoint estimation": d_c = 8 px (net px)
+# The public 800 px sets have no georeference: their mean ground resolution (m per px) is the
+# satellite set's, 0.243 m (../shared/datasets/README.md), used by ``deepway evaluate`` to plan
+# with the same clearance in metres as ``deepway plan``.
+PUBLIC_SET_M_PER_PX = 0.243
 
 
 @dataclass(frozen=True)
 class Config:
     # --- detect (paper, "Waypoint estimation" and "Path Generation Evaluation") ---
-    # t_c. None: the model's own, from its ONNX metadata (``deepway.conf_threshold``, measured when
-    # the model was shipped: see README "Model card"), else PAPER_CONF_THRESHOLD
+    # t_c and d_c. None: the model's own, from its ONNX metadata (``deepway.conf_threshold``,
+    # measured when the model was shipped: see README "Model card"; ``deepway.suppression_px``),
+    # else the paper's (PAPER_CONF_THRESHOLD, PAPER_SUPPRESSION_PX). ``resolve_thresholds`` is the rule.
     conf_threshold: float | None = None
-    suppression_px: float = 8.0  # d_c: paper, 8 px (net px)
+    suppression_px: float | None = None
     k: int = 8  # network stride; paper, 800 px input -> 100 x 100 grid
 
     # --- scale / tiling (issue 6) ---
@@ -51,7 +59,22 @@ class Config:
     max_gap_m: float | None = None
     max_gap_spacings: float = 1.5
 
-    # --- order (paper, "Waypoint Refinement and Path Generation") ---
+    # detections kept per row spacing squared of the field (net px area / spacing^2); more are
+    # noise (grey or JPEG-compressed masks): the most confident are kept, with a warning.
+    # Measured: 0.014-0.062 on the sample fields and synthetic fields of 300-800 px (issue 18)
+    max_detections_per_spacing2: float = 0.25
+    min_detections_cap: int = 64  # never fewer than this are kept (fields of a few rows)
+
+    # --- order ---
+    # "corridors" (issue 16, order.corridors): lanes are the mask's free corridors between
+    # neighbouring rows, detections matched to their ends, driven lane by neighbouring lane.
+    # Measured with evaluate's pipeline planner (shipped model), clusters -> corridors:
+    # satellite_curved_dev CS 0.571 -> 0.958 (complete plans 4 -> 19 of 20), satellite
+    # 0.950 -> 0.993 (70 -> 97 of 100). "clusters": the paper's
+    # pipeline below (order.lanes: Hough angle, DBSCAN, A/B groups), also the fallback on a
+    # mask with no corridor or no detection at any corridor end.
+    ordering: str = "corridors"
+    # (paper, "Waypoint Refinement and Path Generation")
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP
     hough_min_line_frac: float = 0.05  # min line length, fraction of the image diagonal
     hough_max_gap_px: int = 10  # max gap bridged inside one row
@@ -60,11 +83,19 @@ class Config:
 
     # --- plan (paper eq. 5 and issue 5) ---
     astar_weight: float = 1.2  # w in f = g + w*h; measured: 1.2 halves planning time vs 1.0, same CS
-    clearance_m: float = 0.3  # rows are grown by this much: half a typical robot width
+    # the vehicle (issue 17; defaults and their sources in vehicle/robot.py): its clearance
+    # from row pixel edges (0.3 m: half the default 0.6 m width) is a guarantee, and its
+    # turning radius shapes the headland turns
+    robot: Robot = field(default_factory=Robot)
     centre_cost: float = 4.0  # extra cost near rows, so lanes are driven on their centre line
 
     # --- export / missions (issue 6 item 5) ---
     mission_simplify_m: float = 0.1  # Douglas-Peucker tolerance; issue 6: 0.1 m, rows are 2-3 m apart
+    # lateral tolerance of a planned field's missions (lanes and turns), issue 17: 0.05 m;
+    # the path keeps the clearance plus this on curves, so the simplified mission keeps it
+    mission_tolerance_m: float = 0.05
+    # most items a mission may hold: MAVLink's mission count is a uint16 (issue 17)
+    mission_max_items: int = 65535
 
     # --- blocks and parcels (issue 9) ---
     # Gaps bridged when merging rows into blocks, in row spacings: across the rows 2.5 bridges
@@ -75,9 +106,34 @@ class Config:
     block_min_area_m2: float = 100.0  # smaller blocks are dropped: 4 rows of 10 m at 2.5 m
     block_margin_spacings: float = 1.5  # free space around a block/parcel for turns at the row ends
 
+    # --- row map: row and lane centre lines (issue 19) ---
+    # centre lines are sampled every half spacing (1.3-1.5 m on vineyards). Measured on the
+    # fields of tests/test_rowmap.py: a quarter spacing leaves lane centres up to 0.45 px off
+    # (thin rows drawn at an angle are staircases), a half 0.27 px; one spacing is no better
+    # on straight rows and worse on arcs
+    rowmap_step_spacings: float = 0.5
+    # shorter components (along their axis) are specks, not rows: synth draws no row shorter
+    # than MIN_ROW_PX (24 px, about two spacings) and cuts row ends by at most 2.7 spacings
+    row_min_length_spacings: float = 1.0
+    # guidance lines: a lane whose centre line stays this close to its chord is written as an AB
+    # line (two points), else as a curve; issue 19 asks centre lines to 0.1 m
+    guidance_straight_tolerance_m: float = 0.1
+
     def with_(self, **changes) -> "Config":
         """A copy with some values changed (None values are ignored)."""
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
 
 
 DEFAULT = Config()
+
+
+def resolve_thresholds(config: Config, model_conf: float | None = None,
+                       model_suppression: float | None = None) -> Config:
+    """The one rule for t_c and d_c: an explicit option (``config``) > the model's metadata >
+    the paper's default. Returns ``config`` with both set."""
+
+    def pick(option, model, paper):
+        return float(option if option is not None else model if model is not None else paper)
+
+    return replace(config, conf_threshold=pick(config.conf_threshold, model_conf, PAPER_CONF_THRESHOLD),
+                   suppression_px=pick(config.suppression_px, model_suppression, PAPER_SUPPRESSION_PX))

@@ -11,8 +11,9 @@ planned path live in it; ``georef`` maps them to src px, the raster CRS and WGS8
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +24,10 @@ from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
-from .rows.scale import choose_scale
-from .types import WARNING, Detections, FieldInfo, FieldPlan, PlannedPath, RowSpacing
+from .rows.scale import FieldScale, choose_scale
+from .types import WARNING, Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
+from .export.mission import Implement
+from .vehicle.coverage import VehiclePath
 
 
 @dataclass(frozen=True)
@@ -33,7 +36,8 @@ class FieldResult:
 
     mask: (H, W) bool net px (True = row; as read, gaps not bridged); grid: net px -> src px; spacing: the row spacing
     in src px (estimated or from --row-spacing); detections and planned: net px; plan: WGS84.
-    notes: sentences for the user (what scale was used and why); seconds: time per stage.
+    notes: sentences for the user (what scale was used and why); warnings: what the user must
+    see even with -q (a mask that looks inverted); seconds: time per stage.
     """
 
     info: FieldInfo
@@ -46,6 +50,9 @@ class FieldResult:
     plan: FieldPlan
     notes: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    scale: FieldScale | None = None
+    warnings: list[str] = field(default_factory=list)
+    vehicle: VehiclePath | None = None  # the drivable path, net px (what the missions drive)
 
 
 _OCCUPANCY: dict = {}
@@ -65,38 +72,73 @@ def field_occupancy(info: FieldInfo, config: Config):
     return _OCCUPANCY[key]
 
 
+def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                 spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+    """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
+    ``config.robot`` (issue 17): every option in metres becomes net px through the field's
+    ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
+    the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable).
+    ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
+    from .vehicle.coverage import plan_field_path
+
+    return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+
+
+def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
+                    spacing_px: float | None = None) -> PlannedPath:
+    """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores)."""
+    return plan_vehicle(mask, detections, config, scale, spacing_px).planned()
+
+
+def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
+                   config: Config) -> tuple[Detections, str | None]:
+    """At most ``config.max_detections_per_spacing2`` detections per spacing_px^2 of a net px
+    grid of ``shape`` (and never fewer than ``config.min_detections_cap``): the most
+    confident, and a sentence saying so when some were dropped (else None)."""
+    area = shape[0] * shape[1] / max(spacing_px, 1.0) ** 2
+    cap = max(config.min_detections_cap, int(config.max_detections_per_spacing2 * area))
+    if len(det) <= cap:
+        return det, None
+    keep = np.sort(np.argsort(-det.conf, kind="stable")[:cap])
+    return Detections(det.xy[keep], det.conf[keep]), (
+        f"the network found {len(det)} waypoints, more than a mask of rows gives ({cap} for this area); "
+        f"planned with the {cap} most confident: is the mask clean (grey levels, JPEG noise, speckle)?")
+
+
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
-               part=None) -> FieldResult:
+               part=None, info: FieldInfo | None = None) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
 
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
-    raster); only it is read and planned, and the plan carries its field_id and attrs."""
-    from .rows.blocks import part_row_spacing
-    from .field.parcels import read_part
+    raster); only it is read and planned, and the plan carries its field_id and attrs.
+    info: the raster's ``FieldInfo`` when it was opened already (``blocks.split_field``)."""
+    from .field.parcels import read_part_valid
     from .field.raster import open_field, read_mask, resampled_length
-    from .plan.astar import plan_path
+    from .rows.blocks import part_row_spacing
     from .rows.gaps import bridge_gaps
+    from .rows.rowmap import row_map
 
     seconds = {}
     t0 = time.perf_counter()
-    info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
+    if info is None:
+        info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     occupancy = field_occupancy(info, config)
     detector = get_detector(model_path)
-    if config.conf_threshold is None:
-        config = config.with_(conf_threshold=detector.conf_threshold)
+    config = detector.thresholds(config)
     c0, r0, w, h = (0, 0, info.width, info.height) if part is None else part.window
     estimated = None if part is None else part_row_spacing(info, part)
     spacing, spacing_m, factor, notes = choose_scale(info, detector, config, estimated, (h, w))
-    notes = [WARNING + w for w in occupancy.warnings] + ([info.values_note] if info.values_note else []) + notes
+    notes = ([info.values_note] if info.values_note else []) + notes
     # one ratio on both axes, so net = (src - offset) * factor exactly (georef.NetGrid)
     ratio = 1.0 / factor
     out_shape = (resampled_length(h, ratio), resampled_length(w, ratio))
     grid = georef.NetGrid(scale=factor, col_off=float(c0), row_off=float(r0))
+    valid = None
     if part is None:
         occ, valid = read_mask(info, ratio=ratio)
         mask = occ & valid
     else:
-        mask = read_part(info, part, out_shape, ratio)
+        mask, valid = read_part_valid(info, part, out_shape, ratio)
         if not mask.any():
             raise InputError(f"{info.path}: {part.field_id} holds no occupied pixels")
     seconds["read"] = time.perf_counter() - t0
@@ -109,26 +151,64 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 
     t0 = time.perf_counter()
     det = detect_tiled(detector, bridged, config, progress)
+    det, too_many = cap_detections(det, mask.shape, spacing_net, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    clearance_px = config.clearance_m / spacing_m * spacing_net
+    scale = FieldScale.of(spacing, spacing_m, factor)
     # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
-    planned = plan_path(bridged, det, config, clearance_px=clearance_px)
+    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid)
+    planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
 
     t0 = time.perf_counter()
-    plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None)
+    wp = planned.waypoints
+    keep = np.isin(np.asarray(wp.lane), planned.driven)  # a lane the path could not reach is no lane line
+    driven = replace(wp, xy=wp.xy[keep], conf=wp.conf[keep], group=np.asarray(wp.group)[keep],
+                     lane=np.asarray(wp.lane)[keep])  # fmt: skip
+    rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale)
+    seconds["rowmap"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None, rm)
     seconds["georef"] = time.perf_counter() - t0
-    notes = notes + [f"ignored {s} (net px)" for s in planned.waypoints.ignored]
-    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds)
+    notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored]
+    # what the user must see even with -q: the occupancy's warnings, the scale's (notes marked WARNING)
+    warnings = (list(occupancy.warnings) + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
+                + ([f"{info.name}: {too_many}"] if too_many else []))
+    notes = [n for n in notes if not n.startswith(WARNING)]
+    return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
+                       vehicle)
+
+
+def field_lines(info: FieldInfo, grid: georef.NetGrid, rm) -> tuple[list[FieldLine], list[FieldLine]]:
+    """A ``rows.rowmap.RowMap`` (net px) -> (rows, lanes) as FieldLines in WGS84, lengths
+    geodesic, lane widths in metres across the rows."""
+
+    def lonlat(xy: np.ndarray) -> np.ndarray:
+        return georef.net_to_lonlat(xy, grid, info.transform, info.crs)
+
+    across_m = info.metres_per_px(rm.angle + math.pi / 2) / grid.scale  # per net px
+    rows = []
+    for r in rm.rows:
+        ll = lonlat(r.xy)
+        rows.append(FieldLine(ll, {"row_id": r.row_id, "block": r.block,
+                                   "length_m": georef.geodesic_length_m(ll), "gaps": r.gaps}))  # fmt: skip
+    lanes = []
+    for ln in rm.lanes:
+        ll = lonlat(ln.xy)
+        lanes.append(FieldLine(ll, {"lane_id": ln.lane_id, "order": ln.order, "direction": ln.direction,
+                                    "length_m": georef.geodesic_length_m(ll),
+                                    "width_m": ln.width_px * across_m, "block": ln.block}))  # fmt: skip
+    return rows, lanes
 
 
 def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
-                 field_id: str | None = None, attrs: dict | None = None) -> FieldPlan:
-    """A planned path in net px -> a FieldPlan in WGS84."""
+                 field_id: str | None = None, attrs: dict | None = None, rowmap=None) -> FieldPlan:
+    """A planned path in net px -> a FieldPlan in WGS84 (with its rows and lanes when the
+    ``rows.rowmap.RowMap`` of the field is given)."""
     wp = planned.waypoints
 
     def lonlat(xy: np.ndarray) -> np.ndarray:
@@ -137,6 +217,7 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
         return georef.net_to_lonlat(xy, grid, info.transform, info.crs)
 
     path_ll = lonlat(planned.xy)
+    rows, lanes = field_lines(info, grid, rowmap) if rowmap is not None else ([], [])
     return FieldPlan(
         name=info.name,
         field_id=field_id or info.name,
@@ -151,6 +232,8 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
         lanes_planned=planned.lanes_planned,
         left_out=list(planned.left_out),
         attrs=dict(attrs or {}),
+        rows=rows,
+        lanes=lanes,
     )
 
 
@@ -164,17 +247,27 @@ class Outputs:
     qgc: Path | None = None
     nav2: Path | None = None
     preview: Path | None = None
+    rows: Path | None = None
+    lanes: Path | None = None
 
     def files(self) -> list[Path]:
-        return [p for p in (self.path, self.waypoints, self.mavlink, self.qgc, self.nav2, self.preview) if p]
+        return [p for p in (self.path, self.waypoints, self.mavlink, self.qgc, self.nav2, self.preview,
+                            self.rows, self.lanes) if p]  # fmt: skip
 
 
 @dataclass(frozen=True)
 class MissionSettings:
+    """How a planned field's missions are written. simplify_m: their lateral tolerance (the
+    planner's ``Config.mission_tolerance_m`` for ``deepway plan``); implement, turn_speed,
+    max_items: see ``export.mission.write_missions`` and ``Drive``."""
+
     altitude: float = 0.0
     speed: float | None = None
-    simplify_m: float = DEFAULT.mission_simplify_m
+    simplify_m: float = DEFAULT.mission_tolerance_m
     vehicle: str = "rover"
+    implement: Implement | None = None
+    turn_speed: float | None = None
+    max_items: int = DEFAULT.mission_max_items
 
 
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
@@ -184,26 +277,29 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 
     if outputs.path:
         output_format(outputs.path)
-    if outputs.waypoints:
-        output_format(outputs.waypoints)
+    for p in (outputs.waypoints, outputs.rows, outputs.lanes):
+        if p:
+            output_format(p)
     check_writable(outputs.files(), overwrite)
 
 
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
     """Write the vector files, missions and preview of one planned field (each atomically)."""
     from .export.vector import write_plans
-    from .export.mission import vertex_indices, write_missions
+    from .export.mission import Drive, write_missions
 
     written = []
     plan = result.plan
     if outputs.path or outputs.waypoints:
         written += write_plans([plan], outputs.path or outputs.waypoints,
-                               outputs.waypoints if outputs.path else None, overwrite=overwrite)
+                               outputs.waypoints if outputs.path else None, overwrite=overwrite,
+                               rows_out=outputs.rows, lanes_out=outputs.lanes)  # fmt: skip
     if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
-        keep = vertex_indices(plan.path_lonlat, plan.wp_lonlat) if len(plan.wp_lonlat) else None
-        write_missions(plan.path_lonlat, keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
+        vehicle = result.vehicle
+        drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)
+        write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
                        altitude=missions.altitude, speed=missions.speed, simplify_m=missions.simplify_m,
-                       vehicle=missions.vehicle, overwrite=overwrite)
+                       vehicle=missions.vehicle, overwrite=overwrite, drive=drive, max_items=missions.max_items)
         written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
     if outputs.preview:
         from .export.preview import render_preview, save_png
@@ -230,17 +326,28 @@ class FieldReport:
     message: str = ""
     notes: tuple[str, ...] = ()
     written: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()  # what the user must see even with -q (a mask that looks inverted)
+    skipped: bool = False  # planned by an earlier run whose outputs are complete; status is that run's
+    # the georeferenced plan (for the batch's parent, which writes a raster's vector files);
+    # not part of the report's JSON
+    plan: FieldPlan | None = field(default=None, repr=False, compare=False)
+
+    def summary(self) -> dict:
+        """The report as JSON-ready values (without ``plan``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "plan"}
 
 
 def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: MissionSettings = MissionSettings(),
               invert: bool = False, model_path=None, overwrite: bool = False, progress=None,
-              part=None) -> FieldReport:
-    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs.
+              part=None, info: FieldInfo | None = None) -> FieldReport:
+    """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs: the one
+    function that runs a field, for the CLI, the batch workers and QGIS (through the CLI).
     Raises the library's typed errors; a plan that left lanes out still writes what it
-    planned and is reported as "incomplete"."""
+    planned and is reported as "incomplete". The report carries the plan (``plan``)."""
     t0 = time.perf_counter()
     check_outputs(outputs, overwrite)
-    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part)
+    result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
+                        info=info)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
         written = write_outputs(result, outputs, missions, overwrite)
     return field_report(path, result, written, time.perf_counter() - t0)
@@ -255,7 +362,7 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written))
+                       tuple(str(p) for p in written), tuple(result.warnings), plan=result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

@@ -71,6 +71,7 @@ class PlannedPath:
     xy: (M, 2) float px, the polyline the robot drives, in the same frame as ``waypoints``.
     lanes_total: lanes the ordering found; lanes_planned: lanes the path drives.
     left_out: human-readable notes on what was left out (lanes, blocks), empty when complete.
+    driven: the ``waypoints.lane`` ids of the lanes the path drives, sorted.
     """
 
     xy: np.ndarray
@@ -78,10 +79,22 @@ class PlannedPath:
     lanes_total: int
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
+    driven: tuple[int, ...] = ()
 
     @property
     def complete(self) -> bool:
         return not self.left_out
+
+
+@dataclass(frozen=True)
+class FieldLine:
+    """A georeferenced row or lane centre line (issue 19): lonlat (M >= 2, 2) WGS84 longitude,
+    latitude, ordered along the row or in driving order; attrs: its attributes (rows:
+    row_id, block, length_m, gaps; lanes: lane_id, order, direction, length_m, width_m,
+    block)."""
+
+    lonlat: np.ndarray
+    attrs: dict
 
 
 @dataclass(frozen=True)
@@ -92,7 +105,8 @@ class FieldPlan:
     wp_lonlat: (N, 2) WGS84 longitude, latitude of the ordered waypoints; wp_order (N,) int
     from 0, wp_group (N,) str "A"/"B", wp_lane (N,) int, wp_conf (N,) float.
     length_m: geodesic length of the path. attrs: extra attributes carried into every
-    feature (e.g. a parcel's id and name).
+    feature (e.g. a parcel's id and name). rows, lanes: the row and planned lane centre
+    lines (``rows.rowmap``), empty when not computed.
     """
 
     name: str
@@ -108,6 +122,8 @@ class FieldPlan:
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
     attrs: dict = field(default_factory=dict)
+    rows: list[FieldLine] = field(default_factory=list)
+    lanes: list[FieldLine] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -99,7 +99,7 @@ def test_the_planner_gets_confident_suppressed_detections_and_cs_is_scored(datas
 
     received = []
 
-    def planner(mask, det):
+    def planner(mask, det, *_):
         received.append(det)
         if len(received) == 2:
             raise PlanIncomplete("no lanes")
@@ -193,12 +193,13 @@ def test_cli_with_a_model_uses_raw_detections_and_reports_the_placement(dataset,
     class FakeDetector:
         placement = "followup"
         conf_threshold = 0.9
+        suppression_px = None  # not in its metadata: the paper's d_c
         target_spacing_px = 15.0  # the fields' own: --scale auto detects them about as they are
 
         def __init__(self, model_path=None):
             calls.append(model_path)
 
-        def detect(self, mask, conf_threshold=0.9, suppression_px=8.0):
+        def detect(self, mask, conf_threshold, suppression_px):
             calls.append((conf_threshold, suppression_px))
             n_rows = int(np.sum(mask[50, 1:] & ~mask[50, :-1]))
             xy = _field(n_rows)[1]

@@ -9,7 +9,8 @@ import pytest
 
 from deepway_gis import georef
 from deepway_gis.detect.onnx import default_model_path
-from deepway_gis.learn.synth import generate_field, write_geotiff
+from deepway_gis.learn.synth import generate_field
+from deepway_gis.learn.synth_files import write_geotiff
 
 pytestmark = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 
@@ -22,15 +23,20 @@ def mask():
     return field.mask
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gsd", [0.08, 0.3])
 @pytest.mark.parametrize("crs", CRSS)
 def test_plan_in_crs_maps_back_to_the_network_and_avoids_rows(tmp_path, mask, crs, gsd):
     from deepway_gis.field.raster import read_mask
     from deepway_gis.pipeline import plan_field
 
+    from deepway_gis.config import DEFAULT
+    from deepway_gis.robot import Robot
+
     tif = tmp_path / "f.tif"
     write_geotiff(tif, mask, crs=crs, gsd_m=gsd)
-    res = plan_field(tif)
+    # the synthetic rows are 7 px apart and 4 px thick: a vehicle 1 px wide fits the lanes
+    res = plan_field(tif, DEFAULT.with_(robot=Robot(width_m=gsd), mission_tolerance_m=0.1 * gsd))
     assert res.planned.lanes_planned > 5
     info = res.info
     wp_src = georef.lonlat_to_src(res.plan.wp_lonlat, info.transform, info.crs)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config import Config, resolve_thresholds
 from ..types import Detections
 from .decode import decode, suppress
 
@@ -25,6 +26,19 @@ def default_model_path():
     return Path(str(resources.files("deepway_gis.models") / "deepway.onnx"))
 
 
+def model_file(model_path=None):
+    """The model file to load (``model_path`` or ``default_model_path``); ModelError when it
+    is not a file, so a run can refuse a missing --model before any work."""
+    from pathlib import Path
+
+    from ..errors import ModelError
+
+    path = Path(model_path) if model_path else default_model_path()
+    if not path.is_file():
+        raise ModelError(f"model {path} not found (train one with `deepway train`, or set DEEPWAY_MODEL)")
+    return path
+
+
 class Detector:
     """The ONNX waypoint network. ``detect`` takes a bool mask in net px (True = row).
 
@@ -33,13 +47,9 @@ class Detector:
     """
 
     def __init__(self, model_path=None, threads: int | None = None):
-        from pathlib import Path
-
         from ..errors import ModelError
 
-        path = Path(model_path) if model_path else default_model_path()
-        if not path.is_file():
-            raise ModelError(f"model {path} not found (train one with `deepway train`, or set DEEPWAY_MODEL)")
+        path = model_file(model_path)
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
@@ -61,13 +71,13 @@ class Detector:
             float(self.metadata.get("deepway.row_spacing_px_min", self.row_spacing_px)),
             float(self.metadata.get("deepway.row_spacing_px_max", self.row_spacing_px)),
         )
+        # t_c and d_c the model was shipped with (None: not recorded); ``thresholds`` applies the rule
+        self.conf_threshold = _float_or_none(self.metadata.get("deepway.conf_threshold"))
+        self.suppression_px = _float_or_none(self.metadata.get("deepway.suppression_px"))
         # the row spacing (net px) at which the model is most accurate (measured when it was
         # shipped, README "Model card"); None: rows.scale.target_spacing_px falls back on config
         target = self.metadata.get("deepway.target_spacing_px")
         self.target_spacing_px = float(target) if target else None
-        from ..config import PAPER_CONF_THRESHOLD
-
-        self.conf_threshold = float(self.metadata.get("deepway.conf_threshold", PAPER_CONF_THRESHOLD))
         self.input_name = self.session.get_inputs()[0].name
 
     def raw(self, mask: np.ndarray) -> np.ndarray:
@@ -79,9 +89,17 @@ class Detector:
         out = self.session.run(None, {self.input_name: x})[0][0]
         return out[:, : -(-h // self.k), : -(-w // self.k)]
 
-    def detect(self, mask: np.ndarray, conf_threshold: float = 0.9, suppression_px: float = 8.0) -> Detections:
+    def thresholds(self, config: Config) -> Config:
+        """``config`` with t_c and d_c resolved (``config.resolve_thresholds``) for this model."""
+        return resolve_thresholds(config, self.conf_threshold, self.suppression_px)
+
+    def detect(self, mask: np.ndarray, conf_threshold: float, suppression_px: float) -> Detections:
         """Waypoints of a mask (net px): decode above ``conf_threshold``, then suppression."""
         return suppress(decode(self.raw(mask), self.k, conf_threshold), suppression_px)
+
+
+def _float_or_none(value: str | None) -> float | None:
+    return None if value is None else float(value)
 
 
 def _cpu_count() -> int:

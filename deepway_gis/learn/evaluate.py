@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..config import DEFAULT, PAPER_CONF_THRESHOLD, Config
+from ..config import DEFAULT, PAPER_CONF_THRESHOLD, PUBLIC_SET_M_PER_PX, Config, resolve_thresholds
 from .dataset import DEFAULT_ANNOTATION, image_names, read_dataset
 from ..detect.decode import suppress
 from ..errors import DeepwayError, InputError
@@ -40,7 +40,8 @@ from ..types import Detections, PlannedPath
 RAW_CONF = 0.1  # detections are taken above the lowest t_c of the AP curve (paper)
 
 Detector = Callable[[np.ndarray], Detections]
-Planner = Callable[[np.ndarray, Detections], PlannedPath]
+# mask (net px), detections, metres per net px, row spacing in net px (None: not measured)
+Planner = Callable[[np.ndarray, Detections, float, float | None], PlannedPath]
 Scaler = Callable[[float], float]  # row spacing (px of the pipeline's input) -> net px per input px
 
 # --resample's range: 1/8 makes the public set's 800 px masks 100 px (rows about 1.3 px
@@ -170,9 +171,11 @@ def evaluate_dataset(
     progress: Callable[[int, int], None] | None = None,
     model_placement: str | None = None,
     config: Config = DEFAULT,
+    model_thresholds: tuple[float | None, float | None] = (None, None),
     resample: float = 1.0,
     scaler: Scaler | None = None,
     max_gap_spacings: float = 0.0,
+    m_per_px: float = PUBLIC_SET_M_PER_PX,
 ) -> EvalResult:
     """AP (and, with a planner, CS) of a detector on a dataset folder.
 
@@ -183,7 +186,8 @@ def evaluate_dataset(
     ``Detector.metadata["placement"]``). planner: mask, Detections -> PlannedPath, called with
     the detections above t_c = ``config.conf_threshold`` after suppression at d_c; CS is
     scored against the rows of the ground truth. progress(done, total) after each image.
-
+    model_thresholds: the model's own (t_c, d_c) from its metadata (``Detector.conf_threshold``,
+    ``Detector.suppression_px``); t_c and d_c follow ``config.resolve_thresholds``.
     resample: each mask is first resampled by this factor (``resample_dataset_mask``: as if
     the field had been drawn at 1 / resample times the dataset's ground resolution), with its
     labels scaled alike; this is the input of the pipeline. scaler: the pipeline's rule,
@@ -193,7 +197,10 @@ def evaluate_dataset(
     back), so r_c means the same ground distance at every ``resample``. max_gap_spacings:
     gaps along the rows shorter than this many row spacings are bridged on the net mask
     before detection and planning (``gaps.bridge_gaps``, as ``deepway plan``); 0: none.
+    m_per_px: ground metres per dataset px (the public sets have no georeference); the planner
+    gets each net mask's own metres per px and row spacing, as ``deepway plan`` plans.
     """
+    config = resolve_thresholds(config, *model_thresholds)
     ann_placement = placement or annotation_placement(annotation)
     if ann_placement not in PLACEMENTS:
         raise InputError(f"placement must be one of {', '.join(PLACEMENTS)}, not {ann_placement!r}")
@@ -201,7 +208,7 @@ def evaluate_dataset(
         raise InputError(f"the model's placement {model_placement!r} is not one of {', '.join(PLACEMENTS)}")
     if not (math.isfinite(resample) and MIN_RESAMPLE <= resample <= MAX_RESAMPLE):
         raise InputError(f"--resample must be between {MIN_RESAMPLE:g} and {MAX_RESAMPLE:g}, got {resample:g}")
-    tc = PAPER_CONF_THRESHOLD if config.conf_threshold is None else config.conf_threshold
+    tc = config.conf_threshold
     convert = detector is not None and model_placement is not None and model_placement != ann_placement
     total = count_images(directory, limit)
     acc = APAccumulator(suppression_px=config.suppression_px)
@@ -245,7 +252,8 @@ def evaluate_dataset(
         if planner is not None:
             kept = suppress(_above(det, tc), config.suppression_px)  # d_c in net px, as deepway plan
             try:
-                path = planner(net, kept)
+                path = planner(net, kept, m_per_px / float(np.mean(to_net)),
+                               None if spacing is None else spacing * factors[rec.name])
             except DeepwayError as exc:
                 failures[rec.name] = str(exc)
             if path is not None and path.left_out:
@@ -352,3 +360,58 @@ def _coverage(mask: np.ndarray, path: PlannedPath | None, n_gt: int) -> tuple[fl
         return 0.0, 0.0
     res = coverage_score(mask, path.xy, path.waypoints.xy, path.waypoints.group, rows_between_lanes(n_gt))
     return res.score, res.score_lenient
+
+
+@dataclass(frozen=True)
+class ModelDetector:
+    """The shipped (or given) ONNX model as ``evaluate_dataset`` uses it: ``detect`` gives raw
+    detections (above RAW_CONF, not suppressed: the AP protocol suppresses at d_c itself) on
+    tiles as ``deepway plan`` (``detect.tiles.detect_tiled``); ``scaler`` is the ``--scale``
+    rule (row spacing px -> net px per px; None: the masks as they are); placement and
+    thresholds from its metadata."""
+
+    detect: Detector
+    scaler: Scaler | None
+    placement: str
+    thresholds: tuple[float | None, float | None]
+
+
+SCALES = ("auto", "native", "network")
+
+
+def model_detector(model_path=None, scale: str = "auto", target_spacing: float | None = None) -> ModelDetector:
+    """``ModelDetector`` of an ONNX model. scale: auto (``deepway plan``'s rule,
+    ``rows.scale.scale_rule``), native (the masks as they are) or network (each mask resampled
+    so its rows are ``target_spacing`` px apart, default the training median spacing)."""
+    from ..detect.onnx import Detector as OnnxDetector
+    from ..detect.tiles import detect_tiled
+    from ..rows.scale import scale_rule
+
+    if scale not in SCALES:
+        raise InputError(f"--scale must be one of {', '.join(SCALES)}, got {scale}")
+    det = OnnxDetector(model_path=model_path)
+    raw = DEFAULT.with_(conf_threshold=RAW_CONF, suppression_px=0.0)
+
+    def detect(mask: np.ndarray) -> Detections:
+        return detect_tiled(det, mask, raw)
+
+    scaler = None
+    if scale == "network":
+        target = target_spacing or det.row_spacing_px
+        scaler = lambda spacing: target / spacing  # noqa: E731
+    elif scale == "auto":
+        scaler = lambda spacing: scale_rule(spacing, det)  # noqa: E731
+    return ModelDetector(detect, scaler, det.placement, (det.conf_threshold, det.suppression_px))
+
+
+def pipeline_planner(config: Config = DEFAULT) -> Planner:
+    """``deepway plan``'s ordering and planning (``pipeline.plan_detections``): each net mask is
+    planned at its own metres per px (so the clearance and the vehicle in metres are the ones
+    ``deepway plan`` uses) with the row spacing measured once."""
+    from ..pipeline import plan_detections
+    from ..rows.scale import FieldScale
+
+    def planner(mask: np.ndarray, det: Detections, m_per_px: float, spacing_px: float | None) -> PlannedPath:
+        return plan_detections(mask, det, config, FieldScale(m_per_px), spacing_px)
+
+    return planner

@@ -29,9 +29,10 @@ the 8-connected pixel grid, from each waypoint to the next.
   its cost grows with the segment, not with the field; the whole grid is searched only when
   the window holds no path. A search gives up after MAX_EXPAND expansions (windowed ones
   after WINDOW_EXPAND_PER_PX per px of the segment).
-- Fallbacks: a waypoint inside a grown row is moved to the nearest free pixel; a segment
-  with no path at the requested clearance is searched again with the rows only (clearance
-  0). Only a segment that has no path even then is left out (and reported).
+- Fallbacks: a waypoint inside a grown row is moved to the nearest free pixel. The clearance
+  is never reduced (issue 17): a segment with no path at the requested clearance is left
+  out (and reported). The pipeline plans with ``vehicle.coverage``, which also measures the
+  clearance to the rows' pixel edges; this planner stays for callers of ``plan_path``.
 
 Implementation: the A* is a small function compiled with numba (binary heap, flat arrays;
 compiled once and cached on disk). Why not an existing library: scikit-image's MCP is a
@@ -52,7 +53,8 @@ from numba import njit
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
-from ..order.lanes import LaneMap, order_field
+from ..order import order_detections
+from ..order.lanes import LaneMap
 from ..types import Detections, OrderedWaypoints, PlannedPath
 
 DEFAULT_CLEARANCE_PX = 1.0  # when the caller knows no ground resolution
@@ -208,18 +210,17 @@ class Grid:
         return self.snap(np.floor(p[::-1]).astype(int), blocked), self.snap(np.floor(q[::-1]).astype(int), blocked)
 
     def _obstacles(self) -> tuple[np.ndarray, ...]:
-        return (self.blocked, self.rows) if self.clearance > 0 else (self.rows,)
+        return (self.blocked,)
 
     def bridge(self, s: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray | None:
-        """Cells (K, 2) [row, col] from cell s to cell g (both free of rows) with the rows alone
-        as obstacles, on the whole grid; None when none exists."""
-        return self._search(np.asarray(s), np.asarray(g), self.rows, (0, 0, *self.shape), weight)
+        """Cells (K, 2) [row, col] from cell s to cell g (both free) with the grown rows as
+        obstacles, on the whole grid; None when none exists."""
+        return self._search(np.asarray(s), np.asarray(g), self.blocked, (0, 0, *self.shape), weight)
 
     def segment(self, p: np.ndarray, q: np.ndarray, weight: float) -> np.ndarray | None:
         """Cells (K, 2) [row, col] of a path from point p to point q (x, y px), or None.
 
-        Tries the window at the requested clearance, then with the rows alone as obstacles,
-        then the same on the whole grid.
+        Tries the window at the requested clearance, then the whole grid.
         """
         for whole in (False, True):
             for blocked in self._obstacles():
@@ -300,15 +301,18 @@ def plan_path(
     detections: Detections,
     config: Config = DEFAULT,
     clearance_px: float | None = None,
+    spacing_px: float | None = None,
 ) -> PlannedPath:
-    """Order the detections (``order.order_field``) and plan the path through them.
+    """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
+    ``order.lanes.order_field``) and plan the path through them.
 
     mask (H, W) bool, True = row, in the frame of the detections (net px). clearance_px:
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
     field's ground resolution); None: DEFAULT_CLEARANCE_PX. Never raises on a strange
-    field: what is missing is listed in ``PlannedPath.left_out``.
+    field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
+    in net px when measured already (``order.order_field``).
     """
-    waypoints, lanes = order_field(mask, detections, config)
+    waypoints, lanes = order_detections(mask, detections, config, spacing_px)
     return plan_ordered(mask, waypoints, config, clearance_px, lanes)
 
 
@@ -351,7 +355,7 @@ def plan_ordered(
             continue
         if last is not None and np.abs(cells[0] - last).max() > 1:
             # the two searches snapped the shared waypoint to different free cells: join them
-            # through free cells (rows alone as obstacles), never by a straight jump
+            # through free cells (the grown rows as obstacles), never by a straight jump
             bridge = grid.bridge(last, cells[0], config.astar_weight)
             if bridge is None:
                 failed.add(lane)
@@ -369,5 +373,5 @@ def plan_ordered(
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
     cells = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
     path = cells[:, ::-1].astype(float) + 0.5
-    return PlannedPath(path, waypoints, lanes_total, len(driven), notes)
+    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)))
 

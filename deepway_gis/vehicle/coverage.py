@@ -1,0 +1,496 @@
+"""A coverage path a vehicle of given clearance and turning radius can drive (issue 17).
+
+Frames: every point is in the planner's pixel frame (``net px`` in the pipeline): x =
+column, y = row, continuous, pixel i's centre at i + 0.5. Lengths (clearance, radius,
+tolerance) are px of that frame; the caller converts metres with the field's one scale
+value (issue 10).
+
+The drivable area is ``turns.drivable``: cells whose every point keeps the clearance from
+every row pixel's edges, inside the mapped area. Nothing here ever searches with a smaller
+clearance: a lane or turn that does not fit is left out and reported.
+
+- Lanes: each lane (two ordered waypoints of one lane id) gets a centre line: the straight
+  segment between its ends when it is drivable (2 vertices), else an A* path through free
+  cells of the lane's corridor (``plan.Grid`` built on the non-drivable cells, its cost
+  pulling the path to the middle of the free space) smoothed by a Gaussian along its arc
+  length (sigma one row spacing, halved until the smoothed line is drivable). An end inside
+  the grown rows (the clearance reaches past a row's tip) is moved outwards along the lane
+  until it is drivable, by at most one row spacing.
+- Turns: ``turns.plan_turn`` from the pose leaving one lane to the pose entering the next
+  (Dubins forward; Reeds-Shepp when reversing is allowed; with radius 0, the straight line
+  or an A* path, since the vehicle pivots on the spot).
+- Order: the lanes are taken in the order ``order`` gave (A-B-B-A), each entered at the end
+  nearer the vehicle. When the turn to the next lane does not fit (2R above the spacing and
+  no room for a bulb turn), the following lanes are tried, nearest first, then the lanes
+  skipped behind, nearest first: a skip-row pattern (0, 2, 4, 6, 3, 5, 1 for seven lanes
+  and one skipped row) that comes back for the skipped lanes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..order.lanes import LaneMap
+from ..types import OrderedWaypoints, PlannedPath
+from . import turns
+
+STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
+FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
+SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
+STRAIGHT_BATCH = 16  # shifted straight lines checked at once
+# a pivot turn searched on sub-cells (when the px cells drivable all over hold no path):
+# only between ends at most 6 spacings apart, in their box grown by 2 spacings
+PIVOT_FINE_SPACINGS = 6.0
+PIVOT_MARGIN_SPACINGS = 2.0
+# lanes tried from where the vehicle is before the rest are left out (each try costs searches)
+LANE_TRIES = 8
+HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
+# straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
+# row, or rows of ragged length; the sample field's need up to ~6 R)
+EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
+
+
+@dataclass(frozen=True)
+class VehiclePath:
+    """A drivable coverage path, px.
+
+    xy (M, 2): the polyline; keep: vertex indices that must stay vertices (lane ends, cusps);
+    lanes (K, 3) int: [lane id, first vertex, last vertex] of each lane driven, in order;
+    reverse (M,) bool: vertex i is reached driving in reverse (from vertex i - 1);
+    waypoints: the ordered waypoints of the lanes driven, in driving order (each lane's entry
+    end, then its exit end);
+    lanes_total, lanes_planned, left_out: as in ``PlannedPath``.
+    """
+
+    xy: np.ndarray
+    keep: np.ndarray
+    lanes: np.ndarray
+    reverse: np.ndarray
+    waypoints: OrderedWaypoints
+    lanes_total: int
+    lanes_planned: int
+    left_out: list[str] = field(default_factory=list)
+
+    def planned(self) -> PlannedPath:
+        return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out))
+
+
+def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:
+    """The polyline resampled at ``step`` px of arc length (ends kept)."""
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] == 0:
+        return xy[:1]
+    u = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)), 1) + 1)
+    return np.column_stack([np.interp(u, s, xy[:, 0]), np.interp(u, s, xy[:, 1])])
+
+
+def _smooth(xy: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing (sigma in samples) with both ends pinned: odd reflection about
+    each end keeps the ends and any straight stretch unchanged."""
+    r = int(np.ceil(3 * sigma))
+    if r < 1 or len(xy) < 3:
+        return xy
+    r = min(r, len(xy) - 1)
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    head = 2 * xy[0] - xy[r:0:-1]
+    tail = 2 * xy[-1] - xy[-2 : -r - 2 : -1]
+    padded = np.concatenate([head, xy, tail])
+    out = np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(2)])
+    out[0], out[-1] = xy[0], xy[-1]
+    return out
+
+
+def _straight_fit(xy: np.ndarray) -> np.ndarray:
+    """The segment (2, 2) along the principal axis of the middle of the points (FIT_TRIM
+    of them left out at each end), from the projection of the first point to that of the
+    last: a straight lane's centre line from its search path (trimmed: a lane end detected
+    beside the lane makes the path hook round a row's tip)."""
+    k = int(FIT_TRIM * len(xy))
+    mid = xy[k : len(xy) - k] if len(xy) - 2 * k >= 2 else xy
+    c = mid.mean(axis=0)
+    _, _, vt = np.linalg.svd(mid - c, full_matrices=False)
+    u = vt[0]
+    return c + np.outer([(xy[0] - c) @ u, (xy[-1] - c) @ u], u)
+
+
+def _dense(xy: np.ndarray) -> np.ndarray:
+    return _arc_resample(xy, SAMPLE_STEP_PX) if len(xy) > 1 else xy
+
+
+def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
+    """Headings (rad) of the polyline at its start and at its end, from chords of ``reach``."""
+    seg = np.hypot(*np.diff(line, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    reach = min(reach, s[-1])
+    i = min(int(np.searchsorted(s, reach)), len(line) - 1)
+    j = max(int(np.searchsorted(s, s[-1] - reach)) - 1, 0)
+    d0, d1 = line[i] - line[0], line[-1] - line[j]
+    return float(np.arctan2(d0[1], d0[0])), float(np.arctan2(d1[1], d1[0]))
+
+
+def _free_at(p: np.ndarray, free: np.ndarray) -> bool:
+    return turns.collision_free(np.asarray(p, float).reshape(1, 2), free)
+
+
+def _outwards(p: np.ndarray, away: np.ndarray, free: turns.DrivableArea, reach: float) -> np.ndarray | None:
+    """``p`` moved along the unit vector ``away`` to the first drivable point within
+    ``reach`` px (the clearance covers a row's tip); else the drivable sub-cell centre
+    nearest to p within reach / 2 (a lane end detected beside the lane's axis); or None."""
+    for t in np.arange(0.0, reach + 1e-9, 0.5):
+        q = p + t * away
+        if _free_at(q, free):
+            return q
+    f = free.factor
+    r = int(np.ceil(reach / 2 * f))
+    cy, cx = int(np.floor(p[1] * f)), int(np.floor(p[0] * f))
+    y0, x0 = max(cy - r, 0), max(cx - r, 0)
+    win = free.fine[y0 : cy + r + 1, x0 : cx + r + 1]
+    ys, xs = np.nonzero(win)
+    if len(ys) == 0:
+        return None
+    pts = np.column_stack([(xs + x0 + 0.5) / f, (ys + y0 + 0.5) / f])
+    d = np.hypot(*(pts - p).T)
+    k = int(np.argmin(d))
+    return pts[k] if d[k] <= reach / 2 else None
+
+
+class CoveragePlanner:
+    """Plans lanes and turns on one drivable grid (see the module docstring)."""
+
+    def __init__(self, free: turns.DrivableArea, spacing: float, radius: float, reverse: bool,
+                 centre_cost: float, weight: float, free_curved: turns.DrivableArea | None = None):
+        from ..plan.astar import Grid
+
+        self.exact = free  # for straight pieces: the mission keeps them exactly
+        self.free = free if free_curved is None else free_curved  # curves, simplified later
+        self.spacing = float(spacing)
+        self.radius = float(radius)
+        self.reverse = bool(reverse)
+        self.weight = float(weight)
+        # the A* grid's obstacles are the non-drivable cells, and only them: no fallback
+        # with a smaller clearance exists
+        self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
+        self._grid_args = (centre_cost, self.spacing)
+        self._strict = None
+
+    def fine_search(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray | None:
+        """An A* path (K, 2) px from point p to point q through drivable sub-cells of the
+        curves' area, inside the box around p and q grown by ``margin`` px, or None: drivable
+        as it is by a vehicle that pivots (radius 0). The search runs on the sub-cells of
+        that box only, so it costs the box, not the field."""
+        from ..plan.astar import Grid
+
+        f = self.free.factor
+        h, w = self.free.fine.shape
+        lo = np.floor((np.minimum(p, q) - margin) * f).astype(int).clip(0, [w, h])
+        hi = np.ceil((np.maximum(p, q) + margin) * f).astype(int).clip(0, [w, h])
+        win = self.free.fine[lo[1] : hi[1], lo[0] : hi[0]]
+        if win.size == 0:
+            return None
+        grid = Grid(~win, 0.0, self._grid_args[0], self._grid_args[1] * f)
+        origin = lo / f
+        cells = grid.segment((p - origin) * f, (q - origin) * f, self.weight)
+        if cells is None:
+            return None
+        xy = np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
+        return xy if turns.collision_free(_dense(xy), self.free) else None
+
+    def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
+        """A drivable centre line (K, 2) px from lane end p to lane end q, or None."""
+        p, q = np.asarray(p, float), np.asarray(q, float)
+        d = q - p
+        norm = float(np.hypot(*d))
+        if norm == 0:
+            return None
+        u = d / norm
+        # the ends are where turns start and end: in the curves' area
+        p2 = _outwards(p, -u, self.free, self.spacing)
+        q2 = _outwards(q, u, self.free, self.spacing)
+        if p2 is None or q2 is None:
+            return None
+        straight = self._straight_near(np.stack([p2, q2]))
+        if straight is not None:
+            return straight
+        # only inside the lane (its corridor, else a band along p-q): a search through the
+        # whole grid would drive a neighbouring lane
+        if lanes is None:  # no corridors: the band along p-q alone
+            lanes, label = LaneMap(np.zeros(self.free.shape, np.int32), np.zeros((1, 4), int),
+                                   np.zeros(0, int), self.spacing), 0
+        # the lane's corridor, then the band along p-q (a waypoint's corridor label can be
+        # the neighbouring lane's: its path would drive that lane)
+        for lab in (label, 0) if label > 0 else (0,):
+            cells = self.grid.lane(p2, q2, lanes, lab, self.weight)
+            if cells is None:
+                continue
+            line = self._centre_line(np.vstack([p2, cells[:, ::-1] + 0.5, q2]))
+            if line is not None:
+                return line
+        if self.radius <= 0:
+            # a pivoting vehicle may drive a search path itself (also between ends the
+            # ordering paired across lanes, as the A* planner drove them)
+            return self.fine_search(p2, q2, self.spacing)
+        return None
+
+    def _centre_line(self, raw: np.ndarray) -> np.ndarray | None:
+        """A drivable centre line from a search path (K, 2) px: the straight segment along it
+        when one fits, else the path smoothed (sigma one spacing, halved down to 1 px)."""
+        dense = _arc_resample(raw, 1.0)
+        fitted = self._straight_near(_straight_fit(dense))
+        if fitted is not None:
+            return fitted
+        sigma = self.spacing
+        while sigma >= 1.0:
+            smooth = _smooth(dense, sigma)
+            if turns.collision_free(_dense(smooth), self.free):
+                return smooth
+            sigma /= 2
+        return None
+
+    def _straight_near(self, seg: np.ndarray) -> np.ndarray | None:
+        """A drivable segment whose ends lie within STRAIGHT_SHIFT_SPACINGS of the ends of
+        ``seg`` (2, 2), across it, the least shifted first; None when none is. One vectorised
+        check of every pair of shifts (a quarter-px lattice)."""
+        d = seg[1] - seg[0]
+        length = float(np.hypot(*d))
+        if length == 0:
+            return None
+        n = np.array([-d[1], d[0]]) / length
+        off = np.arange(-STRAIGHT_SHIFT_SPACINGS * self.spacing, STRAIGHT_SHIFT_SPACINGS * self.spacing + 1e-9, 0.25)
+        o0, o1 = (a.ravel() for a in np.meshgrid(off, off))
+        order = np.argsort(np.abs(o0) + np.abs(o1), kind="stable")  # the least shifted first
+        t = np.linspace(0.0, 1.0, int(np.ceil(length / SAMPLE_STEP_PX)) + 1)
+        for batch in np.array_split(order, max(1, len(order) // STRAIGHT_BATCH)):
+            a = seg[0] + o0[batch, None] * n  # (C, 2)
+            b = seg[1] + o1[batch, None] * n
+            pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
+            ok = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+            # its ends start and end turns: in the curves' area
+            ok &= [turns.collision_free(np.stack([a[k], b[k]]), self.free) if ok[k] else False
+                   for k in range(len(batch))]
+            if ok.any():
+                k = int(np.argmax(ok))
+                return np.stack([a[k], b[k]])
+        return None
+
+    def _reach(self, p: np.ndarray, u: np.ndarray, limit: float) -> float:
+        """How far (px, at most ``limit``) the vehicle can drive straight from p along u."""
+        t = np.arange(0.0, limit + 1e-9, SAMPLE_STEP_PX)
+        pts = p + t[:, None] * u
+        ok = self._ok(pts)
+        bad = np.flatnonzero(~ok)
+        return float(t[bad[0] - 1]) if len(bad) and bad[0] > 0 else (0.0 if len(bad) else float(t[-1]))
+
+    def _ok(self, pts: np.ndarray) -> np.ndarray:
+        """Drivable flags (K,) of points (K, 2) px."""
+        f = self.exact.factor
+        col = np.floor(pts[:, 0] * f).astype(np.int64)
+        row = np.floor(pts[:, 1] * f).astype(np.int64)
+        h, w = self.exact.fine.shape
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        ok = np.zeros(len(pts), bool)
+        ok[inside] = self.exact.fine[row[inside], col[inside]]
+        return ok
+
+    def turn(self, start_pose, goal_pose) -> turns.Turn | None:
+        """A drivable turn between two poses, or None.
+
+        The vehicle may drive on straight out of the lane before turning and into the next
+        lane after it (by multiples of R in EXTEND_RADII, as far as that is drivable): a lane
+        beside a short row ends before its other row does, and a turn starting at a row's
+        tip would sweep the neighbouring row's grown tip. Shortest extensions first."""
+        if self.radius <= 0:
+            return self._pivot(start_pose, goal_pose)
+        x0, y0, h0 = start_pose
+        x1, y1, h1 = goal_pose
+        p0, p1 = np.array([x0, y0], float), np.array([x1, y1], float)
+        u0, u1 = np.array([np.cos(h0), np.sin(h0)]), np.array([np.cos(h1), np.sin(h1)])
+        limit = max(EXTEND_RADII) * self.radius
+        r0, r1 = self._reach(p0, u0, limit), self._reach(p1, -u1, limit)
+        ext = np.array(EXTEND_RADII) * self.radius
+        combos = sorted(((e0, e1) for e0 in ext[ext <= r0] for e1 in ext[ext <= r1]), key=sum)
+        for e0, e1 in combos:
+            a, b = p0 + e0 * u0, p1 - e1 * u1
+            turn = turns.plan_turn((a[0], a[1], h0), (b[0], b[1], h1), self.radius, self.free,
+                                   SAMPLE_STEP_PX, self.reverse)
+            if turn is None:
+                continue
+            if e0 == 0 and e1 == 0:
+                return turn
+            return turns.Turn(turn.segments, turn.radius, np.vstack([p0, turn.xy, p1]),
+                              np.concatenate([[h0], turn.theta, [h1]]),
+                              np.concatenate([[False], turn.reverse, [False]]))
+        return None
+
+    @property
+    def strict(self):
+        """The A* grid on the px cells drivable all over (the curves' area), built when first
+        needed: a path through their centres is drivable by a vehicle that pivots."""
+        if self._strict is None:
+            from ..plan.astar import Grid
+
+            self._strict = Grid(~self.free.whole(), 0.0, *self._grid_args)
+        return self._strict
+
+    def _pivot(self, start_pose, goal_pose) -> turns.Turn | None:
+        """Radius 0: the straight line when drivable, else an A* path through the cells
+        drivable all over, joined to the two poses through drivable sub-cells."""
+        turn = turns.plan_turn(start_pose, goal_pose, 0.0, self.free, SAMPLE_STEP_PX)
+        if turn is not None:
+            return turn
+        p, q = np.asarray(start_pose[:2], float), np.asarray(goal_pose[:2], float)
+        xy = None
+        cells = self.strict.segment(p, q, self.weight)
+        if cells is not None:
+            centres = cells[:, ::-1] + 0.5
+            head = self._join(p, centres[0])
+            tail = self._join(centres[-1], q)
+            if head is not None and tail is not None:
+                xy = np.vstack([head[:-1], centres, tail[1:]])
+        if xy is None and np.hypot(*(q - p)) <= PIVOT_FINE_SPACINGS * self.spacing:
+            xy = self.fine_search(p, q, PIVOT_MARGIN_SPACINGS * self.spacing)
+        if xy is None or not turns.collision_free(_dense(xy), self.free):
+            return None
+        return turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
+
+    def _join(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """A drivable polyline from a to b, two points apart by a cell or so."""
+        line = np.stack([a, b])
+        if turns.collision_free(_dense(line), self.free):
+            return line
+        return self.fine_search(a, b, 2.0)
+
+
+def plan_vehicle_path(
+    free: turns.DrivableArea,
+    waypoints: OrderedWaypoints,
+    spacing: float,
+    radius: float = 0.0,
+    reverse: bool = False,
+    lanes=None,
+    centre_cost: float = 4.0,
+    weight: float = 1.2,
+    free_curved: turns.DrivableArea | None = None,
+) -> VehiclePath:
+    """The coverage path through the lanes of ``waypoints`` (ordered, two per lane, net px)
+    on the drivable grid ``free`` (``turns.drivable``), for a vehicle of turning radius
+    ``radius`` px that may reverse in the headland when ``reverse``.
+
+    lanes: the ``order.LaneMap`` (corridors) or None. free_curved: the drivable area at the
+    clearance plus the mission's simplification tolerance, for every piece that is not
+    straight (a simplified curve moves by up to the tolerance; a straight piece does not);
+    None: ``free`` for all. Never raises on a strange field: lanes
+    and turns that do not fit are listed in ``left_out``.
+    """
+    notes = list(waypoints.left_out)
+    lane_ids = np.asarray(waypoints.lane, int)
+    order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
+    lanes_total = len(order)
+    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved)
+    reach = HEADING_REACH_SPACINGS * spacing
+
+    lines: dict[int, np.ndarray] = {}
+    for lane in order:
+        idx = np.flatnonzero(lane_ids == lane)
+        if len(idx) != 2:
+            notes.append(f"lane {lane}: {len(idx)} ends, not 2")
+            continue
+        label = int(lanes.lane_label[lane]) if lanes is not None and lane < len(lanes.lane_label) else 0
+        a, b = waypoints.xy[idx[0]], waypoints.xy[idx[1]]
+        line = planner.lane_line(a, b, lanes, label)
+        if line is None:
+            notes.append(f"lane {lane}: no centre line keeps the clearance")
+            continue
+        lines[lane] = line
+
+    pieces: list[np.ndarray] = []
+    rev_pieces: list[np.ndarray] = []
+    keep: list[int] = []
+    driven: list[tuple[int, int, int]] = []
+    wp_idx: list[int] = []  # the waypoints in driving order
+    count = 0  # vertices so far
+    pending = [lane for lane in order if lane in lines]
+    position = {lane: k for k, lane in enumerate(order)}
+    pose = None  # where the vehicle is: (x, y, heading)
+    while pending:
+        chosen = None
+        # the lanes ahead in the order first, nearest first, then those skipped behind
+        at = position[driven[-1][0]] if driven else -1
+        ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
+        for lane in ranked[:LANE_TRIES]:
+            line = lines[lane]
+            if pose is not None and np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
+                line = line[::-1]
+            h0, h1 = _end_heading(line, reach)
+            if pose is None:
+                chosen = (lane, line, None, h1)
+                break
+            turn = planner.turn(pose, (line[0, 0], line[0, 1], h0))
+            if turn is not None:
+                chosen = (lane, line, turn, h1)
+                break
+        if chosen is None:
+            for lane in pending:
+                notes.append(f"lane {lane}: no turn at the turning radius reaches it")
+            break
+        lane, line, turn, h1 = chosen
+        pending.remove(lane)
+        lane_rev = np.zeros(len(line), bool)
+        if turn is not None:
+            body = turn.xy[1:-1]
+            pieces.append(body)
+            rev_pieces.append(turn.reverse[1:-1])
+            # a cusp: the last sample of a segment driven the other way than the next one
+            cusp = np.flatnonzero(turn.reverse[1:] != turn.reverse[:-1])
+            keep += [count + int(c) - 1 for c in cusp if 1 <= c <= len(body)]
+            count += len(body)
+            lane_rev[0] = turn.reverse[-1]
+        start = count
+        pieces.append(line)
+        rev_pieces.append(lane_rev)
+        count += len(line)
+        keep += [start, count - 1]
+        driven.append((lane, start, count - 1))
+        # the lane's two waypoints (as ordered and detected), the one nearer its entry first
+        idx = np.flatnonzero(lane_ids == lane)
+        if np.hypot(*(line[0] - waypoints.xy[idx[1]])) < np.hypot(*(line[0] - waypoints.xy[idx[0]])):
+            idx = idx[::-1]
+        wp_idx += [int(idx[0]), int(idx[1])]
+        pose = (line[-1, 0], line[-1, 1], h1)
+
+    if pieces:
+        xy = np.concatenate(pieces)
+        reverse_flags = np.concatenate(rev_pieces)
+    else:
+        xy, reverse_flags = np.zeros((0, 2)), np.zeros(0, bool)
+    w = np.array(wp_idx, int)
+    wps = OrderedWaypoints(
+        waypoints.xy[w].reshape(-1, 2), np.asarray(waypoints.conf)[w], np.asarray(waypoints.group)[w],
+        lane_ids[w], left_out=notes, ignored=list(waypoints.ignored),
+    )
+    return VehiclePath(
+        xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
+        wps, lanes_total, len(driven), notes,
+    )
+
+
+def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
+                    valid: np.ndarray | None = None, spacing_px: float | None = None) -> VehiclePath:
+    """Order the detections and plan the drivable coverage path of one field (net px).
+
+    mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
+    the field's one scale value (issue 10), which converts ``config.robot`` and
+    ``config.mission_tolerance_m`` to px; spacing_px: the row spacing in net px, measured
+    once by the pipeline (None: the ordering measures it)."""
+    from ..order import order_detections
+
+    robot = config.robot
+    waypoints, lanes = order_detections(mask, detections, config, spacing_px)
+    clearance = robot.clearance / metres_per_px
+    tolerance = config.mission_tolerance_m / metres_per_px
+    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid)
+    return plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
+                             robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)

@@ -58,6 +58,9 @@ class Config:
     # ordering; longer ones stay row ends (cross-row passages)
     max_gap_m: float | None = None
     max_gap_spacings: float = 1.5
+    # measured (README "Any resolution"; deepway evaluate --max-gap-spacings G, F = 1): satellite
+    # (30) CS 0.986 at 0 and 0.990 at 1.5; satellite_curved_dev (20) 0.610 at 0, 0.586 at 1.0,
+    # 0.541 at 1.5; our generated gaps (up to 1.4 spacings) need 1.5: kept, curved fields pay
 
     # detections kept per row spacing squared of the field (net px area / spacing^2); more are
     # noise (grey or JPEG-compressed masks): the most confident are kept, with a warning.

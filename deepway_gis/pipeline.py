@@ -106,7 +106,7 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
                 else np.array([int(np.argmin(np.linalg.norm(xy - p, axis=1))) for p in wp.xy]))
         keep = np.maximum.accumulate(keep)
     lanes = []
-    for i in range(len(wp) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)
+    for i in range(len(keep) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)
         if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
             lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
     return VehiclePath(xy, np.unique(keep), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,

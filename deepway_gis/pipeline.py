@@ -101,9 +101,9 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     if len(xy) == 0 or len(wp) == 0:
         keep = np.zeros(0, int)
     else:  # the waypoints are vertices of the path (the planner keeps them): the nearest one, in order
-        d = np.linalg.norm(xy[None, :, :] - wp.xy[:, None, :], axis=2) if len(wp) * len(xy) < 5e7 else None
-        keep = (np.argmin(d, axis=1) if d is not None
-                else np.array([int(np.argmin(np.linalg.norm(xy - p, axis=1))) for p in wp.xy]))
+        chunk = max(1, 2_000_000 // len(xy))  # bounded memory: about 16 MB of distances at a time
+        keep = np.concatenate([np.argmin(((xy[None, :, :] - wp.xy[i:i + chunk, None, :]) ** 2).sum(axis=2), axis=1)
+                               for i in range(0, len(wp), chunk)])
         keep = np.maximum.accumulate(keep)
     lanes = []
     for i in range(len(keep) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)

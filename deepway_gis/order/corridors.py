@@ -761,6 +761,15 @@ def route(corridors: Corridors, ends: np.ndarray | None = None) -> Route:
 # ------------------------------------------------------------------- the ordering stage
 
 
+# A lane has two ends, each opened by about one detection: a real field has about half as
+# many corridors as detections (satellite: 3,683 corridors for about 7,000 labels); beyond
+# twice as many, the mask is noise rather than rows.
+MAX_CORRIDORS_PER_DETECTION = 2.0
+# The same for the rows' connected pieces (a row with holes is a few pieces), checked before
+# the corridors are traced: the noisy mask above has 17,960 pieces for 1,800 detections.
+MAX_PIECES_PER_DETECTION = 8.0
+
+
 def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: CorridorConfig = DEFAULT_CORRIDORS,
                     spacing_px: float | None = None):
     """The ordering stage by corridors: lanes from the mask, ends from the detections (or
@@ -783,8 +792,16 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
 
     config = DEFAULT if config is None else config
     mask = np.asarray(mask, bool)
+    import cv2
+
+    n_pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)[0] - 1
+    if n_pieces > MAX_PIECES_PER_DETECTION * len(detections) + 256:  # noise, not rows: see below
+        return order_field(mask, detections, config, spacing_px)
     cs = find_corridors(mask, corridor_config)
-    if len(cs) == 0:
+    if len(cs) == 0 or len(cs) > MAX_CORRIDORS_PER_DETECTION * len(detections) + 64:
+        # no corridor, or far more than the detections' lane ends could open (a noisy mask:
+        # a JPEG-compressed 2000 px mask gives 6,228 corridors for 1,800 detections, and
+        # planning them all takes many minutes): the clusters' ordering, bounded by design
         return order_field(mask, detections, config, spacing_px)
     ends = match_detections(cs, detections, corridor_config)
     if ends.inferred.all():

@@ -36,7 +36,7 @@ def test_plan_in_crs_maps_back_to_the_network_and_avoids_rows(tmp_path, mask, cr
     tif = tmp_path / "f.tif"
     write_geotiff(tif, mask, crs=crs, gsd_m=gsd)
     # the synthetic rows are 7 px apart and 4 px thick: a vehicle 1 px wide fits the lanes
-    res = plan_field(tif, DEFAULT.with_(robot=Robot(width_m=gsd), mission_tolerance_m=0.1 * gsd))
+    res = plan_field(tif, DEFAULT.with_(planner="vehicle", robot=Robot(width_m=gsd), mission_tolerance_m=0.1 * gsd))
     assert res.planned.lanes_planned > 5
     info = res.info
     wp_src = georef.lonlat_to_src(res.plan.wp_lonlat, info.transform, info.crs)

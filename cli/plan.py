@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -100,18 +99,10 @@ def plan(
         from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
 
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
-                      astar_weight=astar_weight, workers=workers)
+                      astar_weight=astar_weight, workers=workers, tolerance=tolerance, max_items=max_items,
+                      max_gap=max_gap, threshold=threshold, rows_value=rows_value)
         check_mission(vehicle, altitude, speed, None)
         vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
-        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
-            raise InputError(f"--tolerance must be above 0 m, got {tolerance}")
-        if max_items is not None and max_items < 1:
-            raise InputError(f"--max-items must be at least 1, got {max_items}")
-        for name, value in (("--max-gap", max_gap), ("--threshold", threshold), ("--rows-value", rows_value)):
-            if value is not None and not math.isfinite(value):
-                raise InputError(f"{name} must be a finite number, got {value}")
-        if max_gap is not None and max_gap < 0:
-            raise InputError(f"--max-gap must not be negative, got {max_gap}")
         if planner not in ("grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner}")
         vehicle_given = any(v is not None for v in (robot, robot_width, margin, clearance, turning_radius, reverse))

@@ -31,9 +31,9 @@ class Range:
     open_high: bool = False
 
     def describe(self) -> str:
-        low = f"above {self.low:g}" if self.open_low else f"at least {self.low:g}"
-        high = f"below {self.high:g}" if self.open_high else f"at most {self.high:g}"
-        return f"{low} and {high}"
+        low = None if math.isinf(self.low) else f"above {self.low:g}" if self.open_low else f"at least {self.low:g}"
+        high = None if math.isinf(self.high) else f"below {self.high:g}" if self.open_high else f"at most {self.high:g}"
+        return " and ".join(b for b in (low, high) if b) or "a finite number"
 
     def holds(self, v: float) -> bool:
         above = v > self.low if self.open_low else v >= self.low
@@ -64,12 +64,21 @@ WORKERS = Range(1, 4096)
 # 1 mm to 1 km per pixel, from drone orthomosaics to the coarsest satellite products.
 M_PER_PX = Range(0.001, 1000.0)
 GSD_M = M_PER_PX
+# Mission tolerance of deepway plan's lanes and turns (issue 17): any positive distance.
+TOLERANCE_M = Range(0.0, math.inf, open_low=True)
+# Mission items: at least one (MAVLink's own limit, 65,535, is the option's default).
+MAX_ITEMS = Range(1, math.inf)
+# Gaps along a row bridged (issue 15): 0 bridges none.
+MAX_GAP_M = Range(0.0, math.inf)
+# Soft-mask threshold and the rows' value of a classed mask: any finite pixel value.
+PIXEL_VALUE = Range(-math.inf, math.inf)
 
 # option name (as a Python identifier) -> its range, for cli.options.check_numbers
 RANGES = {
     "row_spacing": ROW_SPACING_M, "clearance": CLEARANCE_M, "astar_weight": ASTAR_WEIGHT,
     "conf_threshold": CONF_THRESHOLD, "simplify": SIMPLIFY_M, "altitude": ALTITUDE_M, "speed": SPEED_MS,
-    "workers": WORKERS, "m_per_px": M_PER_PX,
+    "workers": WORKERS, "m_per_px": M_PER_PX, "tolerance": TOLERANCE_M, "max_items": MAX_ITEMS,
+    "max_gap": MAX_GAP_M, "threshold": PIXEL_VALUE, "rows_value": PIXEL_VALUE,
 }
 
 

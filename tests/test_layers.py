@@ -42,8 +42,11 @@ print(json.dumps({"code": code, "loaded": loaded}))
 @pytest.mark.slow
 def test_deepway_plan_loads_no_training_code(tmp_path):
     out = subprocess.run([sys.executable, "-c", PROBE, str(SAMPLE), str(tmp_path / "p.geojson"),
-                          str(tmp_path / "m.waypoints")], capture_output=True, text=True, timeout=300)
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+                          str(tmp_path / "m.waypoints")], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path)  # not the checkout: its deepway_gis/ would shadow the install
+    lines = out.stdout.strip().splitlines()
+    assert lines, out.stderr
+    result = json.loads(lines[-1])
     # 1: planned, some lanes left out (the sample field's 3 lanes without a centre line at the
     # default clearance to the rows' pixel edges, issue 17)
     assert result["code"] in (0, 1, None), out.stderr

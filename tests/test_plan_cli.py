@@ -209,7 +209,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     assert first.startswith("detect"), first
     proc.send_signal(signal.SIGINT)
     rest = proc.stderr.read()
-    assert proc.wait(timeout=60) == 130
+    assert proc.wait(timeout=60) == 130, rest
     lines = [ln for ln in rest.splitlines() if not ln.startswith("detect")]
     assert lines == ["deepway: error: interrupted; no partial outputs were left"], rest
     assert list(out.iterdir()) == []

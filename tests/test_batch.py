@@ -78,6 +78,7 @@ def test_three_blocks_give_three_fields_in_one_file(tmp_path, model):
     assert all(fid in res.stderr for fid in fields)
 
 
+@pytest.mark.slow
 def test_a_raster_that_is_one_block_keeps_its_name(tmp_path, model):
     field = write_tif(tmp_path / "vineyard.tif", rows(200, 240, spacing=12))
     rep = tmp_path / "r.json"
@@ -105,6 +106,7 @@ def test_three_blocks_are_planned_with_the_shipped_model(tmp_path):
     assert planned and sorted(a["field_id"] for _, a in read_paths(out)) == planned
 
 
+@pytest.mark.slow
 def test_parcels_in_wgs84_give_one_plan_per_parcel_with_its_attributes(tmp_path, model):
     farm = write_tif(tmp_path / "farm.tif", three_blocks())
     info = open_field(farm)

@@ -13,6 +13,7 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "drone_utm32n.t
 pytestmark = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 
 
+@pytest.mark.slow
 def test_drone_sample_plans_complete():
     from deepway_gis.pipeline import plan_field
 

@@ -31,6 +31,7 @@ def model(tmp_path_factory):
     return tiny_model(tmp_path_factory.mktemp("model") / "tiny.onnx")
 
 
+@pytest.mark.slow
 def test_a_rerun_keeps_the_first_runs_status_and_exit(tmp_path, model):
     a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
     out, rep = tmp_path / "out", tmp_path / "report.json"
@@ -49,6 +50,7 @@ def test_a_rerun_keeps_the_first_runs_status_and_exit(tmp_path, model):
                for f, first_f in zip(fields.values(), report(rep).values()))
 
 
+@pytest.mark.slow
 def test_block_names_and_an_input_of_the_same_name_write_different_files(tmp_path, model):
     """x.tif splits into blocks x-1, x-2, x-3; an input x-1.tif is one field x-1."""
     write_tif(tmp_path / "x.tif", three_blocks())
@@ -65,6 +67,7 @@ def test_block_names_and_an_input_of_the_same_name_write_different_files(tmp_pat
     assert "Traceback" not in res.output
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ids", [["12/3", "12_3"], ["A", "A", "A-2"]], ids=["slash", "dup"])
 def test_parcel_ids_that_collide_write_different_files(tmp_path, model, ids):
     field = write_tif(tmp_path / "farm.tif", rows(600, 600, spacing=12))
@@ -85,6 +88,7 @@ def test_parcel_ids_that_collide_write_different_files(tmp_path, model, ids):
     assert len([f for f in files(tmp_path) if f.startswith("m_")]) == len(ids)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="needs the shipped model (planned paths carry the attributes)")
 @pytest.mark.parametrize("column", ["FIELD_ID", "Lanes", "Field", "LENGTH_M"])
 def test_parcel_columns_that_clash_with_ours_in_any_case(tmp_path, column):

@@ -52,6 +52,7 @@ def test_zigzag_200k_is_fast_and_exact():
     assert kept.tolist() == [0, len(pts) - 1]
 
 
+@pytest.mark.slow
 def test_random_walk_1m_within_tolerance():
     rng = np.random.default_rng(1)
     pts = np.cumsum(rng.normal(size=(1_000_000, 2)), axis=0)

@@ -156,6 +156,10 @@ class Grid:
         self.cost = (1.0 + centre_cost * off_centre**2).astype(np.float64)
         self.clearance = float(clearance_px)
         self.blocked = self.grown(self.clearance)
+        # the free space's 4-connected parts: A* moves diagonally only past two free orthogonal
+        # cells, so it reaches exactly a start's part; a goal in another part is refused at once
+        # instead of after MAX_EXPAND expansions (a noisy mask asks thousands of those)
+        self.part = cv2.connectedComponents((~self.blocked).astype(np.uint8), connectivity=4)[1]
         n = mask.size
         self._g = np.empty(n)
         self._parent = np.empty(n, np.int64)
@@ -199,6 +203,8 @@ class Grid:
             win = win | ~allowed
         if win[s[0] - y0, s[1] - x0] or win[g[0] - y0, g[1] - x0]:
             return None
+        if blocked is self.blocked and self.part[s[0], s[1]] != self.part[g[0], g[1]]:
+            return None  # no path anywhere, so none in the window
         self._token += 1
         cells = _astar(
             self.cost, win, y0, x0, s[0], s[1], g[0], g[1], float(weight), max_expand,

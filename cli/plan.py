@@ -121,7 +121,7 @@ def plan(
                               dask, report)
         with _Progress(quiet) as progress:
             reports = plan_rasters(request, progress)
-        _print_reports(reports, quiet)
+        _print_reports(reports, quiet, verbose)
         if len(reports) == 1 and not reports[0].skipped:
             raise_if_incomplete(reports[0])  # one field: the message names its lanes
         status = exit_status(reports)
@@ -191,9 +191,13 @@ class _Progress:
             self.bar.update(self.tiles, description=f"{stage} tiles", completed=done, total=total, visible=True)
 
 
-def _print_reports(reports, quiet: bool) -> None:
+def _print_reports(reports, quiet: bool, verbose: bool = False) -> None:
     """Warnings always (a mask that looks inverted plans a wrong path that exits 0), even for
-    fields an earlier run planned; notes and the table unless ``quiet``."""
+    fields an earlier run planned; notes and the table unless ``quiet``: one row per field,
+    naming its first lane left out (``verbose``: every lane left out and detection ignored,
+    one line each, as the report has them)."""
+    from deepway_gis.pipeline import listing
+
     for r in reports:
         for w in r.warnings:
             warn(w)  # names the raster already
@@ -206,11 +210,14 @@ def _print_reports(reports, quiet: bool) -> None:
     for r in reports:
         for note in r.notes:
             console.print(f"[dim]{r.field_id}: {note}[/dim]")
+        for line in (r.left_out + tuple(f"ignored {i}" for i in r.ignored)) if verbose else ():
+            console.print(f"[dim]{r.field_id}: {line}[/dim]", highlight=False)
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)
     for r in reports:
-        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([r.message] if r.message else [])])
+        message = listing(r.left_out, 1) if r.left_out else r.message
+        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([message] if message else [])])
         status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
         table.add_row(r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
                       f"{r.seconds:.2f}", note)

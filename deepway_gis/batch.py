@@ -388,7 +388,7 @@ def earlier_reports(job: RasterJob) -> list[FieldReport] | None:
                             "it again", written=tuple(str(p) for p in vectors), skipped=True)]
     if not all(Path(f).exists() for f in doc["files"]):
         return None
-    tuples = ("notes", "written", "warnings")
+    tuples = ("notes", "written", "warnings", "left_out", "ignored")
     return [replace(FieldReport(**{k: tuple(v) if k in tuples else v for k, v in f.items()
                                    if k in FieldReport.__dataclass_fields__}), skipped=True)
             for f in doc["fields"]]

@@ -203,13 +203,28 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     t0 = time.perf_counter()
     plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None, rm)
     seconds["georef"] = time.perf_counter() - t0
-    notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored]
+    notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored[:MAX_LISTED]] + (
+        [f"ignored {len(planned.waypoints.ignored) - MAX_LISTED} more detection(s) (--report or --verbose "
+         "lists them all)"] if len(planned.waypoints.ignored) > MAX_LISTED else [])
     # what the user must see even with -q: the occupancy's warnings, the scale's (notes marked WARNING)
     warnings = (list(occupancy.warnings) + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
                 + ([f"{info.name}: {too_many}"] if too_many else []))
     notes = [n for n in notes if not n.startswith(WARNING)]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
                        vehicle)
+
+
+# A console line names at most this many lanes left out or detections ignored, then a count;
+# the report JSON (``FieldReport.left_out`` / ``ignored``) holds them all.
+MAX_LISTED = 3
+
+
+def listing(items, limit: int = MAX_LISTED) -> str:
+    """``items`` joined by "; ", the first ``limit`` of them and a count of the rest."""
+    items = list(items)
+    shown = "; ".join(items[:limit])
+    return shown + (f"; and {len(items) - limit} more (--report or --verbose lists them all)"
+                    if len(items) > limit else "")
 
 
 def field_lines(info: FieldInfo, grid: georef.NetGrid, rm) -> tuple[list[FieldLine], list[FieldLine]]:
@@ -356,6 +371,8 @@ class FieldReport:
     notes: tuple[str, ...] = ()
     written: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()  # what the user must see even with -q (a mask that looks inverted)
+    left_out: tuple[str, ...] = ()  # every lane or segment left out, with its reason (message lists a few)
+    ignored: tuple[str, ...] = ()  # every detection the ordering could not use, with its reason
     skipped: bool = False  # planned by an earlier run whose outputs are complete; status is that run's
     # the georeferenced plan (for the batch's parent, which writes a raster's vector files);
     # not part of the report's JSON
@@ -386,12 +403,13 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
     """The report of one planned field: "ok", or "incomplete" when lanes were left out."""
     planned = result.planned
     status = "ok" if planned.complete and planned.lanes_planned > 0 else "incomplete"
-    message = "; ".join(planned.left_out) if planned.left_out else ""
+    message = listing(planned.left_out)
     if planned.lanes_planned == 0 and not message:
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written), tuple(result.warnings), plan=result.plan)
+                       tuple(str(p) for p in written), tuple(result.warnings), tuple(planned.left_out),
+                       tuple(planned.waypoints.ignored), plan=result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:

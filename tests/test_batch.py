@@ -277,3 +277,18 @@ def test_interrupt_removes_staged_files_of_unfinished_rasters(tmp_path):
     discard_unfinished(results, finished={0: [results[0][0].report]})
     assert kept[0][0].exists() and not dropped[0][0].exists()
     assert not (tmp_path / "a_1.waypoints").exists() and not (tmp_path / "b_1.png").exists()
+
+
+def test_console_lists_a_few_lanes_left_out_and_the_report_all():
+    """One line per field (issue 16): the message names three lanes left out and counts the
+    rest; the report JSON keeps every one."""
+    from deepway_gis.batch import report_json
+    from deepway_gis.pipeline import listing
+
+    reasons = [f"lane {i}: no collision-free path reaches it" for i in range(40)]
+    short = listing(reasons)
+    assert short.count("lane ") == 3 and "and 37 more" in short
+    assert listing(reasons[:2]) == "; ".join(reasons[:2])
+    doc = json.loads(report_json([FieldReport("f.tif", "f", "incomplete", 40, 0, message=short,
+                                              left_out=tuple(reasons))], 1.0))
+    assert doc["fields"][0]["left_out"] == reasons

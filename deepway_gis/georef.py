@@ -73,22 +73,35 @@ def _transformer(src_wkt: str, dst_wkt: str) -> Transformer:
     return Transformer.from_crs(CRS.from_wkt(src_wkt), CRS.from_wkt(dst_wkt), always_xy=True)
 
 
-def _wkt(crs) -> str:
-    """WKT of anything pyproj understands: a rasterio or pyproj CRS, "EPSG:32632", 32632."""
+@lru_cache(maxsize=64)
+def _wkt_cached(crs) -> str:
     return CRS.from_user_input(crs).to_wkt()
+
+
+def _wkt(crs) -> str:
+    """WKT of anything pyproj understands: a rasterio or pyproj CRS, "EPSG:32632", 32632
+    (remembered: a field's lines are transformed one by one, and parsing a CRS costs more
+    than transforming a line)."""
+    try:
+        return _wkt_cached(crs)
+    except TypeError:  # not hashable
+        return CRS.from_user_input(crs).to_wkt()
+
+
+_WGS84_WKT = WGS84.to_wkt()
 
 
 def crs_to_lonlat(xy_crs, crs) -> np.ndarray:
     """(N, 2) crs -> (N, 2) lonlat (WGS84 longitude, latitude in degrees)."""
     p = _points(xy_crs)
-    lon, lat = _transformer(_wkt(crs), WGS84.to_wkt()).transform(p[:, 0], p[:, 1], errcheck=True)
+    lon, lat = _transformer(_wkt(crs), _WGS84_WKT).transform(p[:, 0], p[:, 1], errcheck=True)
     return np.stack([lon, lat], axis=1)
 
 
 def lonlat_to_crs(xy_lonlat, crs) -> np.ndarray:
     """(N, 2) lonlat (WGS84 longitude, latitude) -> (N, 2) crs."""
     p = _points(xy_lonlat)
-    x, y = _transformer(WGS84.to_wkt(), _wkt(crs)).transform(p[:, 0], p[:, 1], errcheck=True)
+    x, y = _transformer(_WGS84_WKT, _wkt(crs)).transform(p[:, 0], p[:, 1], errcheck=True)
     return np.stack([x, y], axis=1)
 
 

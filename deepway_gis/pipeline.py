@@ -231,18 +231,20 @@ def field_lines(info: FieldInfo, grid: georef.NetGrid, rm) -> tuple[list[FieldLi
     """A ``rows.rowmap.RowMap`` (net px) -> (rows, lanes) as FieldLines in WGS84, lengths
     geodesic, lane widths in metres across the rows."""
 
-    def lonlat(xy: np.ndarray) -> np.ndarray:
-        return georef.net_to_lonlat(xy, grid, info.transform, info.crs)
-
+    lines = [r.xy for r in rm.rows] + [ln.xy for ln in rm.lanes]
+    # one transformation for all the lines (pyproj's cost is mostly per call)
+    every = georef.net_to_lonlat(np.concatenate(lines), grid, info.transform, info.crs) if lines else None
+    cuts = np.cumsum([len(xy) for xy in lines])[:-1]
+    lonlats = iter(np.split(every, cuts) if lines else [])
     across_m = info.metres_per_px(rm.angle + math.pi / 2) / grid.scale  # per net px
     rows = []
     for r in rm.rows:
-        ll = lonlat(r.xy)
+        ll = next(lonlats)
         rows.append(FieldLine(ll, {"row_id": r.row_id, "block": r.block,
                                    "length_m": georef.geodesic_length_m(ll), "gaps": r.gaps}))  # fmt: skip
     lanes = []
     for ln in rm.lanes:
-        ll = lonlat(ln.xy)
+        ll = next(lonlats)
         lanes.append(FieldLine(ll, {"lane_id": ln.lane_id, "order": ln.order, "direction": ln.direction,
                                     "length_m": georef.geodesic_length_m(ll),
                                     "width_m": ln.width_px * across_m, "block": ln.block}))  # fmt: skip

@@ -35,4 +35,7 @@ def _root(
 
 
 def main() -> None:
+    from deepway_gis.jit import use_shipped_target
+
+    use_shipped_target()  # before numba is imported: the shipped compiled kernels load, none compiles
     app()

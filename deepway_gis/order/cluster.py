@@ -17,7 +17,7 @@ planner's A*.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 
 def dbscan(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
@@ -30,7 +30,7 @@ def dbscan(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     return _dbscan(pts, order, float(eps), int(min_samples))
 
 
-@njit(cache=True)
+@njit
 def _neighbours(pts, order, rank, i, eps2, eps, out):  # pragma: no cover (compiled)
     """Fill out with the indices of the points within eps of point i; returns their count."""
     n, d = pts.shape
@@ -52,7 +52,7 @@ def _neighbours(pts, order, rank, i, eps2, eps, out):  # pragma: no cover (compi
     return count
 
 
-@njit(cache=True)
+@njit
 def _dbscan(pts, order, eps, min_samples):  # pragma: no cover (compiled)
     n = pts.shape[0]
     rank = np.empty(n, np.int64)

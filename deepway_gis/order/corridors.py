@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 
 @dataclass(frozen=True)
@@ -213,7 +213,7 @@ def _close_along(rows: np.ndarray, length: int, sigma: float) -> np.ndarray:
 # --------------------------------------------------------------------- centre-line tracing
 
 
-@njit(cache=True)
+@njit
 def _trace(ids, reach):  # pragma: no cover - compiled
     """Pieces of pixels sharing an id (> 0), pixels up to ``reach`` px apart (Chebyshev)
     being neighbours, and each pixel's hop count from one end of its piece (breadth-first
@@ -265,7 +265,7 @@ def _trace(ids, reach):  # pragma: no cover - compiled
     return piece, hops
 
 
-@njit(cache=True)
+@njit
 def _medial_kernel(rows_lab, dist, lab, row_pix, opposite_cos, min_half, max_half):  # pragma: no cover - compiled
     """The centre-line test on every pair of 4-neighbouring free pixels (see ``_medial``);
     pixels farther than ``max_half`` from every row are skipped.

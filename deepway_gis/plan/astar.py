@@ -49,7 +49,7 @@ import heapq
 
 import cv2
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
@@ -71,7 +71,7 @@ _DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], np.int64)
 _DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
 
 
-@njit(cache=True)
+@njit
 def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent, seen, done, token):  # pragma: no cover
     """Cells (K, 2) [row, col] from (sy, sx) to (gy, gx), or (0, 2) when none is found within
     max_expand node expansions.

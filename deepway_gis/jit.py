@@ -1,0 +1,79 @@
+"""Compiled kernels, shipped compiled: numba's ``njit`` with its cache inside the package.
+
+The few loops that numpy cannot express (the A* of ``plan.astar``, the corridor tracing and
+centre-line test of ``order.corridors``, the DBSCAN of ``order.cluster``) are compiled by
+numba the first time they run: about 5 s on a 2-core machine, most of the first
+``deepway plan`` after ``pip install`` (issue 20). So the package ships them compiled:
+
+- ``deepway_gis/_jit/`` holds numba's own cache files (index + object code) of every kernel,
+  for the signatures ``deepway plan`` uses, built by ``python -m deepway_gis.jit`` from the
+  source tree (it plans the sample fields with every planner and ordering).
+- They are built for numba's ``generic`` CPU (plain x86-64 or aarch64 code, no host-specific
+  instructions), so they load on any machine of the same architecture; the CLI selects that
+  target (``use_shipped_target``, before numba is imported) unless ``NUMBA_CPU_NAME`` is set.
+  The kernels are scalar loops: the generic target costs them nothing measurable.
+- numba checks each cached kernel against its source file (a content hash), its own version,
+  the Python version and the CPU target, and compiles as before when any of them differs
+  (and caches that in the same folder, when it is writable, else in numba's usual places).
+  ``tests/test_jit.py`` fails when a kernel's source changed and the cache was not rebuilt.
+
+Library users who never go through the CLI get numba's host-CPU code, compiled on first use
+and cached in the same folder. Nothing here is needed for correctness: without the folder
+(or with another numba), the kernels compile as they always did.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
+CACHE_DIR = PACKAGE / "_jit"
+TARGET_CPU = "generic"
+
+
+def use_shipped_target() -> None:
+    """Compile for (and load kernels built for) the CPU target of the shipped cache. Call it
+    before numba is imported (the CLI's ``main`` does); a ``NUMBA_CPU_NAME`` already set wins.
+    Child processes (batch workers) inherit it."""
+    os.environ.setdefault("NUMBA_CPU_NAME", TARGET_CPU)
+
+
+def _register_locator() -> None:
+    """Put the package's cache folder first among numba's cache locators, for the kernels of
+    this package only (numba's in-tree locator, pointed at ``_jit/<module path>``)."""
+    try:
+        from numba.core import caching
+
+        base = getattr(caching, "InTreeCacheLocator", None) or caching._InTreeCacheLocator
+        impl = caching.FunctionCache._impl_class
+    except (ImportError, AttributeError):  # another numba: its own caching, as before
+        return
+    if any(getattr(c, "_deepway", False) for c in impl._locator_classes):
+        return
+
+    class ShippedLocator(base):
+        _deepway = True
+
+        def __init__(self, py_func, py_file):
+            super().__init__(py_func, py_file)
+            rel = Path(py_file).resolve().relative_to(PACKAGE).with_suffix("")
+            self._cache_path = str(CACHE_DIR.joinpath(*rel.parts))
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            try:
+                Path(py_file).resolve().relative_to(PACKAGE)
+            except (ValueError, OSError):
+                return None  # not one of ours
+            return super().from_function(py_func, py_file)  # None when the folder is not writable
+
+    impl._locator_classes = [ShippedLocator, *impl._locator_classes]
+
+
+def njit(fn):
+    """``numba.njit(cache=True)`` with the package's cache folder first."""
+    import numba
+
+    _register_locator()
+    return numba.njit(cache=True)(fn)

@@ -1,0 +1,75 @@
+"""Build and check the compiled kernels shipped in ``deepway_gis/_jit/`` (see ``deepway_gis.jit``).
+
+    python -m deepway_gis.learn.jit_cache      # in the source tree, after changing a kernel's module
+
+A developer's tool (it plans the sample fields of the source tree), so it lives with the
+training and evaluation code, outside the runtime.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..jit import CACHE_DIR, PACKAGE, TARGET_CPU
+
+
+def kernels() -> dict:
+    """name -> numba dispatcher of every kernel of the package (importing their modules)."""
+    from ..order import cluster, corridors
+    from ..plan import astar
+
+    out = {}
+    for mod in (astar, corridors, cluster):
+        for name, obj in vars(mod).items():
+            if hasattr(obj, "py_func") and hasattr(obj, "stats"):
+                out[f"{mod.__name__}.{name}"] = obj
+    return out
+
+
+def compiled_here() -> dict:
+    """name -> signatures this process compiled (not loaded from a cache), per kernel."""
+    return {name: list(k.stats.cache_misses) for name, k in kernels().items() if k.stats.cache_misses}
+
+
+def build(sample_fields: Path | None = None) -> dict:
+    """Rebuild ``_jit/``: clear it, then plan every sample field with both planners and both
+    orderings (and cluster a few points), which compiles every kernel signature those runs use.
+    Returns ``compiled_here()``. Run it as ``python -m deepway_gis.learn.jit_cache`` in the source tree;
+    the process must have the shipped target set before numba is imported (``main`` does)."""
+    import shutil
+
+    import numpy as np
+
+    from ..config import DEFAULT
+    from ..order.cluster import dbscan
+    from ..pipeline import plan_field
+
+    folder = sample_fields or PACKAGE.parent / "sample_fields"
+    fields = sorted(folder.glob("*.tif"))
+    if not fields:
+        raise SystemExit(f"no sample fields in {folder} (run this in the source tree)")
+    shutil.rmtree(CACHE_DIR, ignore_errors=True)
+    CACHE_DIR.mkdir()
+    for path in fields:
+        for config in (DEFAULT, DEFAULT.with_(ordering="clusters"), DEFAULT.with_(planner="vehicle")):
+            plan_field(path, config)
+    dbscan(np.random.default_rng(0).random((50, 2)), 0.1, 2)
+    return compiled_here()
+
+
+def main() -> None:
+    import subprocess
+    import sys
+
+    if os.environ.get("NUMBA_CPU_NAME") != TARGET_CPU:  # numba reads it once, at import
+        env = dict(os.environ, NUMBA_CPU_NAME=TARGET_CPU)
+        sys.exit(subprocess.run([sys.executable, "-m", "deepway_gis.learn.jit_cache"], env=env).returncode)
+    built = build()
+    files = sorted(p.relative_to(CACHE_DIR) for p in CACHE_DIR.rglob("*") if p.is_file())
+    print(f"{CACHE_DIR}: {len(files)} files, kernels compiled: "
+          + ", ".join(f"{k} ({len(v)})" for k, v in built.items()))
+
+
+if __name__ == "__main__":
+    main()

@@ -73,17 +73,46 @@ def field_occupancy(info: FieldInfo, config: Config):
 
 
 def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
-                 spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+                 spacing_px: float | None = None, valid: np.ndarray | None = None,
+                 fine_rows=None) -> VehiclePath:
     """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
     ``config.robot`` (issue 17): every option in metres becomes net px through the field's
     ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
-    the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable).
+    the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable);
+    fine_rows: for the vehicle planner, the source raster's rows on its drivable sub-cells
+    (``vehicle_fine_rows``; None: measured on ``mask``).
     ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
     from .vehicle.coverage import plan_field_path
 
     if config.planner == "vehicle":
-        return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px)
+        return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px, fine_rows)
     return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid)
+
+
+def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bridged: np.ndarray):
+    """The rows the vehicle planner's clearance is measured against (``turns.FineRows``): the
+    source raster's row pixels covered by the drivable area's sub-cells (``ratio``: src px
+    per net px; ``part``: a ``blocks.FieldPart`` or None), with the gaps ``bridge_gaps``
+    closed (``bridged & ~mask``, net px) added, cut to the part's polygon like the mask."""
+    from rasterio.windows import Window
+
+    from .field.raster import read_mask_cover
+    from .vehicle.turns import FineRows, fine_factor
+
+    f = fine_factor(mask.shape)
+    shape = (mask.shape[0] * f, mask.shape[1] * f)
+    window = None if part is None else part.rio_window()
+    rows, valid = read_mask_cover(info, window, shape, ratio / f)
+    if part is not None and part.polygon is not None:
+        from .field.parcels import polygon_mask
+
+        rows &= polygon_mask(part.polygon, part.window, shape, ratio / f)
+    added = bridged & ~mask
+    if added.any():
+        rows |= np.repeat(np.repeat(added, f, axis=0), f, axis=1)
+    if window is None and valid.all():
+        valid = None
+    return FineRows(rows, valid, f)
 
 
 def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
@@ -186,7 +215,10 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     t0 = time.perf_counter()
     scale = FieldScale.of(spacing, spacing_m, factor)
     # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
-    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid)
+    # the vehicle's clearance is to the source raster's row pixel edges, not to the net px
+    # mask's (resampling moves them by up to a pixel)
+    fine_rows = vehicle_fine_rows(info, part, ratio, mask, bridged) if config.planner == "vehicle" else None
+    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows)
     planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0
     if progress:

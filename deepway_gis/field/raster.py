@@ -354,6 +354,67 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     return occ, val
 
 
+def _cover_ranges(n_in: int, ratio: float, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """First and last input pixel that output pixel k overlaps, when output pixel k spans
+    the input interval [k * ratio, (k + 1) * ratio) (any ratio)."""
+    k = np.arange(n_out, dtype=np.float64)
+    lo = np.floor(k * ratio).astype(np.int64)
+    hi = np.ceil((k + 1) * ratio).astype(np.int64) - 1
+    lo = np.clip(lo, 0, n_in - 1)
+    return lo, np.clip(np.maximum(hi, lo), 0, n_in - 1)
+
+
+def _or_ranges(a: np.ndarray, axis: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Logical OR of a[lo[k] .. hi[k]] (inclusive) along ``axis``, for each k."""
+    out = np.take(a, lo, axis=axis)
+    for d in range(1, int((hi - lo).max(initial=0)) + 1):
+        out |= np.take(a, np.minimum(lo + d, hi), axis=axis)
+    return out
+
+
+def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int, int],
+                    ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, valid) bool arrays of ``out_shape`` on the grid of ``ratio`` src px per pixel
+    (any ratio; output pixel (r, c) spans src [c * ratio, (c + 1) * ratio) x [r * ratio,
+    (r + 1) * ratio) of ``window``), both conservative for a vehicle: ``rows`` is True where
+    the pixel overlaps any occupied (and valid) src px, so every row pixel's square lies
+    inside the True pixels; ``valid`` is True where every src px it overlaps is valid.
+    Output pixels past the window's edge overlap nothing: rows False, valid False.
+
+    What the vehicle planner's clearance is measured against (issue 17): the ``net px``
+    mask resamples rows by their centres (a row can grow or shrink by a pixel), this grid
+    covers them. Read in strips like ``read_mask``: memory is one strip plus the output."""
+    path = Path(info.path)
+    win = Window(0, 0, info.width, info.height) if window is None else window
+    col_off, row_off = int(win.col_off), int(win.row_off)
+    width, height = int(win.width), int(win.height)
+    out_h, out_w = int(out_shape[0]), int(out_shape[1])
+    # output pixels that start inside the window (the rest overlap nothing)
+    n_h = min(out_h, max(0, math.ceil(height / ratio)))
+    n_w = min(out_w, max(0, math.ceil(width / ratio)))
+    rows = np.zeros((out_h, out_w), bool)
+    valid = np.zeros((out_h, out_w), bool)
+    if n_h == 0 or n_w == 0:
+        return rows, valid
+    rlo, rhi = _cover_ranges(height, ratio, n_h)
+    clo, chi = _cover_ranges(width, ratio, n_w)
+    per_strip = max(1, int(STRIP_PIXELS // max(1, width) / max(ratio, 1.0)))  # output rows at once
+    try:
+        with _open(path) as ds:
+            for k0 in range(0, n_h, per_strip):
+                k1 = min(n_h, k0 + per_strip)
+                s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1
+                strip = Window(col_off, row_off + s0, width, s1 - s0)
+                o, v = _classify(ds, ds.read(1, window=strip), strip, info)
+                o &= v
+                o = _or_ranges(_or_ranges(o, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
+                bad = _or_ranges(_or_ranges(~v, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
+                rows[k0:k1, :n_w], valid[k0:k1, :n_w] = o, ~bad
+    except RasterioError as exc:
+        raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+    return rows, valid
+
+
 def sample_shape(info: FieldInfo, max_side: int | None = None) -> tuple[int, int]:
     """(rows, cols) of a decimated read of the whole field whose longer side is <= max_side
     (default SAMPLE_MAX_SIDE)."""

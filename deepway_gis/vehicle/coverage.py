@@ -133,6 +133,11 @@ def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
     return float(np.arctan2(d0[1], d0[0])), float(np.arctan2(d1[1], d1[0]))
 
 
+def _exit_distance(line: np.ndarray, other: np.ndarray) -> float:
+    """How far the end of ``line`` is from the nearer end of ``other`` (px)."""
+    return float(min(np.hypot(*(other[0] - line[-1])), np.hypot(*(other[-1] - line[-1]))))
+
+
 def _free_at(p: np.ndarray, free: np.ndarray) -> bool:
     return turns.collision_free(np.asarray(p, float).reshape(1, 2), free)
 
@@ -253,8 +258,10 @@ class CoveragePlanner:
 
     def _straight_near(self, seg: np.ndarray) -> np.ndarray | None:
         """A drivable segment whose ends lie within STRAIGHT_SHIFT_SPACINGS of the ends of
-        ``seg`` (2, 2), across it, the least shifted first; None when none is. One vectorised
-        check of every pair of shifts (a quarter-px lattice)."""
+        ``seg`` (2, 2), across it; None when none is. Of the drivable ones (every pair of
+        shifts on a quarter-px lattice is checked, vectorised), the one in the middle of
+        them: the centre of the free lane, not the line that grazes a row, so that the
+        vehicle can also drive on straight out of the lane, past the rows' tips, to turn."""
         d = seg[1] - seg[0]
         length = float(np.hypot(*d))
         if length == 0:
@@ -262,20 +269,22 @@ class CoveragePlanner:
         n = np.array([-d[1], d[0]]) / length
         off = np.arange(-STRAIGHT_SHIFT_SPACINGS * self.spacing, STRAIGHT_SHIFT_SPACINGS * self.spacing + 1e-9, 0.25)
         o0, o1 = (a.ravel() for a in np.meshgrid(off, off))
-        order = np.argsort(np.abs(o0) + np.abs(o1), kind="stable")  # the least shifted first
         t = np.linspace(0.0, 1.0, int(np.ceil(length / SAMPLE_STEP_PX)) + 1)
-        for batch in np.array_split(order, max(1, len(order) // STRAIGHT_BATCH)):
+        ok = np.zeros(len(o0), bool)
+        for batch in np.array_split(np.arange(len(o0)), max(1, len(o0) // STRAIGHT_BATCH)):
             a = seg[0] + o0[batch, None] * n  # (C, 2)
             b = seg[1] + o1[batch, None] * n
             pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
-            ok = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
-            # its ends start and end turns: in the curves' area
-            ok &= [turns.collision_free(np.stack([a[k], b[k]]), self.free) if ok[k] else False
-                   for k in range(len(batch))]
-            if ok.any():
-                k = int(np.argmax(ok))
-                return np.stack([a[k], b[k]])
-        return None
+            ok[batch] = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+        # its ends start and end turns: in the curves' area
+        for k in np.flatnonzero(ok):
+            ok[k] = turns.collision_free(np.stack([seg[0] + o0[k] * n, seg[1] + o1[k] * n]), self.free)
+        if not ok.any():
+            return None
+        # the drivable pair nearest the middle of the drivable pairs
+        c0, c1 = o0[ok].mean(), o1[ok].mean()
+        k = np.flatnonzero(ok)[int(np.argmin(np.hypot(o0[ok] - c0, o1[ok] - c1)))]
+        return np.stack([seg[0] + o0[k] * n, seg[1] + o1[k] * n])
 
     def _reach(self, p: np.ndarray, u: np.ndarray, limit: float) -> float:
         """How far (px, at most ``limit``) the vehicle can drive straight from p along u."""
@@ -423,15 +432,24 @@ def plan_vehicle_path(
         ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
         for lane in ranked[:LANE_TRIES]:
             line = lines[lane]
-            if pose is not None and np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
-                line = line[::-1]
-            h0, h1 = _end_heading(line, reach)
             if pose is None:
-                chosen = (lane, line, None, h1)
+                # the first lane: driven towards the lane after it (its exit is where the
+                # first turn starts; leaving at the far end can be a dead end)
+                after = [ln for ln in ranked if ln != lane][:1]
+                if after and _exit_distance(line[::-1], lines[after[0]]) < _exit_distance(line, lines[after[0]]):
+                    line = line[::-1]
+                chosen = (lane, line, None, _end_heading(line, reach)[1])
                 break
-            turn = planner.turn(pose, (line[0, 0], line[0, 1], h0))
-            if turn is not None:
-                chosen = (lane, line, turn, h1)
+            if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
+                line = line[::-1]
+            # entered at the end nearer the vehicle, else (no turn fits there) at the other
+            for entry in (line, line[::-1]):
+                h0, h1 = _end_heading(entry, reach)
+                turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+                if turn is not None:
+                    chosen = (lane, entry, turn, h1)
+                    break
+            if chosen is not None:
                 break
         if chosen is None:
             for lane in pending:
@@ -479,19 +497,23 @@ def plan_vehicle_path(
 
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
-                    valid: np.ndarray | None = None, spacing_px: float | None = None) -> VehiclePath:
+                    valid: np.ndarray | None = None, spacing_px: float | None = None,
+                    fine_rows: turns.FineRows | None = None) -> VehiclePath:
     """Order the detections and plan the drivable coverage path of one field (net px).
 
     mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
     the field's one scale value (issue 10), which converts ``config.robot`` and
     ``config.mission_tolerance_m`` to px; spacing_px: the row spacing in net px, measured
-    once by the pipeline (None: the ordering measures it)."""
+    once by the pipeline (None: the ordering measures it); fine_rows: the source raster's
+    rows and mapped area on the drivable sub-cells (``turns.FineRows``), which the clearance
+    is measured against (None: the rows of ``mask`` and ``valid``)."""
     from ..order import order_detections
 
     robot = config.robot
     waypoints, lanes = order_detections(mask, detections, config, spacing_px)
     clearance = robot.clearance / metres_per_px
     tolerance = config.mission_tolerance_m / metres_per_px
-    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid)
+    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid,
+                                            fine_rows=fine_rows)
     return plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
                              robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)

@@ -43,7 +43,7 @@ _RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
 # The drivable area is built on sub-cells: at most MAX_FACTOR per px and axis (a sub-cell of
 # 0.25 px loses at most 0.35 px of clearance to the grid), and at most DRIVABLE_MAX_CELLS of
 # them (about 6 bytes each while building: ~100 MB)
-MAX_FACTOR = 4
+MAX_FACTOR = 8
 DRIVABLE_MAX_CELLS = 16_000_000
 PRECHECK_STEPS = 8  # a turn is first checked at this many sample steps apart
 
@@ -226,6 +226,32 @@ class DrivableArea:
         return self.fine.reshape(h, f, w, f).all(axis=(1, 3))
 
 
+def fine_factor(shape: tuple[int, int]) -> int:
+    """Sub-cells per px and axis of the drivable area of an (H, W) grid: the finest of
+    1..MAX_FACTOR within DRIVABLE_MAX_CELLS sub-cells."""
+    h, w = shape
+    return int(max(1, min(MAX_FACTOR, np.sqrt(DRIVABLE_MAX_CELLS / max(h * w, 1)))))
+
+
+@dataclass(frozen=True)
+class FineRows:
+    """The rows and the mapped area on the drivable area's sub-cells, read from the source
+    raster (``field.raster.read_mask_cover``): ``rows`` (H * factor, W * factor) bool, True
+    where a sub-cell overlaps a row pixel of the source raster (or a bridged gap), so that
+    every row pixel's square lies inside the True sub-cells; ``valid`` the same shape, True
+    where every source pixel the sub-cell overlaps is mapped, or None (all mapped).
+
+    Why: the (H, W) grid the planner works on resamples the source raster by pixel centres
+    (nearest neighbour when it grows, a max rule when it shrinks), which moves a row's edges
+    by up to a pixel; on the sample field a lane 1.25 m wide in the source became 0.96 m. The
+    clearance is a guarantee to the source raster's row pixel edges (issue 17), so it is
+    measured against these sub-cells, which cover those edges and add at most one sub-cell."""
+
+    rows: np.ndarray
+    valid: np.ndarray | None
+    factor: int
+
+
 def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = None,
              factor: int | None = None) -> DrivableArea:
     """The drivable area of a mask at a clearance: sub-cells (``factor`` per px and axis)
@@ -244,19 +270,28 @@ def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = N
 
 
 def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = None,
-                   factor: int | None = None) -> list[DrivableArea]:
-    """``drivable`` at several clearances, from one distance transform."""
+                   factor: int | None = None, fine_rows: FineRows | None = None) -> list[DrivableArea]:
+    """``drivable`` at several clearances, from one distance transform.
+
+    fine_rows: the rows and mapped area on the sub-cells (see ``FineRows``; its factor is
+    the sub-cells'); then ``rows`` gives only the grid's shape and ``valid`` is not used."""
     rows = np.asarray(rows, bool)
     h, w = rows.shape
-    if factor is None:
-        factor = int(max(1, min(MAX_FACTOR, np.sqrt(DRIVABLE_MAX_CELLS / max(h * w, 1)))))
-    f = int(factor)
+    if fine_rows is not None:
+        f = int(fine_rows.factor)
+        rows_f = np.asarray(fine_rows.rows, bool)
+        if rows_f.shape != (h * f, w * f):
+            raise ValueError(f"fine rows of shape {rows_f.shape}, expected {(h * f, w * f)}")
+        free = ~rows_f if fine_rows.valid is None else ~rows_f & np.asarray(fine_rows.valid, bool)
+        rows = rows_f
+    else:
+        f = fine_factor((h, w)) if factor is None else int(factor)
 
-    def fine(a: np.ndarray) -> np.ndarray:
-        return np.repeat(np.repeat(a, f, axis=0), f, axis=1) if f > 1 else a
+        def fine(a: np.ndarray) -> np.ndarray:
+            return np.repeat(np.repeat(a, f, axis=0), f, axis=1) if f > 1 else a
 
-    rows_f = fine(rows)
-    free = ~rows_f if valid is None else ~rows_f & fine(np.asarray(valid, bool))
+        rows_f = fine(rows)
+        free = ~rows_f if valid is None else ~rows_f & fine(np.asarray(valid, bool))
     if not rows.any():
         return [DrivableArea(free, f) for _ in clearances_px]
     grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))

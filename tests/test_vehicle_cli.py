@@ -29,9 +29,6 @@ def _wpl(path: Path):
 
 
 @pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
-@pytest.mark.xfail(reason="issue 17, open: since the corridor ordering, the 12 px scale rule and gap bridging "
-                   "joined it, the vehicle planner drives 14 of the sample's 35 lanes for this car (30 on its branch)",
-                   strict=False)
 def test_sample_field_for_a_car(tmp_path):
     r = _plan("-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--robot-width", "1.0",
               "--turning-radius", "1.5", "--implement", "relay:0")  # fmt: skip

@@ -46,10 +46,16 @@ PIVOT_FINE_SPACINGS = 6.0
 PIVOT_MARGIN_SPACINGS = 2.0
 # lanes tried from where the vehicle is before the rest are left out (each try costs searches)
 LANE_TRIES = 8
+MAX_BACKTRACKS = 64  # lanes taken back, in all, when the vehicle reaches no further lane
 HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
 # straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
 # row, or rows of ragged length; the sample field's need up to ~6 R)
 EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
+# a lane's medial polyline (where no straight line fits): cross-sections this far apart (px)
+# and this far either side of the line between its ends (spacings)
+MEDIAL_STEP_PX = 1.0
+MEDIAL_HALF_SPACINGS = 0.5
+MEDIAL_MAX_VERTICES = 10  # more: the lane is too tight to drive smoothly (each is a mission item)
 
 
 @dataclass(frozen=True)
@@ -133,6 +139,18 @@ def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
     return float(np.arctan2(d0[1], d0[0])), float(np.arctan2(d1[1], d1[0]))
 
 
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices of each run of True in a 1-D bool array."""
+    x = np.concatenate([[False], flags, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(x))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _runs_as(entry: np.ndarray, line: np.ndarray) -> bool:
+    """Whether ``entry`` is ``line`` driven the way it runs (not reversed)."""
+    return bool(np.array_equal(entry[0], line[0]))
+
+
 def _exit_distance(line: np.ndarray, other: np.ndarray) -> float:
     """How far the end of ``line`` is from the nearer end of ``other`` (px)."""
     return float(min(np.hypot(*(other[0] - line[-1])), np.hypot(*(other[-1] - line[-1]))))
@@ -182,6 +200,9 @@ class CoveragePlanner:
         self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
         self._grid_args = (centre_cost, self.spacing)
         self._strict = None
+        # ids of the lane lines checked against the exact area (``_medial_line``): every
+        # vertex of them is a mission vertex (a simplification would move them)
+        self.exact_lines: set[int] = set()
 
     def fine_search(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray | None:
         """An A* path (K, 2) px from point p to point q through drivable sub-cells of the
@@ -221,6 +242,10 @@ class CoveragePlanner:
         straight = self._straight_near(np.stack([p2, q2]))
         if straight is not None:
             return straight
+        polyline = self._medial_line(p2, q2, lanes, label)
+        if polyline is not None:
+            self.exact_lines.add(id(polyline))
+            return polyline
         # only inside the lane (its corridor, else a band along p-q): a search through the
         # whole grid would drive a neighbouring lane
         if lanes is None:  # no corridors: the band along p-q alone
@@ -240,6 +265,100 @@ class CoveragePlanner:
             # ordering paired across lanes, as the A* planner drove them)
             return self.fine_search(p2, q2, self.spacing)
         return None
+
+    def _medial_line(self, p: np.ndarray, q: np.ndarray, lanes, label: int) -> np.ndarray | None:
+        """A drivable polyline (K, 2) px from p to q with few vertices, or None: the middle of
+        the drivable sub-cells across the lane (every MEDIAL_STEP_PX along p-q, within
+        MEDIAL_HALF_SPACINGS of it, in the lane's corridor), then its Douglas-Peucker
+        vertices, split only where a chord is not drivable in the exact area (the mission
+        keeps every vertex). For a lane with a slight bend, or ragged rows, where no
+        straight line keeps the clearance but the lane is wide enough all along."""
+        d = q - p
+        length = float(np.hypot(*d))
+        if length < 2 * MEDIAL_STEP_PX:
+            return None
+        u = d / length
+        n = np.array([-u[1], u[0]])
+        f = self.exact.factor
+        t = np.append(np.arange(0.0, length, MEDIAL_STEP_PX), length)
+        half = MEDIAL_HALF_SPACINGS * self.spacing
+        s = np.arange(-np.floor(half * f), np.floor(half * f) + 1) / f  # across, a sub-cell apart
+        pts = p + t[:, None, None] * u + s[None, :, None] * n  # (T, S, 2)
+        ok = self._ok(pts.reshape(-1, 2)).reshape(len(t), len(s))
+        if label > 0:  # in the lane's corridor, or (where the lane meets the headland) near an end
+            col = np.clip(np.floor(pts[..., 0]).astype(np.int64), 0, lanes.labels.shape[1] - 1)
+            row = np.clip(np.floor(pts[..., 1]).astype(np.int64), 0, lanes.labels.shape[0] - 1)
+            near_end = (t < self.spacing) | (t > length - self.spacing)
+            ok &= (lanes.labels[row, col] == label) | near_end[:, None]
+        centre = len(s) // 2
+        if not (ok[0, centre] and ok[-1, centre]):
+            return None
+        mid = np.empty(len(t))
+        lo_run, hi_run = np.empty(len(t)), np.empty(len(t))
+        lo_prev = hi_prev = centre
+        for i in range(len(t)):
+            runs = _runs(ok[i])
+            # the run overlapping the previous station's, the widest if several
+            runs = [(a, b) for a, b in runs if a <= hi_prev and b >= lo_prev]
+            if not runs:
+                return None
+            a, b = max(runs, key=lambda r: r[1] - r[0])
+            mid[i] = s[(a + b) // 2] if (a + b) % 2 == 0 else 0.5 * (s[(a + b) // 2] + s[(a + b) // 2 + 1])
+            lo_prev, hi_prev = a, b
+            lo_run[i], hi_run[i] = s[a], s[b]
+        mid[0] = mid[-1] = 0.0  # the ends are p and q
+        # smoothed along the lane (over one spacing), inside each station's run: fewer
+        # vertices; else the middles themselves
+        options = []
+        for width in (2.0, 0.5, 0.0):  # smoothed over this many spacings; 0: the middles
+            k = int(width * self.spacing / MEDIAL_STEP_PX)
+            across = mid
+            if k > 0:
+                kernel = np.ones(2 * k + 1) / (2 * k + 1)
+                across = np.clip(np.convolve(np.pad(mid, k, mode="edge"), kernel, mode="valid"), lo_run, hi_run)
+                across[0] = across[-1] = 0.0
+            options.append(p + t[:, None] * u + across[:, None] * n)
+        # mixing the options can lead to a vertex from which no station is reachable: then
+        # each option alone, the middles last
+        for opts in (options, *([o] for o in options)):
+            line = self._split(opts)
+            if line is not None and len(line) <= MEDIAL_MAX_VERTICES:
+                return line
+        return None  # too tight for a line of few vertices: left out, not a zigzag mission
+
+    def _split(self, options: list[np.ndarray]) -> np.ndarray | None:
+        """A polyline (K, 2) from the first to the last station of ``options`` (each (T, 2):
+        one candidate point per station, the first and last points shared), every chord
+        drivable in the exact area: from each vertex, the farthest station a drivable chord
+        reaches in any option (doubling, then bisecting; the earlier option on a tie); None
+        when no option's next station is reachable."""
+        last = len(options[0]) - 1
+
+        def reaches(v: np.ndarray, xy: np.ndarray, j: int) -> bool:
+            return bool(self._ok(_dense(np.stack([v, xy[j]]))).all())
+
+        def farthest(v: np.ndarray, xy: np.ndarray, i: int) -> int:
+            if reaches(v, xy, last):
+                return last
+            if not reaches(v, xy, i + 1):
+                return i
+            good, step = i + 1, 1
+            while good + step < last and reaches(v, xy, good + step):
+                good, step = good + step, step * 2
+            bad = min(good + step, last)
+            while bad - good > 1:
+                m = (good + bad) // 2
+                good, bad = (m, bad) if reaches(v, xy, m) else (good, m)
+            return good
+
+        out, i = [options[0][0]], 0
+        while i < last:
+            j, k = max((farthest(out[-1], xy, i), -k) for k, xy in enumerate(options))
+            if j == i:
+                return None
+            out.append(options[-k][j])
+            i = j
+        return np.array(out)
 
     def _centre_line(self, raw: np.ndarray) -> np.ndarray | None:
         """A drivable centre line from a search path (K, 2) px: the straight segment along it
@@ -416,19 +535,20 @@ def plan_vehicle_path(
             continue
         lines[lane] = line
 
-    pieces: list[np.ndarray] = []
-    rev_pieces: list[np.ndarray] = []
-    keep: list[int] = []
-    driven: list[tuple[int, int, int]] = []
-    wp_idx: list[int] = []  # the waypoints in driving order
-    count = 0  # vertices so far
+    # the lanes in driving order: (lane, its line as driven, the turn into it, its exit heading);
+    # when no lane can be reached from where the vehicle is, the last lane is taken back and
+    # that way of driving it is not tried again (a lane can end where no turn leaves it)
+    steps: list[tuple[int, np.ndarray, turns.Turn | None, float]] = []
+    dead: set[tuple[int, bool]] = set()  # (lane, driven as its line runs) that led nowhere
+    backtracks = 0
+    best: list = []
     pending = [lane for lane in order if lane in lines]
     position = {lane: k for k, lane in enumerate(order)}
-    pose = None  # where the vehicle is: (x, y, heading)
     while pending:
+        pose = None if not steps else (steps[-1][1][-1, 0], steps[-1][1][-1, 1], steps[-1][3])
         chosen = None
         # the lanes ahead in the order first, nearest first, then those skipped behind
-        at = position[driven[-1][0]] if driven else -1
+        at = position[steps[-1][0]] if steps else -1
         ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
         for lane in ranked[:LANE_TRIES]:
             line = lines[lane]
@@ -438,25 +558,49 @@ def plan_vehicle_path(
                 after = [ln for ln in ranked if ln != lane][:1]
                 if after and _exit_distance(line[::-1], lines[after[0]]) < _exit_distance(line, lines[after[0]]):
                     line = line[::-1]
-                chosen = (lane, line, None, _end_heading(line, reach)[1])
-                break
-            if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
-                line = line[::-1]
-            # entered at the end nearer the vehicle, else (no turn fits there) at the other
-            for entry in (line, line[::-1]):
-                h0, h1 = _end_heading(entry, reach)
-                turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
-                if turn is not None:
-                    chosen = (lane, entry, turn, h1)
-                    break
+                for entry in (line, line[::-1]):
+                    if (lane, _runs_as(entry, lines[lane])) not in dead:
+                        chosen = (lane, entry, None, _end_heading(entry, reach)[1])
+                        break
+            else:
+                if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
+                    line = line[::-1]
+                # entered at the end nearer the vehicle, else (no turn fits there) at the other
+                for entry in (line, line[::-1]):
+                    if (lane, _runs_as(entry, lines[lane])) in dead:
+                        continue
+                    h0, h1 = _end_heading(entry, reach)
+                    turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+                    if turn is not None:
+                        chosen = (lane, entry, turn, h1)
+                        break
             if chosen is not None:
                 break
         if chosen is None:
-            for lane in pending:
-                notes.append(f"lane {lane}: no turn at the turning radius reaches it")
+            if steps and backtracks < MAX_BACKTRACKS:
+                lane, entry, _, _ = steps.pop()
+                dead.add((lane, _runs_as(entry, lines[lane])))
+                pending.append(lane)
+                backtracks += 1
+                continue
             break
-        lane, line, turn, h1 = chosen
-        pending.remove(lane)
+        steps.append(chosen)
+        pending.remove(chosen[0])
+        if len(steps) > len(best):
+            best = list(steps)
+    steps = best  # the sequence that drove the most lanes
+    in_steps = {st[0] for st in steps}
+    for lane in lines:
+        if lane not in in_steps:
+            notes.append(f"lane {lane}: no turn at the turning radius reaches it")
+
+    pieces: list[np.ndarray] = []
+    rev_pieces: list[np.ndarray] = []
+    keep: list[int] = []
+    driven: list[tuple[int, int, int]] = []
+    wp_idx: list[int] = []  # the waypoints in driving order
+    count = 0  # vertices so far
+    for lane, line, turn, _ in steps:
         lane_rev = np.zeros(len(line), bool)
         if turn is not None:
             body = turn.xy[1:-1]
@@ -471,14 +615,13 @@ def plan_vehicle_path(
         pieces.append(line)
         rev_pieces.append(lane_rev)
         count += len(line)
-        keep += [start, count - 1]
+        keep += list(range(start, count)) if id(lines[lane]) in planner.exact_lines else [start, count - 1]
         driven.append((lane, start, count - 1))
         # the lane's two waypoints (as ordered and detected), the one nearer its entry first
         idx = np.flatnonzero(lane_ids == lane)
         if np.hypot(*(line[0] - waypoints.xy[idx[1]])) < np.hypot(*(line[0] - waypoints.xy[idx[0]])):
             idx = idx[::-1]
         wp_idx += [int(idx[0]), int(idx[1])]
-        pose = (line[-1, 0], line[-1, 1], h1)
 
     if pieces:
         xy = np.concatenate(pieces)

@@ -32,15 +32,18 @@ def _wpl(path: Path):
 def test_sample_field_for_a_car(tmp_path):
     r = _plan("-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--robot-width", "1.0",
               "--turning-radius", "1.5", "--implement", "relay:0")  # fmt: skip
-    # some lanes leave less than 0.5 m between the car's centre line and a row's pixel edge:
-    # they are left out and reported (exit 1), never driven closer
+    # some lanes leave less than 0.5 m between the car's centre line and a row's pixel edge
+    # of the source raster (measured at 0.25 m/px: lanes 2, 7, 16, 19, 23 and 28 are under
+    # 1 m wide over a fifth of their length or more): they are left out and reported
+    # (exit 1), never driven closer
     assert r.exit_code == 1, r.output
     assert "no centre line keeps the clearance" in r.output
     rows, nav = _wpl(tmp_path / "m.waypoints")
     relays = [r for r in rows if r[3] == "181"]
     lanes = len(relays) // 2
-    assert lanes >= 28 and len(relays) == 2 * lanes
-    assert len(nav) <= 13 * lanes  # waypoints per lane, turns included (a straight lane has 2)
+    assert lanes >= 22 and len(relays) == 2 * lanes  # 14 before the clearance was measured on the source raster
+    assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
+    assert len(nav) <= 12 * lanes  # waypoints per lane, turns included (a straight lane has 2)
     info = open_field(SAMPLE)
     occ, _ = read_mask(info)
     xy = georef.lonlat_to_src(nav, info.transform, info.crs)  # src px: 0.25 m

@@ -89,7 +89,8 @@ def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale
     return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid)
 
 
-def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bridged: np.ndarray):
+def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bridged: np.ndarray,
+                      m_per_px: float | None = None):
     """The rows the vehicle planner's clearance is measured against (``turns.FineRows``): the
     source raster's row pixels covered by the drivable area's sub-cells (``ratio``: src px
     per net px; ``part``: a ``blocks.FieldPart`` or None), with the gaps ``bridge_gaps``
@@ -99,7 +100,7 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
     from .field.raster import read_mask_cover
     from .vehicle.turns import FineRows, fine_factor
 
-    f = fine_factor(mask.shape)
+    f = fine_factor(mask.shape, m_per_px)
     shape = (mask.shape[0] * f, mask.shape[1] * f)
     window = None if part is None else part.rio_window()
     rows, valid = read_mask_cover(info, window, shape, ratio / f)
@@ -217,7 +218,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
     # the vehicle's clearance is to the source raster's row pixel edges, not to the net px
     # mask's (resampling moves them by up to a pixel)
-    fine_rows = vehicle_fine_rows(info, part, ratio, mask, bridged) if config.planner == "vehicle" else None
+    fine_rows = (vehicle_fine_rows(info, part, ratio, mask, bridged, scale.m_per_px)
+                 if config.planner == "vehicle" else None)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows)
     planned = vehicle.planned()
     seconds["plan"] = time.perf_counter() - t0

@@ -28,6 +28,7 @@ def _wpl(path: Path):
     return rows, nav
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 def test_sample_field_for_a_car(tmp_path):
     r = _plan("-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--robot-width", "1.0",

@@ -657,6 +657,6 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     clearance = robot.clearance / metres_per_px
     tolerance = config.mission_tolerance_m / metres_per_px
     free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid,
-                                            fine_rows=fine_rows)
+                                            turns.fine_factor(mask.shape, metres_per_px), fine_rows)
     return plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
                              robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)

@@ -40,10 +40,14 @@ DUBINS_WORDS = {
     "LRL": (LEFT, RIGHT, LEFT),
 }
 _RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
-# The drivable area is built on sub-cells: at most MAX_FACTOR per px and axis (a sub-cell of
-# 0.25 px loses at most 0.35 px of clearance to the grid), and at most DRIVABLE_MAX_CELLS of
-# them (about 6 bytes each while building: ~100 MB)
+# The drivable area is built on sub-cells (``fine_factor`` per px and axis; a sub-cell of
+# 1 / f px loses at most sqrt(2) / f px of clearance to the grid), at most DRIVABLE_MAX_CELLS
+# of them (about 6 bytes each while building: ~100 MB). A sub-cell of 1 / BASE_FACTOR px; finer where that is over SUBCELL_M on the ground (the
+# clearance a lane loses to the grid: on the sample field, 0.24 m/px, 4 per px drove 18 of
+# its lanes for a 1 m car, 5 per px 22), up to MAX_FACTOR
+BASE_FACTOR = 4
 MAX_FACTOR = 8
+SUBCELL_M = 0.05
 DRIVABLE_MAX_CELLS = 16_000_000
 PRECHECK_STEPS = 8  # a turn is first checked at this many sample steps apart
 
@@ -226,11 +230,13 @@ class DrivableArea:
         return self.fine.reshape(h, f, w, f).all(axis=(1, 3))
 
 
-def fine_factor(shape: tuple[int, int]) -> int:
-    """Sub-cells per px and axis of the drivable area of an (H, W) grid: the finest of
-    1..MAX_FACTOR within DRIVABLE_MAX_CELLS sub-cells."""
+def fine_factor(shape: tuple[int, int], m_per_px: float | None = None) -> int:
+    """Sub-cells per px and axis of the drivable area of an (H, W) grid: BASE_FACTOR, or
+    more (up to MAX_FACTOR) where a sub-cell would be wider than SUBCELL_M on the ground
+    (``m_per_px`` given), and at most DRIVABLE_MAX_CELLS sub-cells in all."""
     h, w = shape
-    return int(max(1, min(MAX_FACTOR, np.sqrt(DRIVABLE_MAX_CELLS / max(h * w, 1)))))
+    want = BASE_FACTOR if m_per_px is None else max(BASE_FACTOR, int(np.ceil(m_per_px / SUBCELL_M - 1e-9)))
+    return int(max(1, min(want, MAX_FACTOR, np.sqrt(DRIVABLE_MAX_CELLS / max(h * w, 1)))))
 
 
 @dataclass(frozen=True)

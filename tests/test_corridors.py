@@ -282,3 +282,24 @@ def test_config_is_honoured():
     mask, ends = straight()
     strict = CorridorConfig(min_length_spacings=50.0)
     assert len(find_corridors(mask, strict)) == 0
+
+
+def test_route_drives_one_side_of_a_hole_then_the_other():
+    # a hole in the middle of a block (an interior headland 4 spacings long across 4 rows):
+    # the lanes through it are split in two; the route drives the lanes on one side of the
+    # hole lane by neighbouring lane, then those on the other, never to and fro across it
+    # (satellite img69: levels of the breadth-first chain alternated between the two sides)
+    mask, _ = straight(12, angle_deg=90.0, size=260)
+    centre = mask.shape[0] // 2
+    x0 = int(130 - 2.5 * SPACING)
+    mask[centre - 28 : centre + 28, x0 : x0 + int(5 * SPACING)] = False
+    cs = find_corridors(mask)
+    assert len(cs) > 11  # the lanes through the hole are two corridors each
+    rt = route(cs)
+    assert sorted(rt.order.tolist()) == list(range(len(cs)))
+    rows = [{cs.corridors[k].row_left, cs.corridors[k].row_right} for k in rt.order]
+    jumps = sum(not (p & q) for p, q in zip(rows[:-1], rows[1:]))
+    assert jumps <= 1  # one move back to the other side of the hole
+    side = [(1 if f else 0, 0 if f else 1) for f in rt.forward]  # (exit side, entry side)
+    across = sum(a[0] != b[1] for a, b in zip(side[:-1], side[1:]))
+    assert across <= 1

@@ -687,6 +687,72 @@ def _chain(adj: np.ndarray, mid: np.ndarray) -> np.ndarray:
     return np.lexsort((np.linalg.norm(mid - mid[far], axis=1), level))
 
 
+def _walk(adj: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """The lanes of one block in an order where each lane is, wherever it can be, a
+    neighbour (sharing a row) of the one before: from an outermost lane (``_chain``'s
+    first), the next is the unvisited neighbour with an end nearest to where the last lane
+    was left; when every neighbour is driven, the nearest unvisited lane (a move through
+    the headland). Where lanes split in two (a hole in the block, an interior headland, a
+    row starting inside the field) the levels of ``_chain`` alternate between the two
+    branches, and every move between them skips rows; this drives one branch, then the
+    other. On a block without splits it is ``_chain``'s order. ends (C, 2, 2) net px.
+    O(C^2) vectorised steps of O(C)."""
+    n = len(adj)
+    order = _chain(adj, ends.mean(axis=1))
+    if n <= 2:
+        return order
+    rank = np.empty(n, int)
+    rank[order] = np.arange(n)
+    first = int(order[0])
+    seen = np.zeros(n, bool)
+    seen[first] = True
+    out = [first]
+    # leave the first lane at the end nearer to its neighbours (the DP picks the senses later)
+    nb = np.flatnonzero(adj[first])
+    if len(nb):
+        d = np.linalg.norm(ends[nb][:, :, None, :] - ends[first][None, None, :, :], axis=3).min(axis=(0, 1))
+        pos = ends[first][int(np.argmin(d))]
+    else:
+        pos = ends[first][1]
+    cur = first
+    for _ in range(n - 1):
+        cand = np.flatnonzero(adj[cur] & ~seen)
+        if len(cand) == 0:
+            cand = np.flatnonzero(~seen)
+        dist = np.linalg.norm(ends[cand] - pos, axis=2)  # (K, 2)
+        best = dist.min(axis=1)
+        # ties (equal distances, exact on generated fields) go to the chain's order
+        k = int(np.lexsort((rank[cand], np.round(best, 6)))[0])
+        nxt = int(cand[k])
+        entry = int(np.argmin(dist[k]))
+        pos = ends[nxt][1 - entry]
+        seen[nxt] = True
+        out.append(nxt)
+        cur = nxt
+    return np.array(out, int)
+
+
+def _block_order(adj: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """The lanes of one block in driving order: ``_chain``'s or ``_walk``'s, whichever has
+    fewer moves across the block (from one end side, a / b, to the other: such a move
+    passes lanes by, and a serpentine has none), then the shorter headland travel in its
+    best senses (``_senses``); ``_chain`` on a tie. (Counting moves to lanes that share no
+    row misleads where rows touch: on the densest satellite field one row component holds
+    many rows, and the walk that had fewer such moves covered 0.37 of it, the chain 0.81.)
+    ends (C, 2, 2) net px."""
+    chain = _chain(adj, ends.mean(axis=1))
+    if len(chain) <= 2:
+        return chain
+    walk = _walk(adj, ends)
+
+    def score(order: np.ndarray) -> tuple[int, float]:
+        fwd, travel = _senses(ends, order, None)
+        exit_side, entry_side = np.where(fwd, 1, 0), np.where(fwd, 0, 1)
+        return int((exit_side[:-1] != entry_side[1:]).sum()), travel
+
+    return walk if score(walk) < score(chain) else chain
+
+
 def _senses(ends: np.ndarray, chain: np.ndarray, pos: np.ndarray | None) -> tuple[np.ndarray, float]:
     """The sense of each lane of a chain with the least turning, exactly: a dynamic
     programme over the chain with two states per lane (entered at a or at b).
@@ -737,7 +803,7 @@ def route(corridors: Corridors, ends: np.ndarray | None = None) -> Route:
     chains = []
     for b in np.unique(block):
         idx = np.flatnonzero(block == b)
-        chains.append(idx[_chain(share[np.ix_(idx, idx)], mid[idx])])
+        chains.append(idx[_block_order(share[np.ix_(idx, idx)], ends[idx])])
     centre = ends.reshape(-1, 2).mean(axis=0)
     pos = None
     order, forward, headland = [], [], 0.0

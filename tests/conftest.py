@@ -5,13 +5,21 @@ the ``-m 'not large'`` of pyproject's addopts, so the large ones must be "slow" 
 A shell without job control starts a background command (``pytest ... &``, nohup, some CI
 runners) with SIGINT ignored, and every child inherits that: the Ctrl-C tests' ``deepway`` would
 never see their SIGINT and finish its run instead. The test process restores Python's own
-handler, so its children start as from a terminal."""
+handler, so its children start as from a terminal.
+
+The tests run the kernels on the CPU target the CLI uses (``deepway_gis.jit``)."""
 
 from __future__ import annotations
 
 import signal
 
 import pytest
+
+from deepway_gis.jit import use_shipped_target
+
+# the CPU target of the shipped compiled kernels (deepway_gis/_jit), as the CLI selects it:
+# in-process calls load them too, instead of compiling host code into the package's folder
+use_shipped_target()
 
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -17,9 +17,10 @@ numba the first time they run: about 5 s on a 2-core machine, most of the first
   (and caches that in the same folder, when it is writable, else in numba's usual places).
   ``tests/test_jit.py`` fails when a kernel's source changed and the cache was not rebuilt.
 
-Library users who never go through the CLI get numba's host-CPU code, compiled on first use
-and cached in the same folder. Nothing here is needed for correctness: without the folder
-(or with another numba), the kernels compile as they always did.
+A program that imports numba before deepway keeps its own CPU target: deepway's kernels then
+compile for it on first use (and are cached in the same folder when it is writable). Nothing
+here is needed for correctness: without the folder (or with another numba), the kernels
+compile as they always did.
 """
 
 from __future__ import annotations
@@ -72,7 +73,14 @@ def _register_locator() -> None:
 
 
 def njit(fn):
-    """``numba.njit(cache=True)`` with the package's cache folder first."""
+    """``numba.njit(cache=True)`` with the package's cache folder first. The first kernel
+    module imported selects the shipped target (``use_shipped_target``) when numba is not
+    imported yet, so library users load the shipped kernels too; a program that imported numba
+    before deepway keeps its own target, and deepway's kernels compile for it on first use."""
+    import sys
+
+    if "numba" not in sys.modules:
+        use_shipped_target()
     import numba
 
     _register_locator()

@@ -182,7 +182,7 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
     except KeyboardInterrupt."""
     from .atomic import staged
     from .detect.onnx import get_detector
-    from .pipeline import run_field
+    from .pipeline import needs_lines, run_field
     from .rows.blocks import split_field
 
     t0 = time.perf_counter()
@@ -199,7 +199,7 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
         get_detector(s.model_path, s.detector_threads)  # loaded once per worker, with its threads
         with staged() as pending:  # renamed into place by the parent, with the raster's vector files
             report = run_field(job.input, outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
-                               progress, part, info)
+                               progress, part, info, lines=needs_lines(job.path, job.names.rows, job.names.lanes))
         return Done(task.job_id, task.index, replace(report, seconds=time.perf_counter() - t0), report.plan,
                     tuple(pending))
     except DeepwayError as exc:

@@ -165,8 +165,11 @@ def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
 
 
 def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=None, progress=None,
-               part=None, info: FieldInfo | None = None) -> FieldResult:
+               part=None, info: FieldInfo | None = None, lines: bool = True) -> FieldResult:
     """Plan one GeoTIFF field. Raises InputError for a bad input, ModelError for a bad model.
+
+    lines: also trace the rows' and lanes' centre lines (``rows.rowmap``, the rows and lanes
+    layers); False when no output holds them (``needs_lines``), a third of a field's time.
 
     part: a ``blocks.FieldPart`` (a block or parcel: a src px window and polygon of the
     raster); only it is read and planned, and the plan carries its field_id and attrs.
@@ -227,11 +230,13 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         progress("plan", 1, 1)
 
     t0 = time.perf_counter()
-    wp = planned.waypoints
-    keep = np.isin(np.asarray(wp.lane), planned.driven)  # a lane the path could not reach is no lane line
-    driven = replace(wp, xy=wp.xy[keep], conf=wp.conf[keep], group=np.asarray(wp.group)[keep],
-                     lane=np.asarray(wp.lane)[keep])  # fmt: skip
-    rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale)
+    rm = None
+    if lines:
+        wp = planned.waypoints
+        keep = np.isin(np.asarray(wp.lane), planned.driven)  # a lane the path could not reach is no lane line
+        driven = replace(wp, xy=wp.xy[keep], conf=wp.conf[keep], group=np.asarray(wp.group)[keep],
+                         lane=np.asarray(wp.lane)[keep])  # fmt: skip
+        rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale)
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -421,18 +426,33 @@ class FieldReport:
 
 def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: MissionSettings = MissionSettings(),
               invert: bool = False, model_path=None, overwrite: bool = False, progress=None,
-              part=None, info: FieldInfo | None = None) -> FieldReport:
+              part=None, info: FieldInfo | None = None, lines: bool | None = None) -> FieldReport:
     """Plan one field (or one ``part`` of it, see ``plan_field``) and write its outputs: the one
     function that runs a field, for the CLI, the batch workers and QGIS (through the CLI).
     Raises the library's typed errors; a plan that left lanes out still writes what it
-    planned and is reported as "incomplete". The report carries the plan (``plan``)."""
+    planned and is reported as "incomplete". The report carries the plan (``plan``).
+    lines: whether the plan carries the rows and lanes layers (None: when ``outputs`` holds
+    them, ``needs_lines``; a batch worker, whose parent writes the vector files, is told)."""
     t0 = time.perf_counter()
     check_outputs(outputs, overwrite)
+    if lines is None:
+        lines = needs_lines(outputs.path, outputs.rows, outputs.lanes)
     result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
-                        info=info)
+                        info=info, lines=lines)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
         written = write_outputs(result, outputs, missions, overwrite)
     return field_report(path, result, written, time.perf_counter() - t0)
+
+
+def needs_lines(path, rows=None, lanes=None) -> bool:
+    """Whether the outputs hold the rows' and lanes' centre lines: ``--rows`` or ``--lanes``,
+    or a path file of a format with several layers (GeoPackage, KML)."""
+    from .export.formats import vector_format
+
+    if rows or lanes:
+        return True
+    fmt = vector_format(Path(path).suffix) if path else None
+    return bool(fmt is not None and fmt.multi_layer)
 
 
 def field_report(path, result: FieldResult, written, seconds: float) -> FieldReport:

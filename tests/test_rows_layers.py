@@ -99,3 +99,20 @@ def test_export_guidance_needs_lanes(tmp_path):
     res = CliRunner().invoke(app, ["export", str(geo), "--isoxml", str(tmp_path / "T")])
     assert res.exit_code == 2
     assert "no lanes layer" in res.output
+
+
+def test_the_row_map_is_traced_only_for_outputs_that_hold_it(tmp_path):
+    """Issue 20: the rows' and lanes' centre lines (a third of a field's time) only when an
+    output holds them: --rows, --lanes, or a GeoPackage / KML path file."""
+    from deepway_gis.pipeline import Outputs, needs_lines, run_field
+
+    assert not needs_lines(tmp_path / "p.geojson") and not needs_lines(tmp_path / "p.shp") and not needs_lines(None)
+    assert needs_lines(tmp_path / "p.gpkg") and needs_lines(tmp_path / "p.KML")
+    assert needs_lines(tmp_path / "p.geojson", rows=tmp_path / "r.geojson")
+    assert needs_lines(None, lanes=tmp_path / "l.geojson")
+    sample = SAMPLES / "straight_utm32n.tif"
+    light = run_field(sample, Outputs(tmp_path / "p.geojson"))
+    assert light.plan.rows == [] and light.plan.lanes == []
+    full = run_field(sample, Outputs(tmp_path / "p.gpkg"))
+    assert full.plan.rows and full.plan.lanes
+    assert full.lanes_planned == light.lanes_planned and full.length_m == light.length_m

@@ -134,6 +134,26 @@ def test_unreachable_lane_is_reported():
     assert path.left_out and "lane 1" in path.left_out[0]
 
 
+def test_a_first_waypoint_fenced_in_does_not_stop_the_path():
+    """A path whose first waypoint lies in a pocket of free space that reaches no other (a
+    detection inside a fence of rows) starts at the next waypoint: the other lanes are driven
+    (it stopped there, and every lane was left out: satellite_curved_dev img120 at --resample 2)."""
+    mask, a, b = straight_field(angle_deg=0)
+    mask = mask.copy()
+    box = np.zeros_like(mask)
+    c = np.floor(a[1]).astype(int)
+    cv2.rectangle(box.view(np.uint8), (c[0] - 4, c[1] - 4), (c[0] + 4, c[1] + 4), 1, 1)  # a fence round one end
+    waypoints = OrderedWaypoints(
+        np.array([a[1], b[1], b[2], a[2], a[3], b[3]]),
+        np.ones(6),
+        np.array([GROUP_A, GROUP_B, GROUP_B, GROUP_A, GROUP_A, GROUP_B]),
+        np.array([0, 0, 1, 1, 2, 2]),
+    )
+    path = plan_ordered(mask | box, waypoints, clearance_px=0.5)
+    assert path.lanes_total == 3 and path.lanes_planned == 2 and path.driven == (1, 2)
+    assert path.left_out == ["lane 0: no collision-free path reaches it"]
+
+
 def test_too_few_detections_give_an_empty_incomplete_path_with_clusters():
     mask, a, _ = straight_field()
     path = plan_path(mask, _det(a[:1]), DEFAULT.with_(ordering="clusters"))

@@ -358,6 +358,8 @@ def plan_ordered(
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
         if cells is None:
             failed.add(lane)
+            if not pieces:  # nothing driven yet: the path starts at this waypoint instead (the
+                at = i  # first one may lie in a pocket of free space that reaches no other)
             continue
         if last is not None and np.abs(cells[0] - last).max() > 1:
             # the two searches snapped the shared waypoint to different free cells: join them

@@ -85,3 +85,24 @@ def test_thresholds_follow_one_rule():
     if default_model_path().is_file():  # the shipped model records its t_c (0.1), not the paper's
         det = Detector()
         assert det.thresholds(DEFAULT).conf_threshold == float(det.metadata["deepway.conf_threshold"])
+
+
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model yet")
+def test_the_network_sees_the_occupied_box_and_finds_the_same_waypoints():
+    """Issue 20: a field in a corner of a large empty mask is detected on its bounding box plus
+    a margin; the waypoints are those of the whole mask (the cells outside are P = 0)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rowfields import straight_field
+
+    field, _, _ = straight_field(angle_deg=20)
+    mask = np.zeros((900, 1000), bool)
+    mask[37 : 37 + field.shape[0], 51 : 51 + field.shape[1]] = field
+    det = Detector()
+    cropped, whole = det.raw(mask), det.raw(mask, crop_margin=0)
+    assert cropped.shape == whole.shape
+    a, b = decode(cropped, det.k, 0.5), decode(whole, det.k, 0.5)
+    assert len(a) == len(b) > 0
+    assert np.abs(np.sort(a.xy, axis=0) - np.sort(b.xy, axis=0)).max() < 0.5

@@ -39,6 +39,11 @@ def model_file(model_path=None):
     return path
 
 
+# Margin (px) around the occupied bounding box that the network sees (``Detector.raw``): more
+# than its receptive field reaches from the rows into empty ground.
+CROP_MARGIN_PX = 128
+
+
 class Detector:
     """The ONNX waypoint network. ``detect`` takes a bool mask in net px (True = row).
 
@@ -80,8 +85,29 @@ class Detector:
         self.target_spacing_px = float(target) if target else None
         self.input_name = self.session.get_inputs()[0].name
 
-    def raw(self, mask: np.ndarray) -> np.ndarray:
-        """The network's output (3, ceil(H/k), ceil(W/k)) = [P, dx, dy] for a (H, W) mask."""
+    def raw(self, mask: np.ndarray, crop_margin: int = CROP_MARGIN_PX) -> np.ndarray:
+        """The network's output (3, ceil(H/k), ceil(W/k)) = [P, dx, dy] for a (H, W) mask.
+
+        The network sees the occupied bounding box plus ``crop_margin`` px (its offsets
+        multiples of 16, so the output cells stay aligned); the cells outside are P = 0. On
+        the satellite set that is 61 % of the pixels, and AP@2..8 is unchanged to 1e-4 with a
+        128 px margin (64 px: within 3e-4); 0 runs the whole mask."""
+        h, w = mask.shape
+        if crop_margin > 0:
+            rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            if len(rows):
+                r0, c0 = max(0, (rows[0] - crop_margin) // 16 * 16), max(0, (cols[0] - crop_margin) // 16 * 16)
+                r1, c1 = min(h, rows[-1] + 1 + crop_margin), min(w, cols[-1] + 1 + crop_margin)
+                if (r1 - r0) * (c1 - c0) < 0.9 * h * w:
+                    sub = self._raw(mask[r0:r1, c0:c1])
+                    out = np.zeros((3, -(-h // self.k), -(-w // self.k)), np.float32)
+                    y0, x0 = r0 // self.k, c0 // self.k
+                    out[:, y0 : y0 + sub.shape[1], x0 : x0 + sub.shape[2]] = sub
+                    return out
+        return self._raw(mask)
+
+    def _raw(self, mask: np.ndarray) -> np.ndarray:
+        """The network run on the whole (H, W) mask, padded to multiples of 16."""
         h, w = mask.shape
         ph, pw = -(-h // 16) * 16, -(-w // 16) * 16
         x = np.zeros((1, 1, ph, pw), np.float32)

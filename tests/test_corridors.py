@@ -303,3 +303,17 @@ def test_route_drives_one_side_of_a_hole_then_the_other():
     side = [(1 if f else 0, 0 if f else 1) for f in rt.forward]  # (exit side, entry side)
     across = sum(a[0] != b[1] for a, b in zip(side[:-1], side[1:]))
     assert across <= 1
+
+
+def test_lanes_of_rows_converging_to_their_ends_are_found():
+    # three rows fanning out of one end of a block (satellite_curved_dev img106): their lanes
+    # narrow to 2 px where the rows meet; the headland test ahead of such an end measures the
+    # lane's width there, not its median width (3 spacings), whose disc reached the next rows
+    mask = np.zeros((260, 360), np.uint8)
+    for i in range(5):  # parallel rows, 12 px apart
+        cv2.line(mask, (20, 60 + 12 * i), (320, 60 + 12 * i), 1, 3)
+    for start, end in [((40, 113), (320, 150)), ((40, 118), (320, 200)), ((30, 124), (320, 240))]:
+        cv2.line(mask, start, end, 1, 3)
+    cs = find_corridors(mask.astype(bool))
+    assert len(cs) == 7  # 8 rows, 7 lanes
+    assert max(c.width_px for c in cs.corridors) > 20  # the widest fan lane, 3 spacings wide at its open end

@@ -450,7 +450,12 @@ def _blocked_ends(corridors: list[Corridor], rows_lab: np.ndarray, spacing: floa
     h, w = rows_lab.shape
     tmp = Corridors(corridors, rows_lab, spacing, 0.0)
     tips, out_dir = tmp.ends(), _end_directions(tmp)
-    r = np.maximum(1.0, reach * 0.5 * np.repeat([c.width_px for c in corridors], 2))
+    # the half width at the end itself where the lane narrows there (a fan's rows converging
+    # to its ends): a disc of the lane's median width reaches past its own rows there
+    dist = cv2.distanceTransform((rows_lab == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5)
+    tc = np.floor(tips).astype(int)
+    at_end = dist[tc[:, 1].clip(0, h - 1), tc[:, 0].clip(0, w - 1)]
+    r = np.maximum(1.0, reach * np.minimum(0.5 * np.repeat([c.width_px for c in corridors], 2), at_end))
     g = np.arange(-np.ceil(r.max()), np.ceil(r.max()) + 1)
     disc = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r.max()]

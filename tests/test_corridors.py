@@ -317,3 +317,14 @@ def test_lanes_of_rows_converging_to_their_ends_are_found():
     cs = find_corridors(mask.astype(bool))
     assert len(cs) == 7  # 8 rows, 7 lanes
     assert max(c.width_px for c in cs.corridors) > 20  # the widest fan lane, 3 spacings wide at its open end
+
+
+def test_the_shortest_row_of_a_tapering_block_keeps_its_lane():
+    # a block whose rows shorten to 1.4 spacings (satellite_curved_dev img118 after the scale
+    # rule's 0.26x: rows of 20 px area); the last row is a row, not a speck, and its lane is found
+    mask = np.zeros((200, 240), np.uint8)
+    for i, length in enumerate([200, 170, 140, 110, 80, 50, 20]):
+        cv2.line(mask, (220 - length, 40 + 14 * i), (220, 40 + 14 * i), 1, 3)
+    cs = find_corridors(mask.astype(bool))
+    assert len(cs) == 6
+    assert min(c.length_px for c in cs.corridors) > 10

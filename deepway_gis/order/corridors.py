@@ -53,8 +53,12 @@ class CorridorConfig:
     # Holes in a row shorter than this are closed along the local row direction; measured on
     # satellite_curved_dev: hand-drawn rows have gaps of 2-6 px at spacings of 10-20 px.
     gap_close_spacings: float = 0.6
-    # Components smaller than this (px, as a share of spacing x row width x 2) are specks, not rows.
-    min_row_area_spacings: float = 2.0
+    # Components smaller than this (px, as a share of spacing x row width) are specks, not rows:
+    # half a spacing of row. Measured: at 2.0 (two spacings of row) the shortest rows of a
+    # block's tapering end were dropped with their lanes (satellite_curved_dev img118, rows
+    # 0.8-1 spacing long after the scale rule's 0.26x); 0.5 keeps them, and no satellite field
+    # is worse (img75 0.964 -> 1.0).
+    min_row_area_spacings: float = 0.5
     # Pieces of centre line shorter than this are junction artefacts, not lanes. Measured on
     # satellite_curved_dev (lanes whose both ends match a label, of 436): 1.0 finds 425 with
     # 433 corridors, 2.0 finds 424 (img118's last lanes are 1.2 spacings long).

@@ -25,7 +25,7 @@ from .errors import InputError, PlanIncomplete
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
-from .types import WARNING, Detections, FieldInfo, FieldLine, FieldPlan, PlannedPath, RowSpacing
+from .types import WARNING, Detections, FieldInfo, FieldLine, FieldPlan, OrderedWaypoints, PlannedPath, RowSpacing
 from .export.mission import Implement
 from .vehicle.coverage import VehiclePath
 
@@ -128,6 +128,13 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     planned = plan_path(blocked, detections, config, clearance_px=scale.px(config.robot.clearance),
                         spacing_px=spacing_px)
     xy, wp = planned.xy, planned.waypoints
+    driven = np.isin(wp.lane, np.asarray(planned.driven, int))
+    if not driven.all():
+        # the waypoints of the lanes driven only (as the vehicle planner gives them): the ends
+        # of a lane left out are not on the path, and their nearest vertices, anywhere along
+        # it, pushed every later waypoint's vertex past the lanes driven in between
+        wp = OrderedWaypoints(wp.xy[driven], wp.conf[driven], wp.group[driven], wp.lane[driven],
+                              list(wp.left_out), list(wp.ignored))
     if len(xy) == 0 or len(wp) == 0:
         keep = np.zeros(0, int)
     else:  # the waypoints are vertices of the path (the planner keeps them): the nearest one, in order

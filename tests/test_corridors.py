@@ -303,3 +303,28 @@ def test_route_drives_one_side_of_a_hole_then_the_other():
     side = [(1 if f else 0, 0 if f else 1) for f in rt.forward]  # (exit side, entry side)
     across = sum(a[0] != b[1] for a, b in zip(side[:-1], side[1:]))
     assert across <= 1
+
+
+def test_lanes_of_rows_converging_to_their_ends_are_found():
+    # three rows fanning out of one end of a block (satellite_curved_dev img106): their lanes
+    # narrow to 2 px where the rows meet; the headland test ahead of such an end measures the
+    # lane's width there, not its median width (3 spacings), whose disc reached the next rows
+    mask = np.zeros((260, 360), np.uint8)
+    for i in range(5):  # parallel rows, 12 px apart
+        cv2.line(mask, (20, 60 + 12 * i), (320, 60 + 12 * i), 1, 3)
+    for start, end in [((40, 113), (320, 150)), ((40, 118), (320, 200)), ((30, 124), (320, 240))]:
+        cv2.line(mask, start, end, 1, 3)
+    cs = find_corridors(mask.astype(bool))
+    assert len(cs) == 7  # 8 rows, 7 lanes
+    assert max(c.width_px for c in cs.corridors) > 20  # the widest fan lane, 3 spacings wide at its open end
+
+
+def test_the_shortest_row_of_a_tapering_block_keeps_its_lane():
+    # a block whose rows shorten to 1.4 spacings (satellite_curved_dev img118 after the scale
+    # rule's 0.26x: rows of 20 px area); the last row is a row, not a speck, and its lane is found
+    mask = np.zeros((200, 240), np.uint8)
+    for i, length in enumerate([200, 170, 140, 110, 80, 50, 20]):
+        cv2.line(mask, (220 - length, 40 + 14 * i), (220, 40 + 14 * i), 1, 3)
+    cs = find_corridors(mask.astype(bool))
+    assert len(cs) == 6
+    assert min(c.length_px for c in cs.corridors) > 10

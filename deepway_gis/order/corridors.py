@@ -53,8 +53,12 @@ class CorridorConfig:
     # Holes in a row shorter than this are closed along the local row direction; measured on
     # satellite_curved_dev: hand-drawn rows have gaps of 2-6 px at spacings of 10-20 px.
     gap_close_spacings: float = 0.6
-    # Components smaller than this (px, as a share of spacing x row width x 2) are specks, not rows.
-    min_row_area_spacings: float = 2.0
+    # Components smaller than this (px, as a share of spacing x row width) are specks, not rows:
+    # half a spacing of row. Measured: at 2.0 (two spacings of row) the shortest rows of a
+    # block's tapering end were dropped with their lanes (satellite_curved_dev img118, rows
+    # 0.8-1 spacing long after the scale rule's 0.26x); 0.5 keeps them, and no satellite field
+    # is worse (img75 0.964 -> 1.0).
+    min_row_area_spacings: float = 0.5
     # Pieces of centre line shorter than this are junction artefacts, not lanes. Measured on
     # satellite_curved_dev (lanes whose both ends match a label, of 436): 1.0 finds 425 with
     # 433 corridors, 2.0 finds 424 (img118's last lanes are 1.2 spacings long).
@@ -450,7 +454,12 @@ def _blocked_ends(corridors: list[Corridor], rows_lab: np.ndarray, spacing: floa
     h, w = rows_lab.shape
     tmp = Corridors(corridors, rows_lab, spacing, 0.0)
     tips, out_dir = tmp.ends(), _end_directions(tmp)
-    r = np.maximum(1.0, reach * 0.5 * np.repeat([c.width_px for c in corridors], 2))
+    # the half width at the end itself where the lane narrows there (a fan's rows converging
+    # to its ends): a disc of the lane's median width reaches past its own rows there
+    dist = cv2.distanceTransform((rows_lab == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5)
+    tc = np.floor(tips).astype(int)
+    at_end = dist[tc[:, 1].clip(0, h - 1), tc[:, 0].clip(0, w - 1)]
+    r = np.maximum(1.0, reach * np.minimum(0.5 * np.repeat([c.width_px for c in corridors], 2), at_end))
     g = np.arange(-np.ceil(r.max()), np.ceil(r.max()) + 1)
     disc = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r.max()]

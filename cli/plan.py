@@ -56,8 +56,11 @@ def plan(
                                                   "(DO_SET_SERVO) or relay:N (DO_SET_RELAY).")] = None,
     turn_speed: Annotated[float | None, typer.Option("--turn-speed", help="Speed in headland turns, m/s "
                                                      "(DO_CHANGE_SPEED; needs --speed).")] = None,
-    max_items: Annotated[int | None, typer.Option("--max-items", help="Refuse a mission of more items "
-                                                  "(default 65535, MAVLink's limit).")] = None,
+    max_items: Annotated[int | None, typer.Option("--max-items", help="Refuse a mission of more items, home "
+                                                  "included (default 65535, MAVLink's limit).")] = None,
+    split: Annotated[bool, typer.Option("--split", help="Split a mission over --max-items into several, "
+                                        "cut at lane exits: m.waypoints gives m_1.waypoints, m_2.waypoints, "
+                                        "... (each starts where the last one stopped, with its own home).")] = False,
     planner: Annotated[str, typer.Option("--planner", help="grid: the A* path on the rows grown by the "
                                          "clearance (the default); vehicle: the drivable path of the vehicle "
                                          "(smooth lanes, turns of its radius), chosen whenever a vehicle option "
@@ -113,7 +116,7 @@ def plan(
                                max_gap_m=max_gap)
         missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
                                    parse_implement(implement) if implement else None, turn_speed,
-                                   config.mission_max_items)
+                                   config.mission_max_items, split)
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),
                               waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,

@@ -339,7 +339,7 @@ class Outputs:
 class MissionSettings:
     """How a planned field's missions are written. simplify_m: their lateral tolerance (the
     planner's ``Config.mission_tolerance_m`` for ``deepway plan``); implement, turn_speed,
-    max_items: see ``export.mission.write_missions`` and ``Drive``."""
+    max_items, split: see ``export.mission.write_missions`` and ``Drive``."""
 
     altitude: float = 0.0
     speed: float | None = None
@@ -348,6 +348,7 @@ class MissionSettings:
     implement: Implement | None = None
     turn_speed: float | None = None
     max_items: int = DEFAULT.mission_max_items
+    split: bool = False
 
 
 def check_outputs(outputs: Outputs, overwrite: bool) -> None:
@@ -377,10 +378,11 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
     if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
         vehicle = result.vehicle
         drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)
-        write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc, nav2=outputs.nav2,
-                       altitude=missions.altitude, speed=missions.speed, simplify_m=missions.simplify_m,
-                       vehicle=missions.vehicle, overwrite=overwrite, drive=drive, max_items=missions.max_items)
-        written += [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
+        done = write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc,
+                              nav2=outputs.nav2, altitude=missions.altitude, speed=missions.speed,
+                              simplify_m=missions.simplify_m, vehicle=missions.vehicle, overwrite=overwrite,
+                              drive=drive, max_items=missions.max_items, split=missions.split)
+        written += list(done.files)
     if outputs.preview:
         from .export.preview import render_preview, save_png
 

@@ -243,7 +243,7 @@ def test_write_missions_checks_every_output_first(plan, tmp_path):
     assert (tmp_path / "m.plan").read_text() == "keep"
     simple = mission.write_missions(plan.path_lonlat, keep, overwrite=True, **outs)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.plan", "m.waypoints", "m.yaml"]
-    assert len(json.loads((tmp_path / "m.plan").read_text())["mission"]["items"]) == len(simple)
+    assert len(json.loads((tmp_path / "m.plan").read_text())["mission"]["items"]) == len(simple.simple)
 
 
 def test_write_missions_to_missing_folder(plan, tmp_path):

@@ -77,3 +77,28 @@ def test_robot_file(tmp_path):
     bad.write_text("width_m = 1.0\nwheels = 4\n")
     r = _plan("-o", tmp_path / "p.gpkg", "--robot", bad)
     assert r.exit_code == 2 and "unknown key 'wheels'" in r.output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_split_missions(tmp_path):
+    """Over --max-items: refused (one line, exit 2, nothing written), or with --split one
+    mission per part, named m_1, m_2, ..., each in the limit and each a mission pymavlink reads."""
+    mavwp = pytest.importorskip("pymavlink.mavwp")
+    out = ["-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--qgc", tmp_path / "m.plan",
+           "--max-items", "400", "--implement", "relay:0", "--planner", "grid"]
+    r = _plan(*out)
+    assert r.exit_code == 2 and "more than --max-items 400" in r.output and "--split" in r.output
+    assert "Traceback" not in r.output and not list(tmp_path.iterdir())
+    r = _plan(*out, "--split")
+    assert r.exit_code == 0, r.output
+    parts = sorted(tmp_path.glob("m_*.waypoints"), key=lambda p: int(p.stem[2:]))
+    assert len(parts) >= 2 and len(list(tmp_path.glob("m_*.plan"))) == len(parts)
+    assert not (tmp_path / "m.waypoints").exists() and not (tmp_path / "m.plan").exists()
+    on = 0
+    for part in parts:
+        loader = mavwp.MAVWPLoader()
+        assert 2 <= loader.load(str(part)) <= 400
+        relays = [int(loader.wp(i).param2) for i in range(loader.count()) if loader.wp(i).command == 181]
+        on += relays.count(1)
+    assert on == 35  # every lane switched on once, in one of the parts

@@ -95,9 +95,83 @@ def test_too_many_items_is_refused_and_nothing_written(plan, tmp_path):
         mission.write_missions(plan.path_lonlat, None, mavlink=tmp_path / "m.waypoints", simplify_m=0.05,
                                drive=mission.Drive(_lanes(plan)), max_items=10)
     assert not list(tmp_path.iterdir())
+    with pytest.raises(OutputError, match="--split"):
+        mission.write_missions(plan.path_lonlat, None, mavlink=tmp_path / "m.waypoints", simplify_m=0.05,
+                               drive=mission.Drive(_lanes(plan)), max_items=10)
+    assert not list(tmp_path.iterdir())
 
 
 def test_turn_speed_needs_a_lane_speed(plan, tmp_path):
     with pytest.raises(InputError, match="--turn-speed needs --speed"):
         mission.write_missions(plan.path_lonlat, None, mavlink=tmp_path / "m.waypoints",
                                drive=mission.Drive(_lanes(plan), turn_speed=0.5))
+
+
+def _wpl_items(path):
+    rows = [line.split("\t") for line in path.read_text().splitlines()[1:]]
+    return [(int(r[3]), float(r[4]), float(r[5]), float(r[8]), float(r[9])) for r in rows]
+
+
+def test_split_at_lane_exits(tmp_path):
+    """--split: parts of at most --max-items items (home included), each starting where the
+    previous one stopped, with its home, speed and the implement off; every lane in one part."""
+    mavwp = pytest.importorskip("pymavlink.mavwp")
+    import json
+
+    from test_export import serpentine_plan as field
+
+    plan = field(lanes=8)
+    lanes = _lanes(plan)
+    drive = mission.Drive(lanes, implement=mission.parse_implement("relay:3"), turn_speed=0.5)
+    whole = mission.write_missions(plan.path_lonlat, None, mavlink=tmp_path / "all.waypoints", simplify_m=0.05,
+                                   speed=1.5, drive=drive)
+    total = len(_wpl_items(tmp_path / "all.waypoints"))
+    done = mission.write_missions(plan.path_lonlat, None, mavlink=tmp_path / "m.waypoints", qgc=tmp_path / "m.plan",
+                                  nav2=tmp_path / "m.yaml", simplify_m=0.05, speed=1.5, drive=drive, max_items=30,
+                                  split=True)
+    k = len(done.parts)
+    assert k >= 3 and total > 30
+    assert [p.name for p in done.files] == ([f"m_{i}.waypoints" for i in range(1, k + 1)]
+                                            + [f"m_{i}.plan" for i in range(1, k + 1)] + ["m.yaml"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["all.waypoints", *(p.name for p in done.files)])
+    np.testing.assert_array_equal(done.simple, whole.simple)
+    relay_on = 0
+    previous_end = None
+    for i in range(1, k + 1):
+        loader = mavwp.MAVWPLoader()
+        n = loader.load(str(tmp_path / f"m_{i}.waypoints"))
+        assert n <= 30  # home included
+        items = [loader.wp(j) for j in range(n)]
+        assert items[0].current == 1 and items[0].command == mission.MAV_CMD_NAV_WAYPOINT  # home
+        assert items[1].command == mission.MAV_CMD_DO_CHANGE_SPEED and items[1].param2 == 1.5
+        nav = [w for w in items[1:] if w.command == mission.MAV_CMD_NAV_WAYPOINT]
+        assert (items[0].x, items[0].y) == (nav[0].x, nav[0].y)  # home where the part starts
+        if previous_end is not None:
+            assert (nav[0].x, nav[0].y) == previous_end  # where the previous part stopped
+        previous_end = (nav[-1].x, nav[-1].y)
+        relays = [int(w.param2) for w in items if w.command == mission.MAV_CMD_DO_SET_RELAY]
+        if i > 1:  # starts at the previous part's last lane exit: implement off there
+            assert relays[0] == 0
+            relays = relays[1:]
+        assert relays == [1, 0] * (len(relays) // 2) and relays  # whole lanes only, ends off
+        relay_on += relays.count(1)
+        doc = json.loads((tmp_path / f"m_{i}.plan").read_text())["mission"]
+        assert len(doc["items"]) + 1 <= 30
+        assert [it["doJumpId"] for it in doc["items"]] == list(range(1, len(doc["items"]) + 1))
+        np.testing.assert_allclose(doc["plannedHomePosition"][:2], [nav[0].x, nav[0].y], atol=1e-9)
+    assert relay_on == len(lanes)
+    assert len((tmp_path / "m.yaml").read_text().split("latitude")) - 1 == len(done.simple)  # nav2: one file
+
+
+def test_split_refuses_a_lane_over_the_limit(plan, tmp_path):
+    with pytest.raises(OutputError, match="cannot be split"):
+        mission.write_missions(plan.path_lonlat, None, mavlink=tmp_path / "m.waypoints", simplify_m=0.05,
+                               drive=mission.Drive(_lanes(plan)), max_items=3, split=True)
+    assert not list(tmp_path.iterdir())
+
+
+def test_split_names():
+    from pathlib import Path
+
+    assert mission.split_names(Path("a/m.plan"), 1) == [Path("a/m.plan")]
+    assert mission.split_names(Path("a/m.plan"), 2) == [Path("a/m_1.plan"), Path("a/m_2.plan")]

@@ -377,6 +377,78 @@ def drive_commands(kept: np.ndarray, drive: Drive, speed: float | None) -> dict[
     return after
 
 
+def split_names(path: Path | str, parts: int) -> list[Path]:
+    """The files of a mission split into ``parts`` (``--split``): ``m.waypoints`` gives
+    ``m_1.waypoints`` .. ``m_<parts>.waypoints``; one part keeps the name as given."""
+    path = Path(path)
+    if parts <= 1:
+        return [path]
+    return [path.with_name(f"{path.stem}_{k}{path.suffix}") for k in range(1, parts + 1)]
+
+
+def _leading_items(speed: float | None, vehicle: str) -> int:
+    """Items a mission holds before its first waypoint: home, [takeoff], [change speed]."""
+    return 1 + (vehicle == "copter") + (speed is not None)
+
+
+def _part_after(after: dict[int, list[MissionItem]], lo: int, hi: int, last: bool) -> dict[int, list[MissionItem]]:
+    """The commands of the waypoints lo..hi, indexed from 0. A part that is not the last one
+    ends at a lane's exit: the commands there for that lane (implement off, turn speed) stay,
+    a DO_SET_REVERSE for the leg after it (the next part's) does not, so each part ends
+    driving forward."""
+    out = {v - lo: list(after[v]) for v in range(lo, hi + 1) if v in after}
+    if not last and (hi - lo) in out:
+        out[hi - lo] = [it for it in out[hi - lo] if it.command != MAV_CMD_DO_SET_REVERSE]
+    return out
+
+
+def mission_parts(n: int, after: dict[int, list[MissionItem]], boundaries: Sequence[int], max_items: int,
+                  speed: float | None = None, vehicle: str = "rover") -> list[tuple[int, int]]:
+    """The waypoint ranges (first, last), inclusive, of a mission of ``n`` waypoints split
+    into missions of at most ``max_items`` items each (home included): each part as long as
+    it fits, ending at one of ``boundaries`` (waypoint indices: the lanes' exits), and the
+    next part starting at that same waypoint (where the vehicle stopped). Every part starts
+    with its own home, [takeoff] and [speed] items. OutputError when a stretch between two
+    boundaries does not fit in ``max_items`` on its own."""
+    cost = np.ones(n, int)
+    reverse_at = np.zeros(n, int)
+    for v, items in after.items():
+        cost[v] += len(items)
+        reverse_at[v] = sum(it.command == MAV_CMD_DO_SET_REVERSE for it in items)
+    csum = np.concatenate([[0], np.cumsum(cost)])
+    lead = _leading_items(speed, vehicle)
+
+    def count(lo: int, hi: int) -> int:
+        return int(lead + csum[hi + 1] - csum[lo] - (reverse_at[hi] if hi < n - 1 else 0))
+
+    cuts = np.unique([b for b in np.asarray(boundaries, int).ravel() if 0 < b < n - 1])
+    parts, lo = [], 0
+    while count(lo, n - 1) > max_items:
+        ahead = cuts[cuts > lo]
+        fits = [int(b) for b in ahead if count(lo, int(b)) <= max_items]
+        if not fits:
+            hi = int(ahead[0]) if len(ahead) else n - 1
+            nth = int(np.searchsorted(cuts, hi)) + 1  # the lane driven nth ends at hi
+            raise OutputError(f"the mission cannot be split into missions of at most --max-items {max_items} "
+                              f"items: lane {nth} in driving order, with the turn into it, alone needs "
+                              f"{count(lo, hi)}; raise --max-items or the tolerance")
+        hi = fits[-1]
+        parts.append((lo, hi))
+        lo = hi
+    parts.append((lo, n - 1))
+    return parts
+
+
+@dataclass(frozen=True)
+class Missions:
+    """What ``write_missions`` wrote: the simplified path, lonlat (K, 2), the files, and the
+    waypoint ranges (first, last) of each part when the mission was split (one: not split)."""
+
+    simple: np.ndarray
+    files: tuple[Path, ...]
+    parts: tuple[tuple[int, int], ...]
+
+
 def write_missions(
     lonlat: np.ndarray,
     keep: Sequence[int] | np.ndarray | None = None,
@@ -390,21 +462,25 @@ def write_missions(
     overwrite: bool = False,
     drive: Drive | None = None,
     max_items: int = DEFAULT.mission_max_items,
-) -> np.ndarray:
+    split: bool = False,
+) -> Missions:
     """Simplify the path lonlat (M, 2) keeping the vertices ``keep`` and write the missions asked.
 
     drive: the lanes, cusps, implement and turn speed (their vertices are kept and get their
-    commands, see ``drive_commands``). A mission of more than ``max_items`` items (home
-    excluded) is refused (OutputError). Every output is checked before anything is written
-    (exists without ``overwrite``, folder missing or read-only) and each is written
-    atomically. Returns the simplified path, lonlat (K, 2).
+    commands, see ``drive_commands``). A MAVLink or QGC mission of more than ``max_items``
+    items (home included: what an autopilot stores) is refused (OutputError), or with
+    ``split`` written as several missions of at most ``max_items`` items each, cut at lane
+    exits (``mission_parts``; files named by ``split_names``); Nav2's YAML has no item limit
+    and stays one file. Every output is checked before anything is written (exists without
+    ``overwrite``, folder missing or read-only) and the files appear together (atomically).
     """
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
     lonlat = _check_path(lonlat)
-    from ..options import SPEED_MS, check, check_mission
+    from ..options import MAX_ITEMS, SPEED_MS, check, check_mission
 
     check_mission(vehicle, altitude, speed, simplify_m, prefix="")
+    check("--max-items", max_items, MAX_ITEMS)
     if drive is not None and drive.turn_speed is not None:
         if speed is None:
             raise InputError("--turn-speed needs --speed (the lane speed to return to after a turn)")
@@ -416,20 +492,34 @@ def write_missions(
             forced += list(np.flatnonzero(np.diff(np.asarray(drive.reverse, bool))))
     kept = simplify_indices(lonlat, simplify_m, np.unique(np.asarray(forced, int)) if forced else None)
     simple = lonlat[kept]
-    after = drive_commands(kept, drive, speed) if drive is not None else None
-    count = len(mission_items(simple, altitude, speed, vehicle, after))
+    after = drive_commands(kept, drive, speed) if drive is not None else {}
+    parts = [(0, len(simple) - 1)]
     if mavlink is not None or qgc is not None:
+        count = 1 + len(mission_items(simple, altitude, speed, vehicle, after))
         if count > max_items:
-            raise OutputError(f"the mission has {count} items, more than --max-items {max_items} (MAVLink "
-                              f"counts at most 65535; small autopilots store a few hundred): raise the "
-                              f"tolerance or plan fewer lanes per mission")
-    if mavlink is not None:
-        write_wpl(mavlink, simple, altitude, speed, overwrite, vehicle, after)
-    if qgc is not None:
-        write_qgc_plan(qgc, simple, altitude, speed, vehicle, overwrite, after)
-    if nav2 is not None:
-        write_nav2_yaml(nav2, simple, overwrite)
-    return simple
+            if not split:
+                raise OutputError(f"the mission has {count} items, more than --max-items {max_items} (MAVLink "
+                                  f"counts at most 65535; small autopilots store a few hundred): raise the "
+                                  f"tolerance, plan fewer lanes per mission, or --split it into several")
+            pos = {int(v): k for k, v in enumerate(kept)}
+            if drive is not None and len(drive.lanes):
+                bounds = [pos[int(v)] for v in np.asarray(drive.lanes, int).reshape(-1, 2)[:, 1]]
+            else:  # no lanes known: the vertices kept (the lane ends)
+                bounds = [pos[int(v)] for v in forced if int(v) in pos]
+            parts = mission_parts(len(simple), after, bounds, max_items, speed, vehicle)
+    names = {k: split_names(p, len(parts)) for k, p in (("mavlink", mavlink), ("qgc", qgc)) if p is not None}
+    files = [p for ps in names.values() for p in ps] + ([Path(nav2)] if nav2 is not None else [])
+    atomic.check_writable(files, overwrite)
+    with atomic.all_or_nothing():
+        for k, (lo, hi) in enumerate(parts):
+            sub, sub_after = simple[lo : hi + 1], _part_after(after, lo, hi, k == len(parts) - 1)
+            if mavlink is not None:
+                write_wpl(names["mavlink"][k], sub, altitude, speed, overwrite, vehicle, sub_after)
+            if qgc is not None:
+                write_qgc_plan(names["qgc"][k], sub, altitude, speed, vehicle, overwrite, sub_after)
+        if nav2 is not None:
+            write_nav2_yaml(nav2, simple, overwrite)
+    return Missions(simple, tuple(files), tuple(parts))
 
 
 @dataclass(frozen=True)
@@ -481,6 +571,6 @@ def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: 
                 (lane_ends,) = wps.values()
             keep = vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
             simple = write_missions(lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify_m,
-                                    vehicle=vehicle, overwrite=overwrite, **out)
+                                    vehicle=vehicle, overwrite=overwrite, **out).simple
             done.append(ExportedMission(fid or Path(path_file).stem, len(lonlat), len(simple), tuple(out.values())))
     return done

@@ -46,6 +46,10 @@ def plan(
                                                          "(default 0: pivot turns).")] = None,
     reverse: Annotated[bool | None, typer.Option("--reverse/--no-reverse", help="May the vehicle reverse in the "
                                                  "headland (three-point turns; default no).")] = None,
+    headland: Annotated[float | None, typer.Option("--headland", help="Ground within M metres of the rows "
+                                                   "that is nodata or off the raster may be driven (a "
+                                                   "headland the mask does not map; default 0: only mapped "
+                                                   "ground).")] = None,
     robot: Annotated[Path | None, typer.Option("--robot", help="Vehicle file (TOML: width_m, margin_m, "
                                                "clearance_m, turning_radius_m, reverse); the options above "
                                                "override it.")] = None,
@@ -103,17 +107,18 @@ def plan(
 
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
                       astar_weight=astar_weight, workers=workers, tolerance=tolerance, max_items=max_items,
-                      max_gap=max_gap, threshold=threshold, rows_value=rows_value)
+                      max_gap=max_gap, threshold=threshold, rows_value=rows_value, headland=headland)
         check_mission(vehicle, altitude, speed, None)
         vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
         if planner not in ("grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner}")
-        vehicle_given = any(v is not None for v in (robot, robot_width, margin, clearance, turning_radius, reverse))
+        vehicle_given = any(v is not None for v in (robot, robot_width, margin, clearance, turning_radius, reverse,
+                                                    headland))
         config = DEFAULT.with_(planner="vehicle" if vehicle_given or planner == "vehicle" else planner,
                                row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
                                mission_max_items=max_items, conf_threshold=conf_threshold,
                                astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
-                               max_gap_m=max_gap)
+                               max_gap_m=max_gap, headland_m=headland)
         missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
                                    parse_implement(implement) if implement else None, turn_speed,
                                    config.mission_max_items, split)

@@ -100,6 +100,10 @@ class Config:
     # turning radius shapes the headland turns
     robot: Robot = field(default_factory=Robot)
     centre_cost: float = 4.0  # extra cost near rows, so lanes are driven on their centre line
+    # ground within this many metres of the rows that the vehicle may drive although it is
+    # nodata or off the raster (or the block's window): the headland the mask does not map
+    # (issue 17, ``--headland M``); 0: only mapped ground is drivable. The vehicle planner's.
+    headland_m: float = 0.0
 
     # --- export / missions (issue 6 item 5) ---
     mission_simplify_m: float = 0.1  # Douglas-Peucker tolerance; issue 6: 0.1 m, rows are 2-3 m apart

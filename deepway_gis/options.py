@@ -70,6 +70,9 @@ TOLERANCE_M = Range(0.0, math.inf, open_low=True)
 MAX_ITEMS = Range(1, math.inf)
 # Gaps along a row bridged (issue 15): 0 bridges none.
 MAX_GAP_M = Range(0.0, math.inf)
+# Headland band (issue 17): ground within M m of the rows driven although unmapped; 100 m is
+# far beyond any headland (a tractor with implement turns in under 20 m) and bounds the padding.
+HEADLAND_M = Range(0.0, 100.0)
 # Soft-mask threshold and the rows' value of a classed mask: any finite pixel value.
 PIXEL_VALUE = Range(-math.inf, math.inf)
 
@@ -78,7 +81,7 @@ RANGES = {
     "row_spacing": ROW_SPACING_M, "clearance": CLEARANCE_M, "astar_weight": ASTAR_WEIGHT,
     "conf_threshold": CONF_THRESHOLD, "simplify": SIMPLIFY_M, "altitude": ALTITUDE_M, "speed": SPEED_MS,
     "workers": WORKERS, "m_per_px": M_PER_PX, "tolerance": TOLERANCE_M, "max_items": MAX_ITEMS,
-    "max_gap": MAX_GAP_M, "threshold": PIXEL_VALUE, "rows_value": PIXEL_VALUE,
+    "max_gap": MAX_GAP_M, "headland": HEADLAND_M, "threshold": PIXEL_VALUE, "rows_value": PIXEL_VALUE,
 }
 
 

@@ -66,6 +66,8 @@ def test_clearance_too_large_leaves_every_lane_out(tmp_path):
     (["--implement", "pump"], "--implement must be"),
     (["--tolerance", "0"], "--tolerance must be above 0"),
     (["--max-items", "0"], "--max-items must be at least 1"),
+    (["--headland", "-1"], "--headland must be at least 0"),
+    (["--headland", "nan"], "--headland must be"),
 ])
 def test_bad_vehicle_options(tmp_path, args, match):
     r = _plan("-o", tmp_path / "p.gpkg", *args)

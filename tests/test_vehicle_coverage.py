@@ -115,3 +115,26 @@ def test_every_vertex_keeps_the_clearance(radius):
     assert vp.lanes_planned == 7
     dense = np.vstack([np.linspace(p, q, 50) for p, q in zip(vp.xy[idx][:-1], vp.xy[idx][1:])])
     assert row_edge_distance(dense, mask).min() >= 2.5 - 1e-9
+
+
+def test_headland_band_off_the_raster():
+    """Rows that run to 6 px of the raster's edges: no turn fits on the raster; --headland
+    (2 m at 0.1 m/px) makes the ground within 20 px of the rows drivable, off the raster too."""
+    from deepway_gis.config import DEFAULT
+    from deepway_gis.errors import InputError
+    from deepway_gis.robot import Robot
+    from deepway_gis.types import Detections
+
+    mask, a, b = straight_field(length=228, size=240)
+    det = Detections(np.vstack([a, b]), np.ones(2 * len(a)))
+    config = DEFAULT.with_(robot=Robot(width_m=0.4, turning_radius_m=0.4))
+    without = coverage.plan_field_path(mask, det, config, 0.1, spacing_px=12.0)
+    assert without.lanes_planned <= 1 and "no turn at the turning radius" in " ".join(without.left_out)
+    vp = coverage.plan_field_path(mask, det, config.with_(headland_m=2.0), 0.1, spacing_px=12.0)
+    assert vp.lanes_planned == vp.lanes_total == 7 and not vp.left_out
+    idx = simplify.simplify_indices(vp.xy, TOL, vp.keep)
+    car = _check_drive(mask, vp, idx, _straight_lines(a, b), 2.0, 4.0)
+    assert (car.xy[:, 0] < 0).any() and (car.xy[:, 0] > mask.shape[1]).any()  # turned off the raster
+    assert row_edge_distance(car.xy, mask).max() <= 20 + 2  # within the band (and the car's error)
+    with pytest.raises(InputError, match="--headland 100 m adds more ground"):
+        coverage.plan_field_path(mask, det, config.with_(headland_m=100.0), 0.01, spacing_px=12.0)

@@ -639,24 +639,79 @@ def plan_vehicle_path(
     )
 
 
+def _check_band(pad: int, shape: tuple[int, int], factor: int, headland_m: float) -> None:
+    """InputError when a band of ``pad`` px around an (H, W) grid would make the drivable
+    area more than twice its sub-cells (and over ``turns.DRIVABLE_MAX_CELLS``): the band
+    costs memory like the field itself."""
+    from ..errors import InputError
+
+    h, w = shape
+    bound = max(2 * h * w * factor**2, turns.DRIVABLE_MAX_CELLS)
+    if (h + 2 * pad) * (w + 2 * pad) * factor**2 <= bound:
+        return
+    # the widest band within the bound: (h + 2p)(w + 2p) f^2 = bound
+    most = (-(h + w) + np.sqrt((h - w) ** 2 + 4 * bound / factor**2)) / 4
+    raise InputError(f"--headland {headland_m:g} m adds more ground around this field than the field holds "
+                     f"itself: give at most {headland_m * max(most, 0) / pad:.1f} m")
+
+
+def _padded(pad: int, mask: np.ndarray, valid: np.ndarray | None, fine_rows: turns.FineRows | None,
+            waypoints: OrderedWaypoints, lanes: LaneMap):
+    """The field grown by ``pad`` px of unmapped ground on every side (``--headland``): mask,
+    valid (never None), fine rows, waypoints and lane map in the grown frame (x, y + pad)."""
+    valid = np.ones(mask.shape, bool) if valid is None else valid
+    mask_p, valid_p = np.pad(mask, pad), np.pad(valid, pad)
+    if fine_rows is not None:
+        f, fp = fine_rows.factor, pad * fine_rows.factor
+        fine_valid = np.ones(fine_rows.rows.shape, bool) if fine_rows.valid is None else fine_rows.valid
+        fine_rows = turns.FineRows(np.pad(fine_rows.rows, fp), np.pad(fine_valid, fp), f)
+    wps = OrderedWaypoints(waypoints.xy + pad, waypoints.conf, waypoints.group, waypoints.lane,
+                           list(waypoints.left_out), list(waypoints.ignored))
+    boxes = np.array(lanes.boxes, copy=True)
+    if boxes.size:
+        boxes[:, :2] += pad
+    lanes = LaneMap(np.pad(lanes.labels, pad), boxes, lanes.lane_label, lanes.spacing)
+    return mask_p, valid_p, fine_rows, wps, lanes
+
+
+def _shifted(path: VehiclePath, by: float) -> VehiclePath:
+    """``path`` with every point moved by ``by`` px on both axes."""
+    wp = path.waypoints
+    wps = OrderedWaypoints(wp.xy + by, wp.conf, wp.group, wp.lane, list(wp.left_out), list(wp.ignored))
+    return VehiclePath(path.xy + by, path.keep, path.lanes, path.reverse, wps, path.lanes_total,
+                       path.lanes_planned, list(path.left_out))
+
+
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
                     valid: np.ndarray | None = None, spacing_px: float | None = None,
                     fine_rows: turns.FineRows | None = None) -> VehiclePath:
     """Order the detections and plan the drivable coverage path of one field (net px).
 
     mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
-    the field's one scale value (issue 10), which converts ``config.robot`` and
-    ``config.mission_tolerance_m`` to px; spacing_px: the row spacing in net px, measured
-    once by the pipeline (None: the ordering measures it); fine_rows: the source raster's
-    rows and mapped area on the drivable sub-cells (``turns.FineRows``), which the clearance
-    is measured against (None: the rows of ``mask`` and ``valid``)."""
+    the field's one scale value (issue 10), which converts ``config.robot``,
+    ``config.mission_tolerance_m`` and ``config.headland_m`` to px; spacing_px: the row
+    spacing in net px, measured once by the pipeline (None: the ordering measures it);
+    fine_rows: the source raster's rows and mapped area on the drivable sub-cells
+    (``turns.FineRows``), which the clearance is measured against (None: the rows of
+    ``mask`` and ``valid``).
+
+    ``config.headland_m`` > 0: the grid is grown by that band on every side (off the raster
+    is unmapped) and unmapped ground within the band of a row is drivable; the path may then
+    leave the grid (coordinates below 0 or past its size)."""
     from ..order import order_detections
 
     robot = config.robot
     waypoints, lanes = order_detections(mask, detections, config, spacing_px)
     clearance = robot.clearance / metres_per_px
     tolerance = config.mission_tolerance_m / metres_per_px
-    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid,
-                                            turns.fine_factor(mask.shape, metres_per_px), fine_rows)
-    return plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
+    headland = config.headland_m / metres_per_px
+    factor = turns.fine_factor(mask.shape, metres_per_px) if fine_rows is None else fine_rows.factor
+    pad = int(np.ceil(headland)) if headland > 0 else 0
+    if pad:
+        _check_band(pad, mask.shape, factor, config.headland_m)
+        mask, valid, fine_rows, waypoints, lanes = _padded(pad, mask, valid, fine_rows, waypoints, lanes)
+    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid, factor, fine_rows,
+                                            headland)
+    path = plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
                              robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)
+    return _shifted(path, -pad) if pad else path

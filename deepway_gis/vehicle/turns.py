@@ -276,11 +276,14 @@ def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = N
 
 
 def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = None,
-                   factor: int | None = None, fine_rows: FineRows | None = None) -> list[DrivableArea]:
+                   factor: int | None = None, fine_rows: FineRows | None = None,
+                   headland_px: float = 0.0) -> list[DrivableArea]:
     """``drivable`` at several clearances, from one distance transform.
 
     fine_rows: the rows and mapped area on the sub-cells (see ``FineRows``; its factor is
-    the sub-cells'); then ``rows`` gives only the grid's shape and ``valid`` is not used."""
+    the sub-cells'); then ``rows`` gives only the grid's shape and ``valid`` is not used.
+    headland_px: unmapped ground within this distance of a row pixel's square counts as
+    mapped (``--headland``: the user says the headland there is free)."""
     rows = np.asarray(rows, bool)
     h, w = rows.shape
     if fine_rows is not None:
@@ -288,7 +291,7 @@ def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = N
         rows_f = np.asarray(fine_rows.rows, bool)
         if rows_f.shape != (h * f, w * f):
             raise ValueError(f"fine rows of shape {rows_f.shape}, expected {(h * f, w * f)}")
-        free = ~rows_f if fine_rows.valid is None else ~rows_f & np.asarray(fine_rows.valid, bool)
+        valid_f = None if fine_rows.valid is None else np.asarray(fine_rows.valid, bool)
         rows = rows_f
     else:
         f = fine_factor((h, w)) if factor is None else int(factor)
@@ -297,11 +300,15 @@ def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = N
             return np.repeat(np.repeat(a, f, axis=0), f, axis=1) if f > 1 else a
 
         rows_f = fine(rows)
-        free = ~rows_f if valid is None else ~rows_f & fine(np.asarray(valid, bool))
+        valid_f = None if valid is None else fine(np.asarray(valid, bool))
     if not rows.any():
+        free = ~rows_f if valid_f is None else ~rows_f & valid_f
         return [DrivableArea(free, f) for _ in clearances_px]
     grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))
     gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
+    if valid_f is not None and headland_px > 0:
+        valid_f = valid_f | (gap <= headland_px * f)
+    free = ~rows_f if valid_f is None else ~rows_f & valid_f
     return [DrivableArea(free & (gap >= c * f), f) for c in clearances_px]
 
 

@@ -298,6 +298,8 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
 
     path_ll = lonlat(planned.xy)
     rows, lanes = field_lines(info, grid, rowmap) if rowmap is not None else ([], [])
+    missed = [FieldLine(lonlat(xy), {"lane_id": int(lane), "reason": reason})
+              for lane, xy, reason in planned.missed]
     return FieldPlan(
         name=info.name,
         field_id=field_id or info.name,
@@ -314,6 +316,7 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
         attrs=dict(attrs or {}),
         rows=rows,
         lanes=lanes,
+        left_out_lanes=missed,
     )
 
 

@@ -80,6 +80,9 @@ class PlannedPath:
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
     driven: tuple[int, ...] = ()
+    # the lanes left out that have a place: (lane id, (K >= 2, 2) px from one end to the
+    # other, the reason), for the ``left_out`` layer (issue 17)
+    missed: tuple[tuple[int, np.ndarray, str], ...] = ()
 
     @property
     def complete(self) -> bool:
@@ -106,7 +109,8 @@ class FieldPlan:
     from 0, wp_group (N,) str "A"/"B", wp_lane (N,) int, wp_conf (N,) float.
     length_m: geodesic length of the path. attrs: extra attributes carried into every
     feature (e.g. a parcel's id and name). rows, lanes: the row and planned lane centre
-    lines (``rows.rowmap``), empty when not computed.
+    lines (``rows.rowmap``), empty when not computed. left_out_lanes: the lanes left out, from
+    one end to the other, with their reason (the ``left_out`` layer).
     """
 
     name: str
@@ -124,6 +128,7 @@ class FieldPlan:
     attrs: dict = field(default_factory=dict)
     rows: list[FieldLine] = field(default_factory=list)
     lanes: list[FieldLine] = field(default_factory=list)
+    left_out_lanes: list[FieldLine] = field(default_factory=list)  # lane_id, reason (``PlannedPath.missed``)
 
 
 @dataclass(frozen=True)

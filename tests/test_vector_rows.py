@@ -70,3 +70,32 @@ def test_plans_without_rows_write_no_empty_layers(tmp_path):
     write_plans([replace(_plan(), rows=[], lanes=[])], tmp_path / "p.gpkg")
     assert {str(n) for n, g in pyogrio.list_layers(tmp_path / "p.gpkg") if g is not None} == {"path", "waypoints"}
     assert read_lines(tmp_path / "p.gpkg", LANE_LAYER) == {}
+
+
+@pytest.mark.parametrize("ext", ["gpkg", "kml"])
+def test_lanes_left_out_layer(tmp_path, ext):
+    """The lanes the vehicle cannot drive (issue 17): a ``left_out`` layer of lines with the
+    lane and the reason, styled in a GeoPackage; none when every lane was driven."""
+    import sqlite3
+    from dataclasses import replace
+
+    import pyogrio
+
+    plan = _plan()
+    lon = np.linspace(8.05, 8.051, 2)
+    missed = [FieldLine(np.column_stack([lon, np.full(2, 44.7 + 2.5 * 2.5e-5)]),
+                        {"lane_id": 2, "reason": "no centre line keeps the clearance"})]
+    out = tmp_path / f"plan.{ext}"
+    write_plans([replace(plan, lanes_total=3, left_out=["lane 2: no centre line keeps the clearance"],
+                         left_out_lanes=missed)], out)
+    df = pyogrio.read_dataframe(out, layer="left_out")
+    assert list(df["lane_id"].astype(int)) == [2] and list(df["reason"]) == ["no centre line keeps the clearance"]
+    assert list(df["field_id"]) == ["f1"]
+    assert np.abs(np.asarray(df.geometry[0].coords)[:, :2] - missed[0].lonlat).max() < 1e-7
+    assert len(read_paths(out)) == 1  # not a path
+    if ext == "gpkg":
+        with sqlite3.connect(out) as con:
+            styled = {r[0] for r in con.execute("SELECT f_table_name FROM layer_styles")}
+        assert "left_out" in styled
+    write_plans([plan], tmp_path / f"done.{ext}")
+    assert "left_out" not in {str(n) for n, _ in pyogrio.list_layers(tmp_path / f"done.{ext}")}

@@ -39,10 +39,12 @@ def test_sample_field_for_a_car(tmp_path):
     # (exit 1), never driven closer
     assert r.exit_code == 1, r.output
     assert "no centre line keeps the clearance" in r.output
+    left = _left_out(tmp_path / "p.gpkg")  # the lanes left out, with their reasons
     rows, nav = _wpl(tmp_path / "m.waypoints")
     relays = [r for r in rows if r[3] == "181"]
     lanes = len(relays) // 2
     assert lanes >= 22 and len(relays) == 2 * lanes  # 14 before the clearance was measured on the source raster
+    assert len(left) == 35 - lanes and all(left.values())
     assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
     assert len(nav) <= 12 * lanes  # waypoints per lane, turns included (a straight lane has 2)
     info = open_field(SAMPLE)
@@ -55,9 +57,25 @@ def test_sample_field_for_a_car(tmp_path):
 
 @pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 def test_clearance_too_large_leaves_every_lane_out(tmp_path):
-    r = _plan("-o", tmp_path / "p.gpkg", "--clearance", "2.0")
+    r = _plan("-o", tmp_path / "p.gpkg", "--clearance", "2.0", "--report", tmp_path / "r.json")
     assert r.exit_code == 1, r.output
     assert "0 of 35 lanes" in r.output and "keeps the clearance" in r.output
+    # every lane in the left_out layer, from one end to the other, with its reason, and in the report
+    left = _left_out(tmp_path / "p.gpkg")
+    assert len(left) == 35 and set(left.values()) == {"no centre line keeps the clearance"}
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())["fields"][0]["left_out"]
+    assert sorted(report) == sorted(f"lane {lane}: {why}" for lane, why in left.items())
+
+
+def _left_out(path: Path) -> dict[int, str]:
+    """lane_id -> reason of the ``left_out`` layer (a LineString per lane)."""
+    import pyogrio
+
+    df = pyogrio.read_dataframe(path, layer="left_out")
+    assert (df.geometry.geom_type == "LineString").all() and all(len(g.coords) >= 2 for g in df.geometry)
+    return dict(zip(df["lane_id"].astype(int), df["reason"]))
 
 
 @pytest.mark.parametrize("args, match", [

@@ -106,6 +106,10 @@ def test_clearance_too_large_leaves_the_lanes_out():
     vp, _ = _plan(mask, a, b, clearance=5.5, radius=4.0)  # rows 12 px apart, 2 px thick
     assert vp.lanes_planned == 0 and len(vp.xy) == 0
     assert sum("keeps the clearance" in n for n in vp.left_out) == 7
+    assert sorted(lane for lane, _, _ in vp.missed) == list(range(7))  # the left_out layer's lanes
+    for lane, xy, reason in vp.missed:
+        assert reason == "no centre line keeps the clearance" and xy.shape == (2, 2)
+        np.testing.assert_allclose(sorted(map(tuple, xy)), sorted([tuple(a[lane]), tuple(b[lane])]), atol=1e-9)
 
 
 @pytest.mark.parametrize("radius", [0.0, 4.0])

@@ -28,8 +28,8 @@ from typing import Literal
 
 from ..errors import OutputError
 
-LayerKind = Literal["path", "waypoints", "rows", "lanes"]
-LAYER_KINDS: tuple[LayerKind, ...] = ("path", "waypoints", "rows", "lanes")
+LayerKind = Literal["path", "waypoints", "rows", "lanes", "left_out"]
+LAYER_KINDS: tuple[LayerKind, ...] = ("path", "waypoints", "rows", "lanes", "left_out")
 
 STYLE_NAME = "deepway"
 QGIS_VERSION = "3.22.0"  # the oldest QGIS the styles are tested with (Debian bookworm)
@@ -39,6 +39,8 @@ GROUP_COLORS = {"A": "31,120,180,255", "B": "255,127,0,255"}  # blue / orange (C
 GROUP_LABELS = {"A": "A: one end of the rows", "B": "B: other end of the rows"}
 ROW_COLOR = "51,160,44,255"  # green (ColorBrewer Paired), thin: the crop rows
 LANE_COLOR = "31,120,180,255"  # blue, dashed: the lanes, labelled with their order in the route
+LEFT_OUT_COLOR = "227,26,28,255"  # red, dashed and wide: the lanes the vehicle cannot drive
+LEFT_OUT_WIDTH_MM = 0.8
 ROW_WIDTH_MM = 0.3
 LANE_WIDTH_MM = 0.5
 ARROW_INTERVAL_MM = 12.0
@@ -180,6 +182,8 @@ def qml_for(layer: LayerKind) -> str:
     elif layer == "lanes":
         _line_renderer(root, LANE_COLOR, LANE_WIDTH_MM, "dash")
         _order_labels(root, along_line=True)
+    elif layer == "left_out":
+        _line_renderer(root, LEFT_OUT_COLOR, LEFT_OUT_WIDTH_MM, "dash")
     else:
         _waypoints_renderer(root)
         _order_labels(root)

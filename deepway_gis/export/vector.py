@@ -14,6 +14,8 @@ Every coordinate array here is ``lonlat`` (WGS84, longitude first). Formats, by 
 A ``.kml`` or ``.gpkg`` also holds the ``rows`` and ``lanes`` layers (folders in KML) when
 the plans carry them (issue 19): row centre lines (field_id, row_id, block, length_m, gaps)
 and lane centre lines (field_id, lane_id, order, direction, length_m, width_m, block).
+It also holds the ``left_out`` layer when lanes were left out (issue 17): each lane the
+vehicle cannot drive, from one of its ends to the other (field_id, lane_id, reason).
 A ``.kml`` or ``.gpkg`` ``path_out`` always holds the path and waypoints layers;
 ``waypoints_out`` (any format) gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
 Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, then the
@@ -43,6 +45,7 @@ PATH_LAYER = "path"
 WAYPOINT_LAYER = "waypoints"
 ROW_LAYER = "rows"
 LANE_LAYER = "lanes"
+LEFT_OUT_LAYER = "left_out"
 DECIMALS = 9
 GPKG_VERSION = "1.2"  # QGIS 3.22 (GDAL 3.6) warns on the 1.4 files newer GDAL writes by default
 SHP_NAMES = {"lanes_planned": "lanes_plan", "lanes_left_out": "lanes_left"}
@@ -132,10 +135,11 @@ def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
 
 
 def _line_layer(plans: list[FieldPlan], name: str) -> _Layer:
-    """The ``rows`` or ``lanes`` centre lines of the plans (``FieldPlan.rows`` / ``.lanes``)."""
+    """The ``rows`` or ``lanes`` centre lines of the plans (``FieldPlan.rows`` / ``.lanes``),
+    or the lanes left out (``left_out``: ``FieldPlan.left_out_lanes``)."""
     rows, coords = [], []
     for p in plans:
-        for line in p.rows if name == ROW_LAYER else p.lanes:
+        for line in {ROW_LAYER: p.rows, LANE_LAYER: p.lanes, LEFT_OUT_LAYER: p.left_out_lanes}[name]:
             rows.append({"field_id": str(p.field_id)} | {k: _py(v) for k, v in line.attrs.items()})
             coords.append(np.asarray(line.lonlat, float).reshape(-1, 2))
     return _Layer(name, "LineString", rows, coords)
@@ -208,7 +212,8 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
     _sub(line, "color", "ff00aaff")  # aabbggrr: opaque orange
     _sub(line, "width", "3")
     present = {layer.name for layer in layers}
-    for name, colour, width in ((ROW_LAYER, "ff2ca033", "1"), (LANE_LAYER, "ffb4781f", "2")):  # green, blue
+    for name, colour, width in ((ROW_LAYER, "ff2ca033", "1"), (LANE_LAYER, "ffb4781f", "2"),
+                                (LEFT_OUT_LAYER, "ff0000e0", "3")):  # green, blue, red
         if name not in present:
             continue
         line = _sub(_sub(doc, "Style", id=name), "LineStyle")
@@ -234,6 +239,9 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
             elif layer.name == LANE_LAYER:
                 _sub(pm, "name", f"{row['order']}")
                 _sub(pm, "styleUrl", "#lanes")
+            elif layer.name == LEFT_OUT_LAYER:
+                _sub(pm, "name", f"lane {row['lane_id']} left out")
+                _sub(pm, "styleUrl", f"#{LEFT_OUT_LAYER}")
             elif layer.geometry == "LineString":
                 _sub(pm, "name", str(row["field"]))
                 _sub(pm, "styleUrl", "#path")
@@ -274,6 +282,7 @@ _EMPTY_FIELDS = {
     WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence"],
     ROW_LAYER: ["field_id", "row_id", "block", "length_m", "gaps"],
     LANE_LAYER: ["field_id", "lane_id", "order", "direction", "length_m", "width_m", "block"],
+    LEFT_OUT_LAYER: ["field_id", "lane_id", "reason"],
 }
 
 
@@ -352,7 +361,8 @@ def write_plans(
     atomic.check_writable(outputs, overwrite)
     paths, wps = _path_layer(plans), _waypoint_layer(plans)
     rows, lanes = _line_layer(plans, ROW_LAYER), _line_layer(plans, LANE_LAYER)
-    layers = [paths, wps] + ([rows, lanes] if rows.rows or lanes.rows else [])
+    missed = _line_layer(plans, LEFT_OUT_LAYER)
+    layers = [paths, wps] + ([rows, lanes] if rows.rows or lanes.rows else []) + ([missed] if missed.rows else [])
     _WRITERS[ext](path_out, layers if ext in MULTI_LAYER else [paths], overwrite)
     if waypoints_out is not None:
         _WRITERS[wp_ext](waypoints_out, [wps], overwrite)

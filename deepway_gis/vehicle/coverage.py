@@ -67,7 +67,7 @@ class VehiclePath:
     reverse (M,) bool: vertex i is reached driving in reverse (from vertex i - 1);
     waypoints: the ordered waypoints of the lanes driven, in driving order (each lane's entry
     end, then its exit end);
-    lanes_total, lanes_planned, left_out: as in ``PlannedPath``.
+    lanes_total, lanes_planned, left_out, missed: as in ``PlannedPath``.
     """
 
     xy: np.ndarray
@@ -78,10 +78,11 @@ class VehiclePath:
     lanes_total: int
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
+    missed: tuple[tuple[int, np.ndarray, str], ...] = ()
 
     def planned(self) -> PlannedPath:
         return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out),
-                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})))
+                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed)
 
 
 def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:
@@ -516,6 +517,13 @@ def plan_vehicle_path(
     """
     notes = list(waypoints.left_out)
     lane_ids = np.asarray(waypoints.lane, int)
+    missed: list[tuple[int, np.ndarray, str]] = []
+
+    def leave_out(lane: int, reason: str) -> None:
+        notes.append(f"lane {lane}: {reason}")
+        ends = waypoints.xy[lane_ids == lane]
+        if len(ends) >= 2:
+            missed.append((int(lane), np.asarray(ends, float).copy(), reason))
     order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
     lanes_total = len(order)
     planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved)
@@ -525,13 +533,13 @@ def plan_vehicle_path(
     for lane in order:
         idx = np.flatnonzero(lane_ids == lane)
         if len(idx) != 2:
-            notes.append(f"lane {lane}: {len(idx)} ends, not 2")
+            leave_out(lane, f"{len(idx)} ends, not 2")
             continue
         label = int(lanes.lane_label[lane]) if lanes is not None and lane < len(lanes.lane_label) else 0
         a, b = waypoints.xy[idx[0]], waypoints.xy[idx[1]]
         line = planner.lane_line(a, b, lanes, label)
         if line is None:
-            notes.append(f"lane {lane}: no centre line keeps the clearance")
+            leave_out(lane, "no centre line keeps the clearance")
             continue
         lines[lane] = line
 
@@ -592,7 +600,7 @@ def plan_vehicle_path(
     in_steps = {st[0] for st in steps}
     for lane in lines:
         if lane not in in_steps:
-            notes.append(f"lane {lane}: no turn at the turning radius reaches it")
+            leave_out(lane, "no turn at the turning radius reaches it")
 
     pieces: list[np.ndarray] = []
     rev_pieces: list[np.ndarray] = []
@@ -635,7 +643,7 @@ def plan_vehicle_path(
     )
     return VehiclePath(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
-        wps, lanes_total, len(driven), notes,
+        wps, lanes_total, len(driven), notes, tuple(missed),
     )
 
 
@@ -679,7 +687,8 @@ def _shifted(path: VehiclePath, by: float) -> VehiclePath:
     wp = path.waypoints
     wps = OrderedWaypoints(wp.xy + by, wp.conf, wp.group, wp.lane, list(wp.left_out), list(wp.ignored))
     return VehiclePath(path.xy + by, path.keep, path.lanes, path.reverse, wps, path.lanes_total,
-                       path.lanes_planned, list(path.left_out))
+                       path.lanes_planned, list(path.left_out),
+                       tuple((lane, xy + by, reason) for lane, xy, reason in path.missed))
 
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,

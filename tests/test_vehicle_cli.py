@@ -35,18 +35,20 @@ def test_sample_field_for_a_car(tmp_path):
               "--turning-radius", "1.5", "--implement", "relay:0")  # fmt: skip
     # some lanes leave less than 0.5 m between the car's centre line and a row's pixel edge
     # of the source raster (measured at 0.25 m/px: lanes 2, 7, 16, 19, 23 and 28 are under
-    # 1 m wide over a fifth of their length or more): they are left out and reported
-    # (exit 1), never driven closer
+    # 1 m wide over a fifth of their length or more; 12, 14, 21, 25 and 27 are cut off near
+    # a row's tip: their drivable sub-cells at the clearance do not connect the two ends):
+    # they are left out and reported (exit 1), never driven closer
     assert r.exit_code == 1, r.output
     assert "no centre line keeps the clearance" in r.output
     left = _left_out(tmp_path / "p.gpkg")  # the lanes left out, with their reasons
     rows, nav = _wpl(tmp_path / "m.waypoints")
     relays = [r for r in rows if r[3] == "181"]
     lanes = len(relays) // 2
-    assert lanes >= 22 and len(relays) == 2 * lanes  # 14 before the clearance was measured on the source raster
+    # 14 before the clearance was measured on the source raster, 22 on sub-cells of 0.05 m, 24 of 0.03 m
+    assert lanes >= 24 and len(relays) == 2 * lanes
     assert len(left) == 35 - lanes and all(left.values())
     assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
-    assert len(nav) <= 12 * lanes  # waypoints per lane, turns included (a straight lane has 2)
+    assert len(nav) <= 10 * lanes  # waypoints per lane, turns included (a straight lane has 2; 9.0 measured)
     info = open_field(SAMPLE)
     occ, _ = read_mask(info)
     xy = georef.lonlat_to_src(nav, info.transform, info.crs)  # src px: 0.25 m

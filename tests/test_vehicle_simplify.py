@@ -71,7 +71,7 @@ def test_spiral_with_growing_deviation_stays_bounded():
     pts = np.column_stack([t * np.cos(t), t * np.sin(t)])
     t0 = time.process_time()
     kept = simplify_indices(pts, 0.01)
-    assert time.process_time() - t0 < 10.0
+    assert time.process_time() - t0 < 5.0
     assert max_deviation(pts, kept) <= 0.01 + 1e-9
 
 
@@ -83,3 +83,27 @@ def test_circle_deviation_and_loop_with_equal_ends():
     assert max_deviation(pts, kept) <= 0.05 + 1e-12
     # a closed loop: the chord is a point; the sagitta rule gives about pi / acos(1 - tol / r) vertices
     assert len(kept) <= 2 * np.pi / (2 * np.arccos(1 - 0.05 / 10)) * 1.6 + 3
+
+
+def test_greedy_chords_on_arcs():
+    """On arcs the greedy pass comes close to the fewest chords (ceil(angle / widest chord)),
+    where Douglas-Peucker's halving needs more; every vertex stays within the tolerance;
+    a forced vertex stays; 50k vertices of circles (5000 kept) stay fast."""
+    r, tol = 6.0, 0.2
+    widest = 2 * np.arccos(1 - tol / r)  # the widest inscribed chord's angle
+    for sweep in np.radians([100.0, 120.0, 200.0, 260.0]):
+        th = np.linspace(0.0, sweep, 2000)
+        arc = r * np.column_stack([np.cos(th), np.sin(th)])
+        dp, greedy = simplify_indices(arc, tol, greedy=False), simplify_indices(arc, tol)
+        assert len(greedy) <= len(dp) and len(greedy) - 1 <= np.ceil(sweep / widest) + 1
+        assert max_deviation(arc, greedy) <= tol + 1e-12
+        assert 700 in simplify_indices(arc, tol, keep=[700])
+    th = np.linspace(0.0, 120.0 * np.pi / 180, 2000)
+    arc = r * np.column_stack([np.cos(th), np.sin(th)])
+    assert len(simplify_indices(arc, tol)) < len(simplify_indices(arc, tol, greedy=False))
+    th = np.linspace(0, 100 * np.pi, 50_000)
+    circles = 100 * np.column_stack([np.cos(th), np.sin(th)])
+    t0 = time.process_time()
+    kept = simplify_indices(circles, 0.05)
+    assert time.process_time() - t0 < 5.0
+    assert max_deviation(circles, kept) <= 0.05 + 1e-12

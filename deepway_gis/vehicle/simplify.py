@@ -14,6 +14,11 @@ always next to a range end) the remaining ranges are split at their middle inste
 bounds the depth by about ``3 log2(n) + 16`` and the whole run by O(n log n). Every removed
 vertex is within the tolerance of the segment that replaces it, whatever the split rule.
 
+``greedy_mask`` (what ``simplify_indices`` runs) then takes each chord as long as it can be
+from the start of every stretch between vertices that must stay, which comes close to the
+fewest chords on arcs (Douglas-Peucker's halving needs up to twice as many); it leaves
+zigzags to Douglas-Peucker. O(n log n) distances as well.
+
 Frames: the points are in any metric frame (metres east/north, ``en``, for missions); the
 tolerance is in the same unit.
 """
@@ -23,6 +28,10 @@ from __future__ import annotations
 import numpy as np
 
 TIE_REL = 1e-9  # distances this close (relative) to a range's maximum count as ties
+# the greedy pass (``greedy_mask``) leaves a stretch alone where Douglas-Peucker keeps more
+# than this share of its vertices (a zigzag: nothing to gain, and a Python step per vertex)
+GREEDY_MAX_SHARE = 0.25
+GREEDY_MAX_KEPT = 100_000  # nor a polyline whose Douglas-Peucker result is longer (~100 us a vertex)
 
 
 def _segment_distance(px, py, ax, ay, bx, by) -> np.ndarray:
@@ -93,6 +102,66 @@ def simplify_mask(points: np.ndarray, tolerance: float, keep: np.ndarray | None 
         level += 1
 
 
-def simplify_indices(points: np.ndarray, tolerance: float, keep: np.ndarray | None = None) -> np.ndarray:
-    """Indices (sorted, int) of the vertices ``simplify_mask`` keeps."""
-    return np.flatnonzero(simplify_mask(points, tolerance, keep))
+def _chord_ok(x: np.ndarray, y: np.ndarray, i: int, j: int, tolerance: float) -> bool:
+    """Whether every vertex strictly between i and j is within tolerance of the chord i-j."""
+    if j - i < 2:
+        return True
+    d = _segment_distance(x[i + 1 : j].copy(), y[i + 1 : j].copy(), x[i], y[i], x[j], y[j])
+    return bool(d.max() <= tolerance)
+
+
+def _farthest(x: np.ndarray, y: np.ndarray, i: int, end: int, tolerance: float) -> int:
+    """A vertex j > i, as far towards ``end`` as an exponential then binary search finds,
+    whose chord from i keeps every vertex between within the tolerance (i + 1 always does).
+    Costs O(k log k) distances for a chord of k vertices, whatever is left up to ``end``."""
+    good, step = i + 1, 1
+    while good < end and _chord_ok(x, y, i, min(good + step, end), tolerance):
+        good, step = min(good + step, end), step * 2
+    if good == end:
+        return end
+    bad = min(good + step, end)
+    while bad - good > 1:
+        m = (good + bad) // 2
+        if _chord_ok(x, y, i, m, tolerance):
+            good = m
+        else:
+            bad = m
+    return good
+
+
+def greedy_mask(points: np.ndarray, tolerance: float, keep: np.ndarray | None = None,
+                dense_share: float = GREEDY_MAX_SHARE) -> np.ndarray:
+    """``simplify_mask``, then each stretch between two vertices that must stay simplified
+    again from its start, each chord as long as it can be (the farthest vertex whose chord
+    keeps the ones between within the tolerance): an arc at the tolerance then gets close
+    to the fewest chords, where Douglas-Peucker's halving can need up to twice as many
+    (a 120-degree arc that needs a chord per 30 degrees: 8 of 15 degrees, then 5). A
+    stretch where Douglas-Peucker keeps more than ``dense_share`` of the vertices (a
+    zigzag) keeps its result, so the pass costs O(kept x log n) vertex checks; every
+    removed vertex is still within the tolerance of its chord. The greedy result is taken
+    only where it keeps fewer vertices."""
+    mask = simplify_mask(points, tolerance, keep)
+    points = np.asarray(points, float)
+    n = len(points)
+    if n <= 2 or not tolerance > 0 or mask.sum() > GREEDY_MAX_KEPT:
+        return mask
+    x, y = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    cuts = np.unique(np.concatenate([[0, n - 1], np.asarray(keep if keep is not None else [], int)]))
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        kept = int(mask[a : b + 1].sum())
+        if kept <= 2 or kept > dense_share * (b - a + 1):
+            continue
+        chosen = [int(a)]
+        while chosen[-1] < b and len(chosen) < kept:
+            chosen.append(_farthest(x, y, chosen[-1], int(b), tolerance))
+        if chosen[-1] == b and len(chosen) < kept:
+            mask[a + 1 : b] = False
+            mask[chosen] = True
+    return mask
+
+
+def simplify_indices(points: np.ndarray, tolerance: float, keep: np.ndarray | None = None,
+                     greedy: bool = True) -> np.ndarray:
+    """Indices (sorted, int) of the vertices ``greedy_mask`` keeps (``simplify_mask``'s
+    without ``greedy``)."""
+    return np.flatnonzero((greedy_mask if greedy else simplify_mask)(points, tolerance, keep))

@@ -47,8 +47,8 @@ _RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
 # its lanes for a 1 m car, 5 per px 22), up to MAX_FACTOR
 BASE_FACTOR = 4
 MAX_FACTOR = 8
-SUBCELL_M = 0.05
-DRIVABLE_MAX_CELLS = 16_000_000
+SUBCELL_M = 0.03
+DRIVABLE_MAX_CELLS = 40_000_000
 PRECHECK_STEPS = 8  # a turn is first checked at this many sample steps apart
 
 

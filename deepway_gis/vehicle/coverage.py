@@ -55,8 +55,6 @@ EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
 # and this far either side of the line between its ends (spacings)
 MEDIAL_STEP_PX = 1.0
 MEDIAL_HALF_SPACINGS = 0.5
-MEDIAL_SKIPS = 2  # stations in a row with no free run found that a lane may have
-MEDIAL_FRACTIONS = (0.25, 0.75)  # more vertex candidates, this far across each station's free run
 MEDIAL_MAX_VERTICES = 10  # more: the lane is too tight to drive smoothly (each is a mission item)
 
 
@@ -299,30 +297,16 @@ class CoveragePlanner:
         mid = np.empty(len(t))
         lo_run, hi_run = np.empty(len(t)), np.empty(len(t))
         lo_prev = hi_prev = centre
-        # a row's edge is a staircase of source pixels: in a lane narrower than a step, the
-        # free runs of two stations a px apart can miss each other by up to a step although
-        # the lane goes on (the chords are checked in the exact area below)
-        reach = self.exact.factor
-        # a station whose cross-section misses a free run one sub-cell wide (it samples across
-        # the lane, not along the sub-cells' grid) is skipped, MEDIAL_SKIPS in a row at most
-        seen = np.ones(len(t), bool)
-        skipped = 0
         for i in range(len(t)):
             runs = _runs(ok[i])
-            # the run overlapping the previous station's (grown by a step), the widest if several
-            runs = [(a, b) for a, b in runs if a <= hi_prev + reach and b >= lo_prev - reach]
+            # the run overlapping the previous station's, the widest if several
+            runs = [(a, b) for a, b in runs if a <= hi_prev and b >= lo_prev]
             if not runs:
-                skipped += 1
-                if skipped > MEDIAL_SKIPS:
-                    return None
-                seen[i] = False
-                continue
-            skipped = 0
-            a, b = max(runs, key=lambda r: (min(r[1], hi_prev) - max(r[0], lo_prev), r[1] - r[0]))
+                return None
+            a, b = max(runs, key=lambda r: r[1] - r[0])
             mid[i] = s[(a + b) // 2] if (a + b) % 2 == 0 else 0.5 * (s[(a + b) // 2] + s[(a + b) // 2 + 1])
             lo_prev, hi_prev = a, b
             lo_run[i], hi_run[i] = s[a], s[b]
-        t, mid, lo_run, hi_run = t[seen], mid[seen], lo_run[seen], hi_run[seen]
         mid[0] = mid[-1] = 0.0  # the ends are p and q
         # smoothed along the lane (over one spacing), inside each station's run: fewer
         # vertices; else the middles themselves
@@ -335,10 +319,6 @@ class CoveragePlanner:
                 across = np.clip(np.convolve(np.pad(mid, k, mode="edge"), kernel, mode="valid"), lo_run, hi_run)
                 across[0] = across[-1] = 0.0
             options.append(p + t[:, None] * u + across[:, None] * n)
-        for frac in MEDIAL_FRACTIONS:  # across each station's run: chords that cut its corners
-            across = lo_run + frac * (hi_run - lo_run)
-            across[0] = across[-1] = 0.0
-            options.insert(-1, p + t[:, None] * u + across[:, None] * n)
         # mixing the options can lead to a vertex from which no station is reachable: then
         # each option alone, the middles last
         for opts in (options, *([o] for o in options)):

@@ -40,6 +40,7 @@ STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this 
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
 SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
 STRAIGHT_BATCH = 16  # shifted straight lines checked at once
+STRAIGHT_PRECHECK = 8  # shifted straight lines are first checked every this many samples
 # a pivot turn searched on sub-cells (when the px cells drivable all over hold no path):
 # only between ends at most 6 spacings apart, in their box grown by 2 spacings
 PIVOT_FINE_SPACINGS = 6.0
@@ -390,8 +391,14 @@ class CoveragePlanner:
         off = np.arange(-STRAIGHT_SHIFT_SPACINGS * self.spacing, STRAIGHT_SHIFT_SPACINGS * self.spacing + 1e-9, 0.25)
         o0, o1 = (a.ravel() for a in np.meshgrid(off, off))
         t = np.linspace(0.0, 1.0, int(np.ceil(length / SAMPLE_STEP_PX)) + 1)
-        ok = np.zeros(len(o0), bool)
-        for batch in np.array_split(np.arange(len(o0)), max(1, len(o0) // STRAIGHT_BATCH)):
+        # most pairs of a lane that is not straight hit a row: a sparse sampling rejects
+        # them first, for a fraction of the cost (the survivors are checked in full)
+        sparse = t[:: STRAIGHT_PRECHECK]
+        a, b = seg[0] + o0[:, None] * n, seg[1] + o1[:, None] * n
+        pts = a[:, None, :] + sparse[None, :, None] * (b - a)[:, None, :]
+        ok = self._ok(pts.reshape(-1, 2)).reshape(len(o0), len(sparse)).all(axis=1)
+        survivors = np.flatnonzero(ok)
+        for batch in np.array_split(survivors, max(1, len(survivors) // STRAIGHT_BATCH)) if len(survivors) else ():
             a = seg[0] + o0[batch, None] * n  # (C, 2)
             b = seg[1] + o1[batch, None] * n
             pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)

@@ -220,14 +220,15 @@ class DrivableArea:
         grid may pass; what it finds is then checked on the sub-cells)."""
         f = self.factor
         h, w = self.shape
-        return self.fine.reshape(h, f, w, f).any(axis=(1, 3))
+        # rows of sub-cells first, then columns: contiguous reductions (5x faster at f = 8)
+        return self.fine.reshape(h, f, w * f).any(axis=1).reshape(h, w, f).any(axis=2)
 
     def whole(self) -> np.ndarray:
         """(H, W) bool: the px cells drivable all over (a path through their centres, with
         diagonal steps only past free corners, is drivable)."""
         f = self.factor
         h, w = self.shape
-        return self.fine.reshape(h, f, w, f).all(axis=(1, 3))
+        return self.fine.reshape(h, f, w * f).all(axis=1).reshape(h, w, f).all(axis=2)
 
 
 def fine_factor(shape: tuple[int, int], m_per_px: float | None = None) -> int:

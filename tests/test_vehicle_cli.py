@@ -124,3 +124,30 @@ def test_split_missions(tmp_path):
         relays = [int(loader.wp(i).param2) for i in range(loader.count()) if loader.wp(i).command == 181]
         on += relays.count(1)
     assert on == 35  # every lane switched on once, in one of the parts
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_headland_off_the_raster(tmp_path):
+    """Rows that run to 0.5 m of the raster's sides: a car of 1 m radius turns only with
+    --headland, on ground off the raster; the mission is within the band."""
+    from rasterio.transform import from_origin
+    from test_field import UTM, write_tif
+
+    from deepway_gis.export.vector import read_paths
+
+    m = np.zeros((160, 400), np.uint8)
+    for y in range(12, 148, 10):  # 2.5 m apart, 0.5 m wide
+        m[y : y + 2, 2:398] = 1
+    tif = write_tif(tmp_path / "edge.tif", m, crs=UTM, transform=from_origin(500000, 5000000, 0.25, 0.25))
+    args = ["plan", str(tif), "-o", str(tmp_path / "p.gpkg"), "--robot-width", "0.8", "--turning-radius", "1.0"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 1 and "no turn at the turning radius reaches it" in r.output, r.output
+    r = CliRunner().invoke(app, [*args, "--headland", "3", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    (lonlat, attrs), = read_paths(tmp_path / "p.gpkg")
+    assert attrs["lanes_planned"] == attrs["lanes"] == 13
+    info = open_field(tif)
+    x = georef.lonlat_to_src(lonlat, info.transform, info.crs)[:, 0]  # src px
+    assert x.min() < 0 and x.max() > 400  # turned off the raster, on both sides
+    assert x.min() > -3 / 0.25 - 1 and x.max() < 400 + 3 / 0.25 + 1  # within the band

@@ -35,16 +35,20 @@ def test_sample_field_for_a_car(tmp_path):
               "--turning-radius", "1.5", "--implement", "relay:0")  # fmt: skip
     # some lanes leave less than 0.5 m between the car's centre line and a row's pixel edge
     # of the source raster (measured at 0.25 m/px: lanes 2, 7, 16, 19, 23 and 28 are under
-    # 1 m wide over a fifth of their length or more): they are left out and reported
-    # (exit 1), never driven closer
+    # 1 m wide over a fifth of their length or more; 12, 14, 21, 25 and 27 are cut off near
+    # a row's tip: their drivable sub-cells at the clearance do not connect the two ends):
+    # they are left out and reported (exit 1), never driven closer
     assert r.exit_code == 1, r.output
     assert "no centre line keeps the clearance" in r.output
+    left = _left_out(tmp_path / "p.gpkg")  # the lanes left out, with their reasons
     rows, nav = _wpl(tmp_path / "m.waypoints")
     relays = [r for r in rows if r[3] == "181"]
     lanes = len(relays) // 2
-    assert lanes >= 22 and len(relays) == 2 * lanes  # 14 before the clearance was measured on the source raster
+    # 14 before the clearance was measured on the source raster, 22 on sub-cells of 0.05 m, 24 of 0.03 m
+    assert lanes >= 24 and len(relays) == 2 * lanes
+    assert len(left) == 35 - lanes and all(left.values())
     assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
-    assert len(nav) <= 12 * lanes  # waypoints per lane, turns included (a straight lane has 2)
+    assert len(nav) <= 10 * lanes  # waypoints per lane, turns included (a straight lane has 2; 9.0 measured)
     info = open_field(SAMPLE)
     occ, _ = read_mask(info)
     xy = georef.lonlat_to_src(nav, info.transform, info.crs)  # src px: 0.25 m
@@ -55,9 +59,25 @@ def test_sample_field_for_a_car(tmp_path):
 
 @pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 def test_clearance_too_large_leaves_every_lane_out(tmp_path):
-    r = _plan("-o", tmp_path / "p.gpkg", "--clearance", "2.0")
+    r = _plan("-o", tmp_path / "p.gpkg", "--clearance", "2.0", "--report", tmp_path / "r.json")
     assert r.exit_code == 1, r.output
     assert "0 of 35 lanes" in r.output and "keeps the clearance" in r.output
+    # every lane in the left_out layer, from one end to the other, with its reason, and in the report
+    left = _left_out(tmp_path / "p.gpkg")
+    assert len(left) == 35 and set(left.values()) == {"no centre line keeps the clearance"}
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())["fields"][0]["left_out"]
+    assert sorted(report) == sorted(f"lane {lane}: {why}" for lane, why in left.items())
+
+
+def _left_out(path: Path) -> dict[int, str]:
+    """lane_id -> reason of the ``left_out`` layer (a LineString per lane)."""
+    import pyogrio
+
+    df = pyogrio.read_dataframe(path, layer="left_out")
+    assert (df.geometry.geom_type == "LineString").all() and all(len(g.coords) >= 2 for g in df.geometry)
+    return dict(zip(df["lane_id"].astype(int), df["reason"]))
 
 
 @pytest.mark.parametrize("args, match", [
@@ -66,6 +86,8 @@ def test_clearance_too_large_leaves_every_lane_out(tmp_path):
     (["--implement", "pump"], "--implement must be"),
     (["--tolerance", "0"], "--tolerance must be above 0"),
     (["--max-items", "0"], "--max-items must be at least 1"),
+    (["--headland", "-1"], "--headland must be at least 0"),
+    (["--headland", "nan"], "--headland must be"),
 ])
 def test_bad_vehicle_options(tmp_path, args, match):
     r = _plan("-o", tmp_path / "p.gpkg", *args)
@@ -77,3 +99,55 @@ def test_robot_file(tmp_path):
     bad.write_text("width_m = 1.0\nwheels = 4\n")
     r = _plan("-o", tmp_path / "p.gpkg", "--robot", bad)
     assert r.exit_code == 2 and "unknown key 'wheels'" in r.output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_split_missions(tmp_path):
+    """Over --max-items: refused (one line, exit 2, nothing written), or with --split one
+    mission per part, named m_1, m_2, ..., each in the limit and each a mission pymavlink reads."""
+    mavwp = pytest.importorskip("pymavlink.mavwp")
+    out = ["-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--qgc", tmp_path / "m.plan",
+           "--max-items", "400", "--implement", "relay:0", "--planner", "grid"]
+    r = _plan(*out)
+    assert r.exit_code == 2 and "more than --max-items 400" in r.output and "--split" in r.output
+    assert "Traceback" not in r.output and not list(tmp_path.iterdir())
+    r = _plan(*out, "--split")
+    assert r.exit_code == 0, r.output
+    parts = sorted(tmp_path.glob("m_*.waypoints"), key=lambda p: int(p.stem[2:]))
+    assert len(parts) >= 2 and len(list(tmp_path.glob("m_*.plan"))) == len(parts)
+    assert not (tmp_path / "m.waypoints").exists() and not (tmp_path / "m.plan").exists()
+    on = 0
+    for part in parts:
+        loader = mavwp.MAVWPLoader()
+        assert 2 <= loader.load(str(part)) <= 400
+        relays = [int(loader.wp(i).param2) for i in range(loader.count()) if loader.wp(i).command == 181]
+        on += relays.count(1)
+    assert on == 35  # every lane switched on once, in one of the parts
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_headland_off_the_raster(tmp_path):
+    """Rows that run to 0.5 m of the raster's sides: a car of 1 m radius turns only with
+    --headland, on ground off the raster; the mission is within the band."""
+    from rasterio.transform import from_origin
+    from test_field import UTM, write_tif
+
+    from deepway_gis.export.vector import read_paths
+
+    m = np.zeros((160, 400), np.uint8)
+    for y in range(12, 148, 10):  # 2.5 m apart, 0.5 m wide
+        m[y : y + 2, 2:398] = 1
+    tif = write_tif(tmp_path / "edge.tif", m, crs=UTM, transform=from_origin(500000, 5000000, 0.25, 0.25))
+    args = ["plan", str(tif), "-o", str(tmp_path / "p.gpkg"), "--robot-width", "0.8", "--turning-radius", "1.0"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 1 and "no turn at the turning radius reaches it" in r.output, r.output
+    r = CliRunner().invoke(app, [*args, "--headland", "3", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    (lonlat, attrs), = read_paths(tmp_path / "p.gpkg")
+    assert attrs["lanes_planned"] == attrs["lanes"] == 13
+    info = open_field(tif)
+    x = georef.lonlat_to_src(lonlat, info.transform, info.crs)[:, 0]  # src px
+    assert x.min() < 0 and x.max() > 400  # turned off the raster, on both sides
+    assert x.min() > -3 / 0.25 - 1 and x.max() < 400 + 3 / 0.25 + 1  # within the band

@@ -40,6 +40,7 @@ STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this 
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
 SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
 STRAIGHT_BATCH = 16  # shifted straight lines checked at once
+STRAIGHT_PRECHECK = 8  # shifted straight lines are first checked every this many samples
 # a pivot turn searched on sub-cells (when the px cells drivable all over hold no path):
 # only between ends at most 6 spacings apart, in their box grown by 2 spacings
 PIVOT_FINE_SPACINGS = 6.0
@@ -67,7 +68,7 @@ class VehiclePath:
     reverse (M,) bool: vertex i is reached driving in reverse (from vertex i - 1);
     waypoints: the ordered waypoints of the lanes driven, in driving order (each lane's entry
     end, then its exit end);
-    lanes_total, lanes_planned, left_out: as in ``PlannedPath``.
+    lanes_total, lanes_planned, left_out, missed: as in ``PlannedPath``.
     """
 
     xy: np.ndarray
@@ -78,10 +79,11 @@ class VehiclePath:
     lanes_total: int
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
+    missed: tuple[tuple[int, np.ndarray, str], ...] = ()
 
     def planned(self) -> PlannedPath:
         return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out),
-                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})))
+                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed)
 
 
 def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:
@@ -389,8 +391,14 @@ class CoveragePlanner:
         off = np.arange(-STRAIGHT_SHIFT_SPACINGS * self.spacing, STRAIGHT_SHIFT_SPACINGS * self.spacing + 1e-9, 0.25)
         o0, o1 = (a.ravel() for a in np.meshgrid(off, off))
         t = np.linspace(0.0, 1.0, int(np.ceil(length / SAMPLE_STEP_PX)) + 1)
-        ok = np.zeros(len(o0), bool)
-        for batch in np.array_split(np.arange(len(o0)), max(1, len(o0) // STRAIGHT_BATCH)):
+        # most pairs of a lane that is not straight hit a row: a sparse sampling rejects
+        # them first, for a fraction of the cost (the survivors are checked in full)
+        sparse = t[:: STRAIGHT_PRECHECK]
+        a, b = seg[0] + o0[:, None] * n, seg[1] + o1[:, None] * n
+        pts = a[:, None, :] + sparse[None, :, None] * (b - a)[:, None, :]
+        ok = self._ok(pts.reshape(-1, 2)).reshape(len(o0), len(sparse)).all(axis=1)
+        survivors = np.flatnonzero(ok)
+        for batch in np.array_split(survivors, max(1, len(survivors) // STRAIGHT_BATCH)) if len(survivors) else ():
             a = seg[0] + o0[batch, None] * n  # (C, 2)
             b = seg[1] + o1[batch, None] * n
             pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
@@ -516,6 +524,13 @@ def plan_vehicle_path(
     """
     notes = list(waypoints.left_out)
     lane_ids = np.asarray(waypoints.lane, int)
+    missed: list[tuple[int, np.ndarray, str]] = []
+
+    def leave_out(lane: int, reason: str) -> None:
+        notes.append(f"lane {lane}: {reason}")
+        ends = waypoints.xy[lane_ids == lane]
+        if len(ends) >= 2:
+            missed.append((int(lane), np.asarray(ends, float).copy(), reason))
     order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
     lanes_total = len(order)
     planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved)
@@ -525,13 +540,13 @@ def plan_vehicle_path(
     for lane in order:
         idx = np.flatnonzero(lane_ids == lane)
         if len(idx) != 2:
-            notes.append(f"lane {lane}: {len(idx)} ends, not 2")
+            leave_out(lane, f"{len(idx)} ends, not 2")
             continue
         label = int(lanes.lane_label[lane]) if lanes is not None and lane < len(lanes.lane_label) else 0
         a, b = waypoints.xy[idx[0]], waypoints.xy[idx[1]]
         line = planner.lane_line(a, b, lanes, label)
         if line is None:
-            notes.append(f"lane {lane}: no centre line keeps the clearance")
+            leave_out(lane, "no centre line keeps the clearance")
             continue
         lines[lane] = line
 
@@ -592,7 +607,7 @@ def plan_vehicle_path(
     in_steps = {st[0] for st in steps}
     for lane in lines:
         if lane not in in_steps:
-            notes.append(f"lane {lane}: no turn at the turning radius reaches it")
+            leave_out(lane, "no turn at the turning radius reaches it")
 
     pieces: list[np.ndarray] = []
     rev_pieces: list[np.ndarray] = []
@@ -635,8 +650,52 @@ def plan_vehicle_path(
     )
     return VehiclePath(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
-        wps, lanes_total, len(driven), notes,
+        wps, lanes_total, len(driven), notes, tuple(missed),
     )
+
+
+def _check_band(pad: int, shape: tuple[int, int], factor: int, headland_m: float) -> None:
+    """InputError when a band of ``pad`` px around an (H, W) grid would make the drivable
+    area more than twice its sub-cells (and over ``turns.DRIVABLE_MAX_CELLS``): the band
+    costs memory like the field itself."""
+    from ..errors import InputError
+
+    h, w = shape
+    bound = max(2 * h * w * factor**2, turns.DRIVABLE_MAX_CELLS)
+    if (h + 2 * pad) * (w + 2 * pad) * factor**2 <= bound:
+        return
+    # the widest band within the bound: (h + 2p)(w + 2p) f^2 = bound
+    most = (-(h + w) + np.sqrt((h - w) ** 2 + 4 * bound / factor**2)) / 4
+    raise InputError(f"--headland {headland_m:g} m adds more ground around this field than the field holds "
+                     f"itself: give at most {headland_m * max(most, 0) / pad:.1f} m")
+
+
+def _padded(pad: int, mask: np.ndarray, valid: np.ndarray | None, fine_rows: turns.FineRows | None,
+            waypoints: OrderedWaypoints, lanes: LaneMap):
+    """The field grown by ``pad`` px of unmapped ground on every side (``--headland``): mask,
+    valid (never None), fine rows, waypoints and lane map in the grown frame (x, y + pad)."""
+    valid = np.ones(mask.shape, bool) if valid is None else valid
+    mask_p, valid_p = np.pad(mask, pad), np.pad(valid, pad)
+    if fine_rows is not None:
+        f, fp = fine_rows.factor, pad * fine_rows.factor
+        fine_valid = np.ones(fine_rows.rows.shape, bool) if fine_rows.valid is None else fine_rows.valid
+        fine_rows = turns.FineRows(np.pad(fine_rows.rows, fp), np.pad(fine_valid, fp), f)
+    wps = OrderedWaypoints(waypoints.xy + pad, waypoints.conf, waypoints.group, waypoints.lane,
+                           list(waypoints.left_out), list(waypoints.ignored))
+    boxes = np.array(lanes.boxes, copy=True)
+    if boxes.size:
+        boxes[:, :2] += pad
+    lanes = LaneMap(np.pad(lanes.labels, pad), boxes, lanes.lane_label, lanes.spacing)
+    return mask_p, valid_p, fine_rows, wps, lanes
+
+
+def _shifted(path: VehiclePath, by: float) -> VehiclePath:
+    """``path`` with every point moved by ``by`` px on both axes."""
+    wp = path.waypoints
+    wps = OrderedWaypoints(wp.xy + by, wp.conf, wp.group, wp.lane, list(wp.left_out), list(wp.ignored))
+    return VehiclePath(path.xy + by, path.keep, path.lanes, path.reverse, wps, path.lanes_total,
+                       path.lanes_planned, list(path.left_out),
+                       tuple((lane, xy + by, reason) for lane, xy, reason in path.missed))
 
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
@@ -645,18 +704,30 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     """Order the detections and plan the drivable coverage path of one field (net px).
 
     mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
-    the field's one scale value (issue 10), which converts ``config.robot`` and
-    ``config.mission_tolerance_m`` to px; spacing_px: the row spacing in net px, measured
-    once by the pipeline (None: the ordering measures it); fine_rows: the source raster's
-    rows and mapped area on the drivable sub-cells (``turns.FineRows``), which the clearance
-    is measured against (None: the rows of ``mask`` and ``valid``)."""
+    the field's one scale value (issue 10), which converts ``config.robot``,
+    ``config.mission_tolerance_m`` and ``config.headland_m`` to px; spacing_px: the row
+    spacing in net px, measured once by the pipeline (None: the ordering measures it);
+    fine_rows: the source raster's rows and mapped area on the drivable sub-cells
+    (``turns.FineRows``), which the clearance is measured against (None: the rows of
+    ``mask`` and ``valid``).
+
+    ``config.headland_m`` > 0: the grid is grown by that band on every side (off the raster
+    is unmapped) and unmapped ground within the band of a row is drivable; the path may then
+    leave the grid (coordinates below 0 or past its size)."""
     from ..order import order_detections
 
     robot = config.robot
     waypoints, lanes = order_detections(mask, detections, config, spacing_px)
     clearance = robot.clearance / metres_per_px
     tolerance = config.mission_tolerance_m / metres_per_px
-    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid,
-                                            turns.fine_factor(mask.shape, metres_per_px), fine_rows)
-    return plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
+    headland = config.headland_m / metres_per_px
+    factor = turns.fine_factor(mask.shape, metres_per_px) if fine_rows is None else fine_rows.factor
+    pad = int(np.ceil(headland)) if headland > 0 else 0
+    if pad:
+        _check_band(pad, mask.shape, factor, config.headland_m)
+        mask, valid, fine_rows, waypoints, lanes = _padded(pad, mask, valid, fine_rows, waypoints, lanes)
+    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid, factor, fine_rows,
+                                            headland)
+    path = plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
                              robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)
+    return _shifted(path, -pad) if pad else path

@@ -129,6 +129,7 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
                         spacing_px=spacing_px)
     xy, wp = planned.xy, planned.waypoints
     driven = np.isin(wp.lane, np.asarray(planned.driven, int))
+    missed = _missed_lanes(wp, driven, planned.left_out)
     if not driven.all():
         # the waypoints of the lanes driven only (as the vehicle planner gives them): the ends
         # of a lane left out are not on the path, and their nearest vertices, anywhere along
@@ -147,7 +148,24 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
         if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
             lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
     return VehiclePath(xy, np.unique(keep), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
-                       planned.lanes_total, planned.lanes_planned, list(planned.left_out))
+                       planned.lanes_total, planned.lanes_planned, list(planned.left_out), missed)
+
+
+def _missed_lanes(wp: OrderedWaypoints, driven: np.ndarray, notes) -> tuple:
+    """The lanes of ``wp`` not driven that have two ends, for the ``left_out`` layer: (lane id,
+    its ends (2, 2) px, the reason: the planner's note on that lane, else "not driven")."""
+    reasons = {}
+    for note in notes:
+        head, _, reason = note.partition(": ")
+        if head.startswith("lane ") and head[5:].isdigit():
+            reasons.setdefault(int(head[5:]), reason)
+    lanes = np.asarray(wp.lane, int)
+    out = []
+    for lane in dict.fromkeys(lanes[~driven].tolist()):
+        ends = np.asarray(wp.xy, float)[lanes == lane]
+        if len(ends) >= 2:
+            out.append((int(lane), ends[[0, -1]].copy(), reasons.get(int(lane), "not driven")))
+    return tuple(out)
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,

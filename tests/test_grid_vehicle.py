@@ -47,3 +47,18 @@ def test_the_ends_of_a_lane_left_out_are_not_waypoints_and_cost_no_lane(monkeypa
     assert len(vp.lanes) == 6  # every lane driven is one of the path's lanes
     assert np.all(np.diff(vp.lanes[:, 1]) > 0)
     assert vp.planned().driven == tuple(k for k in range(7) if k != 3)
+
+
+def test_lanes_the_grid_planner_leaves_out_go_to_the_left_out_layer():
+    """Each undriven lane with two ends becomes a left_out line (issues 16, 17) with the
+    planner's reason for it, for the grid planner as for the vehicle planner."""
+    from deepway_gis.pipeline import _missed_lanes
+    from deepway_gis.types import GROUP_A, GROUP_B, OrderedWaypoints
+
+    wp = OrderedWaypoints(np.array([[0.0, 0], [0, 9], [3, 9], [3, 0], [6, 0], [6, 9]]), np.ones(6),
+                          np.array([GROUP_A, GROUP_B, GROUP_B, GROUP_A, GROUP_A, GROUP_B]), np.array([0, 0, 1, 1, 2, 2]))
+    driven = np.isin(wp.lane, [0])
+    missed = _missed_lanes(wp, driven, ["lane 2: no collision-free path reaches it", "3 detection(s) ignored"])
+    assert [(lane, reason) for lane, _, reason in missed] == [(1, "not driven"),
+                                                              (2, "no collision-free path reaches it")]
+    np.testing.assert_array_equal(missed[0][1], [[3, 9], [3, 0]])

@@ -117,19 +117,23 @@ def test_clearance_that_closes_a_lane_falls_back_to_the_rows():
     assert not mask[cells[:, 0], cells[:, 1]].any()  # still never on a row
 
 
+def fenced(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``mask`` with a square fence of row pixels round the point xy (a lane end)."""
+    box = np.zeros_like(mask)
+    c = np.floor(xy).astype(int)
+    cv2.rectangle(box.view(np.uint8), (c[0] - 4, c[1] - 4), (c[0] + 4, c[1] + 4), 1, 1)
+    return mask | box
+
+
 def test_unreachable_lane_is_reported():
     mask, a, b = straight_field(angle_deg=0)
-    mask = mask.copy()
-    box = np.zeros_like(mask)
-    c = np.floor(a[3]).astype(int)
-    cv2.rectangle(box.view(np.uint8), (c[0] - 4, c[1] - 4), (c[0] + 4, c[1] + 4), 1, 1)  # a fence round one end
     waypoints = OrderedWaypoints(
         np.array([a[2], b[2], b[3], a[3]]),
         np.ones(4),
         np.array([GROUP_A, GROUP_B, GROUP_B, GROUP_A]),
         np.array([0, 0, 1, 1]),
     )
-    path = plan_ordered(mask | box, waypoints, clearance_px=0.5)
+    path = plan_ordered(fenced(mask, a[3]), waypoints, clearance_px=0.5)
     assert path.lanes_total == 2 and path.lanes_planned == 1
     assert path.left_out and "lane 1" in path.left_out[0]
 
@@ -139,17 +143,13 @@ def test_a_first_waypoint_fenced_in_does_not_stop_the_path():
     detection inside a fence of rows) starts at the next waypoint: the other lanes are driven
     (it stopped there, and every lane was left out: satellite_curved_dev img120 at --resample 2)."""
     mask, a, b = straight_field(angle_deg=0)
-    mask = mask.copy()
-    box = np.zeros_like(mask)
-    c = np.floor(a[1]).astype(int)
-    cv2.rectangle(box.view(np.uint8), (c[0] - 4, c[1] - 4), (c[0] + 4, c[1] + 4), 1, 1)  # a fence round one end
     waypoints = OrderedWaypoints(
         np.array([a[1], b[1], b[2], a[2], a[3], b[3]]),
         np.ones(6),
         np.array([GROUP_A, GROUP_B, GROUP_B, GROUP_A, GROUP_A, GROUP_B]),
         np.array([0, 0, 1, 1, 2, 2]),
     )
-    path = plan_ordered(mask | box, waypoints, clearance_px=0.5)
+    path = plan_ordered(fenced(mask, a[1]), waypoints, clearance_px=0.5)
     assert path.lanes_total == 3 and path.lanes_planned == 2 and path.driven == (1, 2)
     assert path.left_out == ["lane 0: no collision-free path reaches it"]
 

@@ -133,3 +133,36 @@ def test_pivot_turn_is_the_straight_line():
     turn = turns.plan_turn((5.0, 5.0, 0.0), (5.0, 25.0, np.pi), 0.0, free)
     assert turn.length == pytest.approx(20.0)
     assert np.allclose(turn.xy[:, 0], 5.0)
+
+
+def _drivable_by_distance_transform(rows, clearances, valid, factor, headland):
+    """The definition ``turns.drivable_areas`` computes without a distance transform: the exact
+    Euclidean distance of each sub-cell's centre to the rows grown by one sub-cell."""
+    import cv2
+
+    fine = np.repeat(np.repeat(rows, factor, axis=0), factor, axis=1)
+    valid_f = None if valid is None else np.repeat(np.repeat(valid, factor, axis=0), factor, axis=1)
+    grown = cv2.dilate(fine.astype(np.uint8), np.ones((3, 3), np.uint8))
+    gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    if valid_f is not None and headland > 0:
+        valid_f = valid_f | (gap <= headland * factor)
+    free = ~fine if valid_f is None else ~fine & valid_f
+    return [free & (gap >= c * factor) for c in clearances]
+
+
+def test_drivable_areas_equal_the_exact_distance_transform():
+    rng = np.random.default_rng(7)
+    for case in range(150):
+        h, w = (int(v) for v in rng.integers(1, 40, 2))
+        rows = rng.random((h, w)) < rng.choice([0.002, 0.02, 0.1, 0.4])
+        if not rows.any():
+            rows[h // 2, w // 2] = True
+        valid = None if case % 3 == 0 else rng.random((h, w)) > 0.1
+        factor = int(rng.integers(1, 5))
+        # radii on integer distances and their squares' neighbours, where float32 rounding decides
+        clearances = [float(rng.choice([0.0, 0.5, 1.0, np.sqrt(2), 2.5, 5.0, np.sqrt(50)])), float(rng.random() * 8)]
+        headland = float(rng.choice([0.0, 0.5, 1.0, 3.0]))
+        got = turns.drivable_areas(rows, clearances, valid, factor, headland_px=headland)
+        want = _drivable_by_distance_transform(rows, clearances, valid, factor, headland)
+        for a, b in zip(got, want):
+            assert np.array_equal(a.fine, b), (case, h, w, factor, clearances, headland)

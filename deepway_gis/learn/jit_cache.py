@@ -18,9 +18,10 @@ def kernels() -> dict:
     """name -> numba dispatcher of every kernel of the package (importing their modules)."""
     from ..order import cluster, corridors
     from ..plan import astar
+    from ..vehicle import clearance
 
     out = {}
-    for mod in (astar, corridors, cluster):
+    for mod in (astar, corridors, cluster, clearance):
         for name, obj in vars(mod).items():
             if hasattr(obj, "py_func") and hasattr(obj, "stats"):
                 out[f"{mod.__name__}.{name}"] = obj

@@ -305,6 +305,12 @@ def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = N
     if not rows.any():
         free = ~rows_f if valid_f is None else ~rows_f & valid_f
         return [DrivableArea(free, f) for _ in clearances_px]
+    from .clearance import free_cells
+
+    # the same comparisons with the exact distance, without computing it (``clearance``)
+    out = free_cells(rows_f, [c * f for c in clearances_px], valid_f, headland_px * f if headland_px > 0 else 0.0)
+    if out is not None:
+        return [DrivableArea(a, f) for a in out]
     grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))
     gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # exact Euclidean
     if valid_f is not None and headland_px > 0:

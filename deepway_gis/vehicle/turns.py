@@ -42,7 +42,7 @@ DUBINS_WORDS = {
 _RSPLAN_KIND = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
 # The drivable area is built on sub-cells (``fine_factor`` per px and axis; a sub-cell of
 # 1 / f px loses at most sqrt(2) / f px of clearance to the grid), at most DRIVABLE_MAX_CELLS
-# of them (about 6 bytes each while building: ~100 MB). A sub-cell of 1 / BASE_FACTOR px; finer where that is over SUBCELL_M on the ground (the
+# of them (a byte each per area, two areas, and the rows and mapped sub-cells read: ~4 bytes). A sub-cell of 1 / BASE_FACTOR px; finer where that is over SUBCELL_M on the ground (the
 # clearance a lane loses to the grid: on the sample field, 0.24 m/px, 4 per px drove 18 of
 # its lanes for a 1 m car, 5 per px 22), up to MAX_FACTOR
 BASE_FACTOR = 4
@@ -271,7 +271,10 @@ def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = N
     Exact: the smallest distance between the squares of two cells (dy, dx) apart is
     hypot(max(|dx| - 1, 0), max(|dy| - 1, 0)), which is the centre distance to the nearest
     cell of the rows grown by one cell (a 3 x 3 dilation), so one exact Euclidean distance
-    transform of that grown mask measures it (OpenCV's DIST_MASK_PRECISE).
+    transform of that grown mask measures it (OpenCV's DIST_MASK_PRECISE). ``clearance``
+    makes the same comparisons without computing the distances (5x faster on the sample
+    field's 34 M sub-cells, identical sub-cells); OpenCV's transform remains for radii past
+    ``clearance.MAX_RADIUS``.
     """
     return drivable_areas(rows, [clearance_px], valid, factor)[0]
 

@@ -84,7 +84,8 @@ class Config:
     # evaluate on satellite_curved_dev (corridors ordering, shipped model, native scale, no gap
     # bridging): grid CS 0.890 (3 of 20 incomplete), vehicle CS 0.757 (10 incomplete: "no centre
     # line keeps the clearance" of a 0.6 m vehicle in the masks' narrowest lanes), and the
-    # vehicle planner takes 4-5x the CPU time; so it is not the default yet.
+    # vehicle planner takes about 7x the grid planner's planning CPU (session 5, the sample field
+    # for a 1 m car); so it is not the default yet.
     planner: str = "grid"
     # (paper, "Waypoint Refinement and Path Generation")
     hough_threshold: int = 20  # accumulator votes for cv2.HoughLinesP

@@ -117,6 +117,51 @@ def test_clearance_that_closes_a_lane_falls_back_to_the_rows():
     assert not mask[cells[:, 0], cells[:, 1]].any()  # still never on a row
 
 
+def _pinched_field():
+    """straight_field with lane 3 (between rows 3 and 4) pinched to a 3 px gap half-way:
+    open at a clearance of 1 px, closed at 2 px, while its neighbours stay open."""
+    mask, a, b = straight_field(angle_deg=0)
+    rows = np.unique(np.nonzero(mask)[0]).reshape(-1, 3)  # 3 px thick rows
+    mask = mask.copy()
+    x = int(a[3][0] + 60)
+    mask[rows[3, -1] + 1 : rows[4, 0] - 3, x : x + 6] = True
+    return mask, a, b
+
+
+def test_a_lane_closed_by_the_clearance_is_not_driven_through_its_neighbour():
+    """The only path between a closed lane's ends runs along the open lane beside it: that
+    drives the neighbour, not the lane, which is left out and reported (it counted as driven)."""
+    mask, a, b = _pinched_field()
+    det = _det(a, b)
+    open_ = plan_path(mask, det, clearance_px=1.0)
+    assert open_.complete and open_.lanes_planned == len(a)
+    closed = plan_path(mask, det, clearance_px=2.0)
+    assert closed.lanes_total == len(a) and closed.lanes_planned == len(a) - 1 and not closed.complete
+    (lane,) = set(range(len(a))) - set(closed.driven)
+    wp = closed.waypoints.xy[closed.waypoints.lane == lane]
+    assert np.all(np.abs(wp[:, 1] - a[3][1]) < 2)  # the pinched one
+    assert closed.left_out == [f"lane {lane}: closed; its only collision-free path runs along another lane"]
+    assert_collision_free(mask, closed.xy, 2.0)
+
+
+def test_in_other_lane_measures_the_path_against_the_corridors():
+    from deepway_gis.order.lanes import LaneMap
+    from deepway_gis.plan.astar import in_other_lane
+
+    labels = np.zeros((40, 100), np.int32)
+    labels[5:15] = 1
+    labels[25:35] = 2
+    lanes = LaneMap(labels, np.zeros((3, 4), int), np.array([1, 2, 0]), 10.0)
+    along = lambda y: np.column_stack([np.full(100, y), np.arange(100)])  # noqa: E731
+    p, q = np.array([0.5, 10.5]), np.array([99.5, 10.5])
+    assert not in_other_lane(along(10), lanes, 0, p, q)  # its own corridor
+    assert in_other_lane(along(30), lanes, 0, p, q)  # the neighbour's
+    assert not in_other_lane(along(20), lanes, 0, p, q)  # between (no corridor): not another lane's
+    assert not in_other_lane(along(30), lanes, 2, p, q)  # a lane without a corridor is never rejected
+    near_ends = np.concatenate([along(30)[:8], along(10)[8:92], along(30)[92:]])
+    assert not in_other_lane(near_ends, lanes, 0, p, q)  # cells within a spacing of the ends do not count
+
+
 def test_unreachable_lane_is_reported():
     mask, a, b = straight_field(angle_deg=0)
     mask = mask.copy()

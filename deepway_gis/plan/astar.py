@@ -22,8 +22,12 @@ the 8-connected pixel grid, from each waypoint to the next.
   centre line, so the search expands little more than the lane it drives.
 - Lanes: with the corridors ``order.order_field`` found, an A -> B segment is searched
   inside its lane's corridor (plus a disc of a row spacing at each end), then inside a band
-  of one spacing around the straight line between its ends; so an outer lane is not driven
-  just outside the field, where no row is near, and the search costs the lane's area.
+  of half a spacing either side of the straight line between its ends, then as any other
+  segment; so an outer lane is not driven just outside the field, where no row is near, and
+  the search costs the lane's area. A lane counts as driven only when its path runs in its
+  own corridor: a path that runs mostly along other lanes' corridors (``in_other_lane``: the
+  lane is closed, by rows touching or by the clearance, and the search went round through a
+  neighbour) is not used, and the lane is left out and reported.
 - Window: any other segment (turns, moves between blocks) is searched on the bounding box
   of its two waypoints plus a margin (WINDOW_FRACTION of their distance + MARGIN_PX), so
   its cost grows with the segment, not with the field; the whole grid is searched only when
@@ -66,6 +70,14 @@ MAX_EXPAND = 80_000  # node expansions before a search gives up (bounds the wors
 # next fallback runs. A headland turn or a transit expands some 20-60 per px.
 WINDOW_EXPAND_PER_PX = 100
 WINDOW_EXPAND_MIN = 20_000
+# A lane's path with more than this share of its cells in other lanes' corridors (and more
+# than in its own) drives those lanes, not its own (``in_other_lane``). On satellite_curved_dev
+# the shares are bimodal: 0 for 413 of 432 lanes, above 0.9 for 14 (a closed lane driven along
+# its neighbour), 0.38 for one whose corridor is cut short (img104, its own share 0.62).
+OTHER_LANE_SHARE = 0.25
+# Half-width of the band along p-q in which a lane is searched when its corridor holds no
+# path, in row spacings: 0.5 reaches the lane's rows, not the neighbouring lanes' centres.
+BAND_SPACINGS = 0.5
 
 _DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], np.int64)
 _DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
@@ -250,9 +262,9 @@ class Grid:
     def lane(self, p, q, lanes: LaneMap, label: int, weight: float) -> np.ndarray | None:
         """Cells of a path from p to q along one lane, or None.
 
-        First inside the corridor of lane ``label`` (when > 0), then inside a band of one row
-        spacing either side of the straight line p-q (a corridor cut by touching rows, or
-        none); both with discs of a row spacing around p and q, where the lane meets the
+        First inside the corridor of lane ``label`` (when > 0), then inside a band of
+        BAND_SPACINGS row spacings either side of the straight line p-q (a corridor cut by
+        touching rows, or none); both with discs of a row spacing around p and q, where the lane meets the
         headland. This keeps the path in its lane: without it, the outer lanes of a field
         would be driven just outside the field, where no row is near.
         """
@@ -272,7 +284,7 @@ class Grid:
         def band() -> np.ndarray:
             yy, xx = np.ogrid[lo[0] : hi[0], lo[1] : hi[1]]
             d = (ends[1] - ends[0]) / max(float(np.hypot(*(ends[1] - ends[0]))), 1e-9)
-            return np.abs((yy - ends[0][0]) * d[1] - (xx - ends[0][1]) * d[0]) <= lanes.spacing
+            return np.abs((yy - ends[0][0]) * d[1] - (xx - ends[0][1]) * d[0]) <= BAND_SPACINGS * lanes.spacing
 
         for region in (corridor, band) if label > 0 else (band,):
             allowed = region()
@@ -289,6 +301,26 @@ class Grid:
                 if cells is not None:
                     return cells
         return None
+
+
+def in_other_lane(cells: np.ndarray, lanes: LaneMap, lane: int, p: np.ndarray, q: np.ndarray) -> bool:
+    """Whether the path ``cells`` (K, 2) [row, col] of lane ``lane`` (from point p to q,
+    x, y px) runs mostly along other lanes: more than OTHER_LANE_SHARE of its cells farther
+    than a row spacing from both ends lie in corridors of other lanes (``lanes.labels``), and
+    more of them than in its own. Such a path is the only one when the lane itself is closed
+    (rows touching, or the clearance); it drives a neighbour, not the lane. Lanes with no
+    corridor (label 0) are never rejected: their corridor is not known."""
+    own = int(lanes.lane_label[lane])
+    if own <= 0:
+        return False
+    xy = cells[:, ::-1] + 0.5
+    r = lanes.spacing
+    mid = (np.hypot(*(xy - p).T) > r) & (np.hypot(*(xy - q).T) > r)
+    if not mid.any():
+        return False
+    lab = lanes.labels[cells[mid, 0], cells[mid, 1]]
+    other = np.count_nonzero((lab != 0) & (lab != own))
+    return other > OTHER_LANE_SHARE * len(lab) and other > np.count_nonzero(lab == own)
 
 
 def _compress(cells: np.ndarray, keep: np.ndarray) -> np.ndarray:
@@ -347,7 +379,7 @@ def plan_ordered(
     pieces = []
     at = 0  # index of the waypoint the path has reached
     last = None  # the last cell of the path so far
-    driven, failed = set(), set()
+    driven, failed, through = set(), set(), set()
     for i in range(1, len(xy)):
         lane = int(waypoints.lane[i])
         inside = at == i - 1 and waypoints.lane[at] == lane
@@ -356,6 +388,11 @@ def plan_ordered(
             cells = grid.lane(xy[at], xy[i], lanes, int(lanes.lane_label[lane]), config.astar_weight)
         if cells is None:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
+        if inside and lanes is not None and cells is not None and in_other_lane(cells, lanes, lane, xy[at], xy[i]):
+            # the lane is closed (at this clearance): the path found runs along a neighbouring
+            # lane, which the lane is not driven through (it would count as driven)
+            through.add(lane)
+            cells = None
         if cells is None:
             failed.add(lane)
             if not pieces:  # nothing driven yet: the path starts at this waypoint instead (the
@@ -375,7 +412,10 @@ def plan_ordered(
             driven.add(lane)
         at = i
     for lane in sorted(failed):
-        notes.append(f"lane {lane}: no collision-free path reaches it")
+        if lane in through:
+            notes.append(f"lane {lane}: closed; its only collision-free path runs along another lane")
+        else:
+            notes.append(f"lane {lane}: no collision-free path reaches it")
     if not pieces:
         return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes)
     ends = np.cumsum([len(piece) for piece in pieces]) - 1

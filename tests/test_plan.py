@@ -151,15 +151,15 @@ def test_in_other_lane_measures_the_path_against_the_corridors():
     labels = np.zeros((40, 100), np.int32)
     labels[5:15] = 1
     labels[25:35] = 2
-    lanes = LaneMap(labels, np.zeros((3, 4), int), np.array([1, 2, 0]), 10.0)
+    lanes = LaneMap(labels, np.zeros((3, 4), int), np.array([1, 2]), 10.0)
     along = lambda y: np.column_stack([np.full(100, y), np.arange(100)])  # noqa: E731
     p, q = np.array([0.5, 10.5]), np.array([99.5, 10.5])
-    assert not in_other_lane(along(10), lanes, 0, p, q)  # its own corridor
-    assert in_other_lane(along(30), lanes, 0, p, q)  # the neighbour's
-    assert not in_other_lane(along(20), lanes, 0, p, q)  # between (no corridor): not another lane's
-    assert not in_other_lane(along(30), lanes, 2, p, q)  # a lane without a corridor is never rejected
+    assert not in_other_lane(along(10), lanes, 1, p, q)  # its own corridor
+    assert in_other_lane(along(30), lanes, 1, p, q)  # the neighbour's
+    assert not in_other_lane(along(20), lanes, 1, p, q)  # between (no corridor): not another lane's
+    assert not in_other_lane(along(30), lanes, 0, p, q)  # a lane without a corridor is never rejected
     near_ends = np.concatenate([along(30)[:8], along(10)[8:92], along(30)[92:]])
-    assert not in_other_lane(near_ends, lanes, 0, p, q)  # cells within a spacing of the ends do not count
+    assert not in_other_lane(near_ends, lanes, 1, p, q)  # cells within a spacing of the ends do not count
 
 
 def test_unreachable_lane_is_reported():

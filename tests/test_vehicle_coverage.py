@@ -113,6 +113,21 @@ def test_clearance_too_large_leaves_the_lanes_out():
 
 
 @pytest.mark.parametrize("radius", [0.0, 4.0])
+def test_a_lane_closed_by_the_clearance_is_not_driven_through_its_neighbour(radius):
+    """A lane pinched to 3 px (test_plan's field): open at a clearance of 1 px; at 2 px its
+    only line runs along the neighbouring lane (a pivoting vehicle's search found it, and the
+    lane counted as driven): left out."""
+    from test_plan import _pinched_field
+
+    mask, a, b = _pinched_field()
+    vp, _ = _plan(mask, a, b, clearance=1.0, radius=radius)
+    assert vp.lanes_planned == len(a) and vp.left_out == []
+    vp, _ = _plan(mask, a, b, clearance=2.0, radius=radius)
+    assert vp.lanes_planned == len(a) - 1
+    assert [lane for lane, _, _ in vp.missed] == [3] and vp.left_out == ["lane 3: no centre line keeps the clearance"]
+
+
+@pytest.mark.parametrize("radius", [0.0, 4.0])
 def test_every_vertex_keeps_the_clearance(radius):
     mask, a, b = straight_field(angle_deg=17.0)
     vp, idx = _plan(mask, a, b, clearance=2.5, radius=radius)

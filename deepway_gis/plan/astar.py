@@ -303,14 +303,13 @@ class Grid:
         return None
 
 
-def in_other_lane(cells: np.ndarray, lanes: LaneMap, lane: int, p: np.ndarray, q: np.ndarray) -> bool:
-    """Whether the path ``cells`` (K, 2) [row, col] of lane ``lane`` (from point p to q,
-    x, y px) runs mostly along other lanes: more than OTHER_LANE_SHARE of its cells farther
+def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q: np.ndarray) -> bool:
+    """Whether the path ``cells`` (K, 2) [row, col] of the lane with corridor label ``own``
+    (from point p to q, x, y px) runs mostly along other lanes: more than OTHER_LANE_SHARE of its cells farther
     than a row spacing from both ends lie in corridors of other lanes (``lanes.labels``), and
     more of them than in its own. Such a path is the only one when the lane itself is closed
     (rows touching, or the clearance); it drives a neighbour, not the lane. Lanes with no
     corridor (label 0) are never rejected: their corridor is not known."""
-    own = int(lanes.lane_label[lane])
     if own <= 0:
         return False
     xy = cells[:, ::-1] + 0.5
@@ -388,7 +387,7 @@ def plan_ordered(
             cells = grid.lane(xy[at], xy[i], lanes, int(lanes.lane_label[lane]), config.astar_weight)
         if cells is None:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
-        if inside and lanes is not None and cells is not None and in_other_lane(cells, lanes, lane, xy[at], xy[i]):
+        if inside and lanes is not None and cells is not None and in_other_lane(cells, lanes, int(lanes.lane_label[lane]), xy[at], xy[i]):
             # the lane is closed (at this clearance): the path found runs along a neighbouring
             # lane, which the lane is not driven through (it would count as driven)
             through.add(lane)

@@ -184,6 +184,19 @@ def _outwards(p: np.ndarray, away: np.ndarray, free: turns.DrivableArea, reach: 
     return pts[k] if d[k] <= reach / 2 else None
 
 
+def _line_cells(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(K, 2) [row, col] of the pixels the polyline xy (net px) passes, sampled every
+    quarter px, in order, inside ``shape``."""
+    pts = [xy[:1]]
+    for a, b in zip(xy[:-1], xy[1:]):
+        n = max(1, int(np.ceil(4 * np.hypot(*(b - a)))))
+        pts.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    cells = np.floor(np.concatenate(pts)[:, ::-1]).astype(int)
+    cells = np.clip(cells, 0, np.array(shape) - 1)
+    keep = np.concatenate([[True], np.any(np.diff(cells, axis=0) != 0, axis=1)])
+    return cells[keep]
+
+
 class CoveragePlanner:
     """Plans lanes and turns on one drivable grid (see the module docstring)."""
 
@@ -229,7 +242,18 @@ class CoveragePlanner:
         return xy if turns.collision_free(_dense(xy), self.free) else None
 
     def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
-        """A drivable centre line (K, 2) px from lane end p to lane end q, or None."""
+        """A drivable centre line (K, 2) px from lane end p to lane end q, or None; None too
+        for a line that runs mostly along other lanes' corridors (``plan.astar.in_other_lane``:
+        the lane is closed and the line drives a neighbour, not the lane)."""
+        from ..plan.astar import in_other_lane
+
+        line = self._lane_line(p, q, lanes, label)
+        if line is None or lanes is None or label <= 0:
+            return line
+        cells = _line_cells(line, lanes.labels.shape)
+        return None if in_other_lane(cells, lanes, label, np.asarray(p, float), np.asarray(q, float)) else line
+
+    def _lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
         p, q = np.asarray(p, float), np.asarray(q, float)
         d = q - p
         norm = float(np.hypot(*d))

@@ -383,11 +383,12 @@ def plan_ordered(
         lane = int(waypoints.lane[i])
         inside = at == i - 1 and waypoints.lane[at] == lane
         cells = None
+        label = int(lanes.lane_label[lane]) if lanes is not None else 0
         if inside and lanes is not None:
-            cells = grid.lane(xy[at], xy[i], lanes, int(lanes.lane_label[lane]), config.astar_weight)
+            cells = grid.lane(xy[at], xy[i], lanes, label, config.astar_weight)
         if cells is None:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
-        if inside and lanes is not None and cells is not None and in_other_lane(cells, lanes, int(lanes.lane_label[lane]), xy[at], xy[i]):
+        if inside and cells is not None and label > 0 and in_other_lane(cells, lanes, label, xy[at], xy[i]):
             # the lane is closed (at this clearance): the path found runs along a neighbouring
             # lane, which the lane is not driven through (it would count as driven)
             through.add(lane)

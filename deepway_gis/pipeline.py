@@ -147,7 +147,7 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
         if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
             lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
     return VehiclePath(xy, np.unique(keep), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
-                       planned.lanes_total, planned.lanes_planned, list(planned.left_out))
+                       planned.lanes_total, planned.lanes_planned, list(planned.left_out), planned.missed)
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,

@@ -44,8 +44,10 @@ def test_sample_field_for_a_car(tmp_path):
     rows, nav = _wpl(tmp_path / "m.waypoints")
     relays = [r for r in rows if r[3] == "181"]
     lanes = len(relays) // 2
-    # 14 before the clearance was measured on the source raster, 22 on sub-cells of 0.05 m, 24 of 0.03 m
-    assert lanes >= 24 and len(relays) == 2 * lanes
+    # 14 before the clearance was measured on the source raster, 22 on sub-cells of 0.05 m, 24 of
+    # 0.03 m; 21 since a line along another lane, or outside the field, is not the lane's (lane 0's
+    # ran beyond the outer row, lane 5's and another's along their neighbours)
+    assert lanes >= 21 and len(relays) == 2 * lanes
     assert len(left) == 35 - lanes and all(left.values())
     assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
     assert len(nav) <= 10 * lanes  # waypoints per lane, turns included (a straight lane has 2; 9.0 measured)
@@ -113,7 +115,7 @@ def test_split_missions(tmp_path):
     assert r.exit_code == 2 and "more than --max-items 400" in r.output and "--split" in r.output
     assert "Traceback" not in r.output and not list(tmp_path.iterdir())
     r = _plan(*out, "--split")
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 1 and "34 of 35 lanes" in r.output, r.output  # lane 5 closed at 0.3 m
     parts = sorted(tmp_path.glob("m_*.waypoints"), key=lambda p: int(p.stem[2:]))
     assert len(parts) >= 2 and len(list(tmp_path.glob("m_*.plan"))) == len(parts)
     assert not (tmp_path / "m.waypoints").exists() and not (tmp_path / "m.plan").exists()
@@ -123,7 +125,7 @@ def test_split_missions(tmp_path):
         assert 2 <= loader.load(str(part)) <= 400
         relays = [int(loader.wp(i).param2) for i in range(loader.count()) if loader.wp(i).command == 181]
         on += relays.count(1)
-    assert on == 35  # every lane switched on once, in one of the parts
+    assert on == 34  # every lane planned switched on once, in one of the parts
 
 
 @pytest.mark.slow

@@ -411,15 +411,21 @@ def plan_ordered(
         if inside:
             driven.add(lane)
         at = i
+    missed = []  # the lanes left out, with their ends, for the left_out layer
     for lane in sorted(failed):
         if lane in through:
-            notes.append(f"lane {lane}: closed; its only collision-free path runs along another lane")
+            reason = "closed; its only collision-free path runs along another lane"
         else:
-            notes.append(f"lane {lane}: no collision-free path reaches it")
+            reason = "no collision-free path reaches it"
+        notes.append(f"lane {lane}: {reason}")
+        ends = xy[waypoints.lane == lane]
+        if len(ends) >= 2:
+            missed.append((lane, np.asarray(ends, float).copy(), reason))
+    missed = tuple(missed)
     if not pieces:
-        return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes)
+        return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes, missed=missed)
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
     cells = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
     path = cells[:, ::-1].astype(float) + 0.5
-    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)))
+    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed)
 

@@ -141,6 +141,9 @@ def test_a_lane_closed_by_the_clearance_is_not_driven_through_its_neighbour():
     wp = closed.waypoints.xy[closed.waypoints.lane == lane]
     assert np.all(np.abs(wp[:, 1] - a[3][1]) < 2)  # the pinched one
     assert closed.left_out == [f"lane {lane}: closed; its only collision-free path runs along another lane"]
+    ((m_lane, m_ends, m_reason),) = closed.missed  # the left_out layer's feature
+    assert m_lane == lane and m_reason == "closed; its only collision-free path runs along another lane"
+    np.testing.assert_allclose(m_ends, wp)
     assert_collision_free(mask, closed.xy, 2.0)
 
 

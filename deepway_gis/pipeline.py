@@ -232,6 +232,9 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
                  if config.planner == "vehicle" else None)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows)
     planned = vehicle.planned()
+    planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],
+                      waypoints=replace(planned.waypoints,
+                                        ignored=[place_positions(n, info, grid) for n in planned.waypoints.ignored]))
     seconds["plan"] = time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
@@ -258,6 +261,24 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     notes = [n for n in notes if not n.startswith(WARNING)]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
                        vehicle)
+
+
+def place_positions(text: str, info: FieldInfo, grid: georef.NetGrid) -> str:
+    """``text`` with each position tagged ``[net X Y]`` (``types.net_position``) given in the
+    raster's CRS and in lon/lat (issue 16: never in net px)."""
+    import re
+
+    from .types import NET_POSITION
+
+    def one(m) -> str:
+        src = georef.net_to_src(np.array([[float(m.group(1)), float(m.group(2))]]), grid)
+        x, y = georef.src_to_crs(src, info.transform)[0]
+        lon, lat = georef.crs_to_lonlat(np.array([[x, y]]), info.crs)[0]
+        crs = info.crs.to_string() if hasattr(info.crs, "to_string") else str(info.crs)
+        where = f"{x:.6f}, {y:.6f}" if getattr(info.crs, "is_geographic", False) else f"{x:.1f}, {y:.1f}"
+        return f"({where} {crs}; lon {lon:.6f}, lat {lat:.6f})"
+
+    return re.sub(NET_POSITION, one, text)
 
 
 # A console line names at most this many lanes left out or detections ignored, then a count;

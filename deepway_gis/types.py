@@ -211,3 +211,13 @@ class TileWindow:
     row_off: int
     width: int
     height: int
+
+
+# A position in a note (net px), written ``[net X Y]``: the pipeline, which knows the field's
+# georeference, rewrites it in the raster's CRS and in lon/lat (``pipeline.place_positions``);
+# ``deepway evaluate``, whose masks have none, as "(X, Y) px".
+NET_POSITION = r"\[net (-?[0-9.]+) (-?[0-9.]+)\]"
+
+
+def net_position(xy) -> str:
+    return f"[net {float(xy[0]):.1f} {float(xy[1]):.1f}]"

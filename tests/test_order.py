@@ -221,7 +221,7 @@ def test_unpaired_waypoint_replaces_the_lane_end_the_planner_placed():
     lanes, notes = _take_inferred_ends(fld, xy, conf, group, [inferred], [1, 2])
     assert lanes[0].ia == 1 and np.array_equal(lanes[0].a, xy[1]) and lanes[0].conf_a == 0.8
     assert lanes[0].ib == 0
-    assert len(notes) == 1 and "(50, 50) (A)" in notes[0]  # too far from any placed end
+    assert len(notes) == 1 and "[net 50.0 50.0] (A)" in notes[0]  # too far from any placed end (net px, placed by the pipeline)
 
 
 def test_spurious_detection_is_ignored_not_a_lane_left_out():
@@ -230,4 +230,4 @@ def test_spurious_detection_is_ignored_not_a_lane_left_out():
     wps = order_waypoints(mask, _det(a, b, far))
     assert_abba(wps, len(a))
     assert wps.left_out == []
-    assert len(wps.ignored) == 1 and "(5, 5)" in wps.ignored[0]
+    assert len(wps.ignored) == 1 and "[net 5.0 5.0]" in wps.ignored[0]

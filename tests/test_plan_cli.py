@@ -213,3 +213,23 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     lines = [ln for ln in rest.splitlines() if not ln.startswith("detect")]
     assert lines == ["deepway: error: interrupted; no partial outputs were left"], rest
     assert list(out.iterdir()) == []
+
+
+def test_positions_in_messages_are_in_the_rasters_crs_and_lonlat():
+    """Issue 16: a note's position is given in the raster's CRS and in lon/lat, never in net px."""
+    from affine import Affine
+
+    from deepway_gis.georef import NetGrid
+    from deepway_gis.pipeline import place_positions
+    from deepway_gis.types import net_position
+
+    class Info:  # what place_positions reads of a FieldInfo
+        transform = Affine(0.25, 0.0, 500_000.0, 0.0, -0.25, 5_000_000.0)
+        import rasterio.crs
+
+        crs = rasterio.crs.CRS.from_epsg(32632)
+
+    text = f"2 lane(s) between {net_position((10.0, 20.0))} and {net_position((30.0, 20.0))} have no waypoints"
+    out = place_positions(text, Info, NetGrid(scale=0.5))  # net = src * 0.5: net (10, 20) is src (20, 40)
+    assert "[net" not in out and "EPSG:32632" in out and "lon 9." in out and "lat 45." in out
+    assert "(500005.0, 4999990.0 EPSG:32632;" in out

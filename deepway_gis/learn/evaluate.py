@@ -17,6 +17,7 @@ detection, not the convention. The annotation's placement is "paper" for a file 
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -35,7 +36,7 @@ from .placement import convert_placement
 from ..rows.scale import NO_RESAMPLE_TOLERANCE, resample_mask
 from ..rows.spacing import estimate_row_spacing
 from .synth import PLACEMENTS
-from ..types import Detections, PlannedPath
+from ..types import NET_POSITION, Detections, PlannedPath
 
 RAW_CONF = 0.1  # detections are taken above the lowest t_c of the AP curve (paper)
 
@@ -256,8 +257,8 @@ def evaluate_dataset(
                                None if spacing is None else spacing * factors[rec.name])
             except DeepwayError as exc:
                 failures[rec.name] = str(exc)
-            if path is not None and path.left_out:
-                incomplete[rec.name] = path.left_out[0]
+            if path is not None and path.left_out:  # the masks have no georeference: positions in px
+                incomplete[rec.name] = re.sub(NET_POSITION, r"(\1, \2) px", path.left_out[0])
             t = _lap(stages, cpu, "plan", t)
         acc.add(det_own.xy, det_own.conf, rec.xy)
         if planner is not None:

@@ -177,7 +177,11 @@ class _Field:
 
 
 def _pt(xy: np.ndarray) -> str:
-    return f"({xy[0]:.0f}, {xy[1]:.0f})"
+    """A position in a note, tagged (``types.net_position``) so that the pipeline can give it
+    in the raster's CRS and in lon/lat (``pipeline.place_positions``)."""
+    from ..types import net_position
+
+    return net_position(xy)
 
 
 @dataclass(frozen=True)
@@ -450,7 +454,7 @@ def _take_inferred_ends(fld: _Field, xy, conf, group, lanes: list[Lane], left: l
                     best, best_d = k, d
         if best < 0:
             side, other = ("A", "B") if group[i] == GROUP_A else ("B", "A")
-            notes.append(f"waypoint {_pt(xy[i])} ({side}), net px: no lane and no {other} end to pair with")
+            notes.append(f"waypoint {_pt(xy[i])} ({side}): no lane and no {other} end to pair with")
             continue
         lane = lanes[best]
         if group[i] == GROUP_A:

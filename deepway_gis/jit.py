@@ -1,13 +1,14 @@
 """Compiled kernels, shipped compiled: numba's ``njit`` with its cache inside the package.
 
 The few loops that numpy cannot express (the A* of ``plan.astar``, the corridor tracing and
-centre-line test of ``order.corridors``, the DBSCAN of ``order.cluster``) are compiled by
+centre-line test of ``order.corridors``, the DBSCAN of ``order.cluster``, the vehicle's
+drivable sub-cells of ``vehicle.clearance``) are compiled by
 numba the first time they run: about 5 s on a 2-core machine, most of the first
 ``deepway plan`` after ``pip install`` (issue 20). So the package ships them compiled:
 
 - ``deepway_gis/_jit/`` holds numba's own cache files (index + object code) of every kernel,
-  for the signatures ``deepway plan`` uses, built by ``python -m deepway_gis.jit`` from the
-  source tree (it plans the sample fields with every planner and ordering).
+  for the signatures ``deepway plan`` uses, built by ``python -m deepway_gis.learn.jit_cache``
+  from the source tree (it plans the sample fields with every planner and ordering).
 - They are built for numba's ``generic`` CPU (plain x86-64 or aarch64 code, no host-specific
   instructions), so they load on any machine of the same architecture; the CLI selects that
   target (``use_shipped_target``, before numba is imported) unless ``NUMBA_CPU_NAME`` is set.
@@ -72,6 +73,9 @@ def _register_locator() -> None:
     impl._locator_classes = [ShippedLocator, *impl._locator_classes]
 
 
+KERNELS: dict = {}  # "module.name" -> dispatcher of every kernel defined with ``njit`` (modules imported)
+
+
 def njit(fn):
     """``numba.njit(cache=True)`` with the package's cache folder first. The first kernel
     module imported selects the shipped target (``use_shipped_target``) when numba is not
@@ -84,4 +88,6 @@ def njit(fn):
     import numba
 
     _register_locator()
-    return numba.njit(cache=True)(fn)
+    kernel = numba.njit(cache=True)(fn)
+    KERNELS[f"{fn.__module__}.{fn.__name__}"] = kernel
+    return kernel

@@ -15,21 +15,16 @@ from ..jit import CACHE_DIR, PACKAGE, TARGET_CPU
 
 
 def kernels() -> dict:
-    """name -> numba dispatcher of every kernel of the package (importing their modules)."""
-    from ..order import cluster, corridors
-    from ..plan import astar
-    from ..vehicle import clearance
+    """name -> numba dispatcher of every kernel defined so far (``jit.KERNELS``: those of the
+    modules imported, which after planning a field are every kernel the planning uses)."""
+    from ..jit import KERNELS
 
-    out = {}
-    for mod in (astar, corridors, cluster, clearance):
-        for name, obj in vars(mod).items():
-            if hasattr(obj, "py_func") and hasattr(obj, "stats"):
-                out[f"{mod.__name__}.{name}"] = obj
-    return out
+    return dict(KERNELS)
 
 
 def compiled_here() -> dict:
-    """name -> signatures this process compiled (not loaded from a cache), per kernel."""
+    """name -> signatures this process compiled (not loaded from a cache), per kernel (call it
+    after the planning it is about)."""
     return {name: list(k.stats.cache_misses) for name, k in kernels().items() if k.stats.cache_misses}
 
 

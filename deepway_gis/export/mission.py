@@ -387,8 +387,9 @@ def split_names(path: Path | str, parts: int) -> list[Path]:
 
 
 def _leading_items(speed: float | None, vehicle: str) -> int:
-    """Items a mission holds before its first waypoint: home, [takeoff], [change speed]."""
-    return 1 + (vehicle == "copter") + (speed is not None)
+    """Items a mission holds before its first waypoint: home, then what ``mission_items`` puts
+    first ([takeoff], [change speed])."""
+    return len(mission_items(np.zeros((1, 2)), 0.0, speed, vehicle))  # home + those + one waypoint - 1
 
 
 def _part_after(after: dict[int, list[MissionItem]], lo: int, hi: int, last: bool) -> dict[int, list[MissionItem]]:
@@ -509,7 +510,8 @@ def write_missions(
             parts = mission_parts(len(simple), after, bounds, max_items, speed, vehicle)
     names = {k: split_names(p, len(parts)) for k, p in (("mavlink", mavlink), ("qgc", qgc)) if p is not None}
     files = [p for ps in names.values() for p in ps] + ([Path(nav2)] if nav2 is not None else [])
-    atomic.check_writable(files, overwrite)
+    if len(parts) > 1:  # the parts' own names (the names given were checked above)
+        atomic.check_writable(files, overwrite)
     with atomic.all_or_nothing():
         for k, (lo, hi) in enumerate(parts):
             sub, sub_after = simple[lo : hi + 1], _part_after(after, lo, hi, k == len(parts) - 1)

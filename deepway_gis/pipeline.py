@@ -95,8 +95,6 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
     source raster's row pixels covered by the drivable area's sub-cells (``ratio``: src px
     per net px; ``part``: a ``blocks.FieldPart`` or None), with the gaps ``bridge_gaps``
     closed (``bridged & ~mask``, net px) added, cut to the part's polygon like the mask."""
-    from rasterio.windows import Window
-
     from .field.raster import read_mask_cover
     from .vehicle.turns import FineRows, fine_factor
 

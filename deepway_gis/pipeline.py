@@ -74,19 +74,43 @@ def field_occupancy(info: FieldInfo, config: Config):
 
 def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
                  spacing_px: float | None = None, valid: np.ndarray | None = None,
-                 fine_rows=None) -> VehiclePath:
+                 fine_rows=None, clear=None) -> VehiclePath:
     """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
     ``config.robot`` (issue 17): every option in metres becomes net px through the field's
     ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
     the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable);
     fine_rows: for the vehicle planner, the source raster's rows on its drivable sub-cells
-    (``vehicle_fine_rows``; None: measured on ``mask``).
+    (``vehicle_fine_rows``; None: measured on ``mask``); clear: for the grid planner, the
+    source raster's rows its clearance is kept from (``grid_source_rows``; None: the mask's).
     ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
     from .vehicle.coverage import plan_field_path
 
     if config.planner == "vehicle":
         return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px, fine_rows)
-    return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid)
+    return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid, clear)
+
+
+SOURCE_ROWS_MAX_PX = 64_000_000  # a larger source is kept clear of on the net px grid instead
+
+
+def grid_source_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bridged: np.ndarray,
+                     valid: np.ndarray | None):
+    """What the grid planner keeps its clearance from (``plan.smooth.SourceRows``): the source
+    raster's row pixels at their own resolution (of the part's window), and on the net px grid
+    the gaps ``bridge_gaps`` closed and the ground that is not drivable (nodata, outside the
+    part). None (the net px mask is used) when the window holds over SOURCE_ROWS_MAX_PX px."""
+    from .field.raster import read_mask
+    from .plan.smooth import SourceRows
+
+    window = None if part is None else part.rio_window()
+    w, h = (info.width, info.height) if window is None else (int(window.width), int(window.height))
+    if w * h > SOURCE_ROWS_MAX_PX:
+        return None
+    occ, src_valid = read_mask(info, window)
+    extra = bridged & ~mask
+    if valid is not None:
+        extra |= ~valid
+    return SourceRows(occ & src_valid, ratio, extra)
 
 
 def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bridged: np.ndarray,
@@ -115,7 +139,8 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
 
 
 def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
-                      spacing_px: float | None = None, valid: np.ndarray | None = None) -> VehiclePath:
+                      spacing_px: float | None = None, valid: np.ndarray | None = None,
+                      clear=None) -> VehiclePath:
     """The "grid" planner (``plan.astar.plan_path``: A* on the rows grown by the robot's
     clearance; nodata, when ``valid`` is given, is an obstacle too) as a ``VehiclePath``: every
     waypoint is a kept vertex, each driven lane runs from its entry to its exit waypoint,
@@ -124,7 +149,7 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
 
     blocked = mask if valid is None else (mask | ~valid)
     planned = plan_path(blocked, detections, config, clearance_px=scale.px(config.robot.clearance),
-                        spacing_px=spacing_px)
+                        spacing_px=spacing_px, clear=clear)
     xy, wp = planned.xy, planned.waypoints
     driven = np.isin(wp.lane, np.asarray(planned.driven, int))
     if not driven.all():
@@ -149,9 +174,9 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
-                    spacing_px: float | None = None) -> PlannedPath:
+                    spacing_px: float | None = None, clear=None) -> PlannedPath:
     """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores)."""
-    return plan_vehicle(mask, detections, config, scale, spacing_px).planned()
+    return plan_vehicle(mask, detections, config, scale, spacing_px, clear=clear).planned()
 
 
 def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
@@ -228,7 +253,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     # mask's (resampling moves them by up to a pixel)
     fine_rows = (vehicle_fine_rows(info, part, ratio, mask, bridged, scale.m_per_px)
                  if config.planner == "vehicle" else None)
-    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows)
+    clear = grid_source_rows(info, part, ratio, mask, bridged, valid) if config.planner == "grid" else None
+    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear)
     planned = vehicle.planned()
     planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],
                       waypoints=replace(planned.waypoints,

@@ -32,9 +32,10 @@ def planned(tmp_path_factory):
     res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.gpkg"),
                                    "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.shp"),
                                    "--report", str(out / "report.json"), "-q"])  # fmt: skip
-    # lane 5 narrows near a row's tip to under the 0.3 m clearance: it is closed there, left
-    # out and reported (exit 1; it counted as driven along lane 4 before), the rest written
-    assert res.exit_code == 1 and "34 of 35 lanes" in res.output, res.output
+    # six lanes narrow to under the 0.6 m robot (0.3 m from the centre line to the source
+    # rows' pixel edges on both sides): closed there, left out and reported (exit 1), the rest
+    # written (the vehicle planner, exact on 0.03 m sub-cells, leaves out seven)
+    assert res.exit_code == 1 and "29 of 35 lanes" in res.output, res.output
     assert "lane 5: closed; its only collision-free path runs along another lane" in res.output
     return out
 
@@ -45,21 +46,21 @@ def test_sample_field_rows_and_lanes_layers(planned):
     layers = sorted(str(n) for n, g in pyogrio.list_layers(planned / "p.gpkg") if g is not None)
     assert layers == ["lanes", "left_out", "path", "rows", "waypoints"]
     left = pyogrio.read_dataframe(planned / "p.gpkg", layer="left_out")  # the grid planner's lanes left out
-    assert list(left["reason"]) == ["closed; its only collision-free path runs along another lane"]
+    assert list(left["reason"]) == ["closed; its only collision-free path runs along another lane"] * 6
     rows = pyogrio.read_dataframe(planned / "p.gpkg", layer="rows")
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     report = json.loads((planned / "report.json").read_text())
     assert len(rows) == drawn_rows("straight_utm32n") == 36
-    assert len(lanes) == report["fields"][0]["lanes_planned"] == 34
-    assert list(lanes["order"]) == list(range(34))
+    assert len(lanes) == report["fields"][0]["lanes_planned"] == 29
+    assert list(lanes["order"]) == list(range(29))
     assert set(lanes["direction"]) == {"AB", "BA"}
     # rows 2.9 m apart on average (sample_fields/README.md), each jittered by the generator
-    # (3.01 without the narrow lane 5, which is left out)
-    assert lanes["width_m"].mean() == pytest.approx(2.9, abs=0.15) and lanes["width_m"].between(1.8, 4.0).all()
+    # (more without the narrow lanes, which are left out)
+    assert lanes["width_m"].mean() == pytest.approx(3.0, abs=0.15) and lanes["width_m"].between(1.8, 4.0).all()
     assert rows["length_m"].max() == pytest.approx(130, abs=6)  # 520 px at 0.25 m
     # the separate files hold the same features; the GeoPackage styles them
     assert len(pyogrio.read_dataframe(planned / "rows.geojson")) == 36
-    assert len(pyogrio.read_dataframe(planned / "lanes.shp")) == 34
+    assert len(pyogrio.read_dataframe(planned / "lanes.shp")) == 29
     assert (planned / "lanes.qml").is_file()
     import sqlite3
 
@@ -82,10 +83,10 @@ def test_export_guidance_formats_from_the_plan(planned, tmp_path):
                                    "--nav2-rows", str(tmp_path / "field.gml")])  # fmt: skip
     assert res.exit_code == 0, res.output
     root = ET.parse(tmp_path / "TASKDATA" / "TASKDATA.XML").getroot()
-    assert len(root.findall("PFD/GGP/GPN")) == 34
+    assert len(root.findall("PFD/GGP/GPN")) == 29
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     zipped = pyogrio.read_dataframe(tmp_path / "g.shp.zip", layer="guidance")
-    assert len(zipped) == 34
+    assert len(zipped) == 29
     for a, b in zip(lanes.geometry, zipped.geometry):
         assert np.abs(np.asarray(a.coords) - np.asarray(b.coords)).max() < 1e-7
     assert len(ET.parse(tmp_path / "field.gml").getroot().findall("Row")) == 36

@@ -30,6 +30,7 @@ from ..config import DEFAULT, PAPER_CONF_THRESHOLD, PUBLIC_SET_M_PER_PX, Config,
 from .dataset import DEFAULT_ANNOTATION, image_names, read_dataset
 from ..detect.decode import suppress
 from ..errors import DeepwayError, InputError
+from ..plan.smooth import SourceRows
 from ..rows.gaps import bridge_gaps
 from .metrics import APAccumulator, APResult, coverage_score, rows_between_lanes
 from .placement import convert_placement
@@ -42,7 +43,8 @@ RAW_CONF = 0.1  # detections are taken above the lowest t_c of the AP curve (pap
 
 Detector = Callable[[np.ndarray], Detections]
 # mask (net px), detections, metres per net px, row spacing in net px (None: not measured)
-Planner = Callable[[np.ndarray, Detections, float, float | None], PlannedPath]
+# mask, detections, metres per px, row spacing px[, the source rows covered on the mask's grid]
+Planner = Callable[..., PlannedPath]
 Scaler = Callable[[float], float]  # row spacing (px of the pipeline's input) -> net px per input px
 
 # --resample's range: 1/8 makes the public set's 800 px masks 100 px (rows about 1.3 px
@@ -234,6 +236,7 @@ def evaluate_dataset(
         spacing_px[rec.name] = spacing
         factors[rec.name] = float(to_net[0] / fxy[0])
         t = _lap(stages, cpu, "to_net", t)
+        net_unbridged = net
         if max_gap_spacings > 0 and spacing is not None:
             spacing_net = spacing * factors[rec.name]
             net = bridge_gaps(net, max_gap_spacings * spacing_net, spacing_net)
@@ -253,8 +256,12 @@ def evaluate_dataset(
         if planner is not None:
             kept = suppress(_above(det, tc), config.suppression_px)  # d_c in net px, as deepway plan
             try:
-                path = planner(net, kept, m_per_px / float(np.mean(to_net)),
-                               None if spacing is None else spacing * factors[rec.name])
+                # the clearance is kept from the source mask's row pixels (as ``deepway plan``
+                # keeps it from the raster's), and from the gaps bridged
+                clear = SourceRows(source, 1.0 if net_unbridged is source else 1.0 / factor, net & ~net_unbridged)
+                args = (net, kept, m_per_px / float(np.mean(to_net)),
+                        None if spacing is None else spacing * factors[rec.name])
+                path = planner(*args) if clear is None else planner(*args, clear)
             except DeepwayError as exc:
                 failures[rec.name] = str(exc)
             if path is not None and path.left_out:  # the masks have no georeference: positions in px
@@ -412,7 +419,8 @@ def pipeline_planner(config: Config = DEFAULT) -> Planner:
     from ..pipeline import plan_detections
     from ..rows.scale import FieldScale
 
-    def planner(mask: np.ndarray, det: Detections, m_per_px: float, spacing_px: float | None) -> PlannedPath:
-        return plan_detections(mask, det, config, FieldScale(m_per_px), spacing_px)
+    def planner(mask: np.ndarray, det: Detections, m_per_px: float, spacing_px: float | None,
+                clear=None) -> PlannedPath:
+        return plan_detections(mask, det, config, FieldScale(m_per_px), spacing_px, clear)
 
     return planner

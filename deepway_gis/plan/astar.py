@@ -7,10 +7,15 @@ bool, True = crop row.
 Search: weighted A* (paper eq. 5, f = g + w h, Euclidean h, w = ``Config.astar_weight``) on
 the 8-connected pixel grid, from each waypoint to the next.
 
-- Obstacles: rows grown by the clearance (pixels whose centre lies within ``clearance_px``
-  of a row pixel's centre: a dilation by that disc). A diagonal move is allowed
-  only when both orthogonal cells it passes are free, so the path never squeezes between
-  two row pixels that touch at a corner.
+- Obstacles: rows grown by the clearance (pixels whose centre lies closer than
+  ``clearance_px`` to a row pixel's square, its edges: issue 17), the rows being the mask's
+  or, from ``deepway plan``, the source raster's (``clear``, ``plan.smooth.SourceRows``:
+  resampling moves a row's edges by up to a pixel). A diagonal move is
+  allowed only when both orthogonal cells it passes are free, so the path never squeezes
+  between two row pixels that touch at a corner.
+- Straightened (``plan.smooth.shortcut``): the staircase of cell centres is replaced by
+  segments wherever a segment keeps the clearance from those squares (a straight lane is one
+  segment), and every waypoint stays a vertex.
 - Centre line (beyond the paper): a step costs its length times
   1 + centre_cost (1 - d / d_max)^2, d the distance to the nearest row (OpenCV's 5x5
   chamfer distance transform, within 2 % of Euclidean) and d_max the largest d within half
@@ -60,6 +65,7 @@ from ..rows.direction import DEFAULT_SPACING_PX
 from ..order import order_detections
 from ..order.lanes import LaneMap
 from ..types import Detections, OrderedWaypoints, PlannedPath
+from .smooth import SourceRows, net_rows, shortcut
 
 DEFAULT_CLEARANCE_PX = 1.0  # when the caller knows no ground resolution
 MARGIN_PX = 16  # fixed part of the search window's margin around two waypoints
@@ -154,20 +160,27 @@ def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent,
 class Grid:
     """Occupancy grid of one mask for the search: distance to rows, step cost, obstacles."""
 
-    def __init__(self, mask: np.ndarray, clearance_px: float, centre_cost: float, spacing: float):
+    def __init__(self, mask: np.ndarray, clearance_px: float, centre_cost: float, spacing: float,
+                 clear: SourceRows | None = None):
         mask = np.asarray(mask, bool)
         self.shape = mask.shape
         self.rows = mask
-        if mask.any():
-            self.dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5)
-        else:
-            self.dist = np.full(mask.shape, np.float32(np.hypot(*mask.shape)), np.float32)
+        self.dist = _distance(mask)
+        # what the clearance is kept from: the mask's row pixels' squares, or (from ``deepway
+        # plan``) the source raster's (``plan.smooth.SourceRows``)
+        self.clear = net_rows(mask) if clear is None else clear
         size = int(spacing) | 1
         ridge = cv2.dilate(self.dist, np.ones((size, size), np.uint8))
         off_centre = 1.0 - self.dist / np.maximum(ridge, 1e-6)
         self.cost = (1.0 + centre_cost * off_centre**2).astype(np.float64)
         self.clearance = float(clearance_px)
-        self.blocked = self.grown(self.clearance)
+        if clear is None:
+            self.blocked = grow_rows(mask, self.clearance)
+        else:
+            self.blocked = clear.blocked(self.clearance, self.dist)
+            if self.clearance < 0.5:  # a clearance below half a px: the mask's rows stay obstacles too
+                self.blocked |= mask
+
         # the free space's 4-connected parts: A* moves diagonally only past two free orthogonal
         # cells, so it reaches exactly a start's part; a goal in another part is refused at once
         # instead of after MAX_EXPAND expansions (a noisy mask asks thousands of those)
@@ -178,16 +191,6 @@ class Grid:
         self._seen = np.zeros(n, np.int64)
         self._done = np.zeros(n, np.int64)
         self._token = 0
-
-    def grown(self, clearance: float) -> np.ndarray:
-        """Cells whose centre is within ``clearance`` px of a row pixel's centre (the rows
-        dilated by that disc of pixel offsets: exact, unlike a chamfer distance)."""
-        r = int(np.floor(clearance))
-        if r < 1:
-            return self.rows
-        yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
-        disc = (yy**2 + xx**2 <= clearance**2).astype(np.uint8)
-        return cv2.dilate(self.rows.astype(np.uint8), disc).astype(bool)
 
     def snap(self, cell: np.ndarray, blocked: np.ndarray) -> np.ndarray | None:
         """The free cell [row, col] nearest to ``cell``; None when none lies near."""
@@ -303,6 +306,41 @@ class Grid:
         return None
 
 
+def _distance(rows: np.ndarray) -> np.ndarray:
+    """Distance (px, float32) from each pixel centre to the nearest True pixel's centre
+    (OpenCV's 5x5 chamfer, within 2 % of Euclidean); the grid's diagonal where none is True."""
+    if rows.any():
+        return cv2.distanceTransform((~rows).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5)
+    return np.full(rows.shape, np.float32(np.hypot(*rows.shape)), np.float32)
+
+
+def edge_offsets(clearance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The offsets (dy, dx) of the row pixels whose square lies closer than ``clearance`` px
+    to a cell's centre: max(|dx| - 1/2, 0)^2 + max(|dy| - 1/2, 0)^2 < clearance^2 (the
+    offset (0, 0), the row pixel itself, always)."""
+    r = max(int(np.ceil(clearance + 0.5)), 0)
+    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+    gap = np.maximum(np.abs(yy) - 0.5, 0.0) ** 2 + np.maximum(np.abs(xx) - 0.5, 0.0) ** 2
+    near = gap < clearance**2
+    near[r, r] = True
+    return yy[near], xx[near]
+
+
+def grow_rows(rows: np.ndarray, clearance: float) -> np.ndarray:
+    """The cells whose centre lies closer than ``clearance`` px to a True pixel's square (the
+    rows themselves included): what a vehicle whose centre line keeps ``clearance`` from every
+    row pixel's edges may not enter (a disc of offsets between pixel centres, as before,
+    let the path pass 0.7 px from a row pixel's corner at a diagonal step)."""
+    rows = np.asarray(rows, bool)
+    dy, dx = edge_offsets(clearance)
+    if len(dy) == 1:
+        return rows
+    r = int(np.abs(dy).max())
+    element = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
+    element[dy + r, dx + r] = 1
+    return cv2.dilate(rows.astype(np.uint8), element).astype(bool)
+
+
 def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q: np.ndarray) -> bool:
     """Whether the path ``cells`` (K, 2) [row, col] of the lane with corridor label ``own``
     (from point p to q, x, y px) runs mostly along other lanes: more than OTHER_LANE_SHARE of its cells farther
@@ -322,15 +360,16 @@ def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q:
     return other > OTHER_LANE_SHARE * len(lab) and other > np.count_nonzero(lab == own)
 
 
-def _compress(cells: np.ndarray, keep: np.ndarray) -> np.ndarray:
+def _compress(cells: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop the cells where the path goes straight on (the polyline is unchanged), except
-    the indices in ``keep`` (the waypoints' cells, so each waypoint stays a vertex)."""
+    the indices in ``keep`` (the waypoints' cells, so each waypoint stays a vertex); also
+    returns where the ``keep`` cells are in the result."""
     if len(cells) < 3:
-        return cells
+        return cells, np.minimum(np.asarray(keep, np.int64), max(len(cells) - 1, 0))
     d = np.diff(cells, axis=0)
     turn = np.concatenate([[True], np.any(d[1:] != d[:-1], axis=1), [True]])
     turn[keep] = True
-    return cells[turn]
+    return cells[turn], (np.cumsum(turn) - 1)[keep]
 
 
 def plan_path(
@@ -339,6 +378,7 @@ def plan_path(
     config: Config = DEFAULT,
     clearance_px: float | None = None,
     spacing_px: float | None = None,
+    clear: SourceRows | None = None,
 ) -> PlannedPath:
     """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
     ``order.lanes.order_field``) and plan the path through them.
@@ -347,10 +387,11 @@ def plan_path(
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
     field's ground resolution); None: DEFAULT_CLEARANCE_PX. Never raises on a strange
     field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
-    in net px when measured already (``order.order_field``).
+    in net px when measured already (``order.order_field``). clear: the source raster's rows
+    the clearance is kept from instead of the mask's (``plan.smooth.SourceRows``).
     """
     waypoints, lanes = order_detections(mask, detections, config, spacing_px)
-    return plan_ordered(mask, waypoints, config, clearance_px, lanes)
+    return plan_ordered(mask, waypoints, config, clearance_px, lanes, clear)
 
 
 def plan_ordered(
@@ -359,6 +400,7 @@ def plan_ordered(
     config: Config = DEFAULT,
     clearance_px: float | None = None,
     lanes: LaneMap | None = None,
+    clear: SourceRows | None = None,
 ) -> PlannedPath:
     """Plan the path through waypoints already in driving order (same frame as the mask).
 
@@ -373,7 +415,8 @@ def plan_ordered(
     if len(waypoints) == 0:
         return PlannedPath(np.zeros((0, 2)), waypoints, 0, 0, notes or ["no waypoints"])
     clearance = DEFAULT_CLEARANCE_PX if clearance_px is None else clearance_px
-    grid = Grid(mask, clearance, config.centre_cost, DEFAULT_SPACING_PX if lanes is None else lanes.spacing)
+    grid = Grid(mask, clearance, config.centre_cost, DEFAULT_SPACING_PX if lanes is None else lanes.spacing,
+                clear)
     xy = waypoints.xy
     pieces = []
     at = 0  # index of the waypoint the path has reached
@@ -425,7 +468,9 @@ def plan_ordered(
     if not pieces:
         return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes, missed=missed)
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
-    cells = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
+    cells, at_ends = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
     path = cells[:, ::-1].astype(float) + 0.5
+    # the staircase straightened where the clearance allows (each waypoint stays a vertex)
+    path = path[shortcut(path, at_ends, grid.clear, grid.clearance)]
     return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed)
 

@@ -1,0 +1,168 @@
+"""The grid planner's clearance, kept from the source raster's row pixel squares, and its
+path straightened where that clearance allows (issue 17).
+
+Clearance: a net px cell is blocked when its centre lies closer than the clearance to the
+square of any row pixel of the *source* raster (``SourceRows``: the source mask at its own
+resolution, and how net px map onto it). Measured on the net px mask instead, resampling
+moves a row's edges by up to a pixel, and the max rule of downsampling thickens rows.
+
+Straightening: an A* path on the pixel grid is a staircase of cell centres: a straight lane
+at a slant is hundreds of short steps, which survive any lateral simplification tolerance
+below half a pixel (the issue's 5,747 mission items for 35 straight lanes). ``shortcut``
+replaces runs of the staircase by single segments wherever the segment keeps the clearance
+(string pulling): a straight lane becomes one segment, a curved lane a few, and a headland
+turn passes the row ends no closer than the clearance.
+
+Guarantee: a segment is sampled every SAMPLE_PX (net px) along its length, and each sample
+is held to the clearance plus half that step from every row square (exact distances to the
+squares near it); the distance to the rows is 1-Lipschitz, so the whole segment keeps the
+clearance. Where no shortcut fits, the grid path's own steps stay.
+
+Frames: points are (x, y) net px (pixel i's centre at i + 0.5); the source mask's pixel j
+spans [j, j + 1) src px, and src = net * ratio (the part's window origin at 0).
+
+Implementation: two small numba kernels (the exact check runs for every net cell near a row
+and every sample of every candidate segment).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..jit import njit
+
+SAMPLE_PX = 0.2  # spacing of the clearance samples along a candidate segment, net px
+# a net cell whose centre is this many px beyond the clearance from every row pixel centre
+# of the net mask (chamfer, times CHAMFER_SLACK) is clear without the exact check: each source
+# row pixel lies within about 1.4 net px of a row pixel of the net mask
+FAR_SLACK_PX = 2.0
+CHAMFER_SLACK = 0.98  # OpenCV's 5x5 chamfer distance is within 2 % of the Euclidean one
+
+
+@njit
+def _near(src, x, y, c2, reach):  # pragma: no cover
+    """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the point (x, y)
+    (src px)."""
+    h, w = src.shape
+    cx = int(math.floor(x))
+    cy = int(math.floor(y))
+    for iy in range(max(cy - reach, 0), min(cy + reach + 1, h)):
+        dy = max(iy - y, y - (iy + 1), 0.0)
+        if dy * dy >= c2 and dy > 0.0:
+            continue
+        for ix in range(max(cx - reach, 0), min(cx + reach + 1, w)):
+            if src[iy, ix]:
+                dx = max(ix - x, x - (ix + 1), 0.0)
+                d2 = dx * dx + dy * dy
+                if d2 < c2 or d2 == 0.0:  # closer than the clearance, or inside the square
+                    return True
+    return False
+
+
+@njit
+def _blocked(src, ratio, clearance, far, out):  # pragma: no cover
+    """out (H, W) bool |= the net cells whose centre lies closer than ``clearance`` (src px)
+    to a True pixel's square of ``src``; cells where ``far`` is True are skipped."""
+    h, w = out.shape
+    c2 = clearance * clearance
+    reach = int(math.ceil(clearance)) + 1
+    for i in range(h):
+        for j in range(w):
+            if out[i, j] or far[i, j]:
+                continue
+            if _near(src, (j + 0.5) * ratio, (i + 0.5) * ratio, c2, reach):
+                out[i, j] = True
+
+
+@njit
+def _segment_ok(src, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cover
+    """Whether every sample (every ``step`` net px) of the segment a-b (net px) lies at least
+    ``clearance`` (src px) from every True pixel's square of ``src``."""
+    n = max(2, int(math.ceil(math.hypot(bx - ax, by - ay) / step)) + 1)
+    c2 = clearance * clearance
+    reach = int(math.ceil(clearance)) + 1
+    for k in range(n):
+        t = k / (n - 1)
+        if _near(src, (ax + t * (bx - ax)) * ratio, (ay + t * (by - ay)) * ratio, c2, reach):
+            return False
+    return True
+
+
+@dataclass(frozen=True)
+class SourceRows:
+    """The rows the grid planner keeps its clearance from: ``src`` (h, w) bool, the source
+    raster's row pixels (of the part planned, nodata not included), ``ratio`` src px per net
+    px; ``extra`` (H, W) bool on the net grid: more obstacles kept clear of on that grid (the
+    gaps bridged, nodata, ground outside the part)."""
+
+    src: np.ndarray
+    ratio: float
+    extra: np.ndarray
+
+    def blocked(self, clearance: float, near_dist: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the net cells whose centre lies closer than ``clearance`` net px to a
+        source row pixel's square or to an ``extra`` pixel's square. near_dist: distance
+        (net px) from each cell to the net mask's rows (``plan.astar._distance``), which lie
+        near every source row."""
+        from .astar import grow_rows
+
+        out = grow_rows(self.extra, clearance)
+        far = CHAMFER_SLACK * near_dist - FAR_SLACK_PX >= clearance
+        _blocked(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
+                 far, out)
+        return out
+
+    def segment_ok(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
+        """Whether the whole segment a-b (net px) keeps ``clearance`` net px from the source
+        rows (the samples held to clearance + SAMPLE_PX / 2)."""
+        return bool(_segment_ok(self.src, float(self.ratio), float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+                                float((clearance + SAMPLE_PX / 2) * self.ratio), SAMPLE_PX))
+
+
+def net_rows(rows: np.ndarray) -> SourceRows:
+    """The net px mask itself as the rows to keep clear of (no source raster: ratio 1)."""
+    rows = np.ascontiguousarray(rows, np.bool_)
+    return SourceRows(rows, 1.0, np.zeros(rows.shape, bool))
+
+
+def shortcut(xy: np.ndarray, keep: np.ndarray, rows: SourceRows, clearance: float) -> np.ndarray:
+    """Indices of the vertices of ``xy`` (M, 2) that stay when runs between them are replaced
+    by straight segments keeping ``clearance`` net px from ``rows`` (and from its ``extra``
+    pixels, checked on the net grid); every index in ``keep`` stays (the waypoints), and so
+    do the first and the last. Between two kept vertices the farthest vertex a segment reaches
+    is found by doubling, then bisection (O(log n) checks a vertex kept); a step of the path
+    itself is always allowed."""
+    m = len(xy)
+    if m <= 2:
+        return np.arange(m)
+    extra = net_rows(rows.extra) if rows.extra.any() else None
+
+    def ok(i: int, j: int) -> bool:
+        return rows.segment_ok(xy[i], xy[j], clearance) and (extra is None or extra.segment_ok(xy[i], xy[j], clearance))
+
+    stops = np.unique(np.concatenate([[0, m - 1], np.asarray(keep, np.int64).ravel()]))
+    out = [0]
+    for a, b in zip(stops[:-1], stops[1:]):
+        i = int(a)
+        while i < b:
+            good, step, bad = i + 1, 2, None
+            while good < b:  # doubling: the farthest reachable vertex lies in [good, bad)
+                cand = min(i + step, int(b))
+                if ok(i, cand):
+                    good, step = cand, step * 2
+                else:
+                    bad = cand
+                    break
+            if bad is not None:
+                while bad - good > 1:
+                    mid = (good + bad) // 2
+                    if ok(i, mid):
+                        good = mid
+                    else:
+                        bad = mid
+            out.append(good)
+            i = good
+    return np.asarray(out, np.int64)

@@ -1,0 +1,58 @@
+"""The grid planner's clearance is a guarantee to the source raster's row pixel edges, and its
+path is straightened (issue 17): measured as a user's simulator would, on the written path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import rasterio
+
+from deepway_gis.config import DEFAULT
+from deepway_gis.pipeline import plan_field
+from deepway_gis.plan.astar import grow_rows
+from deepway_gis.plan.smooth import SourceRows, shortcut
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+
+
+def test_rows_grow_to_their_pixel_edges():
+    rows = np.zeros((9, 9), bool)
+    rows[4, 4] = True
+    # 1.2 px from the square: its 8 neighbours (0.5 and 0.71 px from it) are blocked; (2, 0)
+    # is 1.5 px away, (2, 1) 1.58: free. Between pixel centres the diagonal ones were free.
+    blocked = grow_rows(rows, 1.2)
+    assert blocked.sum() == 9 and blocked[3:6, 3:6].all()
+    assert not grow_rows(rows, 0.0)[3, 4]
+
+
+def test_segment_checks_against_source_squares():
+    src = np.zeros((20, 20), bool)
+    src[10, :] = True  # a row along y in [10, 11) src px
+    rows = SourceRows(src, 0.5, np.zeros((40, 40), bool))  # 2 net px per src px
+    # a segment at y = 9.7 src px (0.3 from the edge) keeps 0.25 src px = 0.5 net px, not 0.3 src px
+    a, b = np.array([2.0, 19.4]), np.array([30.0, 19.4])
+    assert rows.segment_ok(a, b, 0.4)
+    assert not rows.segment_ok(a, b, 0.7)
+    # a staircase beside the row is straightened into one segment
+    stairs = np.array([[x, 16.0 + (x % 2)] for x in range(2, 31)], float)
+    assert list(shortcut(stairs, np.array([], int), rows, 0.4)) == [0, len(stairs) - 1]
+
+
+def test_default_plan_keeps_the_clearance_to_the_source_rows():
+    res = plan_field(SAMPLE, DEFAULT, lines=False)
+    with rasterio.open(SAMPLE) as ds:
+        rows = ds.read(1) > 0
+        res_m = ds.res[0]
+    f = 8  # the exact distance to row pixel squares, on 1/8 px sub-cells
+    fine = np.kron(rows.astype(np.uint8), np.ones((f, f), np.uint8))
+    dist = cv2.distanceTransform(1 - fine, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / f - 0.5 / f
+    path = res.vehicle.xy  # net px: what the missions drive
+    seg = [np.linspace(a, b, max(2, int(np.hypot(*(b - a)) * 8))) for a, b in zip(path[:-1], path[1:])]
+    pts = np.concatenate(seg) / res.grid.scale  # src px
+    d = dist[(pts[:, 1] * f).astype(int), (pts[:, 0] * f).astype(int)] * res_m
+    clearance = DEFAULT.robot.clearance
+    assert d.min() >= clearance - 1.0 / f * res_m  # within the check's sub-cell
+    # straight lanes are a few segments, not staircases: about 2 vertices a lane plus the turns
+    assert len(path) < 12 * res.planned.lanes_planned

@@ -76,6 +76,13 @@ MAX_EXPAND = 80_000  # node expansions before a search gives up (bounds the wors
 # next fallback runs. A headland turn or a transit expands some 20-60 per px.
 WINDOW_EXPAND_PER_PX = 100
 WINDOW_EXPAND_MIN = 20_000
+# All the searches of one grid together expand at most this many nodes per cell of it (and at
+# least FIELD_EXPAND_MIN): a field whose lanes the clearance closes asks hundreds of searches
+# through a maze of free space, each up to MAX_EXPAND (13.9 s for one satellite field); once
+# spent, the lanes still to plan are left out ("the search budget is spent"). A field of open
+# lanes uses a fifth to a third of it (the sample field 0.3, satellite_curved_dev img141 0.8).
+FIELD_EXPAND_PER_CELL = 1.0
+FIELD_EXPAND_MIN = 300_000
 # A lane's path with more than this share of its cells in other lanes' corridors (and more
 # than in its own) drives those lanes, not its own (``in_other_lane``). On satellite_curved_dev
 # the shares are bimodal: 0 for 413 of 432 lanes, above 0.9 for 14 (a closed lane driven along
@@ -90,14 +97,15 @@ _DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
 
 
 @njit
-def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent, seen, done, token):  # pragma: no cover
+def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent, seen, done, token, used):  # pragma: no cover
     """Cells (K, 2) [row, col] from (sy, sx) to (gy, gx), or (0, 2) when none is found within
     max_expand node expansions.
 
     cost (H, W) step cost factors; blocked: the search window's obstacles, a (h, w) array
     whose top-left cell is (y0, x0) of the grid; cells are grid indices. g, parent, seen, done
     (H * W) are scratch arrays kept between calls: an entry is valid only where seen / done
-    equal ``token``, so a call costs what it explores, not the window's area.
+    equal ``token``, so a call costs what it explores, not the window's area. used (1,): the
+    node expansions this call made are written to used[0].
     """
     h, w = blocked.shape
     width = cost.shape[1]
@@ -141,6 +149,7 @@ def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent,
                 g[nxt] = cand
                 parent[nxt] = cur
                 heapq.heappush(heap, (cand + weight * np.hypot(ny - gy, nx - gx), nxt))
+    used[0] = expanded
     if not found:
         return np.zeros((0, 2), np.int64)
     count = 1
@@ -191,6 +200,9 @@ class Grid:
         self._seen = np.zeros(n, np.int64)
         self._done = np.zeros(n, np.int64)
         self._token = 0
+        self._used = np.zeros(1, np.int64)
+        # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``)
+        self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n))
 
     def snap(self, cell: np.ndarray, blocked: np.ndarray) -> np.ndarray | None:
         """The free cell [row, col] nearest to ``cell``; None when none lies near."""
@@ -220,11 +232,14 @@ class Grid:
             return None
         if blocked is self.blocked and self.part[s[0], s[1]] != self.part[g[0], g[1]]:
             return None  # no path anywhere, so none in the window
+        if self.budget <= 0:
+            return None
         self._token += 1
         cells = _astar(
-            self.cost, win, y0, x0, s[0], s[1], g[0], g[1], float(weight), max_expand,
-            self._g, self._parent, self._seen, self._done, self._token,
+            self.cost, win, y0, x0, s[0], s[1], g[0], g[1], float(weight), min(max_expand, self.budget),
+            self._g, self._parent, self._seen, self._done, self._token, self._used,
         )
+        self.budget -= int(self._used[0])
         return cells if len(cells) else None
 
     def _ends(self, p, q, blocked):
@@ -459,7 +474,8 @@ def plan_ordered(
         if lane in through:
             reason = "closed; its only collision-free path runs along another lane"
         else:
-            reason = "no collision-free path reaches it"
+            reason = ("no collision-free path reaches it" if grid.budget > 0 else
+                      "no collision-free path reaches it within the field's search budget (most lanes closed?)")
         notes.append(f"lane {lane}: {reason}")
         ends = xy[waypoints.lane == lane]
         if len(ends) >= 2:

@@ -117,6 +117,40 @@ def test_plugin_metadata_matches_package():
     assert (PLUGIN_SOURCE / "icon.svg").is_file()
 
 
+# What plugins.qgis.org requires of metadata.txt: PLUGIN_REQUIRED_METADATA in its validator
+# (github.com/qgis/QGIS-Django, qgis-app/plugins/validator.py); the PyQGIS cookbook's table
+# (docs.qgis.org, pyqgis_developer_cookbook/plugins/plugins.html) marks the same but tracker.
+QGIS_REPOSITORY_REQUIRED = ("name", "description", "version", "qgisMinimumVersion", "author", "email", "about",
+                            "tracker", "repository")
+NOT_KNOWN_YET = ("email", "tracker", "repository")  # the project has no public address yet
+
+
+def _metadata() -> dict[str, str]:
+    import configparser
+
+    parser = configparser.ConfigParser(interpolation=None)
+    parser.optionxform = str  # keys keep their case (qgisMinimumVersion)
+    parser.read(PLUGIN_SOURCE / "metadata.txt", encoding="utf-8")
+    return dict(parser.items("general"))
+
+
+def test_plugin_metadata_has_what_the_plugin_repository_requires():
+    meta = _metadata()
+    for key in QGIS_REPOSITORY_REQUIRED:
+        if key not in NOT_KNOWN_YET:
+            assert meta.get(key, "").strip(), key
+    assert meta["qgisMinimumVersion"] == "3.22"
+    assert "<" not in meta["description"] + meta["about"]  # no HTML allowed
+    assert meta["experimental"] in ("True", "False") and (PLUGIN_SOURCE / meta["icon"]).is_file()
+
+
+@pytest.mark.xfail(strict=True, reason="metadata.txt has no email, tracker or repository: the project has no "
+                   "public repository or contact address yet; plugins.qgis.org refuses an upload without them")
+def test_plugin_metadata_has_a_contact_and_repository():
+    meta = _metadata()
+    assert all(meta.get(key, "").startswith(("http", "mailto")) or "@" in meta.get(key, "") for key in NOT_KNOWN_YET)
+
+
 # --- the runner (plain Python, the same code QGIS runs) ------------------------------------
 
 def test_command_lines():
@@ -124,6 +158,14 @@ def test_command_lines():
                             conf_threshold=0.8, invert=True) == [
         "plan", "f.tif", "-o", "o.gpkg", "--invert", "--mavlink", "m.waypoints", "--row-spacing", "2.5",
         "--conf-threshold", "0.8", "--overwrite"]
+    assert runner.plan_args("f.tif", "o.gpkg", robot="r.toml", robot_width=1.0, margin=0.1, clearance=0.6,
+                            turning_radius=1.5, reverse=True, headland=2.0, tolerance=0.1,
+                            planner="vehicle") == [
+        "plan", "f.tif", "-o", "o.gpkg", "--reverse", "--clearance", "0.6", "--robot", "r.toml",
+        "--robot-width", "1.0", "--margin", "0.1", "--turning-radius", "1.5", "--headland", "2.0",
+        "--tolerance", "0.1", "--planner", "vehicle", "--overwrite"]
+    assert runner.plan_args("f.tif", "o.gpkg", reverse=False)[4] == "--no-reverse"
+    assert "--reverse" not in runner.plan_args("f.tif", "o.gpkg", reverse=None)
     assert runner.export_args("p.gpkg", nav2="w.yaml", altitude=2.0, speed=None) == [
         "export", "p.gpkg", "--nav2", "w.yaml", "--altitude", "2.0", "--overwrite"]
 
@@ -328,8 +370,9 @@ def test_render_dialog(tmp_path):
 
 # --- the Processing provider in qgis_process -----------------------------------------------
 
-def _fake_deepway(path: Path, error: str = "") -> str:
-    """A stand-in for deepway: records its arguments, prints progress, writes sample outputs."""
+def _fake_deepway(path: Path, error: str = "", lines: bool = False) -> str:
+    """A stand-in for deepway: records its arguments, prints progress, writes sample outputs
+    (``lines``: with deepway's own writer, the rows, lanes and left_out layers too)."""
     return _script(path, f"""
         import json, sys
         from pathlib import Path
@@ -347,7 +390,11 @@ def _fake_deepway(path: Path, error: str = "") -> str:
         if {error!r}:
             print("deepway: error: " + {error!r}, file=sys.stderr)
             sys.exit(2)
-        if args[0] == "plan":
+        if args[0] == "plan" and {lines!r}:
+            from deepway_gis.export.vector import write_plans
+            from test_styles import sample_plan
+            write_plans([sample_plan()], args[args.index("-o") + 1], overwrite=True)
+        elif args[0] == "plan":
             write_sample_layers(Path(args[args.index("-o") + 1]).with_suffix(""))
         for flag in ("--mavlink", "--qgc", "--nav2"):
             if flag in args:
@@ -476,6 +523,81 @@ def test_processing_loads_outputs_with_their_style(qgis_profile, tmp_path):
     assert found == {"Coverage path": ["singleSymbol", "ogr"], "Waypoints": ["categorizedSymbol", "memory"]}
 
 
+@needs_qgis_process
+@pytest.mark.qgis
+def test_qgis_process_plan_passes_the_vehicle(qgis_profile, tmp_path):
+    """Issue 19: the algorithm exposes the vehicle options of issue 17, as deepway plan's."""
+    env, fake = qgis_profile
+    raster = _tiny_raster(tmp_path / "field.tif")
+    robot = tmp_path / "robot.toml"
+    robot.write_text("width_m = 1.0\n")
+    done = _qgis_process(env, "deepway:plan", f"--INPUT={raster}", f"--PATH={tmp_path / 'path.gpkg'}",
+                         "--WAYPOINTS=TEMPORARY_OUTPUT", f"--ROBOT={robot}", "--ROBOT_WIDTH=1.2", "--MARGIN=0.1",
+                         "--CLEARANCE=0.7", "--TURNING_RADIUS=1.5", "--REVERSE=1", "--HEADLAND=2",
+                         "--TOLERANCE=0.08", "--PLANNER=1")
+    assert done.returncode == 0, done.stdout + done.stderr
+    args = json.loads(Path(fake + ".args.json").read_text())
+    assert args[4:] == ["--reverse", "--clearance", "0.7", "--robot", str(robot), "--robot-width", "1.2",
+                        "--margin", "0.1", "--turning-radius", "1.5", "--headland", "2.0", "--tolerance", "0.08",
+                        "--planner", "vehicle", "--overwrite"]
+    done = _qgis_process(env, "deepway:plan", f"--INPUT={raster}", f"--PATH={tmp_path / 'path2.gpkg'}",
+                         "--WAYPOINTS=TEMPORARY_OUTPUT", "--REVERSE=2")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert json.loads(Path(fake + ".args.json").read_text())[4:] == ["--no-reverse", "--overwrite"]
+
+
+_LOAD_LINES = """
+def check(plugins, raster, lanes_shp):
+    sys.path[:0] = [plugins, "/usr/share/qgis/python/plugins"]
+    from processing.core.Processing import Processing
+    Processing.initialize()
+    import processing
+    from qgis.core import QgsProject
+    import deepway
+    plugin = deepway.classFactory(None)
+    plugin.initProcessing()
+    processing.runAndLoadResults("deepway:plan", {"INPUT": raster, "PATH": "TEMPORARY_OUTPUT",
+        "WAYPOINTS": "TEMPORARY_OUTPUT", "ROWS": "memory:", "LANES": lanes_shp,
+        "LEFT_OUT": "TEMPORARY_OUTPUT"})
+    found = {}
+    for layer in QgsProject.instance().mapLayers().values():
+        symbol = layer.renderer().symbol() if layer.renderer().type() == "singleSymbol" else None
+        props = symbol.symbolLayer(0).properties() if symbol else {}
+        found[layer.name()] = {
+            "valid": layer.isValid(), "provider": layer.providerType(), "count": layer.featureCount(),
+            "crs": layer.crs().authid(), "renderer": layer.renderer().type(),
+            "color": props.get("line_color"), "line_style": props.get("line_style"),
+            "width": props.get("line_width"),
+            "labels": bool(layer.labelsEnabled()) and layer.labeling().settings().fieldName}
+    QgsProject.instance().removeAllMapLayers()
+    plugin.unload()
+    return found
+"""
+
+
+@needs_qgis_process
+@pytest.mark.qgis
+def test_processing_loads_rows_lanes_and_left_out_styled(qgis_profile, tmp_path):
+    """Issue 19: the rows, lanes and left-out layers, as temporary layers and as a Shapefile,
+    load valid and styled: rows thin green, lanes dashed with their order, left out red."""
+    env, _ = qgis_profile
+    fake = _fake_deepway(tmp_path / "fake_lines", lines=True)
+    found = _pyqgis(tmp_path, _LOAD_LINES, env["QGIS_PLUGINPATH"], _tiny_raster(tmp_path / "field.tif"),
+                    str(tmp_path / "lanes.shp"), env={**env, runner.ENV_EXECUTABLE: fake})
+    rows, lanes = found["Rows (centre lines)"], found["Lanes (centre lines, in route order)"]
+    left_out = found["Lanes left out (the vehicle cannot drive them)"]
+    assert (tmp_path / "lanes.shp").is_file() and lanes["provider"] == "ogr"
+    # temporary layers: a memory layer, and Processing's "temporary layer" (a file in its temporary folder)
+    assert rows["provider"] == "memory" and left_out["provider"] == "ogr"
+    for info, count in ((rows, 2), (lanes, 1), (left_out, 1)):
+        assert info["valid"] and info["crs"] == "EPSG:4326" and info["count"] == count
+        assert info["renderer"] == "singleSymbol"
+    assert rows["color"].startswith("51,160,44") and rows["line_style"] == "solid" and not rows["labels"]
+    assert float(rows["width"]) < float(lanes["width"])  # thin
+    assert lanes["line_style"] == "dash" and lanes["labels"] == "order"
+    assert left_out["color"].startswith("227,26,28") and left_out["line_style"] == "dash"
+
+
 def _sample_plan():
     """A FieldPlan (the exporter's input) through the sample lane ends."""
     import numpy as np
@@ -564,12 +686,14 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
     the GeoPackage opened in PyQGIS with its default style. (Every vector format of the same
     writers is checked in test_every_exported_format_opens_in_qgis.)"""
     env, _ = qgis_profile
-    field = _sample_field()
+    field = REPO / "sample_fields" / "straight_utm32n.tif"  # its lane 5 is left out (test_rows_layers.py)
+    if not field.is_file():
+        field = _sample_field()
     out = tmp_path / "planned.gpkg"
     layers = [f"--{key}=ogr:dbname='{out}' table=\"{key.lower()}\" (geom)" for key in ("PATH", "WAYPOINTS")]
-    rows, lanes = tmp_path / "rows.shp", tmp_path / "lanes.geojson"
+    rows, lanes, left_out = tmp_path / "rows.shp", tmp_path / "lanes.geojson", tmp_path / "left_out.shp"
     done = _qgis_process({**env, runner.ENV_EXECUTABLE: DEEPWAY}, "deepway:plan",
-                         f"--INPUT={field}", *layers, f"--ROWS={rows}", f"--LANES={lanes}")
+                         f"--INPUT={field}", *layers, f"--ROWS={rows}", f"--LANES={lanes}", f"--LEFT_OUT={left_out}")
     said = done.stdout + done.stderr
     if "being written" in said or ("model" in said and "not found" in said):
         pytest.skip("deepway plan cannot run here yet (not implemented, or no model)")
@@ -578,6 +702,10 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
         tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints", str(rows), str(lanes))
     assert path_info["valid"] and path_info["count"] == 1 and wp_info["count"] >= 2
     assert row_info["valid"] and lane_info["valid"] and row_info["count"] > lane_info["count"] > 0
+    if field.name == "straight_utm32n.tif":  # one lane left out: reported in the log, and its layer written
+        assert "planning incomplete (34 of 35 lanes)" in said
+        (left_info,) = _pyqgis(tmp_path, _DESCRIBE_ALL, str(left_out))
+        assert left_info["valid"] and left_info["count"] == 1
 
 
 @needs_pyqgis

@@ -66,6 +66,26 @@ def write_sample_layers(base: Path, fmt: str = "gpkg") -> dict[str, str]:
     return uris
 
 
+def sample_plan():
+    """A FieldPlan (the exporters' input) through the sample lane ends, with its rows (two
+    lines either side of the first lane), the first lane and the last lane left out."""
+    import numpy as np
+
+    from deepway_gis.types import FieldLine, FieldPlan
+
+    ends = sample_lane_ends()
+    rows = [FieldLine(ends[[0, 1]] + [d, 0], {"row_id": k, "block": 1, "length_m": 20.0, "gaps": 0})
+            for k, d in enumerate((-1.6e-5, 1.6e-5), start=1)]
+    lanes = [FieldLine(ends[[0, 1]], {"lane_id": 0, "order": 0, "direction": "AB", "length_m": 20.0,
+                                      "width_m": 2.5, "block": 1})]
+    left_out = [FieldLine(ends[[4, 5]], {"lane_id": 2, "reason": "no centre line keeps the clearance"})]
+    return FieldPlan(name="sample", field_id="sample", path_lonlat=ends, wp_lonlat=ends,
+                     wp_order=np.arange(N_WAYPOINTS), wp_group=np.array(GROUPS),
+                     wp_lane=np.arange(N_WAYPOINTS) // 2, wp_conf=np.full(N_WAYPOINTS, 0.95),
+                     length_m=100.0, lanes_total=3, lanes_planned=2, rows=rows, lanes=lanes,
+                     left_out_lanes=left_out)
+
+
 def _layers_by_class(root: ET.Element) -> list[str]:
     return [layer.get("class") for layer in root.iter("layer")]
 

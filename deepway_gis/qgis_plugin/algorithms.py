@@ -13,7 +13,10 @@ from qgis.core import (
     QgsProcessingException,
     QgsProcessingLayerPostProcessorInterface,
     QgsProcessingParameterBoolean,
+    QgsProcessingParameterDefinition,
+    QgsProcessingParameterEnum,
     QgsProcessingParameterFeatureSink,
+    QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterLayer,
@@ -140,13 +143,27 @@ class PlanAlgorithm(_DeepwayAlgorithm):
     WAYPOINTS = "WAYPOINTS"
     ROWS = "ROWS"
     LANES = "LANES"
+    LEFT_OUT = "LEFT_OUT"
+    # the vehicle (issue 17), as deepway plan's options of the same names
+    ROBOT = "ROBOT"
+    ROBOT_WIDTH = "ROBOT_WIDTH"
+    MARGIN = "MARGIN"
+    TURNING_RADIUS = "TURNING_RADIUS"
+    REVERSE = "REVERSE"
+    HEADLAND = "HEADLAND"
+    TOLERANCE = "TOLERANCE"
+    PLANNER = "PLANNER"
+    REVERSE_CHOICES = (None, True, False)  # the REVERSE enum's values: robot file / default, yes, no
+    PLANNER_CHOICES = ("", "vehicle")  # "": deepway picks (grid unless a vehicle option is given)
     # (sink, title, geometry type); the sink's table in the GeoPackage deepway writes is key.lower()
     LAYERS = (
         (PATH, "Coverage path", QgsProcessing.TypeVectorLine),
         (WAYPOINTS, "Waypoints", QgsProcessing.TypeVectorPoint),
         (ROWS, "Rows (centre lines)", QgsProcessing.TypeVectorLine),
         (LANES, "Lanes (centre lines, in route order)", QgsProcessing.TypeVectorLine),
+        (LEFT_OUT, "Lanes left out (the vehicle cannot drive them)", QgsProcessing.TypeVectorLine),
     )
+    OPTIONAL_LAYERS = (ROWS, LANES, LEFT_OUT)
 
     def name(self):
         return "plan"
@@ -160,11 +177,14 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             "DeepWay network and plans a collision-free coverage path through them "
             "(runs <i>deepway plan</i>). Writes the layers <b>path</b> (a line "
             "with direction arrows), <b>waypoints</b> (labelled by order, coloured by row end "
-            "A/B), <b>rows</b> (row centre lines, green) and <b>lanes</b> (lane centre lines, "
-            "dashed, labelled by their order in the route), and optionally MAVLink and "
+            "A/B), <b>rows</b> (row centre lines, green), <b>lanes</b> (lane centre lines, "
+            "dashed, labelled by their order in the route) and <b>left out</b> (the lanes the "
+            "vehicle cannot drive, red), and optionally MAVLink and "
             "QGroundControl missions, in any vector format or as temporary layers (styled when "
             "loaded); an existing file of "
-            "that name is replaced. Empty parameters take deepway's defaults (see "
+            "that name is replaced. Any vehicle option (a vehicle file, width, margin, "
+            "clearance, turning radius, reverse, headland) plans for that vehicle. Empty "
+            "parameters take the vehicle file's values or deepway's defaults (see "
             "<i>deepway plan --help</i>).")
 
     def initAlgorithm(self, config=None):
@@ -181,13 +201,44 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             QgsProcessingParameterNumber.Double, optional=True, minValue=0.0, maxValue=1.0))
         self.addParameter(QgsProcessingParameterBoolean(
             self.INVERT, "Rows are the zero pixels (default: rows are non-zero)", False))
+        self._vehicle_parameters()
         for key, title, kind in self.LAYERS:
-            optional = key in (self.ROWS, self.LANES)
+            optional = key in self.OPTIONAL_LAYERS
             self.addParameter(QgsProcessingParameterFeatureSink(key, title, kind, optional=optional))
         self.addParameter(QgsProcessingParameterFileDestination(
             self.MAVLINK, "MAVLink mission", WPL_FILTER, optional=True, createByDefault=False))
         self.addParameter(QgsProcessingParameterFileDestination(
             self.QGC, "QGroundControl plan", QGC_FILTER, optional=True, createByDefault=False))
+
+    def _vehicle_parameters(self):
+        """The vehicle options of deepway plan (README "Vehicles"); the clearance is above."""
+        def number(key, title, advanced=False):
+            param = QgsProcessingParameterNumber(key, title, QgsProcessingParameterNumber.Double,
+                                                 optional=True, minValue=0.0)
+            add(param, advanced)
+
+        def add(param, advanced=False):
+            if advanced:
+                param.setFlags(param.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
+            self.addParameter(param)
+
+        add(QgsProcessingParameterFile(
+            self.ROBOT, "Vehicle file (robot.toml: width_m, margin_m, clearance_m, turning_radius_m, "
+            "reverse; the options below override it)", QgsProcessingParameterFile.File, "toml",
+            optional=True))
+        number(self.ROBOT_WIDTH, "Vehicle width (m; empty: 0.6)")
+        number(self.TURNING_RADIUS, "Turning radius (m; empty: 0, pivot turns)")
+        add(QgsProcessingParameterEnum(
+            self.REVERSE, "May the vehicle reverse in the headland (three-point turns)",
+            ["as the vehicle file says (default: no)", "yes", "no"], defaultValue=0))
+        number(self.MARGIN, "Margin added to half the width for the default clearance (m; empty: 0)",
+               advanced=True)
+        number(self.HEADLAND, "Headland: unmapped ground within this many m of the rows may be driven "
+               "(empty: 0)", advanced=True)
+        number(self.TOLERANCE, "Missions' lateral tolerance (m; empty: 0.05)", advanced=True)
+        add(QgsProcessingParameterEnum(
+            self.PLANNER, "Planner", ["grid, or vehicle when a vehicle option is given (default)",
+                                      "vehicle"], defaultValue=0), advanced=True)
 
     def processAlgorithm(self, parameters, context, feedback):
         raster = self.parameterAsRasterLayer(parameters, self.INPUT, context)
@@ -195,18 +246,27 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             raise QgsProcessingException("no field raster given")
         output = QgsProcessingUtils.generateTempFilename("deepway_plan.gpkg")
         missions = {name: self._file(parameters, name, context) for name in (self.MAVLINK, self.QGC)}
+        number = {key: self._number(parameters, key, context) for key in (
+            self.ROW_SPACING, self.CLEARANCE, self.CONF_THRESHOLD, self.ROBOT_WIDTH, self.MARGIN,
+            self.TURNING_RADIUS, self.HEADLAND, self.TOLERANCE)}
         self._run(plan_args(
             _file_of(raster, "raster"), output,
             mavlink=missions[self.MAVLINK], qgc=missions[self.QGC],
-            row_spacing=self._number(parameters, self.ROW_SPACING, context),
-            clearance=self._number(parameters, self.CLEARANCE, context),
-            conf_threshold=self._number(parameters, self.CONF_THRESHOLD, context),
-            invert=self.parameterAsBoolean(parameters, self.INVERT, context)), feedback)
+            row_spacing=number[self.ROW_SPACING], clearance=number[self.CLEARANCE],
+            conf_threshold=number[self.CONF_THRESHOLD],
+            invert=self.parameterAsBoolean(parameters, self.INVERT, context),
+            robot=self.parameterAsFile(parameters, self.ROBOT, context) or "",
+            robot_width=number[self.ROBOT_WIDTH], margin=number[self.MARGIN],
+            turning_radius=number[self.TURNING_RADIUS],
+            reverse=self.REVERSE_CHOICES[self.parameterAsEnum(parameters, self.REVERSE, context)],
+            headland=number[self.HEADLAND], tolerance=number[self.TOLERANCE],
+            planner=self.PLANNER_CHOICES[self.parameterAsEnum(parameters, self.PLANNER, context)]),
+            feedback)
         styles = _stored_styles(output)
         results = dict(missions)
         for key, _, _ in self.LAYERS:
             table = key.lower()
-            if table not in styles:  # rows and lanes: only when deepway found some
+            if table not in styles:  # rows, lanes and left_out: only when deepway wrote some
                 continue
             source = QgsVectorLayer(f"{output}|layername={table}", table, "ogr")
             sink, dest = self.parameterAsSink(parameters, key, context, source.fields(), source.wkbType(),

@@ -94,11 +94,24 @@ def _command(args: list[str], flags: dict[str, object]) -> list[str]:
 
 def plan_args(raster: str, output: str, *, mavlink: str = "", qgc: str = "",
               row_spacing: float | None = None, clearance: float | None = None,
-              conf_threshold: float | None = None, invert: bool = False) -> list[str]:
-    """Arguments of ``deepway plan`` for the "Plan coverage path" algorithm."""
-    return _command(["plan", raster, "-o", output, *(["--invert"] if invert else [])], {
+              conf_threshold: float | None = None, invert: bool = False,
+              robot: str = "", robot_width: float | None = None, margin: float | None = None,
+              turning_radius: float | None = None, reverse: bool | None = None,
+              headland: float | None = None, tolerance: float | None = None,
+              planner: str = "") -> list[str]:
+    """Arguments of ``deepway plan`` for the "Plan coverage path" algorithm. The vehicle
+    (``robot`` file, width, margin, clearance, turning radius, reverse, headland, tolerance)
+    as ``deepway plan`` takes it: None leaves an option to the robot file or deepway's
+    default; ``reverse`` None passes neither --reverse nor --no-reverse."""
+    flags = ["--invert"] if invert else []
+    if reverse is not None:
+        flags.append("--reverse" if reverse else "--no-reverse")
+    return _command(["plan", raster, "-o", output, *flags], {
         "--mavlink": mavlink, "--qgc": qgc, "--row-spacing": row_spacing,
-        "--clearance": clearance, "--conf-threshold": conf_threshold})
+        "--clearance": clearance, "--conf-threshold": conf_threshold,
+        "--robot": robot, "--robot-width": robot_width, "--margin": margin,
+        "--turning-radius": turning_radius, "--headland": headland, "--tolerance": tolerance,
+        "--planner": planner})
 
 
 def export_args(path_file: str, *, mavlink: str = "", qgc: str = "", nav2: str = "",

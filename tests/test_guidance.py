@@ -173,6 +173,38 @@ def test_agopengps_field_folder(tmp_path, field):
     _close(got["tracks"][2]["lonlat"], field.lanes[2].lonlat)
 
 
+def _wkt_coords(text: str) -> str:
+    """The coordinate string rewrite of parseRows / importFieldGml: "x,y x,y" -> "x y, x y"."""
+    return text.replace(",", ";").replace(" ", ", ").replace(";", " ")
+
+
+def _opennav_rows(gml: Path) -> list:
+    """Rows as opennav_row_coverage's ``util::parseRows`` (utils.hpp) finds them: every ``Row``
+    child of the root, with an integer ``id``, ``geometry/gml:LineString`` with a srsName and
+    ``gml:coordinates``; in id order (its order_ids parameter, true by default)."""
+    import shapely
+
+    root = ET.fromstring(gml.read_bytes().replace(b"gml:", b"gml_"))  # the literal names tinyxml2 matches
+    rows = []
+    for row in root.findall("Row"):
+        line = row.find("geometry").find("gml_LineString")
+        assert line.get("srsName")
+        rows.append((int(row.get("id", "0")), shapely.from_wkt(f"LINESTRING ({_wkt_coords(line.find('gml_coordinates').text)})")))
+    return [geom for _, geom in sorted(rows, key=lambda r: r[0])]
+
+
+def _f2c_field(gml: Path):
+    """The field polygon as Fields2Cover's ``Parser::importFieldGml`` reads it: the first
+    ``Field`` child, ``geometry/gml:Polygon`` (srsName an EPSG code), its outer ring."""
+    import shapely
+
+    root = ET.fromstring(gml.read_bytes().replace(b"gml:", b"gml_"))
+    poly = root.find("Field").find("geometry").find("gml_Polygon")
+    assert re.fullmatch(r"EPSG:\d+", poly.get("srsName"))
+    text = poly.find("gml_outerBoundaryIs").find("gml_LinearRing").find("gml_coordinates").text
+    return shapely.from_wkt(f"POLYGON (({_wkt_coords(text)}))")
+
+
 def test_nav2_row_coverage_gml(tmp_path, field):
     import pyogrio
 
@@ -192,6 +224,12 @@ def test_nav2_row_coverage_gml(tmp_path, field):
         assert line.get("srsName") == "EPSG:4326"
         pts = [[float(v) for v in p.split(",")] for p in line.find(f"{gml}coordinates").text.split()]
         _close(pts, want.lonlat)
+    # as opennav_row_coverage's util::parseRows and Fields2Cover's Parser::importFieldGml read it
+    # (tinyxml2, element names with their literal "gml:" prefix, then the coordinates turned
+    # into WKT by swapping "," and " ")
+    for row, want in zip(_opennav_rows(out), field.rows):
+        _close(np.asarray(row.coords), want.lonlat)
+    _close(np.asarray(_f2c_field(out).exterior.coords), field.ring())
     # and OGR's GML driver reads the same geometries (with the .gfs written beside)
     layers = {str(n) for n, _ in pyogrio.list_layers(out)}
     assert {"Field", "Row"} <= layers

@@ -122,3 +122,70 @@ def test_the_row_map_is_traced_only_for_outputs_that_hold_it(tmp_path):
     full = run_field(sample, Outputs(tmp_path / "p.gpkg"))
     assert full.plan.rows and full.plan.lanes
     assert full.lanes_planned == light.lanes_planned and full.length_m == light.length_m
+
+
+@pytest.fixture(scope="module")
+def planned_kml(tmp_path_factory):
+    """The sample field planned to a KML, with its rows and lanes as GeoJSON, and every guidance
+    format exported from the KML (as a Google Earth user would pass it on)."""
+    out = tmp_path_factory.mktemp("rows_kml")
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.kml"),
+                                   "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.geojson"), "-q"])
+    assert res.exit_code == 1 and "34 of 35 lanes" in res.output, res.output
+    res = CliRunner().invoke(app, ["export", str(out / "p.kml"), "--isoxml", str(out / "TASKDATA"),
+                                   "--agopengps", str(out / "aog"), "--guidance", str(out / "g.shp.zip"),
+                                   "--nav2-rows", str(out / "field.gml")])  # fmt: skip
+    assert res.exit_code == 0 and "34 lanes, 36 rows" in res.output, res.output
+    return out
+
+
+@pytest.mark.slow
+def test_every_format_agrees_with_the_geojson(planned, planned_kml):
+    """Issue 19: the coordinates of every vector and guidance format agree with the GeoJSON
+    within 1e-7 degrees (about 1 cm), each read by its own reader."""
+    import pyogrio
+    from test_guidance import _f2c_field, _opennav_rows, read_agopengps
+
+    tol = 1e-7
+    out = planned_kml
+
+    def lines(file, layer=None):
+        df = pyogrio.read_dataframe(file, layer=layer)
+        return [np.asarray(g.coords)[:, :2] for g in df.geometry]
+
+    def agree(got, want, what):
+        assert len(got) == len(want), what
+        for a, b in zip(got, want):
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            assert a.shape == b.shape and np.abs(a - b).max() < tol, what
+
+    rows, lanes = lines(out / "rows.geojson"), lines(out / "lanes.geojson")
+    assert (len(rows), len(lanes)) == (36, 34)
+    # the vector outputs: KML folders; the GeoPackage layers and Shapefile of another run of the same plan
+    agree(lines(out / "p.kml", "rows"), rows, "KML rows")
+    agree(lines(out / "p.kml", "lanes"), lanes, "KML lanes")
+    agree(lines(planned / "p.gpkg", "rows"), rows, "GeoPackage rows")
+    agree(lines(planned / "p.gpkg", "lanes"), lanes, "GeoPackage lanes")
+    agree(lines(planned / "lanes.shp"), lanes, "Shapefile lanes")
+    agree(lines(planned / "rows.geojson"), rows, "GeoJSON rows of the other run")
+    # the guidance formats: lanes (AB lines hold only their ends) and rows
+    agree(lines(out / "g.shp.zip", "guidance"), lanes, "zipped Shapefile")
+    root = ET.parse(out / "TASKDATA" / "TASKDATA.XML").getroot()
+    gpns = root.findall("PFD/GGP/GPN")
+    isoxml = [[[float(p.get("D")), float(p.get("C"))] for p in g.find("LSG").findall("PNT")] for g in gpns]
+    agree(isoxml, [ln if g.get("C") == "3" else ln[[0, -1]] for g, ln in zip(gpns, lanes)], "ISOXML")
+    tracks = read_agopengps(out / "aog")["tracks"]
+    agree([t["lonlat"] for t in tracks], [ln if t["mode"] == 4 else ln[[0, -1]] for t, ln in zip(tracks, lanes)],
+          "AgOpenGPS")
+    agree([np.asarray(r.coords) for r in _opennav_rows(out / "field.gml")], rows, "Nav2 row coverage GML")
+    agree(lines(out / "field.gml", "Row"), rows, "the GML in OGR")
+    # one boundary in each format
+    ring = np.asarray(pyogrio.read_dataframe(out / "g.shp.zip", layer="boundary").geometry[0].exterior.coords)
+    isoxml_ring = np.array([[float(p.get("D")), float(p.get("C"))] for p in root.findall("PFD/PLN/LSG/PNT")])
+    gml_ring = np.asarray(_f2c_field(out / "field.gml").exterior.coords)
+    aog_ring = read_agopengps(out / "aog")["boundary"]
+    agree([isoxml_ring], [gml_ring], "ISOXML and GML boundaries")
+    agree([aog_ring], [gml_ring[:-1]], "AgOpenGPS and GML boundaries")
+    # the Shapefile's ring runs clockwise (OGR's rule for outer rings): the same vertices
+    assert len(ring) == len(gml_ring)
+    assert np.abs(ring[:, None, :] - gml_ring[None, :, :]).max(axis=2).min(axis=1).max() < tol

@@ -244,7 +244,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         keep = np.isin(np.asarray(wp.lane), planned.driven)  # a lane the path could not reach is no lane line
         driven = replace(wp, xy=wp.xy[keep], conf=wp.conf[keep], group=np.asarray(wp.group)[keep],
                          lane=np.asarray(wp.lane)[keep])  # fmt: skip
-        rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale)
+        # the lanes' corridors are those the path was planned on (gaps bridged), the rows the mask's
+        rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale, corridors=bridged)
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -140,3 +140,28 @@ def test_a_thin_row_beside_thick_ones_keeps_its_centre_line():
     thin = [r for r in rm.rows if abs(r.xy[:, 1].mean() - 230.5) < 1]
     assert len(thin) == 1 and len(thin[0].xy) >= 2
     assert thin[0].length_px == pytest.approx(160, abs=3)
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0])
+def test_lanes_beside_a_row_with_missing_plants_keep_their_own_corridor(angle):
+    """A gap in every other row, longer than the rows' closing (0.8 spacings) but shorter than
+    the maximum gap the planner bridges (1.5 spacings), joins the corridors on its two sides:
+    each lane still lies mid-way between its own rows (it lay in its neighbour's, or on a
+    row, before the corridors were taken from the mask with its gaps bridged)."""
+    mask, a, b = straight_field(angle_deg=angle, spacing=12.0)
+    t = np.radians(angle)
+    u, n, centre = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)]), np.array([120.0, 120.0])
+    offsets = drawn_rows(mask, lambda p: (p - centre) @ n)
+    rr, cc = np.nonzero(mask)
+    pts = np.stack([cc + 0.5, rr + 0.5], axis=1) - centre
+    row = np.argmin(np.abs((pts @ n)[:, None] - offsets[None]), axis=1)
+    hole = (np.abs(pts @ u - 20) < 7) & (row % 2 == 1)  # 14 px of every other row
+    holed = mask.copy()
+    holed[rr[hole], cc[hole]] = False
+    rm = row_map(holed, abba(a, b))
+    assert len(rm.lanes) == 7 and [r.gaps for r in rm.rows] == [0, 1] * 4
+    tol_px = TOL_M / (SPACING_M / 12.0)
+    for lane in rm.lanes:
+        mid = 0.5 * (offsets[lane.lane_id] + offsets[lane.lane_id + 1])
+        assert np.abs((lane.xy[1:-1] - centre) @ n - mid).max() < tol_px, lane.lane_id
+

@@ -68,6 +68,24 @@ def test_sample_field_rows_and_lanes_layers(planned):
     assert {"rows", "lanes", "path", "waypoints"} <= styled
 
 
+def test_sample_field_lanes_lie_mid_way_between_their_rows(planned):
+    """Issue 19 on the sample field: lane k runs mid-way between rows k + 1 and k + 2 (row ids
+    from 1 across the field), within 0.1 m wherever both stand beside it. Lanes 2, 7, 14 and
+    30 once lay in their neighbours' corridors, joined around a row's tip."""
+    import pyogrio
+    import shapely
+
+    rows = pyogrio.read_dataframe(planned / "p.gpkg", layer="rows").to_crs("EPSG:32632")
+    lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes").to_crs("EPSG:32632")
+    by_id = dict(zip(rows["row_id"], rows.geometry))
+    for lane_id, width, geom in zip(lanes["lane_id"], lanes["width_m"], lanes.geometry):
+        inner = shapely.points(np.asarray(geom.coords)[1:-1])  # the ends run out past the row tips
+        da, db = shapely.distance(inner, by_id[lane_id + 1]), shapely.distance(inner, by_id[lane_id + 2])
+        beside = (da < width) & (db < width)
+        assert beside.sum() >= 0.5 * len(inner), lane_id
+        assert np.abs(da - db)[beside].max() / 2 < 0.1, lane_id
+
+
 def test_export_reads_only_the_path_layer(planned, tmp_path):
     res = CliRunner().invoke(app, ["export", str(planned / "p.gpkg"), "--nav2", str(tmp_path / "m.yaml")])
     assert res.exit_code == 0, res.output

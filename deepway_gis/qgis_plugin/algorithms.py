@@ -194,7 +194,7 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             self.ROW_SPACING, "Row spacing override (m; empty: estimated from the mask)",
             QgsProcessingParameterNumber.Double, optional=True, minValue=0.0))
         self.addParameter(QgsProcessingParameterNumber(
-            self.CLEARANCE, "Clearance from the rows (m; empty: deepway's default)",
+            self.CLEARANCE, "Clearance from the rows (m; empty: half the vehicle width + margin)",
             QgsProcessingParameterNumber.Double, optional=True, minValue=0.0))
         self.addParameter(QgsProcessingParameterNumber(
             self.CONF_THRESHOLD, "Waypoint confidence threshold (0-1; empty: deepway's default)",
@@ -223,8 +223,8 @@ class PlanAlgorithm(_DeepwayAlgorithm):
             self.addParameter(param)
 
         add(QgsProcessingParameterFile(
-            self.ROBOT, "Vehicle file (robot.toml: width_m, margin_m, clearance_m, turning_radius_m, "
-            "reverse; the options below override it)", QgsProcessingParameterFile.File, "toml",
+            self.ROBOT, "Vehicle file (robot.toml; the options below override it)",
+            QgsProcessingParameterFile.File, "toml",
             optional=True))
         number(self.ROBOT_WIDTH, "Vehicle width (m; empty: 0.6)")
         number(self.TURNING_RADIUS, "Turning radius (m; empty: 0, pivot turns)")

@@ -14,7 +14,11 @@ the pipeline): x = column, y = row, continuous, the centre of pixel index i at i
   counts the holes closed and the gaps joined.
 - A **lane** is a planned pair of waypoints (``OrderedWaypoints``: consecutive pairs, the
   first of each pair where the lane is entered). Its centre line starts as the mean of its
-  free corridor (the lanes of ``order``) in slices across the chord from entry to exit; each
+  free corridor (the lanes of ``order``) in slices across the chord from entry to exit; the
+  corridors are those of the mask the path was planned on, its gaps along the rows shorter
+  than the maximum gap bridged (``rows.gaps.bridge_gaps``), so that a row with missing
+  plants between two lanes does not merge their corridors (the centre line of the merged
+  one lay in the neighbouring lane); each
   point is then moved mid-way between the centre lines of the rows on its two sides (found by
   casting rays along the local row normal), which also gives the lane's width.
 - **Blocks** are ``order``'s: connected components of ``geometry.field_region`` (the rows
@@ -282,7 +286,36 @@ def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
     inside = (s > 0) & (s < length)
     if not inside.any():
         return np.zeros((0, 2))
-    _, means, ms, cnt = _slice_means(np.floor(s[inside] / step).astype(np.int64), pix[inside], s[inside])
+    pix, s = pix[inside], s[inside]
+    key = np.floor(s / step).astype(np.int64)
+    # a slice of one corridor is one run of pixels across the chord; where the corridor
+    # joins a neighbour's (around a row whose tip stops short of its neighbours', or through
+    # a gap in a row) a slice holds runs of both, parted by the row, or one run as wide as
+    # both: keep the run that continues the lane from p (nearest the run kept before), and
+    # leave out a run much wider than a corridor (its mean lies between two lanes)
+    v = (pix - p) @ np.array([-t[1], t[0]])
+    by = np.lexsort((v, key))
+    key, v, pix, s = key[by], v[by], pix[by], s[by]
+    first = np.concatenate([[True], (key[1:] != key[:-1]) | (np.diff(v) > 1.5)])
+    starts = np.nonzero(first)[0]
+    if len(starts) > len(np.unique(key)):
+        run = np.cumsum(first) - 1
+        run_key = key[starts]
+        lo, hi = v[starts], np.maximum.reduceat(v, starts)
+        wide = (hi - lo) > 1.6 * np.median(hi - lo)
+        run_v = np.bincount(run, v) / np.bincount(run)
+        kept, at = [], 0.0
+        for k in np.unique(run_key):
+            runs = np.nonzero((run_key == k) & ~wide)[0]
+            if len(runs):
+                best = runs[np.argmin(np.abs(run_v[runs] - at))]
+                kept.append(best)
+                at = run_v[best]
+        keep = np.isin(run, kept)
+        key, pix, s = key[keep], pix[keep], s[keep]
+        if not len(key):
+            return np.zeros((0, 2))
+    _, means, ms, cnt = _slice_means(key, pix, s)
     full = cnt >= 0.5 * np.median(cnt)  # a thin slice (a tip of the corridor) is off-centre
     return means[full][np.argsort(ms[full])]
 
@@ -328,13 +361,19 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
 
 def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
                dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
-               config: Config = DEFAULT) -> list[LaneLine]:
-    """The centre line of each planned lane (see the module docstring)."""
+               config: Config = DEFAULT, corridors: np.ndarray | None = None) -> list[LaneLine]:
+    """The centre line of each planned lane (see the module docstring). corridors: the mask
+    the path was planned on (see ``row_map``)."""
     wp_xy = np.asarray(waypoints.xy, float).reshape(-1, 2)
     n_pairs = len(wp_xy) // 2
     if n_pairs == 0:
         return []
-    closed = close_gaps(np.asarray(mask, bool), angle, spacing) | np.asarray(mask, bool)
+    if corridors is None:
+        from .gaps import bridge_gaps
+
+        corridors = bridge_gaps(mask, config.max_gap_spacings * spacing, spacing)
+    corridors = np.asarray(corridors, bool) | np.asarray(mask, bool)
+    closed = close_gaps(corridors, angle, spacing) | corridors
     free = (field_region(closed, spacing) & ~closed).astype(np.uint8)
     _, lanes_img, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
     p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]
@@ -364,12 +403,15 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
 
 
 def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
-            spacing_px: float | None = None) -> RowMap:
+            spacing_px: float | None = None, corridors: np.ndarray | None = None) -> RowMap:
     """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
 
     waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
     spacing_px: the row spacing when known (the pipeline's; default: measured on the mask,
-    ``rows.spacing.estimate_row_spacing``, as ``order`` does)."""
+    ``rows.spacing.estimate_row_spacing``, as ``order`` does). corridors: the mask the path
+    was planned on, its gaps bridged (the pipeline's ``bridge_gaps`` of ``--max-gap``), whose
+    free corridors are the lanes; None: ``mask`` with its gaps shorter than
+    ``config.max_gap_spacings`` row spacings bridged. The rows (and their gaps) are ``mask``'s."""
     mask = np.asarray(mask, bool)
     angle = row_angle(mask, config)
     if angle is None:
@@ -380,7 +422,7 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
     dirs = RowDirections(mask, spacing)
     rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
-    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config)
+    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors)
     return RowMap(rows, lanes, spacing, float(angle), block_area)
 
 

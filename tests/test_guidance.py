@@ -58,6 +58,7 @@ def test_isoxml_partfield_boundary_and_one_pattern_per_lane(tmp_path, field):
     out = write_isoxml(tmp_path / "TASKDATA", field, straight_tolerance_m=0.1)
     assert out == tmp_path / "TASKDATA" / "TASKDATA.XML"
     root = ET.parse(out).getroot()
+    check_isoxml(root)
     assert root.tag == "ISO11783_TaskData"
     assert root.get("VersionMajor") == "4" and root.get("VersionMinor").isdigit()
     assert root.get("DataTransferOrigin") in ("1", "2")
@@ -89,6 +90,81 @@ def test_isoxml_partfield_boundary_and_one_pattern_per_lane(tmp_path, field):
         _close(got, want)
     heading = float(gpns[0].get("G"))
     assert heading == pytest.approx(90.0, abs=0.1)  # lane 1 runs east
+
+
+# ISO 11783-10 (version 4) element definitions of what deepway writes, as its XSD gives them
+# (and the models the ``isoxml`` package generates from it, isoxml/models/base/v4): the
+# attributes each element may have, those it must have, its child elements, and the values
+# allowed. The ``isoxml`` package reads without checking any of this (a missing required
+# attribute, an unknown enumeration value or a latitude of 144 are all accepted), so the
+# check is written out here.
+ISO_ATTRIBUTES = {  # element: (allowed attributes, required attributes, allowed children)
+    "ISO11783_TaskData": ({"VersionMajor", "VersionMinor", "ManagementSoftwareManufacturer",
+                           "ManagementSoftwareVersion", "TaskControllerManufacturer", "TaskControllerVersion",
+                           "DataTransferOrigin", "lang"},
+                          {"VersionMajor", "VersionMinor", "ManagementSoftwareManufacturer",
+                           "ManagementSoftwareVersion", "DataTransferOrigin"}, None),
+    "PFD": (set("ABCDEFGHI"), set("ACD"), {"PLN", "LSG", "PNT", "GGP"}),
+    "PLN": (set("ABCDE"), set("A"), {"LSG"}),
+    "LSG": (set("ABCDEF"), set("A"), {"PNT"}),
+    "PNT": (set("ABCDEFGHIJK"), set("ACD"), set()),
+    "GGP": (set("AB"), set("A"), {"GPN", "PLN"}),
+    "GPN": (set("ABCDEFGHIJKLMNO"), set("AC"), {"LSG", "PLN"}),
+}
+ISO_VALUES = {  # (element, attribute): check of the value
+    ("ISO11783_TaskData", "VersionMajor"): lambda v: v in {"4"},
+    ("ISO11783_TaskData", "VersionMinor"): lambda v: v in {"0", "1", "2", "3"},
+    ("ISO11783_TaskData", "DataTransferOrigin"): lambda v: v in {"1", "2"},
+    ("PFD", "A"): lambda v: re.fullmatch(r"PFD-?\d+", v) and len(v) <= 14,
+    ("PFD", "C"): lambda v: 0 < len(v) <= 32,
+    ("PFD", "D"): lambda v: v.isdigit() and int(v) <= 4294967294,
+    ("PLN", "A"): lambda v: v in {str(k) for k in range(1, 13)},
+    ("PLN", "B"): lambda v: len(v) <= 32,
+    ("PLN", "C"): lambda v: v.isdigit() and int(v) <= 4294967294,
+    ("LSG", "A"): lambda v: v in {str(k) for k in range(1, 10)},
+    ("PNT", "A"): lambda v: v in {str(k) for k in range(1, 12)},
+    ("PNT", "C"): lambda v: -90 <= float(v) <= 90,
+    ("PNT", "D"): lambda v: -180 <= float(v) <= 180,
+    ("GGP", "A"): lambda v: re.fullmatch(r"GGP-?\d+", v) and len(v) <= 14,
+    ("GGP", "B"): lambda v: len(v) <= 32,
+    ("GPN", "A"): lambda v: re.fullmatch(r"GPN-?\d+", v) and len(v) <= 14,
+    ("GPN", "B"): lambda v: len(v) <= 32,
+    ("GPN", "C"): lambda v: v in {"1", "2", "3", "4", "5"},
+    ("GPN", "E"): lambda v: v in {"1", "2", "3", "4"},
+    ("GPN", "G"): lambda v: 0 <= float(v) <= 360,
+}
+
+
+def check_isoxml(root: ET.Element) -> None:
+    """Every element and attribute of a TASKDATA.XML against ISO_ATTRIBUTES / ISO_VALUES;
+    object ids unique; a guidance pattern holds its line (LSG type 5) and a boundary its ring
+    (LSG type 1)."""
+    ids = []
+    for el in root.iter():
+        assert el.tag in ISO_ATTRIBUTES, el.tag
+        allowed, required, children = ISO_ATTRIBUTES[el.tag]
+        assert set(el.attrib) <= allowed and required <= set(el.attrib), (el.tag, el.attrib)
+        assert children is None or {c.tag for c in el} <= children, el.tag
+        for name, value in el.attrib.items():
+            assert ISO_VALUES.get((el.tag, name), lambda v: True)(value), (el.tag, name, value)
+        if el.tag in ("PFD", "GGP", "GPN"):
+            ids.append(el.get("A"))
+    assert len(ids) == len(set(ids))
+    assert {c.tag for c in root} <= {"PFD"}
+    for gpn in root.iter("GPN"):
+        assert [lsg.get("A") for lsg in gpn.findall("LSG")] == ["5"]
+    for pln in root.iter("PLN"):
+        assert "1" in [lsg.get("A") for lsg in pln.findall("LSG")]
+
+
+@pytest.mark.parametrize("old, new", [('<PNT A="2" C=', '<PNT A="99" C='), ('<PFD A="PFD1"', '<PFD A="X1"'),
+                                      (' C="1" E="4"', ' E="4"'), ('<LSG A="5">', '<LSG A="3">'),
+                                      ('<PFD A=', '<PFD Z="1" A=')])
+def test_the_isoxml_check_finds_what_the_standard_forbids(tmp_path, field, old, new):
+    text = write_isoxml(tmp_path / "T", field, straight_tolerance_m=0.1).read_text()
+    assert old in text
+    with pytest.raises(AssertionError):
+        check_isoxml(ET.fromstring(text.split("?>", 1)[1].replace(old, new, 1)))
 
 
 def test_zipped_shapefile_reads_in_ogr(tmp_path, field):

@@ -99,7 +99,10 @@ def test_export_guidance_formats_from_the_plan(planned, tmp_path):
                                    "--agopengps", str(tmp_path / "aog"), "--guidance", str(tmp_path / "g.shp.zip"),
                                    "--nav2-rows", str(tmp_path / "field.gml")])  # fmt: skip
     assert res.exit_code == 0, res.output
+    from test_guidance import check_isoxml
+
     root = ET.parse(tmp_path / "TASKDATA" / "TASKDATA.XML").getroot()
+    check_isoxml(root)  # ISO 11783-10's element definitions
     assert len(root.findall("PFD/GGP/GPN")) == 34
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     zipped = pyogrio.read_dataframe(tmp_path / "g.shp.zip", layer="guidance")

@@ -268,6 +268,18 @@ def _first_hit(img: np.ndarray, xy: np.ndarray, direction: np.ndarray, reach: fl
     return np.where(hit.any(axis=1), ray[rows, first], 0), t[first]
 
 
+def _split_slices(key: np.ndarray, v: np.ndarray) -> bool:
+    """Whether some slice (points of one key) may be parted across the chord by more than
+    1.5 px (two corridors and the row between): a cheap test on 0.75 px bins of v, which
+    finds every such slice and a few more."""
+    col = np.floor((v - v.min()) / 0.75).astype(np.int64)
+    grid = np.zeros((int(key.max()) + 1, int(col.max()) + 1), bool)
+    grid[key, col] = True
+    filled = grid.sum(axis=1)
+    lo, hi = np.argmax(grid, axis=1), grid.shape[1] - 1 - np.argmax(grid[:, ::-1], axis=1)
+    return bool(np.any((filled > 0) & (hi - lo + 1 > filled)))
+
+
 def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
     """Points along the free corridor entered at p towards q (slice means across the chord
     p -> q), without p and q; empty when no corridor is found."""
@@ -294,24 +306,33 @@ def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
     # both: keep the run that continues the lane from p (nearest the run kept before), and
     # leave out a run much wider than a corridor (its mean lies between two lanes)
     v = (pix - p) @ np.array([-t[1], t[0]])
-    by = np.lexsort((v, key))
-    key, v, pix, s = key[by], v[by], pix[by], s[by]
-    first = np.concatenate([[True], (key[1:] != key[:-1]) | (np.diff(v) > 1.5)])
-    starts = np.nonzero(first)[0]
-    if len(starts) > len(np.unique(key)):
+    split = _split_slices(key, v)
+    if split:
+        by = np.argsort(key * (np.ptp(v) + 4.0) + (v - v.min()))  # by slice, then across the chord
+        key, v, pix, s = key[by], v[by], pix[by], s[by]
+        first = np.concatenate([[True], (key[1:] != key[:-1]) | (np.diff(v) > 1.5)])
+        starts = np.nonzero(first)[0]
+        split = len(starts) > int(np.count_nonzero(key[1:] != key[:-1])) + 1
+    if split:
         run = np.cumsum(first) - 1
         run_key = key[starts]
         lo, hi = v[starts], np.maximum.reduceat(v, starts)
         wide = (hi - lo) > 1.6 * np.median(hi - lo)
         run_v = np.bincount(run, v) / np.bincount(run)
-        kept, at = [], 0.0
-        for k in np.unique(run_key):
-            runs = np.nonzero((run_key == k) & ~wide)[0]
-            if len(runs):
-                best = runs[np.argmin(np.abs(run_v[runs] - at))]
-                kept.append(best)
-                at = run_v[best]
-        keep = np.isin(run, kept)
+        cand = np.nonzero(~wide)[0]  # in slice order, as the runs are
+        ck = run_key[cand]  # sorted
+        first_of = np.nonzero(np.concatenate([[True], ck[1:] != ck[:-1]]))[0]
+        count = np.diff(np.concatenate([first_of, [len(ck)]]))
+        kept = cand[first_of]  # a slice with one run keeps it
+        kept_v = run_v[kept]
+        for g in np.nonzero(count > 1)[0]:  # the few slices of two corridors, in order along the lane
+            at = kept_v[g - 1] if g > 0 else 0.0
+            runs = cand[first_of[g] : first_of[g] + count[g]]
+            kept[g] = runs[np.argmin(np.abs(run_v[runs] - at))]
+            kept_v[g] = run_v[kept[g]]
+        keep_run = np.zeros(len(starts), bool)
+        keep_run[kept] = True
+        keep = keep_run[run]
         key, pix, s = key[keep], pix[keep], s[keep]
         if not len(key):
             return np.zeros((0, 2))

@@ -165,3 +165,23 @@ def test_lanes_beside_a_row_with_missing_plants_keep_their_own_corridor(angle):
         mid = 0.5 * (offsets[lane.lane_id] + offsets[lane.lane_id + 1])
         assert np.abs((lane.xy[1:-1] - centre) @ n - mid).max() < tol_px, lane.lane_id
 
+
+
+def test_a_lane_entered_beside_a_row_that_starts_late_keeps_its_own_corridor():
+    """A row that starts two spacings after its neighbours: the corridors on its two sides
+    join before its tip, and a lane entered there (its end as far out as its other row's)
+    follows its own rows where they stand, not its neighbour's (it did when the first
+    corridor met from its entry was taken whole)."""
+    mask, a, b = straight_field(angle_deg=0.0, spacing=12.0)
+    offsets = drawn_rows(mask, lambda p: p[:, 1])
+    late = mask.copy()
+    ys, xs = np.arange(late.shape[0]) + 0.5, np.arange(late.shape[1]) + 0.5
+    late[np.ix_(np.abs(ys - offsets[3]) < 2, xs < 69)] = False  # the row starts 24 px after the others (x = 45)
+    rm = row_map(late, abba(a, b))
+    assert len(rm.rows) == 8 and len(rm.lanes) == 7
+    tol_px = TOL_M / (SPACING_M / 12.0)
+    for lane in rm.lanes:
+        mid = 0.5 * (offsets[lane.lane_id] + offsets[lane.lane_id + 1])
+        beside = lane.xy[1:-1][lane.xy[1:-1, 0] > 69 + 12]  # where both its rows stand
+        assert len(beside) and np.abs(beside[:, 1] - mid).max() < tol_px, lane.lane_id
+        assert np.abs(lane.xy[:, 1] - mid).max() < tol_px, lane.lane_id  # and it runs on to its ends there

@@ -86,6 +86,44 @@ def test_sample_field_lanes_lie_mid_way_between_their_rows(planned):
         assert np.abs(da - db)[beside].max() / 2 < 0.1, lane_id
 
 
+def _lanes_follow_their_waypoints_and_rows(gpkg: Path) -> None:
+    """Each lane of a plan passes within a quarter of its width of its two waypoints (the lane
+    the plan drives), turns by less than 30 degrees at each vertex, and wherever two rows stand
+    beside it runs mid-way between the nearest two, within 0.1 m."""
+    import pyogrio
+    import shapely
+
+    lanes = pyogrio.read_dataframe(gpkg, layer="lanes")
+    crs = lanes.estimate_utm_crs()
+    lanes = lanes.to_crs(crs)
+    rows = pyogrio.read_dataframe(gpkg, layer="rows").to_crs(crs).geometry.values
+    wps = pyogrio.read_dataframe(gpkg, layer="waypoints").to_crs(crs)
+    for lane_id, width, geom in zip(lanes["lane_id"], lanes["width_m"], lanes.geometry):
+        ends = wps[wps["lane"] == lane_id].geometry
+        assert len(ends) == 2 and max(geom.distance(p) for p in ends) < 0.25 * width, lane_id
+        xy = np.asarray(geom.coords)
+        heading = np.unwrap(np.arctan2(*np.diff(xy, axis=0).T[::-1]))
+        assert np.degrees(np.abs(np.diff(heading))).max(initial=0) < 30, lane_id
+        inner = shapely.points(xy[1:-1])
+        near = np.sort(np.stack([shapely.distance(inner, row) for row in rows], axis=1), axis=1)[:, :2]
+        beside = near[:, 1] < width
+        assert beside.mean() > 0.5 and (np.diff(near[beside], axis=1) / 2).max() < 0.1, lane_id
+
+
+def test_sample_field_lanes_follow_their_waypoints(planned):
+    _lanes_follow_their_waypoints_and_rows(planned / "p.gpkg")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["curved_wgs84", "drone_utm32n"])
+def test_other_sample_fields_lanes_follow_their_waypoints_and_rows(name, tmp_path):
+    """The curved field's lane 10 lay in its neighbour's corridor, and the drone field's lane 4
+    ended with a 4 m kick sideways, before each lane followed its own corridor from its entry."""
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / f"{name}.tif"), "-o", str(tmp_path / "p.gpkg"), "-q"])
+    assert res.exit_code in (0, 1), res.output
+    _lanes_follow_their_waypoints_and_rows(tmp_path / "p.gpkg")
+
+
 def test_export_reads_only_the_path_layer(planned, tmp_path):
     res = CliRunner().invoke(app, ["export", str(planned / "p.gpkg"), "--nav2", str(tmp_path / "m.yaml")])
     assert res.exit_code == 0, res.output

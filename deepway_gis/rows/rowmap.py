@@ -280,20 +280,26 @@ def _split_slices(key: np.ndarray, v: np.ndarray) -> bool:
     return bool(np.any((filled > 0) & (hi - lo + 1 > filled)))
 
 
-def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
+def _corridor_guide(lanes_img, boxes, p, q, u_p, u_q, spacing, step) -> np.ndarray:
     """Points along the free corridor entered at p towards q (slice means across the chord
-    p -> q), without p and q; empty when no corridor is found."""
+    p -> q), without p and q; empty when no corridor is found. The corridor is the one met
+    from p along u_p and the one met from q along u_q (the same one, unless a row tip that
+    stops short leaves an end of the lane in its neighbour's: then both, and the runs that
+    continue the lane from p are kept)."""
     chord = q - p
     length = float(np.linalg.norm(chord))
     if length < 1e-6:
         return np.zeros((0, 2))
     t = chord / length
-    lab, _ = _first_hit(lanes_img, p[None], u_p[None], 3.0 * spacing)
-    if lab[0] == 0:
+    labels, _ = _first_hit(lanes_img, np.stack([p, q]), np.stack([u_p, u_q]), 3.0 * spacing)
+    parts = []
+    for lab in sorted({int(v) for v in labels} - {0}):
+        x, y, w, h = boxes[lab]
+        rr, cc = np.nonzero(lanes_img[y : y + h, x : x + w] == lab)
+        parts.append(np.stack([cc + x + 0.5, rr + y + 0.5], axis=1))
+    if not parts:
         return np.zeros((0, 2))
-    x, y, w, h = boxes[int(lab[0])]
-    rr, cc = np.nonzero(lanes_img[y : y + h, x : x + w] == lab[0])
-    pix = np.stack([cc + x + 0.5, rr + y + 0.5], axis=1)
+    pix = np.concatenate(parts)
     s = (pix - p) @ t
     inside = (s > 0) & (s < length)
     if not inside.any():
@@ -318,18 +324,27 @@ def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
         run_key = key[starts]
         lo, hi = v[starts], np.maximum.reduceat(v, starts)
         wide = (hi - lo) > 1.6 * np.median(hi - lo)
-        run_v = np.bincount(run, v) / np.bincount(run)
-        cand = np.nonzero(~wide)[0]  # in slice order, as the runs are
-        ck = run_key[cand]  # sorted
-        first_of = np.nonzero(np.concatenate([[True], ck[1:] != ck[:-1]]))[0]
-        count = np.diff(np.concatenate([first_of, [len(ck)]]))
-        kept = cand[first_of]  # a slice with one run keeps it
-        kept_v = run_v[kept]
-        for g in np.nonzero(count > 1)[0]:  # the few slices of two corridors, in order along the lane
-            at = kept_v[g - 1] if g > 0 else 0.0
-            runs = cand[first_of[g] : first_of[g] + count[g]]
-            kept[g] = runs[np.argmin(np.abs(run_v[runs] - at))]
-            kept_v[g] = run_v[kept[g]]
+        run_v = (np.bincount(run, v) / np.bincount(run)).tolist()
+        # follow the lane from p: in each slice the run nearest where the lane is heading
+        # (its last position and drift across the chord); none when that is half a row spacing
+        # away or more (a sliver of the neighbour's corridor reaching round a row tip that
+        # stops short, or no corridor of this lane there)
+        kept, at, drift, at_k = [], 0.0, 0.0, -0.5
+        slices, wide = run_key.tolist(), wide.tolist()
+        for r, k in enumerate(slices):
+            if r > 0 and slices[r - 1] == k:
+                continue  # at the first run of each slice, pick among the slice's runs
+            best, miss, ahead = None, 0.5 * spacing, at + drift * (k - at_k)
+            for rr in range(r, len(slices)):
+                if slices[rr] != k:
+                    break
+                if not wide[rr] and abs(run_v[rr] - ahead) < miss:
+                    best, miss = rr, abs(run_v[rr] - ahead)
+            if best is not None:
+                if kept:
+                    drift = 0.5 * drift + 0.5 * (run_v[best] - at) / (k - at_k)
+                kept.append(best)
+                at, at_k = run_v[best], k
         keep_run = np.zeros(len(starts), bool)
         keep_run[kept] = True
         keep = keep_run[run]
@@ -400,8 +415,11 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]
     u = _unit(dirs.angles(p))
     u = np.where((np.einsum("ij,ij->i", q - p, u) < 0)[:, None], -u, u)
+    u_q = _unit(dirs.angles(q))  # from q back towards p
+    u_q = np.where((np.einsum("ij,ij->i", p - q, u_q) < 0)[:, None], -u_q, u_q)
     step = max(1.0, config.rowmap_step_spacings * spacing)
-    guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], spacing, step) for i in range(n_pairs)]
+    guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], u_q[i], spacing, step)
+              for i in range(n_pairs)]
     sizes = np.array([len(g) for g in guides])
     lines = np.array([shapely.LineString(r.xy) for r in rows], dtype=object)
     mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)

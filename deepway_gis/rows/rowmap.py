@@ -18,7 +18,9 @@ the pipeline): x = column, y = row, continuous, the centre of pixel index i at i
   corridors are those of the mask the path was planned on, its gaps along the rows shorter
   than the maximum gap bridged (``rows.gaps.bridge_gaps``), so that a row with missing
   plants between two lanes does not merge their corridors (the centre line of the merged
-  one lay in the neighbouring lane); each
+  one lay in the neighbouring lane). Where corridors still join (round a row tip that stops
+  short of its neighbours'), a slice holds runs of both: the lane keeps, slice after slice
+  from its entry, the run nearest where it is heading. Each
   point is then moved mid-way between the centre lines of the rows on its two sides (found by
   casting rays along the local row normal), which also gives the lane's width.
 - **Blocks** are ``order``'s: connected components of ``geometry.field_region`` (the rows

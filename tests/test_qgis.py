@@ -525,6 +525,7 @@ def test_processing_loads_outputs_with_their_style(qgis_profile, tmp_path):
 
 @needs_qgis_process
 @pytest.mark.qgis
+@pytest.mark.slow
 def test_qgis_process_plan_passes_the_vehicle(qgis_profile, tmp_path):
     """Issue 19: the algorithm exposes the vehicle options of issue 17, as deepway plan's."""
     env, fake = qgis_profile
@@ -577,6 +578,7 @@ def check(plugins, raster, lanes_shp):
 
 @needs_qgis_process
 @pytest.mark.qgis
+@pytest.mark.slow
 def test_processing_loads_rows_lanes_and_left_out_styled(qgis_profile, tmp_path):
     """Issue 19: the rows, lanes and left-out layers, as temporary layers and as a Shapefile,
     load valid and styled: rows thin green, lanes dashed with their order, left out red."""

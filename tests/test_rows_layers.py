@@ -69,6 +69,62 @@ def test_sample_field_rows_and_lanes_layers(planned):
     assert {"rows", "lanes", "path", "waypoints"} <= styled
 
 
+def test_sample_field_lanes_lie_mid_way_between_their_rows(planned):
+    """Issue 19 on the sample field: lane k runs mid-way between rows k + 1 and k + 2 (row ids
+    from 1 across the field), within 0.1 m wherever both stand beside it. Lanes 2, 7, 14 and
+    30 once lay in their neighbours' corridors, joined around a row's tip."""
+    import pyogrio
+    import shapely
+
+    rows = pyogrio.read_dataframe(planned / "p.gpkg", layer="rows").to_crs("EPSG:32632")
+    lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes").to_crs("EPSG:32632")
+    by_id = dict(zip(rows["row_id"], rows.geometry))
+    for lane_id, width, geom in zip(lanes["lane_id"], lanes["width_m"], lanes.geometry):
+        inner = shapely.points(np.asarray(geom.coords)[1:-1])  # the ends run out past the row tips
+        da, db = shapely.distance(inner, by_id[lane_id + 1]), shapely.distance(inner, by_id[lane_id + 2])
+        beside = (da < width) & (db < width)
+        assert beside.sum() >= 0.5 * len(inner), lane_id
+        assert np.abs(da - db)[beside].max() / 2 < 0.1, lane_id
+
+
+def _lanes_follow_their_waypoints_and_rows(gpkg: Path) -> None:
+    """Each lane of a plan passes within a quarter of its width of its two waypoints (the lane
+    the plan drives), turns by less than 30 degrees at each vertex, and wherever two rows stand
+    beside it runs mid-way between the nearest two, within 0.1 m."""
+    import pyogrio
+    import shapely
+
+    lanes = pyogrio.read_dataframe(gpkg, layer="lanes")
+    crs = lanes.estimate_utm_crs()
+    lanes = lanes.to_crs(crs)
+    rows = pyogrio.read_dataframe(gpkg, layer="rows").to_crs(crs).geometry.values
+    wps = pyogrio.read_dataframe(gpkg, layer="waypoints").to_crs(crs)
+    for lane_id, width, geom in zip(lanes["lane_id"], lanes["width_m"], lanes.geometry):
+        ends = wps[wps["lane"] == lane_id].geometry
+        assert len(ends) == 2 and max(geom.distance(p) for p in ends) < 0.25 * width, lane_id
+        xy = np.asarray(geom.coords)
+        heading = np.unwrap(np.arctan2(*np.diff(xy, axis=0).T[::-1]))
+        assert np.degrees(np.abs(np.diff(heading))).max(initial=0) < 30, lane_id
+        inner = shapely.points(xy[1:-1])
+        near = np.sort(np.stack([shapely.distance(inner, row) for row in rows], axis=1), axis=1)[:, :2]
+        beside = near[:, 1] < width
+        assert beside.mean() > 0.5 and (np.diff(near[beside], axis=1) / 2).max() < 0.1, lane_id
+
+
+def test_sample_field_lanes_follow_their_waypoints(planned):
+    _lanes_follow_their_waypoints_and_rows(planned / "p.gpkg")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["curved_wgs84", "drone_utm32n"])
+def test_other_sample_fields_lanes_follow_their_waypoints_and_rows(name, tmp_path):
+    """The curved field's lane 10 lay in its neighbour's corridor, and the drone field's lane 4
+    ended with a 4 m kick sideways, before each lane followed its own corridor from its entry."""
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / f"{name}.tif"), "-o", str(tmp_path / "p.gpkg"), "-q"])
+    assert res.exit_code in (0, 1), res.output
+    _lanes_follow_their_waypoints_and_rows(tmp_path / "p.gpkg")
+
+
 def test_export_reads_only_the_path_layer(planned, tmp_path):
     res = CliRunner().invoke(app, ["export", str(planned / "p.gpkg"), "--nav2", str(tmp_path / "m.yaml")])
     assert res.exit_code == 0, res.output
@@ -82,7 +138,10 @@ def test_export_guidance_formats_from_the_plan(planned, tmp_path):
                                    "--agopengps", str(tmp_path / "aog"), "--guidance", str(tmp_path / "g.shp.zip"),
                                    "--nav2-rows", str(tmp_path / "field.gml")])  # fmt: skip
     assert res.exit_code == 0, res.output
+    from test_guidance import check_isoxml
+
     root = ET.parse(tmp_path / "TASKDATA" / "TASKDATA.XML").getroot()
+    check_isoxml(root)  # ISO 11783-10's element definitions
     assert len(root.findall("PFD/GGP/GPN")) == 29
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     zipped = pyogrio.read_dataframe(tmp_path / "g.shp.zip", layer="guidance")
@@ -123,3 +182,70 @@ def test_the_row_map_is_traced_only_for_outputs_that_hold_it(tmp_path):
     full = run_field(sample, Outputs(tmp_path / "p.gpkg"))
     assert full.plan.rows and full.plan.lanes
     assert full.lanes_planned == light.lanes_planned and full.length_m == light.length_m
+
+
+@pytest.fixture(scope="module")
+def planned_kml(tmp_path_factory):
+    """The sample field planned to a KML, with its rows and lanes as GeoJSON, and every guidance
+    format exported from the KML (as a Google Earth user would pass it on)."""
+    out = tmp_path_factory.mktemp("rows_kml")
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.kml"),
+                                   "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.geojson"), "-q"])
+    assert res.exit_code == 1 and "29 of 35 lanes" in res.output, res.output
+    res = CliRunner().invoke(app, ["export", str(out / "p.kml"), "--isoxml", str(out / "TASKDATA"),
+                                   "--agopengps", str(out / "aog"), "--guidance", str(out / "g.shp.zip"),
+                                   "--nav2-rows", str(out / "field.gml")])  # fmt: skip
+    assert res.exit_code == 0 and "29 lanes, 36 rows" in res.output, res.output
+    return out
+
+
+@pytest.mark.slow
+def test_every_format_agrees_with_the_geojson(planned, planned_kml):
+    """Issue 19: the coordinates of every vector and guidance format agree with the GeoJSON
+    within 1e-7 degrees (about 1 cm), each read by its own reader."""
+    import pyogrio
+    from test_guidance import _f2c_field, _opennav_rows, read_agopengps
+
+    tol = 1e-7
+    out = planned_kml
+
+    def lines(file, layer=None):
+        df = pyogrio.read_dataframe(file, layer=layer)
+        return [np.asarray(g.coords)[:, :2] for g in df.geometry]
+
+    def agree(got, want, what):
+        assert len(got) == len(want), what
+        for a, b in zip(got, want):
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            assert a.shape == b.shape and np.abs(a - b).max() < tol, what
+
+    rows, lanes = lines(out / "rows.geojson"), lines(out / "lanes.geojson")
+    assert (len(rows), len(lanes)) == (36, 29)
+    # the vector outputs: KML folders; the GeoPackage layers and Shapefile of another run of the same plan
+    agree(lines(out / "p.kml", "rows"), rows, "KML rows")
+    agree(lines(out / "p.kml", "lanes"), lanes, "KML lanes")
+    agree(lines(planned / "p.gpkg", "rows"), rows, "GeoPackage rows")
+    agree(lines(planned / "p.gpkg", "lanes"), lanes, "GeoPackage lanes")
+    agree(lines(planned / "lanes.shp"), lanes, "Shapefile lanes")
+    agree(lines(planned / "rows.geojson"), rows, "GeoJSON rows of the other run")
+    # the guidance formats: lanes (AB lines hold only their ends) and rows
+    agree(lines(out / "g.shp.zip", "guidance"), lanes, "zipped Shapefile")
+    root = ET.parse(out / "TASKDATA" / "TASKDATA.XML").getroot()
+    gpns = root.findall("PFD/GGP/GPN")
+    isoxml = [[[float(p.get("D")), float(p.get("C"))] for p in g.find("LSG").findall("PNT")] for g in gpns]
+    agree(isoxml, [ln if g.get("C") == "3" else ln[[0, -1]] for g, ln in zip(gpns, lanes)], "ISOXML")
+    tracks = read_agopengps(out / "aog")["tracks"]
+    agree([t["lonlat"] for t in tracks], [ln if t["mode"] == 4 else ln[[0, -1]] for t, ln in zip(tracks, lanes)],
+          "AgOpenGPS")
+    agree([np.asarray(r.coords) for r in _opennav_rows(out / "field.gml")], rows, "Nav2 row coverage GML")
+    agree(lines(out / "field.gml", "Row"), rows, "the GML in OGR")
+    # one boundary in each format
+    ring = np.asarray(pyogrio.read_dataframe(out / "g.shp.zip", layer="boundary").geometry[0].exterior.coords)
+    isoxml_ring = np.array([[float(p.get("D")), float(p.get("C"))] for p in root.findall("PFD/PLN/LSG/PNT")])
+    gml_ring = np.asarray(_f2c_field(out / "field.gml").exterior.coords)
+    aog_ring = read_agopengps(out / "aog")["boundary"]
+    agree([isoxml_ring], [gml_ring], "ISOXML and GML boundaries")
+    agree([aog_ring], [gml_ring[:-1]], "AgOpenGPS and GML boundaries")
+    # the Shapefile's ring runs clockwise (OGR's rule for outer rings): the same vertices
+    assert len(ring) == len(gml_ring)
+    assert np.abs(ring[:, None, :] - gml_ring[None, :, :]).max(axis=2).min(axis=1).max() < tol

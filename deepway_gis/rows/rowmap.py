@@ -14,7 +14,13 @@ the pipeline): x = column, y = row, continuous, the centre of pixel index i at i
   counts the holes closed and the gaps joined.
 - A **lane** is a planned pair of waypoints (``OrderedWaypoints``: consecutive pairs, the
   first of each pair where the lane is entered). Its centre line starts as the mean of its
-  free corridor (the lanes of ``order``) in slices across the chord from entry to exit; each
+  free corridor (the lanes of ``order``) in slices across the chord from entry to exit; the
+  corridors are those of the mask the path was planned on, its gaps along the rows shorter
+  than the maximum gap bridged (``rows.gaps.bridge_gaps``), so that a row with missing
+  plants between two lanes does not merge their corridors (the centre line of the merged
+  one lay in the neighbouring lane). Where corridors still join (round a row tip that stops
+  short of its neighbours'), a slice holds runs of both: the lane keeps, slice after slice
+  from its entry, the run nearest where it is heading. Each
   point is then moved mid-way between the centre lines of the rows on its two sides (found by
   casting rays along the local row normal), which also gives the lane's width.
 - **Blocks** are ``order``'s: connected components of ``geometry.field_region`` (the rows
@@ -264,25 +270,90 @@ def _first_hit(img: np.ndarray, xy: np.ndarray, direction: np.ndarray, reach: fl
     return np.where(hit.any(axis=1), ray[rows, first], 0), t[first]
 
 
-def _corridor_guide(lanes_img, boxes, p, q, u_p, spacing, step) -> np.ndarray:
+def _split_slices(key: np.ndarray, v: np.ndarray) -> bool:
+    """Whether some slice (points of one key) may be parted across the chord by more than
+    1.5 px (two corridors and the row between): a cheap test on 0.75 px bins of v, which
+    finds every such slice and a few more."""
+    col = np.floor((v - v.min()) / 0.75).astype(np.int64)
+    grid = np.zeros((int(key.max()) + 1, int(col.max()) + 1), bool)
+    grid[key, col] = True
+    filled = grid.sum(axis=1)
+    lo, hi = np.argmax(grid, axis=1), grid.shape[1] - 1 - np.argmax(grid[:, ::-1], axis=1)
+    return bool(np.any((filled > 0) & (hi - lo + 1 > filled)))
+
+
+def _corridor_guide(lanes_img, boxes, p, q, u_p, u_q, spacing, step) -> np.ndarray:
     """Points along the free corridor entered at p towards q (slice means across the chord
-    p -> q), without p and q; empty when no corridor is found."""
+    p -> q), without p and q; empty when no corridor is found. The corridor is the one met
+    from p along u_p and the one met from q along u_q (the same one, unless a row tip that
+    stops short leaves an end of the lane in its neighbour's: then both, and the runs that
+    continue the lane from p are kept)."""
     chord = q - p
     length = float(np.linalg.norm(chord))
     if length < 1e-6:
         return np.zeros((0, 2))
     t = chord / length
-    lab, _ = _first_hit(lanes_img, p[None], u_p[None], 3.0 * spacing)
-    if lab[0] == 0:
+    labels, _ = _first_hit(lanes_img, np.stack([p, q]), np.stack([u_p, u_q]), 3.0 * spacing)
+    parts = []
+    for lab in sorted({int(v) for v in labels} - {0}):
+        x, y, w, h = boxes[lab]
+        rr, cc = np.nonzero(lanes_img[y : y + h, x : x + w] == lab)
+        parts.append(np.stack([cc + x + 0.5, rr + y + 0.5], axis=1))
+    if not parts:
         return np.zeros((0, 2))
-    x, y, w, h = boxes[int(lab[0])]
-    rr, cc = np.nonzero(lanes_img[y : y + h, x : x + w] == lab[0])
-    pix = np.stack([cc + x + 0.5, rr + y + 0.5], axis=1)
+    pix = np.concatenate(parts)
     s = (pix - p) @ t
     inside = (s > 0) & (s < length)
     if not inside.any():
         return np.zeros((0, 2))
-    _, means, ms, cnt = _slice_means(np.floor(s[inside] / step).astype(np.int64), pix[inside], s[inside])
+    pix, s = pix[inside], s[inside]
+    key = np.floor(s / step).astype(np.int64)
+    # a slice of one corridor is one run of pixels across the chord; where the corridor
+    # joins a neighbour's (around a row whose tip stops short of its neighbours', or through
+    # a gap in a row) a slice holds runs of both, parted by the row, or one run as wide as
+    # both: keep the run that continues the lane from p (nearest the run kept before), and
+    # leave out a run much wider than a corridor (its mean lies between two lanes)
+    v = (pix - p) @ np.array([-t[1], t[0]])
+    split = _split_slices(key, v)
+    if split:
+        by = np.argsort(key * (np.ptp(v) + 4.0) + (v - v.min()))  # by slice, then across the chord
+        key, v, pix, s = key[by], v[by], pix[by], s[by]
+        first = np.concatenate([[True], (key[1:] != key[:-1]) | (np.diff(v) > 1.5)])
+        starts = np.nonzero(first)[0]
+        split = len(starts) > int(np.count_nonzero(key[1:] != key[:-1])) + 1
+    if split:
+        run = np.cumsum(first) - 1
+        run_key = key[starts]
+        lo, hi = v[starts], np.maximum.reduceat(v, starts)
+        wide = (hi - lo) > 1.6 * np.median(hi - lo)
+        run_v = (np.bincount(run, v) / np.bincount(run)).tolist()
+        # follow the lane from p: in each slice the run nearest where the lane is heading
+        # (its last position and drift across the chord); none when that is half a row spacing
+        # away or more (a sliver of the neighbour's corridor reaching round a row tip that
+        # stops short, or no corridor of this lane there)
+        kept, at, drift, at_k = [], 0.0, 0.0, -0.5
+        slices, wide = run_key.tolist(), wide.tolist()
+        for r, k in enumerate(slices):
+            if r > 0 and slices[r - 1] == k:
+                continue  # at the first run of each slice, pick among the slice's runs
+            best, miss, ahead = None, 0.5 * spacing, at + drift * (k - at_k)
+            for rr in range(r, len(slices)):
+                if slices[rr] != k:
+                    break
+                if not wide[rr] and abs(run_v[rr] - ahead) < miss:
+                    best, miss = rr, abs(run_v[rr] - ahead)
+            if best is not None:
+                if kept:
+                    drift = 0.5 * drift + 0.5 * (run_v[best] - at) / (k - at_k)
+                kept.append(best)
+                at, at_k = run_v[best], k
+        keep_run = np.zeros(len(starts), bool)
+        keep_run[kept] = True
+        keep = keep_run[run]
+        key, pix, s = key[keep], pix[keep], s[keep]
+        if not len(key):
+            return np.zeros((0, 2))
+    _, means, ms, cnt = _slice_means(key, pix, s)
     full = cnt >= 0.5 * np.median(cnt)  # a thin slice (a tip of the corridor) is off-centre
     return means[full][np.argsort(ms[full])]
 
@@ -328,20 +399,29 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
 
 def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
                dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
-               config: Config = DEFAULT) -> list[LaneLine]:
-    """The centre line of each planned lane (see the module docstring)."""
+               config: Config = DEFAULT, corridors: np.ndarray | None = None) -> list[LaneLine]:
+    """The centre line of each planned lane (see the module docstring). corridors: the mask
+    the path was planned on (see ``row_map``)."""
     wp_xy = np.asarray(waypoints.xy, float).reshape(-1, 2)
     n_pairs = len(wp_xy) // 2
     if n_pairs == 0:
         return []
-    closed = close_gaps(np.asarray(mask, bool), angle, spacing) | np.asarray(mask, bool)
+    if corridors is None:
+        from .gaps import bridge_gaps
+
+        corridors = bridge_gaps(mask, config.max_gap_spacings * spacing, spacing)
+    corridors = np.asarray(corridors, bool) | np.asarray(mask, bool)
+    closed = close_gaps(corridors, angle, spacing) | corridors
     free = (field_region(closed, spacing) & ~closed).astype(np.uint8)
     _, lanes_img, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
     p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]
     u = _unit(dirs.angles(p))
     u = np.where((np.einsum("ij,ij->i", q - p, u) < 0)[:, None], -u, u)
+    u_q = _unit(dirs.angles(q))  # from q back towards p
+    u_q = np.where((np.einsum("ij,ij->i", p - q, u_q) < 0)[:, None], -u_q, u_q)
     step = max(1.0, config.rowmap_step_spacings * spacing)
-    guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], spacing, step) for i in range(n_pairs)]
+    guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], u_q[i], spacing, step)
+              for i in range(n_pairs)]
     sizes = np.array([len(g) for g in guides])
     lines = np.array([shapely.LineString(r.xy) for r in rows], dtype=object)
     mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)
@@ -364,12 +444,15 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
 
 
 def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
-            spacing_px: float | None = None) -> RowMap:
+            spacing_px: float | None = None, corridors: np.ndarray | None = None) -> RowMap:
     """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
 
     waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
     spacing_px: the row spacing when known (the pipeline's; default: measured on the mask,
-    ``rows.spacing.estimate_row_spacing``, as ``order`` does)."""
+    ``rows.spacing.estimate_row_spacing``, as ``order`` does). corridors: the mask the path
+    was planned on, its gaps bridged (the pipeline's ``bridge_gaps`` of ``--max-gap``), whose
+    free corridors are the lanes; None: ``mask`` with its gaps shorter than
+    ``config.max_gap_spacings`` row spacings bridged. The rows (and their gaps) are ``mask``'s."""
     mask = np.asarray(mask, bool)
     angle = row_angle(mask, config)
     if angle is None:
@@ -380,7 +463,7 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
     dirs = RowDirections(mask, spacing)
     rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
-    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config)
+    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors)
     return RowMap(rows, lanes, spacing, float(angle), block_area)
 
 

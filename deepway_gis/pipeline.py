@@ -449,7 +449,7 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
 
         wp = result.planned.waypoints
         image = render_preview(result.mask, wp.xy, np.asarray(wp.group), result.planned.xy,
-                               np.arange(len(wp)))
+                               np.arange(len(wp)), left_out=[ends for _, ends, _ in result.planned.missed])
         save_png(outputs.preview, image, overwrite=overwrite)
         written.append(outputs.preview)
     return written

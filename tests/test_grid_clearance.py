@@ -56,3 +56,13 @@ def test_default_plan_keeps_the_clearance_to_the_source_rows():
     assert d.min() >= clearance - 1.0 / f * res_m  # within the check's sub-cell
     # straight lanes are a few segments, not staircases: about 2 vertices a lane plus the turns
     assert len(path) < 12 * res.planned.lanes_planned
+
+
+def test_preview_draws_the_lanes_left_out():
+    from deepway_gis.export.preview import LEFT_OUT, render_preview
+
+    mask = np.zeros((60, 60), bool)
+    img = render_preview(mask, left_out=[np.array([[10.0, 5.0], [10.0, 55.0]])])
+    red = np.all(img == LEFT_OUT, axis=2)
+    assert red[5:56, 8:13].any() and not red[:, 20:].any()
+    assert 0.3 < red[5:56, 8:13].any(axis=1).mean() < 0.8  # dashed

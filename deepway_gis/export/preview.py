@@ -19,6 +19,8 @@ BORDER = (0, 150, 60)
 PATH = (255, 140, 0)
 GROUP_COLOURS = ((220, 30, 40), (30, 90, 230))  # A red, B blue (RGB)
 TEXT = (20, 20, 20)
+LEFT_OUT = (220, 0, 0)  # lanes left out, dashed (as the left_out layer in QGIS)
+DASH_PX = 6.0
 
 
 def render_preview(
@@ -28,12 +30,14 @@ def render_preview(
     path: np.ndarray | None = None,
     order: np.ndarray | None = None,
     border: np.ndarray | None = None,
+    left_out: list[np.ndarray] | None = None,
 ) -> np.ndarray:
     """(H, W, 3) uint8 RGB picture of a field.
 
     mask: (H, W) bool, True = row. waypoints: (N, 2) px; groups: (N,) int, 0 = A, 1 = B
     (None: all drawn in the A colour). path: (M, 2) px polyline. order: (N,) int printed beside
-    each waypoint. border: (K, 2) px closed polygon.
+    each waypoint. border: (K, 2) px closed polygon. left_out: the lanes left out, each a (K, 2)
+    px polyline (its ends), drawn red and dashed.
     """
     import cv2
 
@@ -48,6 +52,14 @@ def render_preview(
         cv2.polylines(img, [cv2_fixed_point(border)], True, BORDER, line, cv2.LINE_AA, shift=4)
     if path is not None and len(path) >= 2:
         cv2.polylines(img, [cv2_fixed_point(path)], False, PATH, 2 * line, cv2.LINE_AA, shift=4)
+    for lane in left_out or []:
+        lane = np.asarray(lane, float).reshape(-1, 2)
+        for a, b in zip(lane[:-1], lane[1:]):
+            n = max(1, int(np.hypot(*(b - a)) / DASH_PX))
+            t = np.linspace(0.0, 1.0, n + 1)[:, None]
+            pts = a + t * (b - a)
+            for k in range(0, n, 2):
+                cv2.polylines(img, [cv2_fixed_point(pts[k:k + 2])], False, LEFT_OUT, 2 * line, cv2.LINE_AA, shift=4)
     if waypoints is not None and len(waypoints):
         xy = np.asarray(waypoints, float).reshape(-1, 2)
         grp = np.zeros(len(xy), int) if groups is None else np.asarray(groups, int)

@@ -359,3 +359,21 @@ def test_enlarged_and_mixed_reads(tmp_path):
     mixed, _ = field.read_mask(info, out_shape=(20, 60))
     expect = np.repeat(m[0::2] | m[1::2], 2, axis=1)
     np.testing.assert_array_equal(mixed, expect)
+
+
+def test_a_small_raster_is_read_once_and_reread_when_it_changes(tmp_path):
+    """The reads of one field slice one classified copy of a small raster; a new version of the
+    file (a rerun after the user fixed the mask) is read again, never served stale."""
+    import os
+
+    path = write_tif(tmp_path / "f.tif", rows())
+    info = field.open_field(path)
+    occ, _ = field.read_mask(info)
+    assert (occ == (rows() != 0)).all()
+    sub, _ = field.read_mask(info, window=Window(10, 20, 50, 40))
+    assert (sub == occ[20:60, 10:60]).all()
+    flipped = np.where(rows() != 0, 0, 255).astype(np.uint8)
+    write_tif(path, flipped)
+    os.utime(path, ns=(1, 1))  # even with an old timestamp: the key is size and mtime
+    occ2, _ = field.read_mask(field.open_field(path))
+    assert (occ2 == (flipped != 0)).all()

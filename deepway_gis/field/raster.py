@@ -301,6 +301,46 @@ def _classify(ds, data: np.ndarray, window: Window, info: FieldInfo) -> tuple[np
     return occupied, valid
 
 
+# A raster of at most this many px is classified once, whole, and kept (the last one): the
+# reads of one field (the spacing estimate, the net px mask, the clearance's source rows, the
+# vehicle's cover) then slice it instead of opening and decoding the file each time.
+FULL_CACHE_PX = 32_000_000
+_FULL: dict = {}
+
+
+def _full_classified(info: FieldInfo):
+    """(occupied, valid) of the whole raster, kept for the next call on the same file, version
+    and value rule; None for a raster over FULL_CACHE_PX."""
+    if info.width * info.height > FULL_CACHE_PX:
+        return None
+    path = Path(info.path)
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold, info.rows_value)
+    if key not in _FULL:
+        _FULL.clear()
+        with _open(path) as ds:
+            whole = Window(0, 0, info.width, info.height)
+            _FULL[key] = _classify(ds, ds.read(1, window=whole), whole, info)
+    return _FULL[key]
+
+
+@contextmanager
+def _strips(info: FieldInfo):
+    """A function window -> (occupied, valid) of that window of band 1 (fresh arrays): slices
+    of ``_full_classified`` for a small raster, else read from the open file."""
+    full = _full_classified(info)
+    if full is not None:
+        def cut(w: Window):
+            rows = slice(int(w.row_off), int(w.row_off) + int(w.height))
+            cols = slice(int(w.col_off), int(w.col_off) + int(w.width))
+            return full[0][rows, cols].copy(), full[1][rows, cols].copy()
+
+        yield cut
+        return
+    with _open(Path(info.path)) as ds:
+        yield lambda w: _classify(ds, ds.read(1, window=w), w, info)
+
+
 def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[int, int] | None = None,
               ratio: float | None = None):
     """Read (occupied, valid) bool arrays of the field, or of ``window`` (src px).
@@ -333,14 +373,14 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     val = np.empty((n_rows, out_w), bool)
     rows_per_strip = max(1, STRIP_PIXELS // max(1, width))
     try:
-        with _open(path) as ds:
+        with _strips(info) as classified:
             r = 0
             while r < n_rows:
                 e = max(r + 1, int(np.searchsorted(bounds, bounds[r] + rows_per_strip, side="right")) - 1)
                 e = min(e, n_rows)
                 s0, s1 = int(bounds[r]), int(bounds[e])
                 strip = Window(col_off, row_off + s0, width, s1 - s0)
-                o, v = _classify(ds, ds.read(1, window=strip), strip, info)
+                o, v = classified(strip)
                 if shrink_rows:
                     o, v = (_or_segments(a, 0, bounds[r:e] - s0) for a in (o, v))
                 if out_w != width:
@@ -400,12 +440,12 @@ def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int
     clo, chi = _cover_ranges(width, ratio, n_w)
     per_strip = max(1, int(STRIP_PIXELS // max(1, width) / max(ratio, 1.0)))  # output rows at once
     try:
-        with _open(path) as ds:
+        with _strips(info) as classified:
             for k0 in range(0, n_h, per_strip):
                 k1 = min(n_h, k0 + per_strip)
                 s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1
                 strip = Window(col_off, row_off + s0, width, s1 - s0)
-                o, v = _classify(ds, ds.read(1, window=strip), strip, info)
+                o, v = classified(strip)
                 o &= v
                 o = _or_ranges(_or_ranges(o, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
                 bad = _or_ranges(_or_ranges(~v, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
@@ -446,6 +486,8 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
                     v &= ds.read_masks(1, out_shape=shape, resampling=Resampling.nearest) > 0
                     o &= v
                 n_valid, n_occ = int(v.sum()), int(o.sum())
+            elif (full := _full_classified(info)) is not None:
+                n_valid, n_occ = int(np.count_nonzero(full[1])), int(np.count_nonzero(full[0]))
             else:
                 rows_per_strip = max(1, STRIP_PIXELS // info.width)
                 for s0 in range(0, info.height, rows_per_strip):

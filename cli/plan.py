@@ -65,10 +65,10 @@ def plan(
     split: Annotated[bool, typer.Option("--split", help="Split a mission over --max-items into several, "
                                         "cut at lane exits: m.waypoints gives m_1.waypoints, m_2.waypoints, "
                                         "... (each starts where the last one stopped, with its own home).")] = False,
-    planner: Annotated[str, typer.Option("--planner", help="grid: the A* path on the rows grown by the "
-                                         "clearance (the default); vehicle: the drivable path of the vehicle "
-                                         "(smooth lanes, turns of its radius), chosen whenever a vehicle option "
-                                         "above is given.")] = "grid",
+    planner: Annotated[str | None, typer.Option("--planner", help="grid: the A* path on the rows grown by "
+                                                "the clearance, straightened (the default); vehicle: the drivable "
+                                                "path of the vehicle (smooth lanes, turns of its radius), the "
+                                                "default whenever a vehicle option above is given.")] = None,
     conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
@@ -110,11 +110,14 @@ def plan(
                       max_gap=max_gap, threshold=threshold, rows_value=rows_value, headland=headland)
         check_mission(vehicle, altitude, speed, None)
         vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
-        if planner not in ("grid", "vehicle"):
+        if planner not in (None, "grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner}")
         vehicle_given = any(v is not None for v in (robot, robot_width, margin, clearance, turning_radius, reverse,
                                                     headland))
-        config = DEFAULT.with_(planner="vehicle" if vehicle_given or planner == "vehicle" else planner,
+        if planner == "grid" and (vehicle_robot.turning_radius_m > 0 or vehicle_robot.reverse or headland):
+            raise InputError("--planner grid drives pivot turns on the mapped ground only: "
+                             "--turning-radius, --reverse and --headland need --planner vehicle")
+        config = DEFAULT.with_(planner=planner or ("vehicle" if vehicle_given else "grid"),
                                row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
                                mission_max_items=max_items, conf_threshold=conf_threshold,
                                astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,

@@ -66,3 +66,29 @@ def test_preview_draws_the_lanes_left_out():
     red = np.all(img == LEFT_OUT, axis=2)
     assert red[5:56, 8:13].any() and not red[:, 20:].any()
     assert 0.3 < red[5:56, 8:13].any(axis=1).mean() < 0.8  # dashed
+
+
+def test_planner_grid_given_wins_over_the_vehicle_options(tmp_path, monkeypatch):
+    """``--planner grid --clearance C`` plans with the grid planner at C (it used to switch to
+    the vehicle planner whenever a vehicle option was given); what the grid planner cannot do
+    (a turning radius, reversing, a headland band) is refused in one line."""
+    from typer.testing import CliRunner
+
+    import deepway_gis.pipeline as pipeline
+    from deepway_gis.cli.app import app
+
+    seen = []
+    real = pipeline.plan_vehicle
+
+    def spy(mask, det, config, *a, **k):
+        seen.append((config.planner, config.robot.clearance))
+        return real(mask, det, config, *a, **k)
+
+    monkeypatch.setattr(pipeline, "plan_vehicle", spy)
+    res = CliRunner().invoke(app, ["plan", str(SAMPLE), "-o", str(tmp_path / "p.geojson"), "--planner", "grid",
+                                   "--clearance", "0.2", "-q"])
+    assert res.exit_code in (0, 1), res.output
+    assert seen == [("grid", 0.2)]
+    res = CliRunner().invoke(app, ["plan", str(SAMPLE), "-o", str(tmp_path / "q.geojson"), "--planner", "grid",
+                                   "--turning-radius", "2"])
+    assert res.exit_code == 2 and "need --planner vehicle" in res.output and not (tmp_path / "q.geojson").exists()

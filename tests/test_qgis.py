@@ -704,10 +704,10 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
         tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints", str(rows), str(lanes))
     assert path_info["valid"] and path_info["count"] == 1 and wp_info["count"] >= 2
     assert row_info["valid"] and lane_info["valid"] and row_info["count"] > lane_info["count"] > 0
-    if field.name == "straight_utm32n.tif":  # one lane left out: reported in the log, and its layer written
-        assert "planning incomplete (34 of 35 lanes)" in said
+    if field.name == "straight_utm32n.tif":  # six lanes left out: reported in the log, and its layer written
+        assert "planning incomplete (29 of 35 lanes)" in said
         (left_info,) = _pyqgis(tmp_path, _DESCRIBE_ALL, str(left_out))
-        assert left_info["valid"] and left_info["count"] == 1
+        assert left_info["valid"] and left_info["count"] == 6
 
 
 @needs_pyqgis

@@ -110,22 +110,22 @@ def test_split_missions(tmp_path):
     mission per part, named m_1, m_2, ..., each in the limit and each a mission pymavlink reads."""
     mavwp = pytest.importorskip("pymavlink.mavwp")
     out = ["-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--qgc", tmp_path / "m.plan",
-           "--max-items", "400", "--implement", "relay:0", "--planner", "grid"]
+           "--max-items", "100", "--implement", "relay:0", "--planner", "grid"]
     r = _plan(*out)
-    assert r.exit_code == 2 and "more than --max-items 400" in r.output and "--split" in r.output
+    assert r.exit_code == 2 and "more than --max-items 100" in r.output and "--split" in r.output
     assert "Traceback" not in r.output and not list(tmp_path.iterdir())
     r = _plan(*out, "--split")
-    assert r.exit_code == 1 and "34 of 35 lanes" in r.output, r.output  # lane 5 closed at 0.3 m
+    assert r.exit_code == 1 and "29 of 35 lanes" in r.output, r.output  # six lanes closed at 0.3 m
     parts = sorted(tmp_path.glob("m_*.waypoints"), key=lambda p: int(p.stem[2:]))
     assert len(parts) >= 2 and len(list(tmp_path.glob("m_*.plan"))) == len(parts)
     assert not (tmp_path / "m.waypoints").exists() and not (tmp_path / "m.plan").exists()
     on = 0
     for part in parts:
         loader = mavwp.MAVWPLoader()
-        assert 2 <= loader.load(str(part)) <= 400
+        assert 2 <= loader.load(str(part)) <= 100
         relays = [int(loader.wp(i).param2) for i in range(loader.count()) if loader.wp(i).command == 181]
         on += relays.count(1)
-    assert on == 34  # every lane planned switched on once, in one of the parts
+    assert on == 29  # every lane planned switched on once, in one of the parts
 
 
 @pytest.mark.slow

@@ -105,6 +105,16 @@ def check_mission(vehicle: str, altitude: float, speed: float | None, simplify_m
         raise InputError(f"a copter mission needs {prefix}altitude above 0 m (its height above home)")
 
 
+def check_turn_speed(turn_speed: float | None, speed: float | None) -> None:
+    """``--turn-speed`` (deepway plan): a speed, and only with ``--speed`` (the lane speed a
+    mission returns to after each turn)."""
+    if turn_speed is None:
+        return
+    if speed is None:
+        raise InputError("--turn-speed needs --speed (the lane speed to return to after a turn)")
+    check("--turn-speed", turn_speed, SPEED_MS)
+
+
 def _file_key(path: Path) -> tuple:
     """The same key for two names of one file: its inode when it exists, else its real path."""
     try:

@@ -54,6 +54,18 @@ def test_a_bad_plan_option_is_refused_at_once(tmp_path, option, value):
     assert files(out) == []
 
 
+@pytest.mark.parametrize("args", [["--turn-speed", "1"], ["--speed", "1", "--turn-speed", "nan"],
+                                  ["--speed", "1", "--turn-speed", "0"], ["--speed", "1", "--turn-speed", "1e9"]],
+                         ids=["no-speed", "nan", "zero", "huge"])
+def test_a_bad_turn_speed_is_refused_before_planning(tmp_path, args):
+    """--turn-speed was checked only when the mission was written, after the planning."""
+    t0 = time.perf_counter()
+    res = deepway("plan", SAMPLE, "-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", *args)
+    assert time.perf_counter() - t0 < 1.0
+    one_line(res, 2, "--turn-speed")
+    assert files(tmp_path) == []
+
+
 def test_a_copter_without_altitude_is_refused_before_planning(tmp_path):
     t0 = time.perf_counter()
     res = deepway("plan", SAMPLE, "-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints",
@@ -85,7 +97,8 @@ NUMBERS = st.one_of(
     st.integers(-10**30, 10**30).map(str),
 )
 PLAN_OPTIONS = ["--row-spacing", "--clearance", "--conf-threshold", "--astar-weight", "--altitude", "--speed",
-                "--tolerance", "--workers"]
+                "--tolerance", "--workers", "--max-gap", "--headland", "--threshold", "--rows-value", "--max-items",
+                "--robot-width", "--margin", "--turning-radius", "--turn-speed"]
 EXPORT_OPTIONS = ["--altitude", "--speed", "--simplify"]
 
 
@@ -103,8 +116,9 @@ def test_every_plan_option_value_is_exit_0_1_or_2(tmp_path_factory, model, optio
     folder = tmp_path_factory.mktemp("prop")
     field = small_field(folder)
     t0 = time.perf_counter()
+    speed = ["--speed", "1"] if option == "--turn-speed" else []
     res = deepway("plan", field, "-o", folder / "p.gpkg", "--mavlink", folder / "m.waypoints", "--model", model,
-                  "--workers", "1", option, value) if option != "--workers" else \
+                  "--workers", "1", *speed, option, value) if option != "--workers" else \
         deepway("plan", field, "-o", folder / "p.gpkg", "--model", model, option, value)
     _property(res, time.perf_counter() - t0)
 

@@ -478,14 +478,12 @@ def write_missions(
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
     lonlat = _check_path(lonlat)
-    from ..options import MAX_ITEMS, SPEED_MS, check, check_mission
+    from ..options import MAX_ITEMS, check, check_mission, check_turn_speed
 
     check_mission(vehicle, altitude, speed, simplify_m, prefix="")
     check("--max-items", max_items, MAX_ITEMS)
-    if drive is not None and drive.turn_speed is not None:
-        if speed is None:
-            raise InputError("--turn-speed needs --speed (the lane speed to return to after a turn)")
-        check("--turn-speed", drive.turn_speed, SPEED_MS)
+    if drive is not None:
+        check_turn_speed(drive.turn_speed, speed)
     forced = [] if keep is None else list(np.asarray(keep, int))
     if drive is not None:
         forced += list(np.asarray(drive.lanes, int).ravel())

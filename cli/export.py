@@ -57,14 +57,19 @@ def export(
     def body():
         from deepway_gis.export.guidance import export_guidance
         from deepway_gis.export.mission import export_missions
-        from deepway_gis.options import check_mission
+        from deepway_gis.options import check_mission, check_output_names
 
+        # before any work: the mission options, and no output naming the path file, the
+        # waypoints file or another output (with --overwrite too)
+        if outputs:
+            check_mission(vehicle, altitude, speed, simplify)
+        check_output_names({f"--{k.replace('_', '-')}": p for k, p in {**outputs, **lines_out}.items()},
+                           [p for p in (path_file, waypoints) if p is not None])
         if lines_out:
             for g in export_guidance(path_file, lines_out, overwrite):
                 typer.echo(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: {', '.join(str(p) for p in g.files)}")
         if not outputs:
             return
-        check_mission(vehicle, altitude, speed, simplify)
         for m in export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite):
             typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
 

@@ -127,7 +127,7 @@ def plan(
                                                           overwrite),
                               waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
                               parcels, workers,
-                              dask, report)
+                              dask, report, (robot,) if robot is not None else ())
         with _Progress(quiet) as progress:
             reports = plan_rasters(request, progress)
         _print_reports(reports, quiet, verbose)

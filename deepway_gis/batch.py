@@ -620,6 +620,7 @@ class PlanRequest:
     workers: int | None = None
     dask: str | None = None
     report: Path | None = None
+    reads: tuple[Path, ...] = ()  # other files the run reads (the --robot file): no output may name one
 
 
 class PlanProgress:
@@ -652,12 +653,14 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     t0 = time.perf_counter()
     s, n = req.settings, req.names
     single = len(req.fields) == 1 and not (req.out.exists() and req.out.is_dir())
+    model = model_file(s.model_path)  # a missing model is found before any work
+    # the inputs: the rasters, the parcels, the model (the shipped one too), the robot file: none is an output
     check_output_names({"-o": req.out, "--waypoints": req.waypoints, "--mavlink": n.mavlink, "--qgc": n.qgc,
                         "--nav2": n.nav2, "--preview": n.preview, "--rows": n.rows, "--lanes": n.lanes,
-                        "--report": req.report}, req.fields, not single)
+                        "--report": req.report},
+                       [*req.fields, *([req.parcels] if req.parcels is not None else []), model, *req.reads], not single)
     if req.report:
         check_writable([req.report], s.overwrite)
-    model_file(s.model_path)  # a missing model is found before any work
     layer = None
     if req.parcels is not None:
         from .field.parcels import read_parcels

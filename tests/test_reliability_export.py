@@ -61,3 +61,22 @@ def test_good_paths_still_export(tmp_path):
     assert res.exit_code == 0, res.output
     assert files(tmp_path) == ["m_a.plan", "m_a.waypoints", "m_a.yaml", "m_b.plan", "m_b.waypoints", "m_b.yaml",
                                "p.geojson"]
+
+
+@pytest.mark.parametrize("option", ["--mavlink", "--qgc", "--nav2", "--nav2-rows", "--waypoints"])
+def test_an_export_onto_its_input_is_refused(tmp_path, option):
+    """deepway export p.geojson --mavlink p.geojson --overwrite replaced the path with a mission, exit 0."""
+    path = path_geojson(tmp_path / "p.geojson", [a_line()])
+    wps = path_geojson(tmp_path / "w.geojson", [a_line()])
+    before = {p: p.read_bytes() for p in (path, wps)}
+    args = ["--waypoints", wps, "--mavlink", wps] if option == "--waypoints" else [option, path]
+    res = deepway("export", path, *args, "--overwrite")
+    one_line(res, 2, "is the input")
+    assert {p: p.read_bytes() for p in (path, wps)} == before and files(tmp_path) == ["p.geojson", "w.geojson"]
+
+
+def test_a_bad_mission_option_is_refused_before_the_guidance_is_written(tmp_path):
+    path = path_geojson(tmp_path / "p.geojson", [a_line()])
+    res = deepway("export", path, "--isoxml", tmp_path / "iso", "--mavlink", tmp_path / "m.waypoints", "--speed", "0")
+    one_line(res, 2, "--speed")
+    assert files(tmp_path) == ["p.geojson"]

@@ -154,3 +154,71 @@ def test_a_temporary_of_a_running_process_is_kept(tmp_path, model):
         res = deepway("plan", field, "-o", out / "p.gpkg", "--model", model)
         assert res.exit_code == 1, res.output
         assert live.exists()
+
+
+def _parcels(tmp_path, field):
+    from test_blocks import _parcels_geojson
+
+    from deepway_gis.field.raster import open_field
+
+    return _parcels_geojson(tmp_path, open_field(field), [(0, 0, 240, 200)], [{"id": "A"}])
+
+
+@pytest.mark.parametrize("option", ["-o", "--waypoints", "--report"])
+def test_an_output_onto_the_parcels_file_is_refused(tmp_path, model, option):
+    """-o parcels.geojson --fields parcels.geojson --overwrite used to replace the user's
+    field boundaries with the plan."""
+    field = small_field(tmp_path)
+    parcels = _parcels(tmp_path, field)
+    before = snapshot(tmp_path)
+    args = {"-o": tmp_path / "p.gpkg", option: parcels}
+    res = deepway("plan", field, "--fields", parcels, "--model", model, *[str(x) for kv in args.items() for x in kv],
+                  "--overwrite")
+    one_line(res, 2, option, str(parcels), "is the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_an_output_onto_the_model_or_the_robot_file_is_refused(tmp_path, model):
+    field = small_field(tmp_path)
+    mine = tmp_path / "model.onnx"
+    mine.write_bytes(model.read_bytes())
+    robot = tmp_path / "robot.toml"
+    robot.write_text("width_m = 0.5\n")
+    before = snapshot(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", mine, "--mavlink", mine, "--overwrite")
+    one_line(res, 2, "--mavlink", str(mine), "is the input")
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", mine, "--robot", robot, "--nav2", robot,
+                  "--overwrite")
+    one_line(res, 2, "--nav2", str(robot), "is the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_an_output_onto_the_shipped_model_is_refused(tmp_path, monkeypatch):
+    """No --model: the default model is an input too (it was replaced by a mission)."""
+    from deepway_gis.detect import onnx
+
+    shipped = tmp_path / "shipped.onnx"
+    shipped.write_bytes(b"the shipped model")
+    monkeypatch.setattr(onnx, "default_model_path", lambda: shipped)
+    field = small_field(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--preview", shipped, "--overwrite")
+    one_line(res, 2, "--preview", str(shipped), "is the input")
+    assert shipped.read_bytes() == b"the shipped model"
+
+
+def test_parcels_in_a_file_of_several_layers(tmp_path, model):
+    """A GeoPackage of the parcels and other layers (lines, points): its one polygon layer is
+    read, without pyogrio's "More than one layer found" warning; two polygon layers: exit 2."""
+    import geopandas as gpd
+
+    field = small_field(tmp_path)
+    g = gpd.read_file(_parcels(tmp_path, field))
+    both = tmp_path / "farm.gpkg"
+    g.boundary.to_frame("geometry").to_file(both, layer="fences")
+    g.to_file(both, layer="parcels")
+    res = deepway("plan", field, "--fields", both, "-o", tmp_path / "p.gpkg", "--model", model, "-q")
+    assert res.exit_code == 1 and "Warning" not in res.stderr and "Traceback" not in res.output, res.output
+    g.to_file(both, layer="more")
+    res = deepway("plan", field, "--fields", both, "-o", tmp_path / "q.gpkg", "--model", model)
+    one_line(res, 2, str(both), "several polygon layers", "parcels", "more")
+    assert not (tmp_path / "q.gpkg").exists()

@@ -96,7 +96,9 @@ def read_parcels(path) -> object:
     if path.is_dir() or path.suffix.lower() not in PARCEL_FILE_TYPES:
         raise InputError(f"{path}: parcels must be a {', '.join(PARCEL_FILE_TYPES)} file of polygons")
     try:
-        gdf = gpd.read_file(path)
+        gdf = gpd.read_file(path, layer=_polygon_layer(path))
+    except InputError:
+        raise
     except Exception as exc:  # noqa: BLE001 (pyogrio raises DataSourceError, DataLayerError, ...)
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(f"{path}: cannot be read as a parcel layer: {detail}") from None
@@ -112,6 +114,25 @@ def read_parcels(path) -> object:
     gdf = gdf[keep].reset_index(drop=True)
     gdf.attrs["source"] = str(path)
     return gdf
+
+
+def _polygon_layer(path: Path) -> str | None:
+    """The layer of a parcel file to read: None for a file of one layer, else its one layer of
+    polygons (a .gpkg plan of deepway's own holds path, waypoints, rows, ... and no polygons);
+    InputError when there is none or more than one (which of them would be a guess)."""
+    import pyogrio
+
+    layers = [(str(name), str(kind or "")) for name, kind in pyogrio.list_layers(path)]
+    if len(layers) <= 1:
+        return None
+    polygons = [name for name, kind in layers if "polygon" in kind.lower() or kind.lower() in ("unknown", "geometry")]
+    if len(polygons) == 1:
+        return polygons[0]
+    names = ", ".join(name for name, _ in layers)
+    if not polygons:
+        raise InputError(f"{path}: holds no polygons (expected field boundary polygons; its layers: {names})")
+    raise InputError(f"{path}: holds several polygon layers ({', '.join(polygons)}); keep the parcels' layer "
+                     f"alone in a file (ogr2ogr parcels.gpkg {path} LAYER) and pass that")
 
 
 def _scalar(v):

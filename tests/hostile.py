@@ -81,6 +81,24 @@ def a_line(lon0: float = 9.0, lat0: float = 45.0, n: int = 20) -> list[tuple[flo
     return [(lon0 + 1e-5 * float(i), lat0 + (2e-5 if i % 4 in (1, 2) else 0.0)) for i in t]
 
 
+def read_only(folder: Path, monkeypatch) -> None:
+    """``folder`` read-only for this process: chmod 500, and for root (who writes anyway) the
+    answer a read-only folder gives to ``os.access`` as well."""
+    from deepway_gis import atomic
+
+    folder = Path(folder)
+    folder.chmod(0o500)
+    if os.geteuid() == 0:
+        real = atomic.os.access
+
+        def access(path, mode, *a, **k):
+            if Path(path).resolve() == folder.resolve() and mode & os.W_OK:
+                return False
+            return real(path, mode, *a, **k)
+
+        monkeypatch.setattr(atomic.os, "access", access)
+
+
 def child_env() -> dict:
     env = dict(os.environ)
     env.pop("DEEPWAY_VERBOSE", None)

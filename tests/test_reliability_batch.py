@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hostile import deepway, files, one_line, report, small_field
+from hostile import deepway, files, one_line, read_only, report, small_field
 from test_blocks import _parcels_geojson, three_blocks
 from test_field import rows, write_tif
 from test_plan_cli import tiny_model  # skips this module without onnx
@@ -167,12 +167,11 @@ def test_a_gpkg_write_failing_inside_sqlite_names_the_folder(tmp_path, model, mo
     assert files(tmp_path) == ["vineyard.tif"]
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_a_read_only_output_folder_is_exit_2_before_planning(tmp_path, model):
+def test_a_read_only_output_folder_is_exit_2_before_planning(tmp_path, model, monkeypatch):
     a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
     out = tmp_path / "out"
     out.mkdir()
-    out.chmod(0o500)
+    read_only(out, monkeypatch)
     try:
         res = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1")
         one_line(res, 2, str(out), "not writable")

@@ -12,7 +12,7 @@ import os
 import time
 
 import pytest
-from hostile import deepway, files, one_line, small_field, snapshot
+from hostile import deepway, files, one_line, read_only, small_field, snapshot
 from test_plan_cli import tiny_model  # skips this module without onnx
 
 
@@ -103,12 +103,11 @@ def test_every_output_folder_is_checked_before_planning(tmp_path, model, option)
     assert not (tmp_path / "p.gpkg").exists()
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_an_unwritable_report_folder_is_found_before_planning(tmp_path, model):
+def test_an_unwritable_report_folder_is_found_before_planning(tmp_path, model, monkeypatch):
     field = small_field(tmp_path)
     locked = tmp_path / "locked"
     locked.mkdir()
-    locked.chmod(0o500)
+    read_only(locked, monkeypatch)
     try:
         res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, "--report", locked / "r.json")
         one_line(res, 2, str(locked), "not writable")

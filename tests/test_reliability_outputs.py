@@ -8,7 +8,6 @@ in a fraction of a second.
 
 from __future__ import annotations
 
-import os
 import time
 
 import pytest

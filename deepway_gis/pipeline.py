@@ -61,11 +61,14 @@ _OCCUPANCY: dict = {}
 def field_occupancy(info: FieldInfo, config: Config):
     """``field.check_occupancy`` once per raster file (and version) and process: the parts
     of a raster split into blocks share it (on a 20,000 px raster it costs 1 s a part)."""
-    from .field.raster import check_occupancy
+    from .field.raster import check_occupancy, is_gdal_virtual
 
-    st = Path(info.path).stat()
-    key = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold,
-           info.rows_value, config.inverted_warn_fraction)
+    if is_gdal_virtual(info.path):  # /vsigzip/...: no local file to stat
+        version = (str(info.path), None, None)
+    else:
+        st = Path(info.path).stat()
+        version = (str(Path(info.path).resolve()), st.st_size, st.st_mtime_ns)
+    key = (*version, info.invert, info.threshold, info.rows_value, config.inverted_warn_fraction)
     if key not in _OCCUPANCY:
         _OCCUPANCY.clear()
         _OCCUPANCY[key] = check_occupancy(info, config)

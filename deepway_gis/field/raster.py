@@ -44,23 +44,56 @@ def _fail(path: Path, message: str) -> InputError:
     return InputError(f"{path}: {message}")
 
 
+def is_gdal_virtual(path: Path | str) -> bool:
+    """A GDAL virtual file system name (/vsigzip/f.tif.gz, /vsizip/a.zip/f.tif, /vsicurl/...):
+    no local file of that name, GDAL opens it."""
+    return str(path).startswith("/vsi")
+
+
+def gdal_name(path: Path | str) -> str:
+    """The name GDAL opens for ``path``. A virtual name's absolute path loses its second
+    slash in a ``Path`` (/vsigzip//data/f.tif.gz becomes /vsigzip/data/f.tif.gz, which GDAL
+    reads relative to the working folder): it is put back when only the absolute path exists."""
+    name = str(path)
+    if not is_gdal_virtual(name):
+        return name
+    prefix, _, rest = name[1:].partition("/")
+    first = rest.split("/", 1)[0]
+    if first and not rest.startswith("/") and not Path(first).exists() and Path("/" + first).exists():
+        return f"/{prefix}//{rest}"
+    return name
+
+
+def _gzipped(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(2) == b"\x1f\x8b"
+    except OSError:
+        return False
+
+
 @contextmanager
 def _open(path: Path):
     """rasterio.open with the reasons a file is not a raster turned into InputErrors, and
     GDAL's block cache bounded to GDAL_CACHE_MB while the file is open."""
-    if not path.exists():
+    virtual = is_gdal_virtual(path)
+    if not virtual and not path.exists():
         raise _fail(path, "no such file")
-    if path.is_dir():
+    if not virtual and path.is_dir():
         raise _fail(path, "is a directory, not a GeoTIFF")
-    if path.stat().st_size == 0:
+    if not virtual and path.stat().st_size == 0:
         raise _fail(path, "is empty (0 bytes)")
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB << 20):  # rasterio passes bytes
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", NotGeoreferencedWarning)
-                ds = rasterio.open(path)
+                ds = rasterio.open(gdal_name(path))
         except RasterioIOError as exc:
             detail = str(exc).split("\n")[0]
+            if virtual and ("No such file" in detail or "does not exist" in detail):
+                raise _fail(path, "no such file (GDAL cannot open this virtual file name)") from None
+            if not virtual and _gzipped(path):
+                raise _fail(path, f"is a gzip file; GDAL reads the raster inside it as /vsigzip/{path}") from None
             if "not recognized as" in detail or "not a supported file format" in detail:
                 raise _fail(path, "is not a raster deepway can read (expected a GeoTIFF occupancy mask)") from None
             raise _fail(path, f"cannot be read as a raster (truncated or corrupt?): {detail}") from None

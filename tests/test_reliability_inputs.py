@@ -154,3 +154,20 @@ def test_an_output_in_a_missing_folder_is_refused_before_planning(tmp_path, mode
     res = deepway("plan", field, "-o", tmp_path / "nowhere" / "p.gpkg", "--model", model)
     one_line(res, 2, str(tmp_path / "nowhere"), "does not exist")
     assert files(tmp_path) == ["vineyard.tif"]
+
+
+def test_parcels_in_a_zipped_shapefile_via_vsizip(tmp_path, model):
+    """Parcels as farm portals hand them out: a zipped Shapefile, opened as /vsizip/parcels.zip."""
+    import geopandas as gpd
+    from test_blocks import _parcels_geojson
+
+    from deepway_gis.field.raster import open_field
+
+    field = small_field(tmp_path)
+    g = gpd.read_file(_parcels_geojson(tmp_path, open_field(field), [(0, 0, 240, 200)], [{"id": "A"}]))
+    (tmp_path / "shp").mkdir()
+    g.to_file(tmp_path / "shp" / "parcels.shp")
+    shutil.make_archive(str(tmp_path / "parcels"), "zip", tmp_path / "shp")
+    (tmp_path / "out").mkdir()
+    res = _plan(field, tmp_path / "out", model, "--fields", f"/vsizip/{tmp_path / 'parcels.zip'}")
+    _accepted(res, tmp_path / "out")

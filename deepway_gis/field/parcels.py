@@ -90,13 +90,17 @@ def read_parcels(path) -> object:
     file, one without CRS, or one without polygons."""
     import geopandas as gpd
 
+    from .raster import gdal_name, is_gdal_virtual
+
     path = Path(path)
-    if not path.exists():
+    virtual = is_gdal_virtual(path)  # /vsizip/parcels.zip (a zipped Shapefile), ...: GDAL opens it
+    if not virtual and not path.exists():
         raise InputError(f"{path}: no such parcel file")
-    if path.is_dir() or path.suffix.lower() not in PARCEL_FILE_TYPES:
+    if not virtual and (path.is_dir() or path.suffix.lower() not in PARCEL_FILE_TYPES):
         raise InputError(f"{path}: parcels must be a {', '.join(PARCEL_FILE_TYPES)} file of polygons")
     try:
-        gdf = gpd.read_file(path, layer=_polygon_layer(path))
+        name = gdal_name(path)
+        gdf = gpd.read_file(name, layer=_polygon_layer(name))
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 (pyogrio raises DataSourceError, DataLayerError, ...)
@@ -116,7 +120,7 @@ def read_parcels(path) -> object:
     return gdf
 
 
-def _polygon_layer(path: Path) -> str | None:
+def _polygon_layer(path: str) -> str | None:
     """The layer of a parcel file to read: None for a file of one layer, else its one layer of
     polygons (a .gpkg plan of deepway's own holds path, waypoints, rows, ... and no polygons);
     InputError when there is none or more than one (which of them would be a guess)."""

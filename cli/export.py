@@ -55,8 +55,6 @@ def export(
                                  "--guidance, --nav2-rows", param_hint="outputs")
 
     def body():
-        from deepway_gis.export.guidance import export_guidance
-        from deepway_gis.export.mission import export_missions
         from deepway_gis.options import check_mission, check_output_names
 
         # before any work: the mission options, and no output naming the path file, the
@@ -65,6 +63,9 @@ def export(
             check_mission(vehicle, altitude, speed, simplify)
         check_output_names({f"--{k.replace('_', '-')}": p for k, p in {**outputs, **lines_out}.items()},
                            [p for p in (path_file, waypoints) if p is not None])
+        from deepway_gis.export.guidance import export_guidance
+        from deepway_gis.export.mission import export_missions
+
         if lines_out:
             for g in export_guidance(path_file, lines_out, overwrite):
                 typer.echo(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: {', '.join(str(p) for p in g.files)}")

@@ -98,12 +98,12 @@ def plan(
     verbose: Verbose = False,
 ) -> None:
     def body():
-        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
+        # the options are checked before the pipeline is imported (numba, shapely, ...: about a
+        # second), so a bad value is refused at once
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError
         from deepway_gis.export.mission import parse_implement
         from deepway_gis.options import check_mission, check_turn_speed
-        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
 
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
                       astar_weight=astar_weight, workers=workers, tolerance=tolerance, max_items=max_items,
@@ -115,13 +115,18 @@ def plan(
             raise InputError(f"--planner must be grid or vehicle, got {planner}")
         vehicle_given = any(v is not None for v in (robot, robot_width, margin, clearance, turning_radius, reverse,
                                                     headland))
+        implement_switch = parse_implement(implement) if implement else None
+
+        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
+        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
+
         config = DEFAULT.with_(planner="vehicle" if vehicle_given or planner == "vehicle" else planner,
                                row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
                                mission_max_items=max_items, conf_threshold=conf_threshold,
                                astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
                                max_gap_m=max_gap, headland_m=headland)
         missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
-                                   parse_implement(implement) if implement else None, turn_speed,
+                                   implement_switch, turn_speed,
                                    config.mission_max_items, split)
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),

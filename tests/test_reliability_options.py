@@ -153,3 +153,29 @@ def test_a_missing_model_is_refused_before_any_field(tmp_path):
     assert time.perf_counter() - t0 < 1.0
     one_line(res, 2, str(tmp_path / "nope.onnx"), "not found")
     assert not (tmp_path / "out").exists()
+
+
+NO_PIPELINE = """
+import sys
+from typer.testing import CliRunner
+from deepway_gis.cli.app import app
+res = CliRunner().invoke(app, sys.argv[1:])
+heavy = [m for m in ("deepway_gis.pipeline", "deepway_gis.batch", "numba", "shapely") if m in sys.modules]
+print(res.exit_code, heavy)
+"""
+
+
+@pytest.mark.parametrize("args", [["plan", str(SAMPLE), "-o", "p.gpkg", "--speed", "nan"],
+                                  ["plan", str(SAMPLE), "-o", "p.gpkg", "--robot-width", "-1"],
+                                  ["plan", str(SAMPLE), "-o", "p.gpkg", "--turn-speed", "1"],
+                                  ["export", "p.geojson", "--mavlink", "m.waypoints", "--simplify", "nan"]],
+                         ids=["plan-speed", "plan-robot-width", "plan-turn-speed", "export-simplify"])
+def test_a_bad_option_is_refused_before_the_pipeline_is_imported(tmp_path, args):
+    """A fresh ``deepway`` process refuses a bad value without importing the pipeline (numba,
+    shapely, ...: about a second before any check ran), so the real command answers at once."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", NO_PIPELINE, *args], capture_output=True, text=True, cwd=tmp_path,
+                         timeout=60)
+    assert res.stdout.split(None, 1) == ["2", "[]\n"], (res.stdout, res.stderr)

@@ -52,6 +52,8 @@ def check_writable(paths: Sequence[Path | str], overwrite: bool) -> None:
         p = Path(p)
         if p.exists() and p.is_dir():
             raise OutputError(f"output {p} is a directory")
+        if p.exists() and not p.is_file():  # renaming a file onto /dev/null (root) or a pipe replaces it
+            raise OutputError(f"output {p} is not a regular file (a device or a pipe); name a file")
         if p.exists() and not overwrite:
             raise OutputError(f"output {p} exists; pass --overwrite to replace it")
         for part in sidecars(p)[1:]:  # a Shapefile's .qml may be a user's own style

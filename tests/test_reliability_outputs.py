@@ -8,6 +8,7 @@ in a fraction of a second.
 
 from __future__ import annotations
 
+import os
 import time
 
 import pytest
@@ -220,3 +221,16 @@ def test_parcels_in_a_file_of_several_layers(tmp_path, model):
     res = deepway("plan", field, "--fields", both, "-o", tmp_path / "q.gpkg", "--model", model)
     one_line(res, 2, str(both), "several polygon layers", "parcels", "more")
     assert not (tmp_path / "q.gpkg").exists()
+
+
+@pytest.mark.parametrize("option", ["-o", "--mavlink", "--report"])
+def test_an_output_that_is_a_pipe_is_not_replaced(tmp_path, model, option):
+    """--mavlink /dev/null --overwrite (as root) would rename a file onto /dev/null; a named
+    pipe stands for it here."""
+    field = small_field(tmp_path)
+    pipe = tmp_path / "pipe.geojson"
+    os.mkfifo(pipe)
+    args = {"-o": tmp_path / "p.gpkg", option: pipe}
+    res = deepway("plan", field, "--model", model, *[str(x) for kv in args.items() for x in kv], "--overwrite")
+    one_line(res, 2, str(pipe), "not a regular file")
+    assert not pipe.is_file() and pipe.exists() and not (tmp_path / "p.gpkg").exists()

@@ -171,3 +171,25 @@ def test_parcels_in_a_zipped_shapefile_via_vsizip(tmp_path, model):
     (tmp_path / "out").mkdir()
     res = _plan(field, tmp_path / "out", model, "--fields", f"/vsizip/{tmp_path / 'parcels.zip'}")
     _accepted(res, tmp_path / "out")
+
+
+def test_parcels_with_an_empty_polygon_plan_the_others_without_a_warning(tmp_path, model):
+    """geopandas warned over many lines (GeoSeries.notna) for a parcel file with an empty polygon."""
+    import geopandas as gpd
+    from shapely.geometry import Polygon
+    from test_blocks import _parcels_geojson
+
+    from deepway_gis.field.raster import open_field
+
+    field = small_field(tmp_path)
+    g = gpd.read_file(_parcels_geojson(tmp_path, open_field(field), [(0, 0, 240, 200)], [{"id": "A"}]))
+    both = gpd.GeoDataFrame({"id": ["empty", "A"]}, geometry=[Polygon(), g.geometry[0]], crs=g.crs)
+    both.to_file(tmp_path / "parcels.gpkg")
+    (tmp_path / "out").mkdir()
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:  # in this process they reach no stderr
+        warnings.simplefilter("always")
+        res = _plan(field, tmp_path / "out", model, "--fields", tmp_path / "parcels.gpkg", "-q")
+    _accepted(res, tmp_path / "out")
+    assert not [w for w in caught if issubclass(w.category, UserWarning)], [str(w.message) for w in caught]

@@ -215,8 +215,13 @@ def test_parcels_in_a_file_of_several_layers(tmp_path, model):
     both = tmp_path / "farm.gpkg"
     g.boundary.to_frame("geometry").to_file(both, layer="fences")
     g.to_file(both, layer="parcels")
-    res = deepway("plan", field, "--fields", both, "-o", tmp_path / "p.gpkg", "--model", model, "-q")
-    assert res.exit_code == 1 and "Warning" not in res.stderr and "Traceback" not in res.output, res.output
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:  # in this process they reach no stderr
+        warnings.simplefilter("always")
+        res = deepway("plan", field, "--fields", both, "-o", tmp_path / "p.gpkg", "--model", model, "-q")
+    assert res.exit_code == 1 and "Traceback" not in res.output, res.output
+    assert not [w for w in caught if "layer" in str(w.message)], [str(w.message) for w in caught]
     g.to_file(both, layer="more")
     res = deepway("plan", field, "--fields", both, "-o", tmp_path / "q.gpkg", "--model", model)
     one_line(res, 2, str(both), "several polygon layers", "parcels", "more")

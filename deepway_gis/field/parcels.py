@@ -108,7 +108,7 @@ def read_parcels(path) -> object:
         raise InputError(f"{path}: cannot be read as a parcel layer: {detail}") from None
     if "geometry" not in gdf or gdf.geometry is None:
         raise InputError(f"{path}: holds no geometries (expected field boundary polygons)")
-    keep = gdf.geometry.notna() & ~gdf.geometry.is_empty
+    keep = np.array([g is not None for g in gdf.geometry], bool) & ~gdf.geometry.is_empty  # (notna() warns)
     keep &= gdf.geometry.geom_type.isin(["Polygon", "MultiPolygon"])
     if not keep.any():
         raise InputError(f"{path}: holds no polygons (expected field boundary polygons)")

@@ -64,12 +64,15 @@ WORKERS = Range(1, 4096)
 # 1 mm to 1 km per pixel, from drone orthomosaics to the coarsest satellite products.
 M_PER_PX = Range(0.001, 1000.0)
 GSD_M = M_PER_PX
-# Mission tolerance of deepway plan's lanes and turns (issue 17): any positive distance.
-TOLERANCE_M = Range(0.0, math.inf, open_low=True)
+# Mission tolerance of deepway plan's lanes and turns (issue 17): a positive distance, at most
+# SIMPLIFY_M's 10 m (it is the missions' simplification tolerance; a larger one was refused
+# only when the missions were written, after the planning, as "simplify").
+TOLERANCE_M = Range(0.0, 10.0, open_low=True)
 # Mission items: at least one (MAVLink's own limit, 65,535, is the option's default).
 MAX_ITEMS = Range(1, math.inf)
-# Gaps along a row bridged (issue 15): 0 bridges none.
-MAX_GAP_M = Range(0.0, math.inf)
+# Gaps along a row bridged (issue 15): 0 bridges none; 100 m of missing plants is far beyond any
+# gap in a row (a longer one is a track or a headland) and bounds the bridging's line kernels.
+MAX_GAP_M = Range(0.0, 100.0)
 # Headland band (issue 17): ground within M m of the rows driven although unmapped; 100 m is
 # far beyond any headland (a tractor with implement turns in under 20 m) and bounds the padding.
 HEADLAND_M = Range(0.0, 100.0)

@@ -37,6 +37,12 @@ OPTION = {
 }
 
 
+# Upper bounds (metres): a clearance of half the widest farm machinery (options.CLEARANCE_M);
+# a turning radius far beyond a tractor's with a trailed implement (under 20 m), which also
+# bounds the turn search (--turning-radius 1e6 grew to 7 GB in two minutes, 1e300 was exit 3).
+MAX_M = {"clearance_m": 10.0, "turning_radius_m": 50.0}
+
+
 def _problem(name: str, value) -> str | None:
     """Why ``value`` is not valid for the field ``name``, or None when it is."""
     if name == "reverse":
@@ -51,6 +57,8 @@ def _problem(name: str, value) -> str | None:
         return f"must be above 0 m, got {value}"
     if value < 0:
         return f"must be 0 m or more, got {value}"
+    if name in MAX_M and value > MAX_M[name]:
+        return f"must be at most {MAX_M[name]:g} m, got {value}"
     return None
 
 

@@ -28,6 +28,10 @@ BAD_PLAN = [
     ("--altitude", "nan"), ("--altitude", "inf"),
     ("--speed", "0"), ("--speed", "-1"), ("--speed", "nan"), ("--speed", "inf"),
     ("--vehicle", "boat"),
+    # finite but absurd: --tolerance 1e300 was refused as "simplify" after the planning,
+    # --turning-radius 1e6 grew to 7 GB (1e300: exit 3), --max-gap 40000 was exit 3 (1e30 a segfault)
+    ("--tolerance", "1e300"), ("--turning-radius", "1e6"), ("--turning-radius", "1e300"),
+    ("--max-gap", "40000"), ("--max-gap", "1e30"),
 ]
 
 
@@ -179,3 +183,26 @@ def test_a_bad_option_is_refused_before_the_pipeline_is_imported(tmp_path, args)
     res = subprocess.run([sys.executable, "-c", NO_PIPELINE, *args], capture_output=True, text=True, cwd=tmp_path,
                          timeout=60)
     assert res.stdout.split(None, 1) == ["2", "[]\n"], (res.stdout, res.stderr)
+
+
+def test_a_robot_file_with_an_absurd_turning_radius_is_refused(tmp_path):
+    robot = tmp_path / "robot.toml"
+    robot.write_text("turning_radius_m = 1e9\n")
+    res = deepway("plan", SAMPLE, "-o", tmp_path / "p.gpkg", "--robot", robot)
+    one_line(res, 2, str(robot), "turning_radius_m", "at most 50 m")
+    assert files(tmp_path) == ["robot.toml"]
+
+
+def test_bridging_a_gap_longer_than_the_mask_is_bounded():
+    """The library's bridge_gaps, given any length, closes with a line no longer than the mask's
+    diagonal (OpenCV allocated 27 GB for 40,000 px, and crashed beyond)."""
+    import numpy as np
+
+    from deepway_gis.rows.gaps import bridge_gaps
+
+    m = np.zeros((60, 80), bool)
+    m[20:22, 5:30] = m[20:22, 40:75] = True
+    t0 = time.perf_counter()
+    out = bridge_gaps(m, 1e30, 12.0)
+    assert time.perf_counter() - t0 < 2.0
+    assert out.shape == m.shape and (out >= m).all()

@@ -65,6 +65,9 @@ def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.nd
     occ = np.asarray(mask, bool)
     if max_gap_px <= 0 or not occ.any():
         return occ.copy()
+    # no gap is longer than the mask's diagonal: a longer line kernel bridges nothing more, and
+    # its size (and OpenCV's buffers) grew with the option (--max-gap 40000: 27 GB, exit 3)
+    max_gap_px = min(float(max_gap_px), math.hypot(*occ.shape))
     direction = row_direction(occ, spacing_px)
     bins = np.round(direction / (math.pi / ANGLES)).astype(np.int64) % ANGLES
     # only where a bridge can be: free pixels within half a gap of a row

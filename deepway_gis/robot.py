@@ -37,10 +37,11 @@ OPTION = {
 }
 
 
-# Upper bounds (metres): a clearance of half the widest farm machinery (options.CLEARANCE_M);
-# a turning radius far beyond a tractor's with a trailed implement (under 20 m), which also
-# bounds the turn search (--turning-radius 1e6 grew to 7 GB in two minutes, 1e300 was exit 3).
-MAX_M = {"clearance_m": 10.0, "turning_radius_m": 50.0}
+# Upper bounds (metres): a width of the widest farm machinery (20 m); a margin and a clearance
+# of half of it (options.CLEARANCE_M); a turning radius far beyond a tractor's with a trailed
+# implement (under 20 m), which also bounds the turn search (--turning-radius 1e6 grew to 7 GB
+# in two minutes, 1e300 was exit 3; --robot-width 2.3e7 was exit 3 in the clearance kernel).
+MAX_M = {"width_m": 20.0, "margin_m": 10.0, "clearance_m": 10.0, "turning_radius_m": 50.0}
 
 
 def _problem(name: str, value) -> str | None:

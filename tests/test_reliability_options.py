@@ -31,7 +31,7 @@ BAD_PLAN = [
     # finite but absurd: --tolerance 1e300 was refused as "simplify" after the planning,
     # --turning-radius 1e6 grew to 7 GB (1e300: exit 3), --max-gap 40000 was exit 3 (1e30 a segfault)
     ("--tolerance", "1e300"), ("--turning-radius", "1e6"), ("--turning-radius", "1e300"),
-    ("--max-gap", "40000"), ("--max-gap", "1e30"),
+    ("--max-gap", "40000"), ("--max-gap", "1e30"), ("--robot-width", "23244361"), ("--margin", "1e6"),
 ]
 
 
@@ -206,3 +206,17 @@ def test_bridging_a_gap_longer_than_the_mask_is_bounded():
     out = bridge_gaps(m, 1e30, 12.0)
     assert time.perf_counter() - t0 < 2.0
     assert out.shape == m.shape and (out >= m).all()
+
+
+def test_a_clearance_beyond_the_kernels_radius_leaves_the_lanes_out():
+    """drivable_areas with a clearance far beyond clearance.MAX_RADIUS (a library caller's
+    robot, not bounded by the CLI) measures the distance itself: nothing is drivable, no
+    IndexError from the kernel's float32 thresholds."""
+    import numpy as np
+
+    from deepway_gis.vehicle.turns import drivable_areas
+
+    rows = np.zeros((50, 60), bool)
+    rows[10:12, :] = True
+    huge, small = drivable_areas(rows, [1e7, 1.0], factor=2)
+    assert not huge.fine.any() and small.fine.any()

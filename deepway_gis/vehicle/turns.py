@@ -308,10 +308,13 @@ def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = N
     if not rows.any():
         free = ~rows_f if valid_f is None else ~rows_f & valid_f
         return [DrivableArea(free, f) for _ in clearances_px]
-    from .clearance import free_cells
+    from .clearance import MAX_RADIUS, free_cells
 
-    # the same comparisons with the exact distance, without computing it (``clearance``)
-    out = free_cells(rows_f, [c * f for c in clearances_px], valid_f, headland_px * f if headland_px > 0 else 0.0)
+    # the same comparisons with the exact distance, without computing it (``clearance``), up to
+    # its MAX_RADIUS (beyond it free_cells returns None, and its float32 thresholds of far larger
+    # radii failed with an IndexError: a 23 km --robot-width was exit 3); else the distance below
+    radii = [c * f for c in clearances_px] + [headland_px * f if headland_px > 0 else 0.0]
+    out = free_cells(rows_f, radii[:-1], valid_f, radii[-1]) if max(radii) <= MAX_RADIUS else None
     if out is not None:
         return [DrivableArea(a, f) for a in out]
     grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))

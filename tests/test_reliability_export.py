@@ -8,6 +8,7 @@ import json
 
 import pytest
 from hostile import a_line, deepway, files, one_line, path_geojson
+from test_guidance import field  # noqa: F401 (a fixture)
 
 MISSIONS = ["--mavlink", "m.waypoints", "--qgc", "m.plan", "--nav2", "m.yaml"]
 
@@ -80,3 +81,22 @@ def test_a_bad_mission_option_is_refused_before_the_guidance_is_written(tmp_path
     res = deepway("export", path, "--isoxml", tmp_path / "iso", "--mavlink", tmp_path / "m.waypoints", "--speed", "0")
     one_line(res, 2, "--speed")
     assert files(tmp_path) == ["p.geojson"]
+
+
+@pytest.mark.parametrize("writer", ["isoxml", "agopengps"])
+@pytest.mark.parametrize("where", ["read-only", "missing"])
+def test_a_guidance_folder_in_a_bad_place_is_an_output_error(tmp_path, field, monkeypatch, writer, where):  # noqa: F811
+    """deepway export plan.gpkg --isoxml ro/iso (a read-only folder) was exit 3: OSError from mkdir."""
+    from hostile import read_only
+
+    from deepway_gis.errors import OutputError
+    from deepway_gis.export import guidance
+
+    parent = tmp_path / "parent"
+    if where == "read-only":
+        parent.mkdir()
+        read_only(parent, monkeypatch)
+    write = guidance.write_isoxml if writer == "isoxml" else guidance.write_agopengps
+    with pytest.raises(OutputError, match="not writable" if where == "read-only" else "does not exist"):
+        write(parent / "out", field, 0.1)
+    assert not (parent / "out").exists()

@@ -143,9 +143,11 @@ def _folder(directory: Path | str) -> Path:
     if d.exists() and not d.is_dir():
         raise OutputError(f"output {d} is a file, not a folder")
     if not d.exists():
-        if not d.parent.is_dir() and str(d.parent):
-            raise OutputError(f"output folder {d.parent} does not exist")
-        d.mkdir()
+        atomic.check_folder(d.parent)  # missing or read-only: one line naming it (was exit 3)
+        try:
+            d.mkdir()
+        except OSError as exc:
+            raise OutputError(f"cannot create the output folder {d}: {exc.strerror}") from None
     return d
 
 

@@ -220,3 +220,10 @@ def test_a_clearance_beyond_the_kernels_radius_leaves_the_lanes_out():
     rows[10:12, :] = True
     huge, small = drivable_areas(rows, [1e7, 1.0], factor=2)
     assert not huge.fine.any() and small.fine.any()
+
+
+def test_synth_into_a_folder_that_cannot_be_created_is_exit_2(tmp_path):
+    """deepway synth ro/set (a read-only folder, or a file's name as the parent) was exit 3."""
+    (tmp_path / "file").write_text("not a folder")
+    res = deepway("synth", tmp_path / "file" / "set", "--n", "2", "-q")
+    one_line(res, 2, str(tmp_path / "file" / "set"), "cannot create")

@@ -159,9 +159,12 @@ def write_dataset(
         raise OutputError(f"{out} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise OutputError(f"{out} is not empty; pass --overwrite to write the dataset into it")
-    out.mkdir(parents=True, exist_ok=True)
-    if options.preview:
-        (out / "preview").mkdir(exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if options.preview:
+            (out / "preview").mkdir(exist_ok=True)
+    except OSError as exc:  # a read-only or full folder: the user's environment (was exit 3)
+        raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
     if overwrite:
         _remove_stale(out, n)
 

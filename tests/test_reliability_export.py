@@ -100,3 +100,15 @@ def test_a_guidance_folder_in_a_bad_place_is_an_output_error(tmp_path, field, mo
     with pytest.raises(OutputError, match="not writable" if where == "read-only" else "does not exist"):
         write(parent / "out", field, 0.1)
     assert not (parent / "out").exists()
+
+
+def test_a_gzipped_path_file_via_vsigzip_is_exported(tmp_path, monkeypatch):
+    import gzip
+
+    path = path_geojson(tmp_path / "p.geojson", [a_line()])
+    (tmp_path / "p.geojson.gz").write_bytes(gzip.compress(path.read_bytes()))
+    path.unlink()
+    monkeypatch.chdir(tmp_path)
+    res = deepway("export", "/vsigzip/p.geojson.gz", "--mavlink", tmp_path / "m.waypoints")
+    assert res.exit_code == 0, res.output
+    assert files(tmp_path) == ["m.waypoints", "p.geojson.gz"]

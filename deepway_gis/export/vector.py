@@ -379,14 +379,18 @@ def _read_layers(file: Path):
     from pyogrio.errors import DataSourceError
     from shapely.errors import ShapelyError
 
+    from ..field.raster import gdal_name, is_gdal_virtual
+
     file = Path(file)
-    if not file.exists():
+    virtual = is_gdal_virtual(file)  # /vsigzip/path.geojson.gz, /vsizip/plan.zip/path.shp: GDAL opens it
+    if not virtual and not file.exists():
         raise InputError(f"{file} not found")
-    if file.is_dir():
+    if not virtual and file.is_dir():
         raise InputError(f"{file} is a directory, not a vector file")
+    name = gdal_name(file)
     try:
-        names = [str(n) for n, g in pyogrio.list_layers(file) if g is not None]
-        frames = [(n, pyogrio.read_dataframe(file, layer=n)) for n in names]
+        names = [str(n) for n, g in pyogrio.list_layers(name) if g is not None]
+        frames = [(n, pyogrio.read_dataframe(name, layer=n)) for n in names]
     except (DataSourceError, OSError, ValueError) as exc:
         raise InputError(f"cannot read {file} as a vector file: {exc}") from None
     except ShapelyError as exc:  # e.g. a LineString of one vertex

@@ -181,7 +181,7 @@ def test_a_bad_option_is_refused_before_the_pipeline_is_imported(tmp_path, args)
     import sys
 
     res = subprocess.run([sys.executable, "-c", NO_PIPELINE, *args], capture_output=True, text=True, cwd=tmp_path,
-                         timeout=60)
+                         timeout=60, check=False)
     assert res.stdout.split(None, 1) == ["2", "[]\n"], (res.stdout, res.stderr)
 
 

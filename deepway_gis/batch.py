@@ -660,6 +660,9 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
                         "--report": req.report},
                        [*req.fields, *([req.parcels] if req.parcels is not None else []), model, *req.reads], not single)
     if req.report:
+        if req.report.is_file() and not s.overwrite:  # a rerun of a batch (which skips the fields done)
+            raise OutputError(f"--report {req.report} exists (an earlier run's report?); name another report "
+                              "file, or pass --overwrite to replace it (which also plans every field again)")
         check_writable([req.report], s.overwrite)
     layer = None
     if req.parcels is not None:

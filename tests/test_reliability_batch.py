@@ -47,6 +47,9 @@ def test_a_rerun_keeps_the_first_runs_status_and_exit(tmp_path, model):
     assert all(f.get("skipped") for f in fields.values()), fields
     assert all(f["lanes_left_out"] == first_f["lanes_left_out"]
                for f, first_f in zip(fields.values(), report(rep).values()))
+    # the same command again: the first report is kept, and the message says how to go on
+    res = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1", "--report", rep)
+    one_line(res, 2, f"--report {rep} exists", "name another report file", "plans every field again")
 
 
 @pytest.mark.slow

@@ -98,17 +98,18 @@ def plan(
     verbose: Verbose = False,
 ) -> None:
     def body():
-        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
+        # the options are checked before the pipeline is imported (numba, shapely, ...: about a
+        # second), so a bad value is refused at once
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError
         from deepway_gis.export.mission import parse_implement
-        from deepway_gis.options import check_mission
-        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
+        from deepway_gis.options import check_mission, check_turn_speed
 
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
                       astar_weight=astar_weight, workers=workers, tolerance=tolerance, max_items=max_items,
                       max_gap=max_gap, threshold=threshold, rows_value=rows_value, headland=headland)
         check_mission(vehicle, altitude, speed, None)
+        check_turn_speed(turn_speed, speed)
         vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
         if planner not in (None, "grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner}")
@@ -117,19 +118,24 @@ def plan(
         if planner == "grid" and (vehicle_robot.turning_radius_m > 0 or vehicle_robot.reverse or headland):
             raise InputError("--planner grid drives pivot turns on the mapped ground only: "
                              "--turning-radius, --reverse and --headland need --planner vehicle")
+        implement_switch = parse_implement(implement) if implement else None
+
+        from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
+        from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete
+
         config = DEFAULT.with_(planner=planner or ("vehicle" if vehicle_given else "grid"),
                                row_spacing_m=row_spacing, robot=vehicle_robot, mission_tolerance_m=tolerance,
                                mission_max_items=max_items, conf_threshold=conf_threshold,
                                astar_weight=astar_weight, mask_threshold=threshold, rows_value=rows_value,
                                max_gap_m=max_gap, headland_m=headland)
         missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
-                                   parse_implement(implement) if implement else None, turn_speed,
+                                   implement_switch, turn_speed,
                                    config.mission_max_items, split)
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),
                               waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
                               parcels, workers,
-                              dask, report)
+                              dask, report, (robot,) if robot is not None else ())
         with _Progress(quiet) as progress:
             reports = plan_rasters(request, progress)
         _print_reports(reports, quiet, verbose)

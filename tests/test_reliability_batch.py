@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import errno
 import json
-import os
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hostile import deepway, files, one_line, report, small_field
+from hostile import deepway, files, one_line, read_only, report, small_field
 from test_blocks import _parcels_geojson, three_blocks
 from test_field import rows, write_tif
 from test_plan_cli import tiny_model  # skips this module without onnx
@@ -48,6 +47,9 @@ def test_a_rerun_keeps_the_first_runs_status_and_exit(tmp_path, model):
     assert all(f.get("skipped") for f in fields.values()), fields
     assert all(f["lanes_left_out"] == first_f["lanes_left_out"]
                for f, first_f in zip(fields.values(), report(rep).values()))
+    # the same command again: the first report is kept, and the message says how to go on
+    res = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1", "--report", rep)
+    one_line(res, 2, f"--report {rep} exists", "name another report file", "plans every field again")
 
 
 @pytest.mark.slow
@@ -167,12 +169,11 @@ def test_a_gpkg_write_failing_inside_sqlite_names_the_folder(tmp_path, model, mo
     assert files(tmp_path) == ["vineyard.tif"]
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_a_read_only_output_folder_is_exit_2_before_planning(tmp_path, model):
+def test_a_read_only_output_folder_is_exit_2_before_planning(tmp_path, model, monkeypatch):
     a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
     out = tmp_path / "out"
     out.mkdir()
-    out.chmod(0o500)
+    read_only(out, monkeypatch)
     try:
         res = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1")
         one_line(res, 2, str(out), "not writable")

@@ -28,6 +28,10 @@ BAD_PLAN = [
     ("--altitude", "nan"), ("--altitude", "inf"),
     ("--speed", "0"), ("--speed", "-1"), ("--speed", "nan"), ("--speed", "inf"),
     ("--vehicle", "boat"),
+    # finite but absurd: --tolerance 1e300 was refused as "simplify" after the planning,
+    # --turning-radius 1e6 grew to 7 GB (1e300: exit 3), --max-gap 40000 was exit 3 (1e30 a segfault)
+    ("--tolerance", "1e300"), ("--turning-radius", "1e6"), ("--turning-radius", "1e300"),
+    ("--max-gap", "40000"), ("--max-gap", "1e30"), ("--robot-width", "23244361"), ("--margin", "1e6"),
 ]
 
 
@@ -52,6 +56,18 @@ def test_a_bad_plan_option_is_refused_at_once(tmp_path, option, value):
     one_line(res, 2, option)
     assert seconds < 1.0, f"refused after {seconds:.1f} s: validated after some work"
     assert files(out) == []
+
+
+@pytest.mark.parametrize("args", [["--turn-speed", "1"], ["--speed", "1", "--turn-speed", "nan"],
+                                  ["--speed", "1", "--turn-speed", "0"], ["--speed", "1", "--turn-speed", "1e9"]],
+                         ids=["no-speed", "nan", "zero", "huge"])
+def test_a_bad_turn_speed_is_refused_before_planning(tmp_path, args):
+    """--turn-speed was checked only when the mission was written, after the planning."""
+    t0 = time.perf_counter()
+    res = deepway("plan", SAMPLE, "-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", *args)
+    assert time.perf_counter() - t0 < 1.0
+    one_line(res, 2, "--turn-speed")
+    assert files(tmp_path) == []
 
 
 def test_a_copter_without_altitude_is_refused_before_planning(tmp_path):
@@ -85,7 +101,8 @@ NUMBERS = st.one_of(
     st.integers(-10**30, 10**30).map(str),
 )
 PLAN_OPTIONS = ["--row-spacing", "--clearance", "--conf-threshold", "--astar-weight", "--altitude", "--speed",
-                "--tolerance", "--workers"]
+                "--tolerance", "--workers", "--max-gap", "--headland", "--threshold", "--rows-value", "--max-items",
+                "--robot-width", "--margin", "--turning-radius", "--turn-speed"]
 EXPORT_OPTIONS = ["--altitude", "--speed", "--simplify"]
 
 
@@ -103,8 +120,9 @@ def test_every_plan_option_value_is_exit_0_1_or_2(tmp_path_factory, model, optio
     folder = tmp_path_factory.mktemp("prop")
     field = small_field(folder)
     t0 = time.perf_counter()
+    speed = ["--speed", "1"] if option == "--turn-speed" else []
     res = deepway("plan", field, "-o", folder / "p.gpkg", "--mavlink", folder / "m.waypoints", "--model", model,
-                  "--workers", "1", option, value) if option != "--workers" else \
+                  "--workers", "1", *speed, option, value) if option != "--workers" else \
         deepway("plan", field, "-o", folder / "p.gpkg", "--model", model, option, value)
     _property(res, time.perf_counter() - t0)
 
@@ -139,3 +157,73 @@ def test_a_missing_model_is_refused_before_any_field(tmp_path):
     assert time.perf_counter() - t0 < 1.0
     one_line(res, 2, str(tmp_path / "nope.onnx"), "not found")
     assert not (tmp_path / "out").exists()
+
+
+NO_PIPELINE = """
+import sys
+from typer.testing import CliRunner
+from deepway_gis.cli.app import app
+res = CliRunner().invoke(app, sys.argv[1:])
+heavy = [m for m in ("deepway_gis.pipeline", "deepway_gis.batch", "numba", "shapely") if m in sys.modules]
+print(res.exit_code, heavy)
+"""
+
+
+@pytest.mark.parametrize("args", [["plan", str(SAMPLE), "-o", "p.gpkg", "--speed", "nan"],
+                                  ["plan", str(SAMPLE), "-o", "p.gpkg", "--robot-width", "-1"],
+                                  ["plan", str(SAMPLE), "-o", "p.gpkg", "--turn-speed", "1"],
+                                  ["export", "p.geojson", "--mavlink", "m.waypoints", "--simplify", "nan"]],
+                         ids=["plan-speed", "plan-robot-width", "plan-turn-speed", "export-simplify"])
+def test_a_bad_option_is_refused_before_the_pipeline_is_imported(tmp_path, args):
+    """A fresh ``deepway`` process refuses a bad value without importing the pipeline (numba,
+    shapely, ...: about a second before any check ran), so the real command answers at once."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", NO_PIPELINE, *args], capture_output=True, text=True, cwd=tmp_path,
+                         timeout=60, check=False)
+    assert res.stdout.split(None, 1) == ["2", "[]\n"], (res.stdout, res.stderr)
+
+
+def test_a_robot_file_with_an_absurd_turning_radius_is_refused(tmp_path):
+    robot = tmp_path / "robot.toml"
+    robot.write_text("turning_radius_m = 1e9\n")
+    res = deepway("plan", SAMPLE, "-o", tmp_path / "p.gpkg", "--robot", robot)
+    one_line(res, 2, str(robot), "turning_radius_m", "at most 50 m")
+    assert files(tmp_path) == ["robot.toml"]
+
+
+def test_bridging_a_gap_longer_than_the_mask_is_bounded():
+    """The library's bridge_gaps, given any length, closes with a line no longer than the mask's
+    diagonal (OpenCV allocated 27 GB for 40,000 px, and crashed beyond)."""
+    import numpy as np
+
+    from deepway_gis.rows.gaps import bridge_gaps
+
+    m = np.zeros((60, 80), bool)
+    m[20:22, 5:30] = m[20:22, 40:75] = True
+    t0 = time.perf_counter()
+    out = bridge_gaps(m, 1e30, 12.0)
+    assert time.perf_counter() - t0 < 2.0
+    assert out.shape == m.shape and (out >= m).all()
+
+
+def test_a_clearance_beyond_the_kernels_radius_leaves_the_lanes_out():
+    """drivable_areas with a clearance far beyond clearance.MAX_RADIUS (a library caller's
+    robot, not bounded by the CLI) measures the distance itself: nothing is drivable, no
+    IndexError from the kernel's float32 thresholds."""
+    import numpy as np
+
+    from deepway_gis.vehicle.turns import drivable_areas
+
+    rows = np.zeros((50, 60), bool)
+    rows[10:12, :] = True
+    huge, small = drivable_areas(rows, [1e7, 1.0], factor=2)
+    assert not huge.fine.any() and small.fine.any()
+
+
+def test_synth_into_a_folder_that_cannot_be_created_is_exit_2(tmp_path):
+    """deepway synth ro/set (a read-only folder, or a file's name as the parent) was exit 3."""
+    (tmp_path / "file").write_text("not a folder")
+    res = deepway("synth", tmp_path / "file" / "set", "--n", "2", "-q")
+    one_line(res, 2, str(tmp_path / "file" / "set"), "cannot create")

@@ -90,19 +90,25 @@ def read_parcels(path) -> object:
     file, one without CRS, or one without polygons."""
     import geopandas as gpd
 
+    from .raster import gdal_name, is_gdal_virtual
+
     path = Path(path)
-    if not path.exists():
+    virtual = is_gdal_virtual(path)  # /vsizip/parcels.zip (a zipped Shapefile), ...: GDAL opens it
+    if not virtual and not path.exists():
         raise InputError(f"{path}: no such parcel file")
-    if path.is_dir() or path.suffix.lower() not in PARCEL_FILE_TYPES:
+    if not virtual and (path.is_dir() or path.suffix.lower() not in PARCEL_FILE_TYPES):
         raise InputError(f"{path}: parcels must be a {', '.join(PARCEL_FILE_TYPES)} file of polygons")
     try:
-        gdf = gpd.read_file(path)
+        name = gdal_name(path)
+        gdf = gpd.read_file(name, layer=_polygon_layer(name))
+    except InputError:
+        raise
     except Exception as exc:  # noqa: BLE001 (pyogrio raises DataSourceError, DataLayerError, ...)
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(f"{path}: cannot be read as a parcel layer: {detail}") from None
     if "geometry" not in gdf or gdf.geometry is None:
         raise InputError(f"{path}: holds no geometries (expected field boundary polygons)")
-    keep = gdf.geometry.notna() & ~gdf.geometry.is_empty
+    keep = np.array([g is not None for g in gdf.geometry], bool) & ~gdf.geometry.is_empty  # (notna() warns)
     keep &= gdf.geometry.geom_type.isin(["Polygon", "MultiPolygon"])
     if not keep.any():
         raise InputError(f"{path}: holds no polygons (expected field boundary polygons)")
@@ -112,6 +118,25 @@ def read_parcels(path) -> object:
     gdf = gdf[keep].reset_index(drop=True)
     gdf.attrs["source"] = str(path)
     return gdf
+
+
+def _polygon_layer(path: str) -> str | None:
+    """The layer of a parcel file to read: None for a file of one layer, else its one layer of
+    polygons (a .gpkg plan of deepway's own holds path, waypoints, rows, ... and no polygons);
+    InputError when there is none or more than one (which of them would be a guess)."""
+    import pyogrio
+
+    layers = [(str(name), str(kind or "")) for name, kind in pyogrio.list_layers(path)]
+    if len(layers) <= 1:
+        return None
+    polygons = [name for name, kind in layers if "polygon" in kind.lower() or kind.lower() in ("unknown", "geometry")]
+    if len(polygons) == 1:
+        return polygons[0]
+    names = ", ".join(name for name, _ in layers)
+    if not polygons:
+        raise InputError(f"{path}: holds no polygons (expected field boundary polygons; its layers: {names})")
+    raise InputError(f"{path}: holds several polygon layers ({', '.join(polygons)}); keep the parcels' layer "
+                     f"alone in a file (ogr2ogr parcels.gpkg {path} LAYER) and pass that")
 
 
 def _scalar(v):

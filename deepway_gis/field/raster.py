@@ -347,8 +347,11 @@ def _full_classified(info: FieldInfo):
     if info.width * info.height > FULL_CACHE_PX:
         return None
     path = Path(info.path)
-    st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold, info.rows_value)
+    if is_gdal_virtual(info.path):  # no local file to stat: keyed by its name
+        key = (str(info.path), info.invert, info.threshold, info.rows_value)
+    else:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns, info.invert, info.threshold, info.rows_value)
     if key not in _FULL:
         _FULL.clear()
         with _open(path) as ds:

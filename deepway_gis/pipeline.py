@@ -172,7 +172,10 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     for i in range(len(keep) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)
         if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
             lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
-    return VehiclePath(xy, np.unique(keep), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
+    # every vertex stays in the missions: the path is straightened already as far as the
+    # clearance allows (``plan.smooth.shortcut``), and simplifying it to the tolerance could cut
+    # a corner by up to the tolerance, closer to a row than the clearance
+    return VehiclePath(xy, np.arange(len(xy)), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
                        planned.lanes_total, planned.lanes_planned, list(planned.left_out), planned.missed)
 
 

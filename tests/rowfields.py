@@ -70,3 +70,10 @@ def curved_field(
         a.append(centre + r * np.array([np.cos(t0), np.sin(t0)]))
         b.append(centre + r * np.array([np.cos(t1), np.sin(t1)]))
     return mask > 0, np.array(a), np.array(b)
+
+
+# Lanes the default plan drives on sample_fields/straight_utm32n.tif, of its 35: the others
+# narrow to under the default 0.6 m robot (0.3 m from its centre line to the source rows'
+# pixel edges on either side) and are left out (session 6).
+SAMPLE_PLANNED = 29
+SAMPLE_LEFT_OUT = 35 - SAMPLE_PLANNED

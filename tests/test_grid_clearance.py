@@ -92,3 +92,29 @@ def test_planner_grid_given_wins_over_the_vehicle_options(tmp_path, monkeypatch)
     res = CliRunner().invoke(app, ["plan", str(SAMPLE), "-o", str(tmp_path / "q.geojson"), "--planner", "grid",
                                    "--turning-radius", "2"])
     assert res.exit_code == 2 and "need --planner vehicle" in res.output and not (tmp_path / "q.geojson").exists()
+
+
+def test_a_move_that_grazes_a_corner_is_forbidden():
+    """Two free cell centres can both keep the clearance while the step between them passes
+    a row pixel's corner closer: the search may not make that move."""
+    from deepway_gis.plan.smooth import MOVE_DX, MOVE_DY
+
+    src = np.zeros((12, 12), bool)
+    src[5, 5] = True
+    rows = SourceRows(src, 1.0, np.zeros((12, 12), bool))
+    near = np.zeros((12, 12), np.float32)  # no cell is taken as far from the rows
+    c = 1.5  # e.g. (3, 3) -> (3, 4): centres 1.58 and 1.5 px from the square, the step 1.5 at most
+    blocked = rows.blocked(c, near)
+    forbid = rows.forbidden(c, blocked, near)
+    # every allowed move between free cells keeps c, checked on 200 points of each
+    for i, j in zip(*np.nonzero(~blocked)):
+        for k in range(8):
+            ni, nj = i + MOVE_DY[k], j + MOVE_DX[k]
+            if not (0 <= ni < 12 and 0 <= nj < 12) or blocked[ni, nj] or (forbid[i, j] >> k) & 1:
+                continue
+            t = np.linspace(0, 1, 200)[:, None]
+            pts = np.array([j + 0.5, i + 0.5]) + t * np.array([nj - j, ni - i])
+            dx = np.maximum(np.maximum(5 - pts[:, 0], pts[:, 0] - 6), 0)
+            dy = np.maximum(np.maximum(5 - pts[:, 1], pts[:, 1] - 6), 0)
+            assert np.hypot(dx, dy).min() >= c - 1e-9, (i, j, k)
+    assert forbid.any()  # some moves between free cells do graze the corner

@@ -7,6 +7,8 @@ checks run as subprocesses. Without QGIS those tests are skipped with the reason
 
 from __future__ import annotations
 
+from rowfields import SAMPLE_LEFT_OUT, SAMPLE_PLANNED
+
 import json
 import os
 import shutil
@@ -705,9 +707,9 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
     assert path_info["valid"] and path_info["count"] == 1 and wp_info["count"] >= 2
     assert row_info["valid"] and lane_info["valid"] and row_info["count"] > lane_info["count"] > 0
     if field.name == "straight_utm32n.tif":  # six lanes left out: reported in the log, and its layer written
-        assert "planning incomplete (29 of 35 lanes)" in said
+        assert f"planning incomplete ({SAMPLE_PLANNED} of 35 lanes)" in said
         (left_info,) = _pyqgis(tmp_path, _DESCRIBE_ALL, str(left_out))
-        assert left_info["valid"] and left_info["count"] == 6
+        assert left_info["valid"] and left_info["count"] == SAMPLE_LEFT_OUT
 
 
 @needs_pyqgis

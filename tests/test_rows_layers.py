@@ -3,6 +3,8 @@ fields with the shipped model, and the guidance formats ``deepway export`` write
 
 from __future__ import annotations
 
+from rowfields import SAMPLE_LEFT_OUT, SAMPLE_PLANNED
+
 import csv
 import json
 import xml.etree.ElementTree as ET
@@ -32,10 +34,10 @@ def planned(tmp_path_factory):
     res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.gpkg"),
                                    "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.shp"),
                                    "--report", str(out / "report.json"), "-q"])  # fmt: skip
-    # six lanes narrow to under the 0.6 m robot (0.3 m from the centre line to the source
+    # the narrow lanes (rowfields.SAMPLE_LEFT_OUT) narrow to under the 0.6 m robot (0.3 m from the centre line to the source
     # rows' pixel edges on both sides): closed there, left out and reported (exit 1), the rest
-    # written (the vehicle planner, exact on 0.03 m sub-cells, leaves out seven)
-    assert res.exit_code == 1 and "29 of 35 lanes" in res.output, res.output
+    # written (the vehicle planner, exact on 0.03 m sub-cells, leaves out as many)
+    assert res.exit_code == 1 and f"{SAMPLE_PLANNED} of 35 lanes" in res.output, res.output
     assert "lane 5: closed; its only collision-free path runs along another lane" in res.output
     return out
 
@@ -46,13 +48,13 @@ def test_sample_field_rows_and_lanes_layers(planned):
     layers = sorted(str(n) for n, g in pyogrio.list_layers(planned / "p.gpkg") if g is not None)
     assert layers == ["lanes", "left_out", "path", "rows", "waypoints"]
     left = pyogrio.read_dataframe(planned / "p.gpkg", layer="left_out")  # the grid planner's lanes left out
-    assert list(left["reason"]) == ["closed; its only collision-free path runs along another lane"] * 6
+    assert list(left["reason"]) == ["closed; its only collision-free path runs along another lane"] * SAMPLE_LEFT_OUT
     rows = pyogrio.read_dataframe(planned / "p.gpkg", layer="rows")
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     report = json.loads((planned / "report.json").read_text())
     assert len(rows) == drawn_rows("straight_utm32n") == 36
-    assert len(lanes) == report["fields"][0]["lanes_planned"] == 29
-    assert list(lanes["order"]) == list(range(29))
+    assert len(lanes) == report["fields"][0]["lanes_planned"] == SAMPLE_PLANNED
+    assert list(lanes["order"]) == list(range(SAMPLE_PLANNED))
     assert set(lanes["direction"]) == {"AB", "BA"}
     # rows 2.9 m apart on average (sample_fields/README.md), each jittered by the generator
     # (more without the narrow lanes, which are left out)
@@ -60,7 +62,7 @@ def test_sample_field_rows_and_lanes_layers(planned):
     assert rows["length_m"].max() == pytest.approx(130, abs=6)  # 520 px at 0.25 m
     # the separate files hold the same features; the GeoPackage styles them
     assert len(pyogrio.read_dataframe(planned / "rows.geojson")) == 36
-    assert len(pyogrio.read_dataframe(planned / "lanes.shp")) == 29
+    assert len(pyogrio.read_dataframe(planned / "lanes.shp")) == SAMPLE_PLANNED
     assert (planned / "lanes.qml").is_file()
     import sqlite3
 
@@ -142,10 +144,10 @@ def test_export_guidance_formats_from_the_plan(planned, tmp_path):
 
     root = ET.parse(tmp_path / "TASKDATA" / "TASKDATA.XML").getroot()
     check_isoxml(root)  # ISO 11783-10's element definitions
-    assert len(root.findall("PFD/GGP/GPN")) == 29
+    assert len(root.findall("PFD/GGP/GPN")) == SAMPLE_PLANNED
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     zipped = pyogrio.read_dataframe(tmp_path / "g.shp.zip", layer="guidance")
-    assert len(zipped) == 29
+    assert len(zipped) == SAMPLE_PLANNED
     for a, b in zip(lanes.geometry, zipped.geometry):
         assert np.abs(np.asarray(a.coords) - np.asarray(b.coords)).max() < 1e-7
     assert len(ET.parse(tmp_path / "field.gml").getroot().findall("Row")) == 36
@@ -191,11 +193,11 @@ def planned_kml(tmp_path_factory):
     out = tmp_path_factory.mktemp("rows_kml")
     res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.kml"),
                                    "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.geojson"), "-q"])
-    assert res.exit_code == 1 and "29 of 35 lanes" in res.output, res.output
+    assert res.exit_code == 1 and f"{SAMPLE_PLANNED} of 35 lanes" in res.output, res.output
     res = CliRunner().invoke(app, ["export", str(out / "p.kml"), "--isoxml", str(out / "TASKDATA"),
                                    "--agopengps", str(out / "aog"), "--guidance", str(out / "g.shp.zip"),
                                    "--nav2-rows", str(out / "field.gml")])  # fmt: skip
-    assert res.exit_code == 0 and "29 lanes, 36 rows" in res.output, res.output
+    assert res.exit_code == 0 and f"{SAMPLE_PLANNED} lanes, 36 rows" in res.output, res.output
     return out
 
 
@@ -220,7 +222,7 @@ def test_every_format_agrees_with_the_geojson(planned, planned_kml):
             assert a.shape == b.shape and np.abs(a - b).max() < tol, what
 
     rows, lanes = lines(out / "rows.geojson"), lines(out / "lanes.geojson")
-    assert (len(rows), len(lanes)) == (36, 29)
+    assert (len(rows), len(lanes)) == (36, SAMPLE_PLANNED)
     # the vector outputs: KML folders; the GeoPackage layers and Shapefile of another run of the same plan
     agree(lines(out / "p.kml", "rows"), rows, "KML rows")
     agree(lines(out / "p.kml", "lanes"), lanes, "KML lanes")

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from rowfields import SAMPLE_PLANNED
+
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +117,7 @@ def test_split_missions(tmp_path):
     assert r.exit_code == 2 and "more than --max-items 100" in r.output and "--split" in r.output
     assert "Traceback" not in r.output and not list(tmp_path.iterdir())
     r = _plan(*out, "--split")
-    assert r.exit_code == 1 and "29 of 35 lanes" in r.output, r.output  # six lanes closed at 0.3 m
+    assert r.exit_code == 1 and f"{SAMPLE_PLANNED} of 35 lanes" in r.output, r.output  # the narrow lanes closed at 0.3 m
     parts = sorted(tmp_path.glob("m_*.waypoints"), key=lambda p: int(p.stem[2:]))
     assert len(parts) >= 2 and len(list(tmp_path.glob("m_*.plan"))) == len(parts)
     assert not (tmp_path / "m.waypoints").exists() and not (tmp_path / "m.plan").exists()
@@ -125,7 +127,7 @@ def test_split_missions(tmp_path):
         assert 2 <= loader.load(str(part)) <= 100
         relays = [int(loader.wp(i).param2) for i in range(loader.count()) if loader.wp(i).command == 181]
         on += relays.count(1)
-    assert on == 29  # every lane planned switched on once, in one of the parts
+    assert on == SAMPLE_PLANNED  # every lane planned switched on once, in one of the parts
 
 
 @pytest.mark.slow

@@ -97,7 +97,7 @@ _DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
 
 
 @njit
-def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent, seen, done, token, used):  # pragma: no cover
+def _astar(cost, blocked, forbid, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent, seen, done, token, used):  # pragma: no cover
     """Cells (K, 2) [row, col] from (sy, sx) to (gy, gx), or (0, 2) when none is found within
     max_expand node expansions.
 
@@ -105,7 +105,8 @@ def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent,
     whose top-left cell is (y0, x0) of the grid; cells are grid indices. g, parent, seen, done
     (H * W) are scratch arrays kept between calls: an entry is valid only where seen / done
     equal ``token``, so a call costs what it explores, not the window's area. used (1,): the
-    node expansions this call made are written to used[0].
+    node expansions this call made are written to used[0]. forbid (H, W) uint8: bit k of a
+    cell set forbids the move k from it (a move that passes a row's corner too closely).
     """
     h, w = blocked.shape
     width = cost.shape[1]
@@ -133,7 +134,7 @@ def _astar(cost, blocked, y0, x0, sy, sx, gy, gx, weight, max_expand, g, parent,
             nx = cx + _DX[k]
             wy = ny - y0
             wx = nx - x0
-            if wy < 0 or wy >= h or wx < 0 or wx >= w or blocked[wy, wx]:
+            if wy < 0 or wy >= h or wx < 0 or wx >= w or blocked[wy, wx] or (forbid[cy, cx] >> k) & 1:
                 continue
             step = 1.0
             if _DY[k] != 0 and _DX[k] != 0:
@@ -189,6 +190,10 @@ class Grid:
             self.blocked = clear.blocked(self.clearance, self.dist)
             if self.clearance < 0.5:  # a clearance below half a px: the mask's rows stay obstacles too
                 self.blocked |= mask
+        # moves between two free cells that graze a row's corner closer than the clearance
+        # (none below half a px: the vehicle planner searches its own drivable cells at 0)
+        self.forbid = (self.clear.forbidden(self.clearance, self.blocked, self.dist) if self.clearance >= 0.5
+                       else np.zeros(self.shape, np.uint8))
 
         # the free space's 4-connected parts: A* moves diagonally only past two free orthogonal
         # cells, so it reaches exactly a start's part; a goal in another part is refused at once
@@ -236,7 +241,7 @@ class Grid:
             return None
         self._token += 1
         cells = _astar(
-            self.cost, win, y0, x0, s[0], s[1], g[0], g[1], float(weight), min(max_expand, self.budget),
+            self.cost, win, self.forbid, y0, x0, s[0], s[1], g[0], g[1], float(weight), min(max_expand, self.budget),
             self._g, self._parent, self._seen, self._done, self._token, self._used,
         )
         self.budget -= int(self._used[0])

@@ -91,6 +91,97 @@ def _segment_ok(src, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cove
     return True
 
 
+# the 8 moves of the grid search, in ``plan.astar``'s order
+MOVE_DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], np.int64)
+MOVE_DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
+
+
+@njit
+def _point_square_d2(x, y, x0, y0):  # pragma: no cover
+    """Squared distance from (x, y) to the unit square [x0, x0 + 1] x [y0, y0 + 1]."""
+    dx = max(x0 - x, x - (x0 + 1.0), 0.0)
+    dy = max(y0 - y, y - (y0 + 1.0), 0.0)
+    return dx * dx + dy * dy
+
+
+@njit
+def _point_segment_d2(px, py, ax, ay, bx, by):  # pragma: no cover
+    """Squared distance from (px, py) to the segment a-b."""
+    ux, uy = bx - ax, by - ay
+    n = ux * ux + uy * uy
+    t = 0.0 if n == 0.0 else min(max(((px - ax) * ux + (py - ay) * uy) / n, 0.0), 1.0)
+    dx, dy = ax + t * ux - px, ay + t * uy - py
+    return dx * dx + dy * dy
+
+
+@njit
+def _slab(a, d, s0, lo, hi):  # pragma: no cover
+    """Clip the parameter range [lo, hi] of a + t d to the slab [s0, s0 + 1]; hi < lo: empty."""
+    if d == 0.0:
+        if a < s0 or a > s0 + 1.0:
+            return 1.0, 0.0
+        return lo, hi
+    t0 = (s0 - a) / d
+    t1 = (s0 + 1.0 - a) / d
+    if t0 > t1:
+        t0, t1 = t1, t0
+    return max(lo, t0), min(hi, t1)
+
+
+@njit
+def _segment_hits_square(ax, ay, bx, by, x0, y0):  # pragma: no cover
+    """Whether the segment a-b meets the unit square at (x0, y0) (slab clipping)."""
+    lo, hi = _slab(ax, bx - ax, x0, 0.0, 1.0)
+    if lo > hi:
+        return False
+    lo, hi = _slab(ay, by - ay, y0, lo, hi)
+    return lo <= hi
+
+
+@njit
+def _segment_near(src, ax, ay, bx, by, c2, reach):  # pragma: no cover
+    """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the segment a-b
+    (src px; exact: the segment's ends, the squares' corners, and crossing)."""
+    h, w = src.shape
+    for iy in range(max(int(math.floor(min(ay, by))) - reach, 0), min(int(math.floor(max(ay, by))) + reach + 1, h)):
+        for ix in range(max(int(math.floor(min(ax, bx))) - reach, 0), min(int(math.floor(max(ax, bx))) + reach + 1, w)):
+            if not src[iy, ix]:
+                continue
+            x0, y0 = float(ix), float(iy)
+            if (_point_square_d2(ax, ay, x0, y0) < c2 or _point_square_d2(bx, by, x0, y0) < c2
+                    or _segment_hits_square(ax, ay, bx, by, x0, y0)):
+                return True
+            for cy in (y0, y0 + 1.0):
+                for cx in (x0, x0 + 1.0):
+                    if _point_segment_d2(cx, cy, ax, ay, bx, by) < c2:
+                        return True
+    return False
+
+
+@njit
+def _forbid(src, ratio, clearance, blocked, band, dys, dxs, out):  # pragma: no cover
+    """out (H, W) uint8 |= bit k where the move k (dys[k], dxs[k]) between two free net cells,
+    one of them in ``band``, passes closer than ``clearance`` (src px) to a True pixel's square
+    of ``src`` (exactly). Moves between cells outside the band keep it by construction."""
+    h, w = blocked.shape
+    c2 = clearance * clearance
+    reach = int(math.ceil(clearance)) + 1
+    for i in range(h):
+        for j in range(w):
+            if blocked[i, j]:
+                continue
+            for k in range(8):
+                ni = i + dys[k]
+                nj = j + dxs[k]
+                if ni < 0 or ni >= h or nj < 0 or nj >= w or blocked[ni, nj]:
+                    continue
+                if not (band[i, j] or band[ni, nj]):
+                    continue
+                if _segment_near(src, (j + 0.5) * ratio, (i + 0.5) * ratio, (nj + 0.5) * ratio, (ni + 0.5) * ratio,
+                                 c2, reach):
+                    out[i, j] |= np.uint8(1 << k)
+
+
 @dataclass(frozen=True)
 class SourceRows:
     """The rows the grid planner keeps its clearance from: ``src`` (h, w) bool, the source
@@ -115,6 +206,25 @@ class SourceRows:
                  far, out)
         return out
 
+    def forbidden(self, clearance: float, blocked: np.ndarray, near_dist: np.ndarray) -> np.ndarray:
+        """(H, W) uint8: bit k of a cell set where the grid search's move k (MOVE_DY, MOVE_DX)
+        from it, between two cell centres that both keep ``clearance`` net px (``blocked``:
+        the cells that do not), passes closer to a source row pixel's square, or to an
+        ``extra`` pixel's (a move that grazes a corner). Only moves touching a cell closer than
+        sqrt(C^2 + 1/2) to the squares are checked (exactly): a segment of length L whose ends
+        are sqrt(C^2 + L^2 / 4) from a convex square keeps C from it all along."""
+        out = np.zeros(blocked.shape, np.uint8)
+        band = self.blocked(math.sqrt(clearance**2 + 0.5), near_dist) & ~blocked
+        if not band.any():
+            return out
+        blocked = np.ascontiguousarray(blocked, np.bool_)
+        _forbid(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
+                blocked, band, MOVE_DY, MOVE_DX, out)
+        if self.extra.any():
+            _forbid(np.ascontiguousarray(self.extra, np.bool_), 1.0, float(clearance), blocked, band,
+                    MOVE_DY, MOVE_DX, out)
+        return out
+
     def segment_ok(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
         """Whether the whole segment a-b (net px) keeps ``clearance`` net px from the source
         rows (the samples held to clearance + SAMPLE_PX / 2)."""
@@ -134,7 +244,8 @@ def shortcut(xy: np.ndarray, keep: np.ndarray, rows: SourceRows, clearance: floa
     pixels, checked on the net grid); every index in ``keep`` stays (the waypoints), and so
     do the first and the last. Between two kept vertices the farthest vertex a segment reaches
     is found by doubling, then bisection (O(log n) checks a vertex kept); a step of the path
-    itself is always allowed."""
+    itself is always allowed (the search made only moves that keep the clearance,
+    ``SourceRows.forbidden``)."""
     m = len(xy)
     if m <= 2:
         return np.arange(m)

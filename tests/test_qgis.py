@@ -690,9 +690,11 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
     the GeoPackage opened in PyQGIS with its default style. (Every vector format of the same
     writers is checked in test_every_exported_format_opens_in_qgis.)"""
     env, _ = qgis_profile
-    field = REPO / "sample_fields" / "straight_utm32n.tif"  # its lane 5 is left out (test_rows_layers.py)
+    field = REPO / "sample_fields" / "straight_utm32n.tif"  # its narrow lanes are left out (test_rows_layers.py)
     if not field.is_file():
         field = _sample_field()
+    # a copy: QGIS writes its statistics beside a raster it reads (f.tif.aux.xml)
+    field = Path(shutil.copy(field, tmp_path / field.name))
     out = tmp_path / "planned.gpkg"
     layers = [f"--{key}=ogr:dbname='{out}' table=\"{key.lower()}\" (geom)" for key in ("PATH", "WAYPOINTS")]
     rows, lanes, left_out = tmp_path / "rows.shp", tmp_path / "lanes.geojson", tmp_path / "left_out.shp"
@@ -706,7 +708,7 @@ def test_qgis_process_plans_a_sample_field(qgis_profile, tmp_path):
         tmp_path, _DESCRIBE_ALL, f"{out}|layername=path", f"{out}|layername=waypoints", str(rows), str(lanes))
     assert path_info["valid"] and path_info["count"] == 1 and wp_info["count"] >= 2
     assert row_info["valid"] and lane_info["valid"] and row_info["count"] > lane_info["count"] > 0
-    if field.name == "straight_utm32n.tif":  # six lanes left out: reported in the log, and its layer written
+    if field.name == "straight_utm32n.tif":  # the narrow lanes left out: reported in the log, and its layer written
         assert f"planning incomplete ({SAMPLE_PLANNED} of 35 lanes)" in said
         (left_info,) = _pyqgis(tmp_path, _DESCRIBE_ALL, str(left_out))
         assert left_info["valid"] and left_info["count"] == SAMPLE_LEFT_OUT

@@ -103,17 +103,20 @@ def test_a_move_that_grazes_a_corner_is_forbidden():
     src[5, 5] = True
     rows = SourceRows(src, 1.0, np.zeros((12, 12), bool))
     near = np.zeros((12, 12), np.float32)  # no cell is taken as far from the rows
-    c = 1.5  # e.g. (3, 3) -> (3, 4): centres 1.58 and 1.5 px from the square, the step 1.5 at most
-    blocked = rows.blocked(c, near)
-    forbid = rows.forbidden(c, blocked, near)
-    # every allowed move between free cells keeps c, checked on 200 points of each
+    c = 1.2  # the diagonal neighbours (0.71 px at their centres) have points 1.27 px away
+    blocked, vertex = rows.blocked(c, near)
+    forbid = rows.forbidden(c, blocked, vertex, near)
+    assert (vertex > 0).any()  # cells whose centre is too near, with another point that is not
+    # every allowed move between free cells keeps c, vertex to vertex, checked on 200 points
     for i, j in zip(*np.nonzero(~blocked)):
+        a = rows.vertices(np.array([[i, j]]), vertex)[0]
         for k in range(8):
             ni, nj = i + MOVE_DY[k], j + MOVE_DX[k]
             if not (0 <= ni < 12 and 0 <= nj < 12) or blocked[ni, nj] or (forbid[i, j] >> k) & 1:
                 continue
+            b = rows.vertices(np.array([[ni, nj]]), vertex)[0]
             t = np.linspace(0, 1, 200)[:, None]
-            pts = np.array([j + 0.5, i + 0.5]) + t * np.array([nj - j, ni - i])
+            pts = a + t * (b - a)
             dx = np.maximum(np.maximum(5 - pts[:, 0], pts[:, 0] - 6), 0)
             dy = np.maximum(np.maximum(5 - pts[:, 1], pts[:, 1] - 6), 0)
             assert np.hypot(dx, dy).min() >= c - 1e-9, (i, j, k)

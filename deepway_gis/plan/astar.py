@@ -184,16 +184,19 @@ class Grid:
         off_centre = 1.0 - self.dist / np.maximum(ridge, 1e-6)
         self.cost = (1.0 + centre_cost * off_centre**2).astype(np.float64)
         self.clearance = float(clearance_px)
-        if clear is None:
+        # vertex: where in its cell a free cell's path vertex lies (``plan.smooth.OFFSETS``; 0:
+        # the centre); forbid: moves between two free cells' vertices that graze a row's corner
+        # closer than the clearance. Below half a px neither (the vehicle planner searches its
+        # own drivable cells at 0, and the paper's protocol is a path through free pixels).
+        self.vertex = np.zeros(self.shape, np.int8)
+        self.forbid = np.zeros(self.shape, np.uint8)
+        if self.clearance >= 0.5:
+            self.blocked, self.vertex = self.clear.blocked(self.clearance, self.dist)
+            self.forbid = self.clear.forbidden(self.clearance, self.blocked, self.vertex, self.dist)
+        elif clear is None:
             self.blocked = grow_rows(mask, self.clearance)
-        else:
-            self.blocked = clear.blocked(self.clearance, self.dist)
-            if self.clearance < 0.5:  # a clearance below half a px: the mask's rows stay obstacles too
-                self.blocked |= mask
-        # moves between two free cells that graze a row's corner closer than the clearance
-        # (none below half a px: the vehicle planner searches its own drivable cells at 0)
-        self.forbid = (self.clear.forbidden(self.clearance, self.blocked, self.dist) if self.clearance >= 0.5
-                       else np.zeros(self.shape, np.uint8))
+        else:  # a clearance below half a px: the mask's rows stay obstacles too
+            self.blocked = clear.blocked(self.clearance, self.dist, rescue=False)[0] | mask
 
         # the free space's 4-connected parts: A* moves diagonally only past two free orthogonal
         # cells, so it reaches exactly a start's part; a goal in another part is refused at once
@@ -381,9 +384,9 @@ def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q:
 
 
 def _compress(cells: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Drop the cells where the path goes straight on (the polyline is unchanged), except
-    the indices in ``keep`` (the waypoints' cells, so each waypoint stays a vertex); also
-    returns where the ``keep`` cells are in the result."""
+    """Drop the vertices (cells, or their points) where the path goes straight on by the same
+    step (the polyline is unchanged), except the indices in ``keep`` (the waypoints' cells, so
+    each waypoint stays a vertex); also returns where the ``keep`` ones are in the result."""
     if len(cells) < 3:
         return cells, np.minimum(np.asarray(keep, np.int64), max(len(cells) - 1, 0))
     d = np.diff(cells, axis=0)
@@ -489,8 +492,8 @@ def plan_ordered(
     if not pieces:
         return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes, missed=missed)
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
-    cells, at_ends = _compress(np.concatenate(pieces), np.concatenate([[0], ends]))
-    path = cells[:, ::-1].astype(float) + 0.5
+    vertices = grid.clear.vertices(np.concatenate(pieces), grid.vertex)
+    path, at_ends = _compress(vertices, np.concatenate([[0], ends]))
     # the staircase straightened where the clearance allows (each waypoint stays a vertex)
     path = path[shortcut(path, at_ends, grid.clear, grid.clearance)]
     return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed)

@@ -62,18 +62,44 @@ def _near(src, x, y, c2, reach):  # pragma: no cover
     return False
 
 
+# Where a cell's centre is too close to the rows, the search may use another point of the
+# cell instead (its vertex, ``SourceRows.blocked``): these offsets (net px), nearest first. A
+# lane whose free width exceeds 2 C by less than a cell then has cells on its centre line
+# wherever the grid's phase puts their centres (the grid loses lanes the exact vehicle planner
+# drives, and a field resampled to another resolution keeps the lanes it had).
+_STEPS = (0.0, 0.2, -0.2, 0.4, -0.4)
+OFFSETS = np.array(sorted(((dx, dy) for dy in _STEPS for dx in _STEPS), key=lambda o: (o[0] ** 2 + o[1] ** 2, o)),
+                   np.float64)  # OFFSETS[0] is (0, 0): the centre
+
+
 @njit
-def _blocked(src, ratio, clearance, far, out):  # pragma: no cover
-    """out (H, W) bool |= the net cells whose centre lies closer than ``clearance`` (src px)
-    to a True pixel's square of ``src``; cells where ``far`` is True are skipped."""
+def _blocked(src, ratio, clearance, far, out, extra, offsets, vertex):  # pragma: no cover
+    """out (H, W) bool |= the net cells none of whose points centre + ``offsets`` (net px)
+    keeps ``clearance`` (src px) from every True pixel's square of ``src``, and ``clearance /
+    ratio`` from every True pixel's square of ``extra`` (net px) when it is not the centre;
+    vertex (H, W) int8 = the index of the first point that does (0: the centre). Cells where
+    ``far`` is True, or ``out`` already, are skipped."""
     h, w = out.shape
     c2 = clearance * clearance
     reach = int(math.ceil(clearance)) + 1
+    cn = clearance / ratio
+    cn2 = cn * cn
+    reach_n = int(math.ceil(cn)) + 1
     for i in range(h):
         for j in range(w):
             if out[i, j] or far[i, j]:
                 continue
-            if _near(src, (j + 0.5) * ratio, (i + 0.5) * ratio, c2, reach):
+            if not _near(src, (j + 0.5) * ratio, (i + 0.5) * ratio, c2, reach):
+                continue
+            found = False
+            for k in range(1, offsets.shape[0]):
+                x = j + 0.5 + offsets[k, 0]
+                y = i + 0.5 + offsets[k, 1]
+                if not _near(src, x * ratio, y * ratio, c2, reach) and not _near(extra, x, y, cn2, reach_n):
+                    vertex[i, j] = k
+                    found = True
+                    break
+            if not found:
                 out[i, j] = True
 
 
@@ -159,10 +185,11 @@ def _segment_near(src, ax, ay, bx, by, c2, reach):  # pragma: no cover
 
 
 @njit
-def _forbid(src, ratio, clearance, blocked, band, dys, dxs, out):  # pragma: no cover
+def _forbid(src, ratio, clearance, blocked, band, vertex, offsets, dys, dxs, out):  # pragma: no cover
     """out (H, W) uint8 |= bit k where the move k (dys[k], dxs[k]) between two free net cells,
     one of them in ``band``, passes closer than ``clearance`` (src px) to a True pixel's square
-    of ``src`` (exactly). Moves between cells outside the band keep it by construction."""
+    of ``src`` (exactly), from vertex to vertex (centre + offsets[vertex]). Moves between
+    cells outside the band keep it by construction."""
     h, w = blocked.shape
     c2 = clearance * clearance
     reach = int(math.ceil(clearance)) + 1
@@ -170,6 +197,8 @@ def _forbid(src, ratio, clearance, blocked, band, dys, dxs, out):  # pragma: no 
         for j in range(w):
             if blocked[i, j]:
                 continue
+            ax = (j + 0.5 + offsets[vertex[i, j], 0]) * ratio
+            ay = (i + 0.5 + offsets[vertex[i, j], 1]) * ratio
             for k in range(8):
                 ni = i + dys[k]
                 nj = j + dxs[k]
@@ -177,8 +206,9 @@ def _forbid(src, ratio, clearance, blocked, band, dys, dxs, out):  # pragma: no 
                     continue
                 if not (band[i, j] or band[ni, nj]):
                     continue
-                if _segment_near(src, (j + 0.5) * ratio, (i + 0.5) * ratio, (nj + 0.5) * ratio, (ni + 0.5) * ratio,
-                                 c2, reach):
+                bx = (nj + 0.5 + offsets[vertex[ni, nj], 0]) * ratio
+                by = (ni + 0.5 + offsets[vertex[ni, nj], 1]) * ratio
+                if _segment_near(src, ax, ay, bx, by, c2, reach):
                     out[i, j] |= np.uint8(1 << k)
 
 
@@ -193,37 +223,46 @@ class SourceRows:
     ratio: float
     extra: np.ndarray
 
-    def blocked(self, clearance: float, near_dist: np.ndarray) -> np.ndarray:
-        """(H, W) bool: the net cells whose centre lies closer than ``clearance`` net px to a
-        source row pixel's square or to an ``extra`` pixel's square. near_dist: distance
-        (net px) from each cell to the net mask's rows (``plan.astar._distance``), which lie
-        near every source row."""
+    def blocked(self, clearance: float, near_dist: np.ndarray, rescue: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(blocked, vertex): blocked (H, W) bool, the net cells no point of which (centre +
+        OFFSETS, with ``rescue``; else the centre only) keeps ``clearance`` net px from the
+        source rows' squares and from the ``extra`` pixels' squares; vertex (H, W) int8, the
+        OFFSETS index of the point a free cell's path vertex is at (0: its centre). near_dist:
+        distance (net px) from each cell to the net mask's rows (``plan.astar._distance``),
+        which lie near every source row."""
         from .astar import grow_rows
 
         out = grow_rows(self.extra, clearance)
         far = CHAMFER_SLACK * near_dist - FAR_SLACK_PX >= clearance
+        vertex = np.zeros(out.shape, np.int8)
         _blocked(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
-                 far, out)
-        return out
+                 far, out, np.ascontiguousarray(self.extra, np.bool_), OFFSETS if rescue else OFFSETS[:1], vertex)
+        return out, vertex
 
-    def forbidden(self, clearance: float, blocked: np.ndarray, near_dist: np.ndarray) -> np.ndarray:
+    def forbidden(self, clearance: float, blocked: np.ndarray, vertex: np.ndarray,
+                  near_dist: np.ndarray) -> np.ndarray:
         """(H, W) uint8: bit k of a cell set where the grid search's move k (MOVE_DY, MOVE_DX)
-        from it, between two cell centres that both keep ``clearance`` net px (``blocked``:
-        the cells that do not), passes closer to a source row pixel's square, or to an
-        ``extra`` pixel's (a move that grazes a corner). Only moves touching a cell closer than
-        sqrt(C^2 + 1/2) to the squares are checked (exactly): a segment of length L whose ends
-        are sqrt(C^2 + L^2 / 4) from a convex square keeps C from it all along."""
+        from it, between the vertices (``vertex``) of two free cells that both keep
+        ``clearance`` net px (``blocked``: the cells that do not), passes closer to a source row
+        pixel's square, or to an ``extra`` pixel's (a move that grazes a corner). Only moves
+        touching a cell closer than sqrt(C^2 + 1/2) to the squares at its centre, or whose vertex
+        is not its centre, are checked (exactly): a segment of length L whose ends are
+        sqrt(C^2 + L^2 / 4) from a convex square keeps C from it all along."""
         out = np.zeros(blocked.shape, np.uint8)
-        band = self.blocked(math.sqrt(clearance**2 + 0.5), near_dist) & ~blocked
+        band = (self.blocked(math.sqrt(clearance**2 + 0.5), near_dist, rescue=False)[0] | (vertex > 0)) & ~blocked
         if not band.any():
             return out
         blocked = np.ascontiguousarray(blocked, np.bool_)
         _forbid(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
-                blocked, band, MOVE_DY, MOVE_DX, out)
+                blocked, band, vertex, OFFSETS, MOVE_DY, MOVE_DX, out)
         if self.extra.any():
-            _forbid(np.ascontiguousarray(self.extra, np.bool_), 1.0, float(clearance), blocked, band,
+            _forbid(np.ascontiguousarray(self.extra, np.bool_), 1.0, float(clearance), blocked, band, vertex, OFFSETS,
                     MOVE_DY, MOVE_DX, out)
         return out
+
+    def vertices(self, cells: np.ndarray, vertex: np.ndarray) -> np.ndarray:
+        """(K, 2) x, y net px of the path vertices of ``cells`` (K, 2) [row, col]."""
+        return cells[:, ::-1] + 0.5 + OFFSETS[vertex[cells[:, 0], cells[:, 1]]]
 
     def segment_ok(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
         """Whether the whole segment a-b (net px) keeps ``clearance`` net px from the source

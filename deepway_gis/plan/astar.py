@@ -357,7 +357,7 @@ def grow_rows(rows: np.ndarray, clearance: float) -> np.ndarray:
     rows = np.asarray(rows, bool)
     dy, dx = edge_offsets(clearance)
     if len(dy) == 1:
-        return rows
+        return rows.copy()  # a new array, as below (callers mark more cells in it)
     r = int(np.abs(dy).max())
     element = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
     element[dy + r, dx + r] = 1
@@ -494,7 +494,9 @@ def plan_ordered(
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
     vertices = grid.clear.vertices(np.concatenate(pieces), grid.vertex)
     path, at_ends = _compress(vertices, np.concatenate([[0], ends]))
-    # the staircase straightened where the clearance allows (each waypoint stays a vertex)
-    path = path[shortcut(path, at_ends, grid.clear, grid.clearance)]
+    # the staircase straightened where the clearance allows (each waypoint stays a vertex);
+    # below half a px (the paper's protocol, a path through free pixels) it stays as searched
+    if grid.clearance >= 0.5:
+        path = path[shortcut(path, at_ends, grid.clear, grid.clearance)]
     return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed)
 

@@ -59,6 +59,11 @@ def evaluate(
                                             "with it, as `deepway plan` does (default: the satellite set's "
                                             "mean, 0.243).")] = 0.243,
     clearance: Clearance = None,
+    planner_name: Annotated[str, typer.Option("--planner", help="grid: the A* path on the rows grown by the "
+                                              "clearance (the default, as `deepway plan`); vehicle: the "
+                                              "vehicle planner, its clearance measured against the masks' "
+                                              "pixels as `deepway plan` measures it against the raster's "
+                                              "(--clearance does not choose it here).")] = "grid",
     overwrite: Overwrite = False,
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -66,13 +71,16 @@ def evaluate(
     def body():
         from deepway_gis.atomic import check_writable, write_text
         from deepway_gis.config import DEFAULT
+        from deepway_gis.errors import InputError
         from deepway_gis.learn.evaluate import count_images, evaluate_dataset, model_detector, pipeline_planner
 
         if json_out is not None:
             check_writable([json_out], overwrite)
         check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px)
+        if planner_name not in ("grid", "vehicle"):
+            raise InputError(f"--planner must be grid or vehicle, got {planner_name}")
         robot = replace(DEFAULT.robot, clearance_m=clearance) if clearance is not None else None
-        config = DEFAULT.with_(conf_threshold=conf_threshold, robot=robot)
+        config = DEFAULT.with_(conf_threshold=conf_threshold, robot=robot, planner=planner_name)
         model_det = None if gt_as_prediction else model_detector(model, scale, target_spacing)
         scale_used = None if gt_as_prediction else scale
         planner = None if no_plan else pipeline_planner(config)
@@ -99,7 +107,8 @@ def evaluate(
         if json_out is not None:
             import json
 
-            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.robot.clearance)
+            doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.robot.clearance,
+                       planner=config.planner)
             write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)

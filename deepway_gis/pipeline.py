@@ -96,7 +96,7 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
     per net px; ``part``: a ``blocks.FieldPart`` or None), with the gaps ``bridge_gaps``
     closed (``bridged & ~mask``, net px) added, cut to the part's polygon like the mask."""
     from .field.raster import read_mask_cover
-    from .vehicle.turns import FineRows, fine_factor
+    from .vehicle.turns import fine_factor
 
     f = fine_factor(mask.shape, m_per_px)
     shape = (mask.shape[0] * f, mask.shape[1] * f)
@@ -106,10 +106,32 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
         from .field.parcels import polygon_mask
 
         rows &= polygon_mask(part.polygon, part.window, shape, ratio / f)
+    return _fine_rows(rows, valid, f, mask, bridged, whole=window is None)
+
+
+def source_fine_rows(source: np.ndarray, ratio: float, mask: np.ndarray, bridged: np.ndarray,
+                     m_per_px: float | None = None, source_valid: np.ndarray | None = None):
+    """``vehicle_fine_rows`` of a source mask in memory (``deepway evaluate``: the dataset's
+    mask after ``--resample``, (H, W) bool, True = row; source_valid: its mapped px or None,
+    all): the same covering (``field.raster.mask_cover``) at ``ratio`` src px per net px of
+    ``mask``, with the gaps bridged on the net mask added."""
+    from .field.raster import mask_cover
+    from .vehicle.turns import fine_factor
+
+    f = fine_factor(mask.shape, m_per_px)
+    rows, valid = mask_cover(source, source_valid, (mask.shape[0] * f, mask.shape[1] * f), ratio / f)
+    return _fine_rows(rows, valid, f, mask, bridged, whole=True)
+
+
+def _fine_rows(rows: np.ndarray, valid: np.ndarray, f: int, mask: np.ndarray, bridged: np.ndarray, whole: bool):
+    """``turns.FineRows`` of the covered source rows and mapped sub-cells, with the bridged
+    gaps added; valid None when the whole raster is planned and every sub-cell is mapped."""
+    from .vehicle.turns import FineRows
+
     added = bridged & ~mask
     if added.any():
         rows |= np.repeat(np.repeat(added, f, axis=0), f, axis=1)
-    if window is None and valid.all():
+    if whole and valid.all():
         valid = None
     return FineRows(rows, valid, f)
 
@@ -149,9 +171,10 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
-                    spacing_px: float | None = None) -> PlannedPath:
-    """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores)."""
-    return plan_vehicle(mask, detections, config, scale, spacing_px).planned()
+                    spacing_px: float | None = None, fine_rows=None) -> PlannedPath:
+    """``plan_vehicle``'s path as a ``PlannedPath`` (what ``deepway evaluate`` scores);
+    fine_rows: as ``plan_vehicle``'s (``source_fine_rows`` for a mask in memory)."""
+    return plan_vehicle(mask, detections, config, scale, spacing_px, fine_rows=fine_rows).planned()
 
 
 def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,

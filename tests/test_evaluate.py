@@ -246,3 +246,60 @@ def test_resample_scales_masks_and_labels_and_scores_in_dataset_px(dataset):
     assert int(np.sum(coarse[25, 1:] & ~coarse[25, :-1])) == 6
     with pytest.raises(InputError):
         evaluate_dataset(dataset, None, resample=0.0)
+
+
+def test_the_vehicle_planner_measures_against_the_source_mask_as_deepway_plan(dataset, tmp_path, monkeypatch):
+    # deepway evaluate's vehicle planner gets the fine rows deepway plan builds from the raster
+    # (pipeline.vehicle_fine_rows): the source mask's px covered on the drivable sub-cells at
+    # the same ratio, not the net px mask's
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from deepway_gis.config import DEFAULT
+    from deepway_gis.field.raster import open_field
+    from deepway_gis.pipeline import vehicle_fine_rows
+    from deepway_gis.rows.scale import resample_mask
+    from deepway_gis.vehicle import coverage
+
+    seen = []
+    plan_field_path = coverage.plan_field_path
+
+    def spy(mask, det, config, m_per_px, valid=None, spacing_px=None, fine_rows=None):
+        seen.append((mask, m_per_px, fine_rows))
+        return plan_field_path(mask, det, config, m_per_px, valid, spacing_px, fine_rows)
+
+    monkeypatch.setattr(coverage, "plan_field_path", spy)
+    config = DEFAULT.with_(planner="vehicle")
+    res = evaluate_dataset(dataset, None, planner=evaluate.pipeline_planner(config), config=config,
+                           scaler=lambda spacing: 0.8)
+    assert len(seen) == 3 and res.coverage > 0.9
+    for i, (mask, m_per_px, fine) in enumerate(seen):
+        source = _field(N_ROWS[i])[0]
+        np.testing.assert_array_equal(mask, resample_mask(source, 0.8))
+        assert m_per_px == pytest.approx(0.243 / 0.8)
+        tif = tmp_path / f"img{i}.tif"
+        with rasterio.open(tif, "w", driver="GTiff", width=100, height=100, count=1, dtype="uint8",
+                           crs="EPSG:32632", transform=from_origin(5e5, 5e6, 0.243, 0.243)) as ds:
+            ds.write(source.astype(np.uint8)[None])
+        want = vehicle_fine_rows(open_field(tif), None, 1.25, mask, mask, m_per_px)
+        assert fine is not None and fine.factor == want.factor
+        np.testing.assert_array_equal(fine.rows, want.rows)
+        assert (fine.valid is None) == (want.valid is None)
+        if want.valid is not None:
+            np.testing.assert_array_equal(fine.valid, want.valid)
+    # the grid planner needs none
+    seen.clear()
+    evaluate_dataset(dataset, None, planner=evaluate.pipeline_planner(DEFAULT), limit=1)
+    assert seen == []
+
+
+def test_cli_planner_option(dataset, tmp_path):
+    out = tmp_path / "ev.json"
+    res = runner.invoke(app, ["evaluate", str(dataset), "--gt-as-prediction", "--planner", "vehicle", "--quiet",
+                              "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    data = json.loads(out.read_text())
+    assert data["planner"] == "vehicle" and data["coverage"] > 0.9
+    res = runner.invoke(app, ["evaluate", str(dataset), "--gt-as-prediction", "--planner", "dubins"])
+    assert res.exit_code == 2 and "--planner must be grid or vehicle" in res.output
+    assert len(res.output.strip().splitlines()) == 1

@@ -359,3 +359,35 @@ def test_enlarged_and_mixed_reads(tmp_path):
     mixed, _ = field.read_mask(info, out_shape=(20, 60))
     expect = np.repeat(m[0::2] | m[1::2], 2, axis=1)
     np.testing.assert_array_equal(mixed, expect)
+
+
+@pytest.mark.parametrize("ratio", [800 / 554 * 1.0002, 1 / 0.6923394606663064, 0.37, 2.5])
+def test_a_read_at_a_ratio_bins_both_axes_by_it(tmp_path, ratio):
+    # net = src / ratio on both axes (georef.NetGrid), as scale.resample_mask: a read whose
+    # rows were binned at height / out_h instead moved them by up to a fifth of a src px
+    from deepway_gis.rows.scale import resample_mask
+
+    rng = np.random.default_rng(11)
+    m = rng.random((800, 120)) < 0.2
+    info = field.open_field(write_tif(tmp_path / "r.tif", m.astype(np.uint8)))
+    occ, valid = field.read_mask(info, ratio=ratio)
+    np.testing.assert_array_equal(occ, resample_mask(m, 1 / ratio))
+    assert valid.all()
+
+
+@pytest.mark.parametrize("ratio", [0.125, 0.3, 1.0, 1.7])
+def test_mask_cover_is_read_mask_cover_of_an_array(tmp_path, ratio, monkeypatch):
+    rng = np.random.default_rng(4)
+    m = (rng.random((90, 70)) < 0.1).astype(np.uint8)
+    m[:5, :9] = 255  # nodata
+    info = field.open_field(write_tif(tmp_path / "c.tif", m, nodata=255))
+    shape = (int(np.ceil(90 / ratio)) + 3, int(np.ceil(70 / ratio)) + 2)  # past the edge too
+    monkeypatch.setattr(field, "STRIP_PIXELS", 70 * 9)  # several strips
+    rows_a, valid_a = field.read_mask_cover(info, None, shape, ratio)
+    rows_b, valid_b = field.mask_cover(m == 1, m != 255, shape, ratio)
+    np.testing.assert_array_equal(rows_a, rows_b)
+    np.testing.assert_array_equal(valid_a, valid_b)
+    assert rows_b.any() and not valid_b.all()
+    rows_c, valid_c = field.mask_cover(m == 1, None, shape, ratio)  # every src px mapped
+    np.testing.assert_array_equal(rows_c, rows_b)
+    assert valid_c.sum() > valid_b.sum()

@@ -328,7 +328,10 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     n_rows = out_h if shrink_rows else height
     # Strips end on output-row boundaries when shrinking, so each strip is shrunk along y
     # (fast, contiguous) before x.
-    bounds = np.append(_shrink_starts(height, height / out_h, out_h), height) if shrink_rows else np.arange(height + 1)
+    # src rows by their centres at ry src px per output row: with ``ratio``, the same on both
+    # axes as ``scale.resample_mask`` (not height / out_h, which differs from it by up to a
+    # fifth of a src px at the far edge and moved rows against the georeference)
+    bounds = np.append(_shrink_starts(height, ry, out_h), height) if shrink_rows else np.arange(height + 1)
     occ = np.empty((n_rows, out_w), bool)
     val = np.empty((n_rows, out_w), bool)
     rows_per_strip = max(1, STRIP_PIXELS // max(1, width))
@@ -350,7 +353,7 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     except RasterioError as exc:
         raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
     if out_h > height:
-        occ, val = (resample_axis(a, 0, height / out_h, out_h) for a in (occ, val))
+        occ, val = (resample_axis(a, 0, ry, out_h) for a in (occ, val))
     return occ, val
 
 
@@ -383,11 +386,42 @@ def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int
 
     What the vehicle planner's clearance is measured against (issue 17): the ``net px``
     mask resamples rows by their centres (a row can grow or shrink by a pixel), this grid
-    covers them. Read in strips like ``read_mask``: memory is one strip plus the output."""
+    covers them. Read in strips like ``read_mask``: memory is one strip plus the output.
+    ``mask_cover`` is the same for a mask in memory."""
     path = Path(info.path)
     win = Window(0, 0, info.width, info.height) if window is None else window
     col_off, row_off = int(win.col_off), int(win.row_off)
     width, height = int(win.width), int(win.height)
+    try:
+        with _open(path) as ds:
+            def read(s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
+                strip = Window(col_off, row_off + s0, width, s1 - s0)
+                return _classify(ds, ds.read(1, window=strip), strip, info)
+
+            return _cover(read, height, width, out_shape, ratio)
+    except RasterioError as exc:
+        raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+
+
+def mask_cover(occupied: np.ndarray, valid: np.ndarray | None, out_shape: tuple[int, int],
+               ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """``read_mask_cover`` of a src px mask in memory: occupied (H, W) bool, valid (H, W) bool
+    or None (every px mapped); the same covering, strip by strip (``deepway evaluate``, whose
+    masks are arrays, measures the vehicle's clearance against the rows as ``deepway plan``)."""
+    occupied = np.asarray(occupied, bool)
+    height, width = occupied.shape
+
+    def read(s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
+        v = np.ones((s1 - s0, width), bool) if valid is None else np.asarray(valid[s0:s1], bool)
+        return occupied[s0:s1], v
+
+    return _cover(read, height, width, out_shape, ratio)
+
+
+def _cover(read, height: int, width: int, out_shape: tuple[int, int],
+           ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """The covering of ``read_mask_cover`` for a src grid of height x width px whose
+    (occupied, valid) rows s0 .. s1 - 1 ``read(s0, s1)`` gives."""
     out_h, out_w = int(out_shape[0]), int(out_shape[1])
     # output pixels that start inside the window (the rest overlap nothing)
     n_h = min(out_h, max(0, math.ceil(height / ratio)))
@@ -399,19 +433,14 @@ def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int
     rlo, rhi = _cover_ranges(height, ratio, n_h)
     clo, chi = _cover_ranges(width, ratio, n_w)
     per_strip = max(1, int(STRIP_PIXELS // max(1, width) / max(ratio, 1.0)))  # output rows at once
-    try:
-        with _open(path) as ds:
-            for k0 in range(0, n_h, per_strip):
-                k1 = min(n_h, k0 + per_strip)
-                s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1
-                strip = Window(col_off, row_off + s0, width, s1 - s0)
-                o, v = _classify(ds, ds.read(1, window=strip), strip, info)
-                o &= v
-                o = _or_ranges(_or_ranges(o, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
-                bad = _or_ranges(_or_ranges(~v, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
-                rows[k0:k1, :n_w], valid[k0:k1, :n_w] = o, ~bad
-    except RasterioError as exc:
-        raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+    for k0 in range(0, n_h, per_strip):
+        k1 = min(n_h, k0 + per_strip)
+        s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1
+        o, v = read(s0, s1)
+        o = o & v
+        o = _or_ranges(_or_ranges(o, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
+        bad = _or_ranges(_or_ranges(~v, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
+        rows[k0:k1, :n_w], valid[k0:k1, :n_w] = o, ~bad
     return rows, valid
 
 

@@ -41,8 +41,23 @@ from ..types import NET_POSITION, Detections, PlannedPath
 RAW_CONF = 0.1  # detections are taken above the lowest t_c of the AP curve (paper)
 
 Detector = Callable[[np.ndarray], Detections]
-# mask (net px), detections, metres per net px, row spacing in net px (None: not measured)
-Planner = Callable[[np.ndarray, Detections, float, float | None], PlannedPath]
+
+
+@dataclass(frozen=True)
+class PlanSource:
+    """What a net mask was made from, for a planner that measures against the source rows
+    (the vehicle planner, as ``deepway plan`` measures them against the raster's pixels):
+    source (H, W) bool, the dataset mask after ``--resample`` (True = row); ratio: source px
+    per net px (both axes); unbridged: the net mask before gap bridging."""
+
+    source: np.ndarray
+    ratio: float
+    unbridged: np.ndarray
+
+
+# mask (net px), detections, metres per net px, row spacing in net px (None: not measured),
+# the source the net mask was made from
+Planner = Callable[[np.ndarray, Detections, float, float | None, PlanSource], PlannedPath]
 Scaler = Callable[[float], float]  # row spacing (px of the pipeline's input) -> net px per input px
 
 # --resample's range: 1/8 makes the public set's 800 px masks 100 px (rows about 1.3 px
@@ -184,7 +199,8 @@ def evaluate_dataset(
     suppression); None evaluates the ground truth as prediction. annotation: CSV name in the
     folder or a path (default waypoints.csv); placement: the annotation's convention
     ("paper" / "followup"), default from its name; model_placement: the detector's (e.g.
-    ``Detector.metadata["placement"]``). planner: mask, Detections -> PlannedPath, called with
+    ``Detector.metadata["placement"]``). planner: mask, Detections, metres per net px, row
+    spacing (net px), ``PlanSource`` -> PlannedPath, called with
     the detections above t_c = ``config.conf_threshold`` after suppression at d_c; CS is
     scored against the rows of the ground truth. progress(done, total) after each image.
     model_thresholds: the model's own (t_c, d_c) from its metadata (``Detector.conf_threshold``,
@@ -230,6 +246,7 @@ def evaluate_dataset(
         factor = 1.0 if scaler is None or spacing is None else float(scaler(spacing))
         t = _lap(stages, cpu, "spacing", t)
         net = source if abs(factor - 1.0) < NO_RESAMPLE_TOLERANCE else resample_mask(source, factor)
+        plan_source = PlanSource(source, 1.0 if net is source else 1.0 / factor, net)
         to_net = fxy * (factor if net is not source else 1.0)  # dataset px -> net px, per axis
         spacing_px[rec.name] = spacing
         factors[rec.name] = float(to_net[0] / fxy[0])
@@ -254,7 +271,7 @@ def evaluate_dataset(
             kept = suppress(_above(det, tc), config.suppression_px)  # d_c in net px, as deepway plan
             try:
                 path = planner(net, kept, m_per_px / float(np.mean(to_net)),
-                               None if spacing is None else spacing * factors[rec.name])
+                               None if spacing is None else spacing * factors[rec.name], plan_source)
             except DeepwayError as exc:
                 failures[rec.name] = str(exc)
             if path is not None and path.left_out:  # the masks have no georeference: positions in px
@@ -408,11 +425,17 @@ def model_detector(model_path=None, scale: str = "auto", target_spacing: float |
 def pipeline_planner(config: Config = DEFAULT) -> Planner:
     """``deepway plan``'s ordering and planning (``pipeline.plan_detections``): each net mask is
     planned at its own metres per px (so the clearance and the vehicle in metres are the ones
-    ``deepway plan`` uses) with the row spacing measured once."""
-    from ..pipeline import plan_detections
+    ``deepway plan`` uses) with the row spacing measured once; the vehicle planner
+    (``config.planner``) measures its clearance against the source mask's pixels
+    (``pipeline.source_fine_rows``), as ``deepway plan`` against the raster's."""
+    from ..pipeline import plan_detections, source_fine_rows
     from ..rows.scale import FieldScale
 
-    def planner(mask: np.ndarray, det: Detections, m_per_px: float, spacing_px: float | None) -> PlannedPath:
-        return plan_detections(mask, det, config, FieldScale(m_per_px), spacing_px)
+    def planner(mask: np.ndarray, det: Detections, m_per_px: float, spacing_px: float | None,
+                source: PlanSource | None = None) -> PlannedPath:
+        fine_rows = None
+        if config.planner == "vehicle" and source is not None:
+            fine_rows = source_fine_rows(source.source, source.ratio, source.unbridged, mask, m_per_px)
+        return plan_detections(mask, det, config, FieldScale(m_per_px), spacing_px, fine_rows)
 
     return planner

@@ -57,6 +57,13 @@ EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
 MEDIAL_STEP_PX = 1.0
 MEDIAL_HALF_SPACINGS = 0.5
 MEDIAL_MAX_VERTICES = 10  # more: the lane is too tight to drive smoothly (each is a mission item)
+# a curved lane's medial polyline (``_medial_along``): its search path, smoothed over this many
+# spacings (sigma), is the reference the cross-sections are taken along
+MEDIAL_REF_SPACINGS = 0.25
+# a search through the whole grid counts as the lane's only when this share of it (away from
+# the ends) runs in the lane's own corridor: a corridor the ordering cut in two keeps most of
+# it; a path round the field's outer row, or along the headland, keeps none
+SEGMENT_OWN_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -184,6 +191,17 @@ def _outwards(p: np.ndarray, away: np.ndarray, free: turns.DrivableArea, reach: 
     return pts[k] if d[k] <= reach / 2 else None
 
 
+def _own_share(cells: np.ndarray, lanes: LaneMap, label: int, p: np.ndarray, q: np.ndarray) -> float:
+    """The share of the cells (K, 2) [row, col] of a path from p to q (x, y px) farther than
+    a row spacing from both ends that lie in the corridor ``label`` (1 when none is that far)."""
+    xy = cells[:, ::-1] + 0.5
+    r = lanes.spacing
+    mid = (np.hypot(*(xy - p).T) > r) & (np.hypot(*(xy - q).T) > r)
+    if not mid.any():
+        return 1.0
+    return float(np.mean(lanes.labels[cells[mid, 0], cells[mid, 1]] == label))
+
+
 def _line_cells(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(K, 2) [row, col] of the pixels the polyline xy (net px) passes, sampled every
     quarter px, in order, inside ``shape``."""
@@ -279,12 +297,29 @@ class CoveragePlanner:
                                    np.zeros(0, int), self.spacing), 0
         # the lane's corridor, then the band along p-q (a waypoint's corridor label can be
         # the neighbouring lane's: its path would drive that lane)
+        searched = []  # (search path, the corridor label it was kept in)
         for lab in (label, 0) if label > 0 else (0,):
             cells = self.grid.lane(p2, q2, lanes, lab, self.weight)
             if cells is None:
                 continue
-            line = self._centre_line(np.vstack([p2, cells[:, ::-1] + 0.5, q2]))
+            raw = np.vstack([p2, cells[:, ::-1] + 0.5, q2])
+            line = self._centre_line(raw)
             if line is not None:
+                return line
+            searched.append((raw, lab))
+        if not searched:
+            # as the grid planner: a search through the whole grid (a corridor cut in two by the
+            # ordering, a lane bending out of the band); ``lane_line`` then refuses a line that
+            # runs mostly along other lanes' corridors
+            cells = self.grid.segment(p2, q2, self.weight)
+            if cells is not None and (label <= 0 or _own_share(cells, lanes, label, p2, q2) >= SEGMENT_OWN_SHARE):
+                searched.append((np.vstack([p2, cells[:, ::-1] + 0.5, q2]), 0))
+        # the middle of the drivable sub-cells across the lane, along its search path: a
+        # curved lane or one too tight for a smoothed path at the clearance plus the tolerance
+        for raw, lab in searched:
+            line = self._medial_along(raw, lanes, lab)
+            if line is not None:
+                self.exact_lines.add(id(line))
                 return line
         if self.radius <= 0:
             # a pivoting vehicle may drive a search path itself (also between ends the
@@ -304,12 +339,42 @@ class CoveragePlanner:
         if length < 2 * MEDIAL_STEP_PX:
             return None
         u = d / length
-        n = np.array([-u[1], u[0]])
-        f = self.exact.factor
         t = np.append(np.arange(0.0, length, MEDIAL_STEP_PX), length)
+        base = p + t[:, None] * u
+        normal = np.broadcast_to(np.array([-u[1], u[0]]), base.shape)
+        return self._medial(base, normal, t, lanes, label, MEDIAL_MAX_VERTICES)
+
+    def _medial_along(self, raw: np.ndarray, lanes, label: int) -> np.ndarray | None:
+        """``_medial_line`` with cross-sections along a search path (K, 2) px from one lane
+        end to the other (smoothed over MEDIAL_REF_SPACINGS as a reference only: it need not
+        be drivable) instead of the straight line between the ends: a curved lane, whose
+        middle leaves any straight band, or a lane whose search path bends round a pinch.
+        Every chord of the result is drivable in the exact area and every vertex stays; its
+        vertex count is what the chords need (the longest drivable chord from each vertex)."""
+        ref = _arc_resample(raw, MEDIAL_STEP_PX)
+        if len(ref) < 3:
+            return None
+        ref = _smooth(ref, MEDIAL_REF_SPACINGS * self.spacing / MEDIAL_STEP_PX)
+        seg = np.hypot(*np.diff(ref, axis=0).T)
+        t = np.concatenate([[0.0], np.cumsum(seg)])
+        tangent = np.gradient(ref, axis=0)
+        norm = np.hypot(*tangent.T)
+        if not (norm > 1e-9).all():
+            return None
+        tangent /= norm[:, None]
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        return self._medial(ref, normal, t, lanes, label, len(ref))
+
+    def _medial(self, base: np.ndarray, normal: np.ndarray, t: np.ndarray, lanes, label: int,
+                max_vertices: int) -> np.ndarray | None:
+        """The medial polyline of ``_medial_line`` on stations ``base`` (T, 2) px with unit
+        cross-section directions ``normal`` (T, 2) at arc lengths ``t`` (T,) along the lane;
+        None when a station's drivable run is lost, or the line needs over ``max_vertices``."""
+        f = self.exact.factor
+        length = float(t[-1])
         half = MEDIAL_HALF_SPACINGS * self.spacing
         s = np.arange(-np.floor(half * f), np.floor(half * f) + 1) / f  # across, a sub-cell apart
-        pts = p + t[:, None, None] * u + s[None, :, None] * n  # (T, S, 2)
+        pts = base[:, None, :] + s[None, :, None] * normal[:, None, :]  # (T, S, 2)
         ok = self._ok(pts.reshape(-1, 2)).reshape(len(t), len(s))
         if label > 0:  # in the lane's corridor, or (where the lane meets the headland) near an end
             col = np.clip(np.floor(pts[..., 0]).astype(np.int64), 0, lanes.labels.shape[1] - 1)
@@ -322,17 +387,22 @@ class CoveragePlanner:
         mid = np.empty(len(t))
         lo_run, hi_run = np.empty(len(t)), np.empty(len(t))
         lo_prev = hi_prev = centre
+        gap = max(1, f // 2)  # sub-cells: half a px
         for i in range(len(t)):
-            runs = _runs(ok[i])
-            # the run overlapping the previous station's, the widest if several
-            runs = [(a, b) for a, b in runs if a <= hi_prev and b >= lo_prev]
+            all_runs = _runs(ok[i])
+            # the run overlapping the previous station's, the widest if several; else one
+            # within half a px of it (a lane narrower than a px running across the stations
+            # diagonally; ``_split`` checks every chord)
+            runs = [(a, b) for a, b in all_runs if a <= hi_prev and b >= lo_prev]
+            if not runs:
+                runs = [(a, b) for a, b in all_runs if a <= hi_prev + gap and b >= lo_prev - gap]
             if not runs:
                 return None
             a, b = max(runs, key=lambda r: r[1] - r[0])
             mid[i] = s[(a + b) // 2] if (a + b) % 2 == 0 else 0.5 * (s[(a + b) // 2] + s[(a + b) // 2 + 1])
             lo_prev, hi_prev = a, b
             lo_run[i], hi_run[i] = s[a], s[b]
-        mid[0] = mid[-1] = 0.0  # the ends are p and q
+        mid[0] = mid[-1] = 0.0  # the ends are the first and last stations
         # smoothed along the lane (over one spacing), inside each station's run: fewer
         # vertices; else the middles themselves
         options = []
@@ -343,12 +413,12 @@ class CoveragePlanner:
                 kernel = np.ones(2 * k + 1) / (2 * k + 1)
                 across = np.clip(np.convolve(np.pad(mid, k, mode="edge"), kernel, mode="valid"), lo_run, hi_run)
                 across[0] = across[-1] = 0.0
-            options.append(p + t[:, None] * u + across[:, None] * n)
+            options.append(base + across[:, None] * normal)
         # mixing the options can lead to a vertex from which no station is reachable: then
         # each option alone, the middles last
         for opts in (options, *([o] for o in options)):
             line = self._split(opts)
-            if line is not None and len(line) <= MEDIAL_MAX_VERTICES:
+            if line is not None and len(line) <= max_vertices:
                 return line
         return None  # too tight for a line of few vertices: left out, not a zigzag mission
 

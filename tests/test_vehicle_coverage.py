@@ -101,6 +101,28 @@ def test_curved_field():
     _check_drive(mask, vp, idx, lines, 2.0, 4.0)
 
 
+@pytest.mark.parametrize("radius", [0.0, 4.0])
+def test_a_curved_lane_narrow_at_the_clearance_gets_a_centre_line(radius):
+    """The curved field at a clearance of 3.25 px: every lane's drivable band is a px or two
+    wide, connected from end to end. No straight line fits, the Gaussian-smoothed search
+    path leaves the band (it kept 1 of 7 lanes); the middle of the band's cross-sections
+    along the search path (``_medial_along``) keeps the clearance, with few vertices."""
+    mask, a, b = curved_field()
+    vp, idx = _plan(mask, a, b, clearance=3.25, radius=radius)
+    assert vp.lanes_planned == 7 and not vp.left_out
+    for _, i, j in vp.lanes:  # a quarter arc of 180-300 px: a vertex every 10 px or more
+        assert np.count_nonzero((idx >= i) & (idx <= j)) <= 24
+    centre = np.array([270.0, 270.0])
+    t = np.linspace(np.pi, 1.5 * np.pi, 60)
+    lines = [centre + (110 + 12 * (k + 0.5)) * np.column_stack([np.cos(t), np.sin(t)]) for k in range(7)]
+    if radius > 0:
+        _check_drive(mask, vp, idx, lines, 3.25, radius)
+    else:  # every mission vertex and the legs between them keep the clearance
+        legs = np.vstack([np.linspace(p, q, 200) for p, q in zip(vp.xy[idx][:-1], vp.xy[idx][1:])])
+        assert row_edge_distance(legs, mask).min() >= 3.25
+        assert (lane_passes(legs, lines, 12.0) == 1).all()
+
+
 def test_clearance_too_large_leaves_the_lanes_out():
     mask, a, b = straight_field()
     vp, _ = _plan(mask, a, b, clearance=5.5, radius=4.0)  # rows 12 px apart, 2 px thick

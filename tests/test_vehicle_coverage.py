@@ -179,3 +179,28 @@ def test_headland_band_off_the_raster():
     assert row_edge_distance(car.xy, mask).max() <= 20 + 2  # within the band (and the car's error)
     with pytest.raises(InputError, match="--headland 100 m adds more ground"):
         coverage.plan_field_path(mask, det, config.with_(headland_m=100.0), 0.01, spacing_px=12.0)
+
+
+def test_a_lane_thinner_than_its_cross_sections_is_found_on_its_sub_cells():
+    """``_fine_lane``: drivable sub-cells one wide, a 4-connected staircase across the px grid
+    (what is left of a lane pinched by ragged rows at the clearance): an A* path on them,
+    in chords drivable all along; cut once, no line."""
+    f, n = 4, 40
+    fine = np.zeros((n * f, n * f), bool)
+    y = 20 * f
+    for x in range(5 * f, 35 * f):  # a step up every 8 sub-cells, then along
+        fine[y, x] = True
+        if x % 8 == 7:
+            fine[y - 1, x] = True
+            y -= 1
+    free = turns.DrivableArea(fine, f)
+    planner = coverage.CoveragePlanner(free, 12.0, 0.0, False, 4.0, 1.2)
+    p = np.array([5 * f + 0.5, 20 * f + 0.5]) / f
+    q = np.array([35 * f - 0.5, y + 0.5]) / f
+    line = planner._fine_lane(np.stack([p, q]))
+    assert line is not None and np.allclose(line[0], p) and np.allclose(line[-1], q)
+    # every chord as the planner checks it (samples 0.25 px apart)
+    assert all(turns.collision_free(coverage._dense(line[i : i + 2]), free) for i in range(len(line) - 1))
+    assert len(line) <= 40
+    fine[:, 20 * f] = False
+    assert planner._fine_lane(np.stack([p, q])) is None

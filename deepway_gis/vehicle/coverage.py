@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from ..order.lanes import LaneMap
@@ -64,6 +65,9 @@ MEDIAL_REF_SPACINGS = 0.25
 # the ends) runs in the lane's own corridor: a corridor the ordering cut in two keeps most of
 # it; a path round the field's outer row, or along the headland, keeps none
 SEGMENT_OWN_SHARE = 0.5
+# a lane too thin for cross-sections (``_fine_lane``): its sub-cells' own path, searched within
+# this many spacings of its search path
+FINE_TUBE_SPACINGS = 0.5
 
 
 @dataclass(frozen=True)
@@ -321,6 +325,13 @@ class CoveragePlanner:
             if line is not None:
                 self.exact_lines.add(id(line))
                 return line
+        # a lane whose drivable sub-cells are connected but too thin for any cross-section
+        # to find them all along: their own A* path, in a tube round the search path
+        for raw, _ in searched:
+            line = self._fine_lane(raw)
+            if line is not None:
+                self.exact_lines.add(id(line))
+                return line
         if self.radius <= 0:
             # a pivoting vehicle may drive a search path itself (also between ends the
             # ordering paired across lanes, as the A* planner drove them)
@@ -364,6 +375,51 @@ class CoveragePlanner:
         tangent /= norm[:, None]
         normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
         return self._medial(ref, normal, t, lanes, label, len(ref))
+
+    def _fine_lane(self, raw: np.ndarray) -> np.ndarray | None:
+        """A polyline (K, 2) px from the first to the last point of the search path ``raw``
+        through drivable sub-cells of the exact area within FINE_TUBE_SPACINGS of that path
+        (an A* path on those sub-cells, pulled to the middle of them), as few chords as
+        drivable (``_split`` over the path smoothed over half a spacing and the path itself);
+        None when the sub-cells do not connect the ends. Every chord is drivable in the exact
+        area: the mission keeps every vertex."""
+        from ..plan.astar import Grid
+
+        f = self.exact.factor
+        h, w = self.exact.fine.shape
+        r = FINE_TUBE_SPACINGS * self.spacing
+        lo = np.floor((raw.min(axis=0) - r) * f).astype(int).clip(0, [w, h])
+        hi = np.ceil((raw.max(axis=0) + r) * f).astype(int).clip(0, [w, h])
+        win = self.exact.fine[lo[1] : hi[1], lo[0] : hi[0]]
+        if win.size == 0:
+            return None
+        # the tube: sub-cells within r of the search path (its dense samples, as a mask)
+        tube = np.zeros(win.shape, np.uint8)
+        pts = np.round((_arc_resample(raw, 0.5) * f - lo)).astype(np.int32)
+        cv2.polylines(tube, [pts.reshape(-1, 1, 2)], False, 1, thickness=max(1, int(2 * r * f)))
+        allowed = win & (tube > 0)
+        origin = lo / f
+        p, q = raw[0], raw[-1]
+        s_cell = np.floor((p - origin) * f).astype(int)[::-1]
+        g_cell = np.floor((q - origin) * f).astype(int)[::-1]
+        shape = np.array(allowed.shape)
+        if not ((0 <= s_cell).all() and (s_cell < shape).all() and (0 <= g_cell).all() and (g_cell < shape).all()):
+            return None
+        if not (allowed[tuple(s_cell)] and allowed[tuple(g_cell)]):
+            return None
+        parts = cv2.connectedComponents(allowed.astype(np.uint8), connectivity=4)[1]
+        if parts[tuple(s_cell)] != parts[tuple(g_cell)]:
+            return None  # not connected: no search
+        grid = Grid(~allowed, 0.0, self._grid_args[0], self._grid_args[1] * f)
+        cells = grid.segment((p - origin) * f, (q - origin) * f, self.weight)
+        if cells is None:
+            return None
+        path = np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
+        if not self._ok(_dense(path)).all():
+            return None
+        path = _arc_resample(path, 1.0 / f)
+        options = [_smooth(path, 0.5 * self.spacing * f), path]
+        return self._split(options)
 
     def _medial(self, base: np.ndarray, normal: np.ndarray, t: np.ndarray, lanes, label: int,
                 max_vertices: int) -> np.ndarray | None:

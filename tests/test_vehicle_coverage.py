@@ -204,3 +204,28 @@ def test_a_lane_thinner_than_its_cross_sections_is_found_on_its_sub_cells():
     assert len(line) <= 40
     fine[:, 20 * f] = False
     assert planner._fine_lane(np.stack([p, q])) is None
+
+
+def test_a_pivoting_vehicle_backs_out_of_a_lane_closed_at_its_far_end():
+    """Lane 3 of the straight field closed by a bar across it before the rows' tips, its
+    exit end before the bar; at a clearance of 4 px no px cell is drivable all over and the
+    lanes' ends are 140 px apart through the lane: no pivot turn leaves the pocket (lane 3
+    was left out). The vehicle drives lane 3 back to its entry and turns there."""
+    import cv2
+
+    mask, a, b = straight_field()
+    m = mask.astype(np.uint8)
+    cv2.line(m, (190, 114), (190, 126), 1, 2)  # across lane 3 (rows 3, 4 at y 113-115, 125-127)
+    mask = m > 0
+    b = b.copy()
+    b[3, 0] = 183.0  # its end detected before the bar
+    vp, idx = _plan(mask, a, b, clearance=4.0, radius=0.0)
+    assert vp.lanes_planned == 7 and not vp.left_out
+    assert vp.lanes[:, 0].tolist() == list(range(7))
+    (_, i3, j3), (_, i4, _) = vp.lanes[3], vp.lanes[4]
+    back = vp.xy[j3:i4 + 1]  # from lane 3's exit to lane 4's entry: back through lane 3
+    k = int(np.argmin(back[:, 0]))  # back at lane 3's entry, inside lane 3 all the way
+    assert back[k, 0] < vp.xy[i3, 0] + 1 and np.abs(back[: k + 1, 1] - 120).max() < 5
+    mission = vp.xy[idx]
+    legs = np.vstack([np.linspace(p, q, 100) for p, q in zip(mission[:-1], mission[1:])])
+    assert row_edge_distance(legs, mask).min() >= 4.0

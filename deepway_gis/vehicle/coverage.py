@@ -741,6 +741,10 @@ def plan_vehicle_path(
                         break
             if chosen is not None:
                 break
+        if chosen is None and steps and planner.radius <= 0:
+            # a lane closed at its far end (a row across it, a pocket): a vehicle that pivots
+            # drives back through it and turns from its entry
+            chosen = _back_out(planner, steps[-1][1], ranked[:LANE_TRIES], lines, dead, reach)
         if chosen is None:
             if steps and backtracks < MAX_BACKTRACKS:
                 lane, entry, _, _ = steps.pop()
@@ -802,6 +806,33 @@ def plan_vehicle_path(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
         wps, lanes_total, len(driven), notes, tuple(missed),
     )
+
+
+def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int], lines: dict[int, np.ndarray],
+              dead: set, reach: float):
+    """(lane, entry, turn, exit heading) of the first of ``candidates`` reached by driving the
+    lane just driven (``last``, as driven) back to its entry, pivoting at both ends, then a
+    pivot turn; None when none is. The way back must lie in the curves' area (the mission
+    simplifies a turn to the tolerance)."""
+    back = last[::-1]
+    if not turns.collision_free(_dense(back), planner.free):
+        return None
+    h = _end_heading(back, reach)[1]
+    pose = (back[-1, 0], back[-1, 1], h)
+    for lane in candidates:
+        line = lines[lane]
+        if np.hypot(*(line[-1] - back[-1])) < np.hypot(*(line[0] - back[-1])):
+            line = line[::-1]
+        for entry in (line, line[::-1]):
+            if (lane, _runs_as(entry, lines[lane])) in dead:
+                continue
+            h0, h1 = _end_heading(entry, reach)
+            turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+            if turn is None:
+                continue
+            xy = np.vstack([back, turn.xy[1:]])
+            return lane, entry, turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool)), h1
+    return None
 
 
 def _check_band(pad: int, shape: tuple[int, int], factor: int, headland_m: float) -> None:

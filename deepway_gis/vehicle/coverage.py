@@ -240,6 +240,10 @@ class CoveragePlanner:
         # ids of the lane lines checked against the exact area (``_medial_line``): every
         # vertex of them is a mission vertex (a simplification would move them)
         self.exact_lines: set[int] = set()
+        # the turns that drive an exact lane line back (``_back_out``), by id (held, so that no
+        # id is reused): their first this many body points (that line's vertices) are mission
+        # vertices too
+        self.kept_heads: dict[int, tuple[turns.Turn, int]] = {}
 
     def fine_search(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray | None:
         """An A* path (K, 2) px from point p to point q through drivable sub-cells of the
@@ -703,60 +707,74 @@ def plan_vehicle_path(
     # the lanes in driving order: (lane, its line as driven, the turn into it, its exit heading);
     # when no lane can be reached from where the vehicle is, the last lane is taken back and
     # that way of driving it is not tried again (a lane can end where no turn leaves it)
-    steps: list[tuple[int, np.ndarray, turns.Turn | None, float]] = []
-    dead: set[tuple[int, bool]] = set()  # (lane, driven as its line runs) that led nowhere
-    backtracks = 0
-    best: list = []
-    pending = [lane for lane in order if lane in lines]
     position = {lane: k for k, lane in enumerate(order)}
-    while pending:
-        pose = None if not steps else (steps[-1][1][-1, 0], steps[-1][1][-1, 1], steps[-1][3])
-        chosen = None
-        # the lanes ahead in the order first, nearest first, then those skipped behind
-        at = position[steps[-1][0]] if steps else -1
-        ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
-        for lane in ranked[:LANE_TRIES]:
-            line = lines[lane]
-            if pose is None:
-                # the first lane: driven towards the lane after it (its exit is where the
-                # first turn starts; leaving at the far end can be a dead end)
-                after = [ln for ln in ranked if ln != lane][:1]
-                if after and _exit_distance(line[::-1], lines[after[0]]) < _exit_distance(line, lines[after[0]]):
-                    line = line[::-1]
-                for entry in (line, line[::-1]):
-                    if (lane, _runs_as(entry, lines[lane])) not in dead:
-                        chosen = (lane, entry, None, _end_heading(entry, reach)[1])
-                        break
-            else:
-                if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
-                    line = line[::-1]
-                # entered at the end nearer the vehicle, else (no turn fits there) at the other
-                for entry in (line, line[::-1]):
-                    if (lane, _runs_as(entry, lines[lane])) in dead:
-                        continue
-                    h0, h1 = _end_heading(entry, reach)
-                    turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
-                    if turn is not None:
-                        chosen = (lane, entry, turn, h1)
-                        break
-            if chosen is not None:
+
+    def sequence(back_out: bool) -> list:
+        """The sequence of (lane, line as driven, turn into it, exit heading) that drives
+        the most lanes; back_out: a pivoting vehicle may drive a lane closed at its far end
+        back to its entry (``_back_out``) when no lane is reached from its exit."""
+        steps: list[tuple[int, np.ndarray, turns.Turn | None, float]] = []
+        dead: set[tuple[int, bool]] = set()  # (lane, driven as its line runs) that led nowhere
+        backtracks = 0
+        best: list = []
+        pending = [lane for lane in order if lane in lines]
+        while pending:
+            pose = None if not steps else (steps[-1][1][-1, 0], steps[-1][1][-1, 1], steps[-1][3])
+            chosen = None
+            # the lanes ahead in the order first, nearest first, then those skipped behind
+            at = position[steps[-1][0]] if steps else -1
+            ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
+            for lane in ranked[:LANE_TRIES]:
+                line = lines[lane]
+                if pose is None:
+                    # the first lane: driven towards the lane after it (its exit is where the
+                    # first turn starts; leaving at the far end can be a dead end)
+                    after = [ln for ln in ranked if ln != lane][:1]
+                    if after and _exit_distance(line[::-1], lines[after[0]]) < _exit_distance(line, lines[after[0]]):
+                        line = line[::-1]
+                    for entry in (line, line[::-1]):
+                        if (lane, _runs_as(entry, lines[lane])) not in dead:
+                            chosen = (lane, entry, None, _end_heading(entry, reach)[1])
+                            break
+                else:
+                    if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
+                        line = line[::-1]
+                    # entered at the end nearer the vehicle, else (no turn fits there) at the other
+                    for entry in (line, line[::-1]):
+                        if (lane, _runs_as(entry, lines[lane])) in dead:
+                            continue
+                        h0, h1 = _end_heading(entry, reach)
+                        turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+                        if turn is not None:
+                            chosen = (lane, entry, turn, h1)
+                            break
+                if chosen is not None:
+                    break
+            if chosen is None and steps and back_out:
+                # a lane closed at its far end (a row across it, a pocket): a vehicle that pivots
+                # drives back through it and turns from its entry
+                chosen = _back_out(planner, steps[-1][1], ranked[:LANE_TRIES], lines, dead, reach)
+            if chosen is None:
+                if steps and backtracks < MAX_BACKTRACKS:
+                    lane, entry, _, _ = steps.pop()
+                    dead.add((lane, _runs_as(entry, lines[lane])))
+                    pending.append(lane)
+                    backtracks += 1
+                    continue
                 break
-        if chosen is None and steps and planner.radius <= 0:
-            # a lane closed at its far end (a row across it, a pocket): a vehicle that pivots
-            # drives back through it and turns from its entry
-            chosen = _back_out(planner, steps[-1][1], ranked[:LANE_TRIES], lines, dead, reach)
-        if chosen is None:
-            if steps and backtracks < MAX_BACKTRACKS:
-                lane, entry, _, _ = steps.pop()
-                dead.add((lane, _runs_as(entry, lines[lane])))
-                pending.append(lane)
-                backtracks += 1
-                continue
-            break
-        steps.append(chosen)
-        pending.remove(chosen[0])
-        if len(steps) > len(best):
-            best = list(steps)
+            steps.append(chosen)
+            pending.remove(chosen[0])
+            if len(steps) > len(best):
+                best = list(steps)
+        return best
+
+    # without backing out first (the backtracking finds an order that avoids a dead end);
+    # backing out only where that leaves lanes out, and only when it drives more
+    best = sequence(False)
+    if len(best) < len(lines) and planner.radius <= 0:
+        other = sequence(True)
+        if len(other) > len(best):
+            best = other
     steps = best  # the sequence that drove the most lanes
     in_steps = {st[0] for st in steps}
     for lane in lines:
@@ -778,6 +796,9 @@ def plan_vehicle_path(
             # a cusp: the last sample of a segment driven the other way than the next one
             cusp = np.flatnonzero(turn.reverse[1:] != turn.reverse[:-1])
             keep += [count + int(c) - 1 for c in cusp if 1 <= c <= len(body)]
+            held, head = planner.kept_heads.get(id(turn), (None, 0))
+            if held is turn:
+                keep += list(range(count, count + min(head, len(body))))
             count += len(body)
             lane_rev[0] = turn.reverse[-1]
         start = count
@@ -812,10 +833,15 @@ def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int],
               dead: set, reach: float):
     """(lane, entry, turn, exit heading) of the first of ``candidates`` reached by driving the
     lane just driven (``last``, as driven) back to its entry, pivoting at both ends, then a
-    pivot turn; None when none is. The way back must lie in the curves' area (the mission
-    simplifies a turn to the tolerance)."""
+    pivot turn; None when none is. The way back lies in the curves' area (the mission
+    simplifies a turn to the tolerance), or is an exact lane line whose vertices all stay
+    (``CoveragePlanner.kept_heads``)."""
     back = last[::-1]
-    if not turns.collision_free(_dense(back), planner.free):
+    # in the curves' area (simplified with the turn), else an exact line driven back as it is
+    # (every vertex kept: its chords keep C)
+    exact = not turns.collision_free(_dense(back), planner.free)
+    if exact and not (any(id(ln) in planner.exact_lines and (np.array_equal(ln, last) or np.array_equal(ln, back))
+                          for ln in lines.values()) and turns.collision_free(_dense(back), planner.exact)):
         return None
     h = _end_heading(back, reach)[1]
     pose = (back[-1, 0], back[-1, 1], h)
@@ -831,7 +857,10 @@ def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int],
             if turn is None:
                 continue
             xy = np.vstack([back, turn.xy[1:]])
-            return lane, entry, turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool)), h1
+            out = turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
+            if exact:  # body point k is back[k + 1]: the line's vertices, its entry included
+                planner.kept_heads[id(out)] = (out, len(back) - 1)
+            return lane, entry, out, h1
     return None
 
 

@@ -101,6 +101,28 @@ def test_curved_field():
     _check_drive(mask, vp, idx, lines, 2.0, 4.0)
 
 
+@pytest.mark.parametrize("radius", [0.0, 4.0])
+def test_a_curved_lane_narrow_at_the_clearance_gets_a_centre_line(radius):
+    """The curved field at a clearance of 3.25 px: every lane's drivable band is a px or two
+    wide, connected from end to end. No straight line fits, the Gaussian-smoothed search
+    path leaves the band (it kept 1 of 7 lanes); the middle of the band's cross-sections
+    along the search path (``_medial_along``) keeps the clearance, with few vertices."""
+    mask, a, b = curved_field()
+    vp, idx = _plan(mask, a, b, clearance=3.25, radius=radius)
+    assert vp.lanes_planned == 7 and not vp.left_out
+    for _, i, j in vp.lanes:  # a quarter arc of 180-300 px: a vertex every 10 px or more
+        assert np.count_nonzero((idx >= i) & (idx <= j)) <= 24
+    centre = np.array([270.0, 270.0])
+    t = np.linspace(np.pi, 1.5 * np.pi, 60)
+    lines = [centre + (110 + 12 * (k + 0.5)) * np.column_stack([np.cos(t), np.sin(t)]) for k in range(7)]
+    if radius > 0:
+        _check_drive(mask, vp, idx, lines, 3.25, radius)
+    else:  # every mission vertex and the legs between them keep the clearance
+        legs = np.vstack([np.linspace(p, q, 200) for p, q in zip(vp.xy[idx][:-1], vp.xy[idx][1:])])
+        assert row_edge_distance(legs, mask).min() >= 3.25
+        assert (lane_passes(legs, lines, 12.0) == 1).all()
+
+
 def test_clearance_too_large_leaves_the_lanes_out():
     mask, a, b = straight_field()
     vp, _ = _plan(mask, a, b, clearance=5.5, radius=4.0)  # rows 12 px apart, 2 px thick
@@ -157,3 +179,53 @@ def test_headland_band_off_the_raster():
     assert row_edge_distance(car.xy, mask).max() <= 20 + 2  # within the band (and the car's error)
     with pytest.raises(InputError, match="--headland 100 m adds more ground"):
         coverage.plan_field_path(mask, det, config.with_(headland_m=100.0), 0.01, spacing_px=12.0)
+
+
+def test_a_lane_thinner_than_its_cross_sections_is_found_on_its_sub_cells():
+    """``_fine_lane``: drivable sub-cells one wide, a 4-connected staircase across the px grid
+    (what is left of a lane pinched by ragged rows at the clearance): an A* path on them,
+    in chords drivable all along; cut once, no line."""
+    f, n = 4, 40
+    fine = np.zeros((n * f, n * f), bool)
+    y = 20 * f
+    for x in range(5 * f, 35 * f):  # a step up every 8 sub-cells, then along
+        fine[y, x] = True
+        if x % 8 == 7:
+            fine[y - 1, x] = True
+            y -= 1
+    free = turns.DrivableArea(fine, f)
+    planner = coverage.CoveragePlanner(free, 12.0, 0.0, False, 4.0, 1.2)
+    p = np.array([5 * f + 0.5, 20 * f + 0.5]) / f
+    q = np.array([35 * f - 0.5, y + 0.5]) / f
+    line = planner._fine_lane(np.stack([p, q]))
+    assert line is not None and np.allclose(line[0], p) and np.allclose(line[-1], q)
+    # every chord as the planner checks it (samples 0.25 px apart)
+    assert all(turns.collision_free(coverage._dense(line[i : i + 2]), free) for i in range(len(line) - 1))
+    assert len(line) <= 40
+    fine[:, 20 * f] = False
+    assert planner._fine_lane(np.stack([p, q])) is None
+
+
+def test_a_pivoting_vehicle_backs_out_of_a_lane_closed_at_its_far_end():
+    """Lane 3 of the straight field closed by a bar across it before the rows' tips, its
+    exit end before the bar; at a clearance of 4 px no px cell is drivable all over and the
+    lanes' ends are 140 px apart through the lane: no pivot turn leaves the pocket (lane 3
+    was left out). The vehicle drives lane 3 back to its entry and turns there."""
+    import cv2
+
+    mask, a, b = straight_field()
+    m = mask.astype(np.uint8)
+    cv2.line(m, (190, 114), (190, 126), 1, 2)  # across lane 3 (rows 3, 4 at y 113-115, 125-127)
+    mask = m > 0
+    b = b.copy()
+    b[3, 0] = 183.0  # its end detected before the bar
+    vp, idx = _plan(mask, a, b, clearance=4.0, radius=0.0)
+    assert vp.lanes_planned == 7 and not vp.left_out
+    assert vp.lanes[:, 0].tolist() == list(range(7))
+    (_, i3, j3), (_, i4, _) = vp.lanes[3], vp.lanes[4]
+    back = vp.xy[j3:i4 + 1]  # from lane 3's exit to lane 4's entry: back through lane 3
+    k = int(np.argmin(back[:, 0]))  # back at lane 3's entry, inside lane 3 all the way
+    assert back[k, 0] < vp.xy[i3, 0] + 1 and np.abs(back[: k + 1, 1] - 120).max() < 5
+    mission = vp.xy[idx]
+    legs = np.vstack([np.linspace(p, q, 100) for p, q in zip(mission[:-1], mission[1:])])
+    assert row_edge_distance(legs, mask).min() >= 4.0

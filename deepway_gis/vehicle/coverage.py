@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from ..order.lanes import LaneMap
@@ -57,6 +58,16 @@ EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
 MEDIAL_STEP_PX = 1.0
 MEDIAL_HALF_SPACINGS = 0.5
 MEDIAL_MAX_VERTICES = 10  # more: the lane is too tight to drive smoothly (each is a mission item)
+# a curved lane's medial polyline (``_medial_along``): its search path, smoothed over this many
+# spacings (sigma), is the reference the cross-sections are taken along
+MEDIAL_REF_SPACINGS = 0.25
+# a search through the whole grid counts as the lane's only when this share of it (away from
+# the ends) runs in the lane's own corridor: a corridor the ordering cut in two keeps most of
+# it; a path round the field's outer row, or along the headland, keeps none
+SEGMENT_OWN_SHARE = 0.5
+# a lane too thin for cross-sections (``_fine_lane``): its sub-cells' own path, searched within
+# this many spacings of its search path
+FINE_TUBE_SPACINGS = 0.5
 
 
 @dataclass(frozen=True)
@@ -184,6 +195,17 @@ def _outwards(p: np.ndarray, away: np.ndarray, free: turns.DrivableArea, reach: 
     return pts[k] if d[k] <= reach / 2 else None
 
 
+def _own_share(cells: np.ndarray, lanes: LaneMap, label: int, p: np.ndarray, q: np.ndarray) -> float:
+    """The share of the cells (K, 2) [row, col] of a path from p to q (x, y px) farther than
+    a row spacing from both ends that lie in the corridor ``label`` (1 when none is that far)."""
+    xy = cells[:, ::-1] + 0.5
+    r = lanes.spacing
+    mid = (np.hypot(*(xy - p).T) > r) & (np.hypot(*(xy - q).T) > r)
+    if not mid.any():
+        return 1.0
+    return float(np.mean(lanes.labels[cells[mid, 0], cells[mid, 1]] == label))
+
+
 def _line_cells(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(K, 2) [row, col] of the pixels the polyline xy (net px) passes, sampled every
     quarter px, in order, inside ``shape``."""
@@ -218,6 +240,10 @@ class CoveragePlanner:
         # ids of the lane lines checked against the exact area (``_medial_line``): every
         # vertex of them is a mission vertex (a simplification would move them)
         self.exact_lines: set[int] = set()
+        # the turns that drive an exact lane line back (``_back_out``), by id (held, so that no
+        # id is reused): their first this many body points (that line's vertices) are mission
+        # vertices too
+        self.kept_heads: dict[int, tuple[turns.Turn, int]] = {}
 
     def fine_search(self, p: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray | None:
         """An A* path (K, 2) px from point p to point q through drivable sub-cells of the
@@ -279,12 +305,36 @@ class CoveragePlanner:
                                    np.zeros(0, int), self.spacing), 0
         # the lane's corridor, then the band along p-q (a waypoint's corridor label can be
         # the neighbouring lane's: its path would drive that lane)
+        searched = []  # (search path, the corridor label it was kept in)
         for lab in (label, 0) if label > 0 else (0,):
             cells = self.grid.lane(p2, q2, lanes, lab, self.weight)
             if cells is None:
                 continue
-            line = self._centre_line(np.vstack([p2, cells[:, ::-1] + 0.5, q2]))
+            raw = np.vstack([p2, cells[:, ::-1] + 0.5, q2])
+            line = self._centre_line(raw)
             if line is not None:
+                return line
+            searched.append((raw, lab))
+        if not searched:
+            # as the grid planner: a search through the whole grid (a corridor cut in two by the
+            # ordering, a lane bending out of the band); ``lane_line`` then refuses a line that
+            # runs mostly along other lanes' corridors
+            cells = self.grid.segment(p2, q2, self.weight)
+            if cells is not None and (label <= 0 or _own_share(cells, lanes, label, p2, q2) >= SEGMENT_OWN_SHARE):
+                searched.append((np.vstack([p2, cells[:, ::-1] + 0.5, q2]), 0))
+        # the middle of the drivable sub-cells across the lane, along its search path: a
+        # curved lane or one too tight for a smoothed path at the clearance plus the tolerance
+        for raw, lab in searched:
+            line = self._medial_along(raw, lanes, lab)
+            if line is not None:
+                self.exact_lines.add(id(line))
+                return line
+        # a lane whose drivable sub-cells are connected but too thin for any cross-section
+        # to find them all along: their own A* path, in a tube round the search path
+        for raw, _ in searched:
+            line = self._fine_lane(raw)
+            if line is not None:
+                self.exact_lines.add(id(line))
                 return line
         if self.radius <= 0:
             # a pivoting vehicle may drive a search path itself (also between ends the
@@ -304,12 +354,87 @@ class CoveragePlanner:
         if length < 2 * MEDIAL_STEP_PX:
             return None
         u = d / length
-        n = np.array([-u[1], u[0]])
-        f = self.exact.factor
         t = np.append(np.arange(0.0, length, MEDIAL_STEP_PX), length)
+        base = p + t[:, None] * u
+        normal = np.broadcast_to(np.array([-u[1], u[0]]), base.shape)
+        return self._medial(base, normal, t, lanes, label, MEDIAL_MAX_VERTICES)
+
+    def _medial_along(self, raw: np.ndarray, lanes, label: int) -> np.ndarray | None:
+        """``_medial_line`` with cross-sections along a search path (K, 2) px from one lane
+        end to the other (smoothed over MEDIAL_REF_SPACINGS as a reference only: it need not
+        be drivable) instead of the straight line between the ends: a curved lane, whose
+        middle leaves any straight band, or a lane whose search path bends round a pinch.
+        Every chord of the result is drivable in the exact area and every vertex stays; its
+        vertex count is what the chords need (the longest drivable chord from each vertex)."""
+        ref = _arc_resample(raw, MEDIAL_STEP_PX)
+        if len(ref) < 3:
+            return None
+        ref = _smooth(ref, MEDIAL_REF_SPACINGS * self.spacing / MEDIAL_STEP_PX)
+        seg = np.hypot(*np.diff(ref, axis=0).T)
+        t = np.concatenate([[0.0], np.cumsum(seg)])
+        tangent = np.gradient(ref, axis=0)
+        norm = np.hypot(*tangent.T)
+        if not (norm > 1e-9).all():
+            return None
+        tangent /= norm[:, None]
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        return self._medial(ref, normal, t, lanes, label, len(ref))
+
+    def _fine_lane(self, raw: np.ndarray) -> np.ndarray | None:
+        """A polyline (K, 2) px from the first to the last point of the search path ``raw``
+        through drivable sub-cells of the exact area within FINE_TUBE_SPACINGS of that path
+        (an A* path on those sub-cells, pulled to the middle of them), as few chords as
+        drivable (``_split`` over the path smoothed over half a spacing and the path itself);
+        None when the sub-cells do not connect the ends. Every chord is drivable in the exact
+        area: the mission keeps every vertex."""
+        from ..plan.astar import Grid
+
+        f = self.exact.factor
+        h, w = self.exact.fine.shape
+        r = FINE_TUBE_SPACINGS * self.spacing
+        lo = np.floor((raw.min(axis=0) - r) * f).astype(int).clip(0, [w, h])
+        hi = np.ceil((raw.max(axis=0) + r) * f).astype(int).clip(0, [w, h])
+        win = self.exact.fine[lo[1] : hi[1], lo[0] : hi[0]]
+        if win.size == 0:
+            return None
+        # the tube: sub-cells within r of the search path (its dense samples, as a mask)
+        tube = np.zeros(win.shape, np.uint8)
+        pts = np.round((_arc_resample(raw, 0.5) * f - lo)).astype(np.int32)
+        cv2.polylines(tube, [pts.reshape(-1, 1, 2)], False, 1, thickness=max(1, int(2 * r * f)))
+        allowed = win & (tube > 0)
+        origin = lo / f
+        p, q = raw[0], raw[-1]
+        s_cell = np.floor((p - origin) * f).astype(int)[::-1]
+        g_cell = np.floor((q - origin) * f).astype(int)[::-1]
+        shape = np.array(allowed.shape)
+        if not ((0 <= s_cell).all() and (s_cell < shape).all() and (0 <= g_cell).all() and (g_cell < shape).all()):
+            return None
+        if not (allowed[tuple(s_cell)] and allowed[tuple(g_cell)]):
+            return None
+        parts = cv2.connectedComponents(allowed.astype(np.uint8), connectivity=4)[1]
+        if parts[tuple(s_cell)] != parts[tuple(g_cell)]:
+            return None  # not connected: no search
+        grid = Grid(~allowed, 0.0, self._grid_args[0], self._grid_args[1] * f)
+        cells = grid.segment((p - origin) * f, (q - origin) * f, self.weight)
+        if cells is None:
+            return None
+        path = np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
+        if not self._ok(_dense(path)).all():
+            return None
+        path = _arc_resample(path, 1.0 / f)
+        options = [_smooth(path, 0.5 * self.spacing * f), path]
+        return self._split(options)
+
+    def _medial(self, base: np.ndarray, normal: np.ndarray, t: np.ndarray, lanes, label: int,
+                max_vertices: int) -> np.ndarray | None:
+        """The medial polyline of ``_medial_line`` on stations ``base`` (T, 2) px with unit
+        cross-section directions ``normal`` (T, 2) at arc lengths ``t`` (T,) along the lane;
+        None when a station's drivable run is lost, or the line needs over ``max_vertices``."""
+        f = self.exact.factor
+        length = float(t[-1])
         half = MEDIAL_HALF_SPACINGS * self.spacing
         s = np.arange(-np.floor(half * f), np.floor(half * f) + 1) / f  # across, a sub-cell apart
-        pts = p + t[:, None, None] * u + s[None, :, None] * n  # (T, S, 2)
+        pts = base[:, None, :] + s[None, :, None] * normal[:, None, :]  # (T, S, 2)
         ok = self._ok(pts.reshape(-1, 2)).reshape(len(t), len(s))
         if label > 0:  # in the lane's corridor, or (where the lane meets the headland) near an end
             col = np.clip(np.floor(pts[..., 0]).astype(np.int64), 0, lanes.labels.shape[1] - 1)
@@ -322,17 +447,22 @@ class CoveragePlanner:
         mid = np.empty(len(t))
         lo_run, hi_run = np.empty(len(t)), np.empty(len(t))
         lo_prev = hi_prev = centre
+        gap = max(1, f // 2)  # sub-cells: half a px
         for i in range(len(t)):
-            runs = _runs(ok[i])
-            # the run overlapping the previous station's, the widest if several
-            runs = [(a, b) for a, b in runs if a <= hi_prev and b >= lo_prev]
+            all_runs = _runs(ok[i])
+            # the run overlapping the previous station's, the widest if several; else one
+            # within half a px of it (a lane narrower than a px running across the stations
+            # diagonally; ``_split`` checks every chord)
+            runs = [(a, b) for a, b in all_runs if a <= hi_prev and b >= lo_prev]
+            if not runs:
+                runs = [(a, b) for a, b in all_runs if a <= hi_prev + gap and b >= lo_prev - gap]
             if not runs:
                 return None
             a, b = max(runs, key=lambda r: r[1] - r[0])
             mid[i] = s[(a + b) // 2] if (a + b) % 2 == 0 else 0.5 * (s[(a + b) // 2] + s[(a + b) // 2 + 1])
             lo_prev, hi_prev = a, b
             lo_run[i], hi_run[i] = s[a], s[b]
-        mid[0] = mid[-1] = 0.0  # the ends are p and q
+        mid[0] = mid[-1] = 0.0  # the ends are the first and last stations
         # smoothed along the lane (over one spacing), inside each station's run: fewer
         # vertices; else the middles themselves
         options = []
@@ -343,12 +473,12 @@ class CoveragePlanner:
                 kernel = np.ones(2 * k + 1) / (2 * k + 1)
                 across = np.clip(np.convolve(np.pad(mid, k, mode="edge"), kernel, mode="valid"), lo_run, hi_run)
                 across[0] = across[-1] = 0.0
-            options.append(p + t[:, None] * u + across[:, None] * n)
+            options.append(base + across[:, None] * normal)
         # mixing the options can lead to a vertex from which no station is reachable: then
         # each option alone, the middles last
         for opts in (options, *([o] for o in options)):
             line = self._split(opts)
-            if line is not None and len(line) <= MEDIAL_MAX_VERTICES:
+            if line is not None and len(line) <= max_vertices:
                 return line
         return None  # too tight for a line of few vertices: left out, not a zigzag mission
 
@@ -577,56 +707,74 @@ def plan_vehicle_path(
     # the lanes in driving order: (lane, its line as driven, the turn into it, its exit heading);
     # when no lane can be reached from where the vehicle is, the last lane is taken back and
     # that way of driving it is not tried again (a lane can end where no turn leaves it)
-    steps: list[tuple[int, np.ndarray, turns.Turn | None, float]] = []
-    dead: set[tuple[int, bool]] = set()  # (lane, driven as its line runs) that led nowhere
-    backtracks = 0
-    best: list = []
-    pending = [lane for lane in order if lane in lines]
     position = {lane: k for k, lane in enumerate(order)}
-    while pending:
-        pose = None if not steps else (steps[-1][1][-1, 0], steps[-1][1][-1, 1], steps[-1][3])
-        chosen = None
-        # the lanes ahead in the order first, nearest first, then those skipped behind
-        at = position[steps[-1][0]] if steps else -1
-        ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
-        for lane in ranked[:LANE_TRIES]:
-            line = lines[lane]
-            if pose is None:
-                # the first lane: driven towards the lane after it (its exit is where the
-                # first turn starts; leaving at the far end can be a dead end)
-                after = [ln for ln in ranked if ln != lane][:1]
-                if after and _exit_distance(line[::-1], lines[after[0]]) < _exit_distance(line, lines[after[0]]):
-                    line = line[::-1]
-                for entry in (line, line[::-1]):
-                    if (lane, _runs_as(entry, lines[lane])) not in dead:
-                        chosen = (lane, entry, None, _end_heading(entry, reach)[1])
-                        break
-            else:
-                if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
-                    line = line[::-1]
-                # entered at the end nearer the vehicle, else (no turn fits there) at the other
-                for entry in (line, line[::-1]):
-                    if (lane, _runs_as(entry, lines[lane])) in dead:
-                        continue
-                    h0, h1 = _end_heading(entry, reach)
-                    turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
-                    if turn is not None:
-                        chosen = (lane, entry, turn, h1)
-                        break
-            if chosen is not None:
+
+    def sequence(back_out: bool) -> list:
+        """The sequence of (lane, line as driven, turn into it, exit heading) that drives
+        the most lanes; back_out: a pivoting vehicle may drive a lane closed at its far end
+        back to its entry (``_back_out``) when no lane is reached from its exit."""
+        steps: list[tuple[int, np.ndarray, turns.Turn | None, float]] = []
+        dead: set[tuple[int, bool]] = set()  # (lane, driven as its line runs) that led nowhere
+        backtracks = 0
+        best: list = []
+        pending = [lane for lane in order if lane in lines]
+        while pending:
+            pose = None if not steps else (steps[-1][1][-1, 0], steps[-1][1][-1, 1], steps[-1][3])
+            chosen = None
+            # the lanes ahead in the order first, nearest first, then those skipped behind
+            at = position[steps[-1][0]] if steps else -1
+            ranked = sorted(pending, key=lambda ln: (position[ln] < at, abs(position[ln] - at)))
+            for lane in ranked[:LANE_TRIES]:
+                line = lines[lane]
+                if pose is None:
+                    # the first lane: driven towards the lane after it (its exit is where the
+                    # first turn starts; leaving at the far end can be a dead end)
+                    after = [ln for ln in ranked if ln != lane][:1]
+                    if after and _exit_distance(line[::-1], lines[after[0]]) < _exit_distance(line, lines[after[0]]):
+                        line = line[::-1]
+                    for entry in (line, line[::-1]):
+                        if (lane, _runs_as(entry, lines[lane])) not in dead:
+                            chosen = (lane, entry, None, _end_heading(entry, reach)[1])
+                            break
+                else:
+                    if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
+                        line = line[::-1]
+                    # entered at the end nearer the vehicle, else (no turn fits there) at the other
+                    for entry in (line, line[::-1]):
+                        if (lane, _runs_as(entry, lines[lane])) in dead:
+                            continue
+                        h0, h1 = _end_heading(entry, reach)
+                        turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+                        if turn is not None:
+                            chosen = (lane, entry, turn, h1)
+                            break
+                if chosen is not None:
+                    break
+            if chosen is None and steps and back_out:
+                # a lane closed at its far end (a row across it, a pocket): a vehicle that pivots
+                # drives back through it and turns from its entry
+                chosen = _back_out(planner, steps[-1][1], ranked[:LANE_TRIES], lines, dead, reach)
+            if chosen is None:
+                if steps and backtracks < MAX_BACKTRACKS:
+                    lane, entry, _, _ = steps.pop()
+                    dead.add((lane, _runs_as(entry, lines[lane])))
+                    pending.append(lane)
+                    backtracks += 1
+                    continue
                 break
-        if chosen is None:
-            if steps and backtracks < MAX_BACKTRACKS:
-                lane, entry, _, _ = steps.pop()
-                dead.add((lane, _runs_as(entry, lines[lane])))
-                pending.append(lane)
-                backtracks += 1
-                continue
-            break
-        steps.append(chosen)
-        pending.remove(chosen[0])
-        if len(steps) > len(best):
-            best = list(steps)
+            steps.append(chosen)
+            pending.remove(chosen[0])
+            if len(steps) > len(best):
+                best = list(steps)
+        return best
+
+    # without backing out first (the backtracking finds an order that avoids a dead end);
+    # backing out only where that leaves lanes out, and only when it drives more
+    best = sequence(False)
+    if len(best) < len(lines) and planner.radius <= 0:
+        other = sequence(True)
+        if len(other) > len(best):
+            best = other
     steps = best  # the sequence that drove the most lanes
     in_steps = {st[0] for st in steps}
     for lane in lines:
@@ -648,6 +796,9 @@ def plan_vehicle_path(
             # a cusp: the last sample of a segment driven the other way than the next one
             cusp = np.flatnonzero(turn.reverse[1:] != turn.reverse[:-1])
             keep += [count + int(c) - 1 for c in cusp if 1 <= c <= len(body)]
+            held, head = planner.kept_heads.get(id(turn), (None, 0))
+            if held is turn:
+                keep += list(range(count, count + min(head, len(body))))
             count += len(body)
             lane_rev[0] = turn.reverse[-1]
         start = count
@@ -676,6 +827,41 @@ def plan_vehicle_path(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
         wps, lanes_total, len(driven), notes, tuple(missed),
     )
+
+
+def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int], lines: dict[int, np.ndarray],
+              dead: set, reach: float):
+    """(lane, entry, turn, exit heading) of the first of ``candidates`` reached by driving the
+    lane just driven (``last``, as driven) back to its entry, pivoting at both ends, then a
+    pivot turn; None when none is. The way back lies in the curves' area (the mission
+    simplifies a turn to the tolerance), or is an exact lane line whose vertices all stay
+    (``CoveragePlanner.kept_heads``)."""
+    back = last[::-1]
+    # in the curves' area (simplified with the turn), else an exact line driven back as it is
+    # (every vertex kept: its chords keep C)
+    exact = not turns.collision_free(_dense(back), planner.free)
+    if exact and not (any(id(ln) in planner.exact_lines and (np.array_equal(ln, last) or np.array_equal(ln, back))
+                          for ln in lines.values()) and turns.collision_free(_dense(back), planner.exact)):
+        return None
+    h = _end_heading(back, reach)[1]
+    pose = (back[-1, 0], back[-1, 1], h)
+    for lane in candidates:
+        line = lines[lane]
+        if np.hypot(*(line[-1] - back[-1])) < np.hypot(*(line[0] - back[-1])):
+            line = line[::-1]
+        for entry in (line, line[::-1]):
+            if (lane, _runs_as(entry, lines[lane])) in dead:
+                continue
+            h0, h1 = _end_heading(entry, reach)
+            turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+            if turn is None:
+                continue
+            xy = np.vstack([back, turn.xy[1:]])
+            out = turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
+            if exact:  # body point k is back[k + 1]: the line's vertices, its entry included
+                planner.kept_heads[id(out)] = (out, len(back) - 1)
+            return lane, entry, out, h1
+    return None
 
 
 def _check_band(pad: int, shape: tuple[int, int], factor: int, headland_m: float) -> None:

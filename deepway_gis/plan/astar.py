@@ -171,7 +171,7 @@ class Grid:
     """Occupancy grid of one mask for the search: distance to rows, step cost, obstacles."""
 
     def __init__(self, mask: np.ndarray, clearance_px: float, centre_cost: float, spacing: float,
-                 clear: SourceRows | None = None):
+                 clear: SourceRows | None = None, budget: bool = False):
         mask = np.asarray(mask, bool)
         self.shape = mask.shape
         self.rows = mask
@@ -209,8 +209,9 @@ class Grid:
         self._done = np.zeros(n, np.int64)
         self._token = 0
         self._used = np.zeros(1, np.int64)
-        # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``)
-        self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n))
+        # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``; with
+        # ``budget`` only: the grid planner's field grid, not the vehicle planner's windows)
+        self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n)) if budget else np.iinfo(np.int64).max
 
     def snap(self, cell: np.ndarray, blocked: np.ndarray) -> np.ndarray | None:
         """The free cell [row, col] nearest to ``cell``; None when none lies near."""
@@ -439,7 +440,7 @@ def plan_ordered(
         return PlannedPath(np.zeros((0, 2)), waypoints, 0, 0, notes or ["no waypoints"])
     clearance = DEFAULT_CLEARANCE_PX if clearance_px is None else clearance_px
     grid = Grid(mask, clearance, config.centre_cost, DEFAULT_SPACING_PX if lanes is None else lanes.spacing,
-                clear)
+                clear, budget=True)
     xy = waypoints.xy
     pieces = []
     at = 0  # index of the waypoint the path has reached

@@ -104,8 +104,8 @@ def test_a_move_that_grazes_a_corner_is_forbidden():
     rows = SourceRows(src, 1.0, np.zeros((12, 12), bool))
     near = np.zeros((12, 12), np.float32)  # no cell is taken as far from the rows
     c = 1.2  # the diagonal neighbours (0.71 px at their centres) have points 1.27 px away
-    blocked, vertex = rows.blocked(c, near)
-    forbid = rows.forbidden(c, blocked, vertex, near)
+    blocked, vertex, band = rows.blocked(c, near)
+    forbid = rows.forbidden(c, blocked, vertex, band)
     assert (vertex > 0).any()  # cells whose centre is too near, with another point that is not
     # every allowed move between free cells keeps c, vertex to vertex, checked on 200 points
     for i, j in zip(*np.nonzero(~blocked)):

@@ -191,8 +191,8 @@ class Grid:
         self.vertex = np.zeros(self.shape, np.int8)
         self.forbid = np.zeros(self.shape, np.uint8)
         if self.clearance >= 0.5:
-            self.blocked, self.vertex = self.clear.blocked(self.clearance, self.dist)
-            self.forbid = self.clear.forbidden(self.clearance, self.blocked, self.vertex, self.dist)
+            self.blocked, self.vertex, band = self.clear.blocked(self.clearance, self.dist)
+            self.forbid = self.clear.forbidden(self.clearance, self.blocked, self.vertex, band)
         elif clear is None:
             self.blocked = grow_rows(mask, self.clearance)
         else:  # a clearance below half a px: the mask's rows stay obstacles too

@@ -13,10 +13,9 @@ replaces runs of the staircase by single segments wherever the segment keeps the
 (string pulling): a straight lane becomes one segment, a curved lane a few, and a headland
 turn passes the row ends no closer than the clearance.
 
-Guarantee: a segment is sampled every SAMPLE_PX (net px) along its length, and each sample
-is held to the clearance plus half that step from every row square (exact distances to the
-squares near it); the distance to the rows is 1-Lipschitz, so the whole segment keeps the
-clearance. Where no shortcut fits, the grid path's own steps stay.
+Guarantee: a segment is checked exactly (segment-to-square distances to the squares near
+each piece of it, PIECE_PX long); the search's own moves are checked the same way
+(``SourceRows.forbidden``). Where no shortcut fits, the grid path's own steps stay.
 
 Frames: points are (x, y) net px (pixel i's centre at i + 0.5); the source mask's pixel j
 spans [j, j + 1) src px, and src = net * ratio (the part's window origin at 0).
@@ -34,7 +33,7 @@ import numpy as np
 
 from ..jit import njit
 
-SAMPLE_PX = 0.2  # spacing of the clearance samples along a candidate segment, net px
+PIECE_PX = 2.0  # a candidate segment is checked exactly in pieces this long (net px)
 # a net cell whose centre is this many px beyond the clearance from every row pixel centre
 # of the net mask (chamfer, times CHAMFER_SLACK) is clear without the exact check: each source
 # row pixel lies within about 1.4 net px of a row pixel of the net mask
@@ -45,21 +44,48 @@ CHAMFER_SLACK = 0.98  # OpenCV's 5x5 chamfer distance is within 2 % of the Eucli
 @njit
 def _near(src, x, y, c2, reach):  # pragma: no cover
     """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the point (x, y)
-    (src px)."""
+    (src px); the point inside a square counts as near at any clearance. ``reach`` is unused
+    (kept for the callers' signature): the squares scanned are those a disc of radius sqrt(c2)
+    round the point can meet, row by row."""
     h, w = src.shape
-    cx = int(math.floor(x))
-    cy = int(math.floor(y))
-    for iy in range(max(cy - reach, 0), min(cy + reach + 1, h)):
+    c = math.sqrt(c2)
+    for iy in range(max(int(math.floor(y - c)), 0), min(int(math.floor(y + c)) + 1, h)):
         dy = max(iy - y, y - (iy + 1), 0.0)
-        if dy * dy >= c2 and dy > 0.0:
+        rest = c2 - dy * dy
+        if rest <= 0.0 and dy > 0.0:
             continue
-        for ix in range(max(cx - reach, 0), min(cx + reach + 1, w)):
+        rx = math.sqrt(max(rest, 0.0))
+        for ix in range(max(int(math.floor(x - rx)), 0), min(int(math.floor(x + rx)) + 1, w)):
             if src[iy, ix]:
                 dx = max(ix - x, x - (ix + 1), 0.0)
                 d2 = dx * dx + dy * dy
                 if d2 < c2 or d2 == 0.0:  # closer than the clearance, or inside the square
                     return True
     return False
+
+
+@njit
+def _near_d2(src, x, y, c2):  # pragma: no cover
+    """The squared distance from (x, y) to the nearest True pixel's square of ``src`` (src px),
+    or c2 when none lies closer than sqrt(c2); 0 inside a square."""
+    h, w = src.shape
+    c = math.sqrt(c2)
+    best = c2
+    for iy in range(max(int(math.floor(y - c)), 0), min(int(math.floor(y + c)) + 1, h)):
+        dy = max(iy - y, y - (iy + 1), 0.0)
+        rest = best - dy * dy
+        if rest <= 0.0 and dy > 0.0:
+            continue
+        rx = math.sqrt(max(rest, 0.0))
+        for ix in range(max(int(math.floor(x - rx)), 0), min(int(math.floor(x + rx)) + 1, w)):
+            if src[iy, ix]:
+                dx = max(ix - x, x - (ix + 1), 0.0)
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best = d2
+                    if d2 == 0.0:
+                        return 0.0
+    return best
 
 
 # Where a cell's centre is too close to the rows, the search may use another point of the
@@ -73,46 +99,54 @@ OFFSETS = np.array(sorted(((dx, dy) for dy in _STEPS for dx in _STEPS), key=lamb
 
 
 @njit
-def _blocked(src, ratio, clearance, far, out, extra, offsets, vertex):  # pragma: no cover
+def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offsets, vertex):  # pragma: no cover
     """out (H, W) bool |= the net cells none of whose points centre + ``offsets`` (net px)
     keeps ``clearance`` (src px) from every True pixel's square of ``src``, and ``clearance /
     ratio`` from every True pixel's square of ``extra`` (net px) when it is not the centre;
-    vertex (H, W) int8 = the index of the first point that does (0: the centre). Cells where
-    ``far`` is True, or ``out`` already, are skipped."""
+    vertex (H, W) int8 = the index of the first point that does (0: the centre); band (H, W)
+    bool = the free cells whose centre is closer than ``band_clearance`` (src px) to a square
+    of ``src``, or whose vertex is not their centre. Cells where ``far`` is True, or ``out``
+    already, are skipped."""
     h, w = out.shape
     c2 = clearance * clearance
-    reach = int(math.ceil(clearance)) + 1
+    b2 = band_clearance * band_clearance
     cn = clearance / ratio
     cn2 = cn * cn
-    reach_n = int(math.ceil(cn)) + 1
     for i in range(h):
         for j in range(w):
             if out[i, j] or far[i, j]:
                 continue
-            if not _near(src, (j + 0.5) * ratio, (i + 0.5) * ratio, c2, reach):
+            d2 = _near_d2(src, (j + 0.5) * ratio, (i + 0.5) * ratio, b2)
+            if d2 >= b2:
+                continue
+            band[i, j] = True
+            if d2 >= c2 and d2 > 0.0:
                 continue
             found = False
             for k in range(1, offsets.shape[0]):
-                x = j + 0.5 + offsets[k, 0]
-                y = i + 0.5 + offsets[k, 1]
-                if not _near(src, x * ratio, y * ratio, c2, reach) and not _near(extra, x, y, cn2, reach_n):
+                xk = j + 0.5 + offsets[k, 0]
+                yk = i + 0.5 + offsets[k, 1]
+                if not _near(src, xk * ratio, yk * ratio, c2, 0) and not _near(extra, xk, yk, cn2, 0):
                     vertex[i, j] = k
                     found = True
                     break
             if not found:
                 out[i, j] = True
+                band[i, j] = False
 
 
 @njit
 def _segment_ok(src, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cover
-    """Whether every sample (every ``step`` net px) of the segment a-b (net px) lies at least
-    ``clearance`` (src px) from every True pixel's square of ``src``."""
-    n = max(2, int(math.ceil(math.hypot(bx - ax, by - ay) / step)) + 1)
+    """Whether the whole segment a-b (net px) keeps ``clearance`` (src px) from every True
+    pixel's square of ``src``: exactly (``_segment_near``), in pieces of ``step`` net px at most
+    (each piece scans only the squares near it)."""
+    n = max(1, int(math.ceil(math.hypot(bx - ax, by - ay) / step)))
     c2 = clearance * clearance
-    reach = int(math.ceil(clearance)) + 1
     for k in range(n):
-        t = k / (n - 1)
-        if _near(src, (ax + t * (bx - ax)) * ratio, (ay + t * (by - ay)) * ratio, c2, reach):
+        t0 = k / n
+        t1 = (k + 1) / n
+        if _segment_near(src, (ax + t0 * (bx - ax)) * ratio, (ay + t0 * (by - ay)) * ratio,
+                         (ax + t1 * (bx - ax)) * ratio, (ay + t1 * (by - ay)) * ratio, c2, 0):
             return False
     return True
 
@@ -169,8 +203,9 @@ def _segment_near(src, ax, ay, bx, by, c2, reach):  # pragma: no cover
     """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the segment a-b
     (src px; exact: the segment's ends, the squares' corners, and crossing)."""
     h, w = src.shape
-    for iy in range(max(int(math.floor(min(ay, by))) - reach, 0), min(int(math.floor(max(ay, by))) + reach + 1, h)):
-        for ix in range(max(int(math.floor(min(ax, bx))) - reach, 0), min(int(math.floor(max(ax, bx))) + reach + 1, w)):
+    c = math.sqrt(c2)  # the squares a segment's c-neighbourhood can meet (``reach`` unused)
+    for iy in range(max(int(math.floor(min(ay, by) - c)), 0), min(int(math.floor(max(ay, by) + c)) + 1, h)):
+        for ix in range(max(int(math.floor(min(ax, bx) - c)), 0), min(int(math.floor(max(ax, bx) + c)) + 1, w)):
             if not src[iy, ix]:
                 continue
             x0, y0 = float(ix), float(iy)
@@ -185,31 +220,35 @@ def _segment_near(src, ax, ay, bx, by, c2, reach):  # pragma: no cover
 
 
 @njit
-def _forbid(src, ratio, clearance, blocked, band, vertex, offsets, dys, dxs, out):  # pragma: no cover
+def _forbid(src, ratio, clearance, extra, has_extra, blocked, band, vertex, offsets, dys, dxs, out):  # pragma: no cover
     """out (H, W) uint8 |= bit k where the move k (dys[k], dxs[k]) between two free net cells,
     one of them in ``band``, passes closer than ``clearance`` (src px) to a True pixel's square
-    of ``src`` (exactly), from vertex to vertex (centre + offsets[vertex]). Moves between
-    cells outside the band keep it by construction."""
+    of ``src``, or closer than ``clearance / ratio`` to one of ``extra`` (net px), exactly,
+    from vertex to vertex (centre + offsets[vertex]); the move back (7 - k) is marked on the
+    other cell. Moves between cells outside the band keep it by construction."""
     h, w = blocked.shape
     c2 = clearance * clearance
-    reach = int(math.ceil(clearance)) + 1
+    cn = clearance / ratio
+    cn2 = cn * cn
     for i in range(h):
         for j in range(w):
             if blocked[i, j]:
                 continue
-            ax = (j + 0.5 + offsets[vertex[i, j], 0]) * ratio
-            ay = (i + 0.5 + offsets[vertex[i, j], 1]) * ratio
-            for k in range(8):
+            ax = j + 0.5 + offsets[vertex[i, j], 0]
+            ay = i + 0.5 + offsets[vertex[i, j], 1]
+            for k in range(4, 8):  # the other four are the same moves, from the other cell
                 ni = i + dys[k]
                 nj = j + dxs[k]
                 if ni < 0 or ni >= h or nj < 0 or nj >= w or blocked[ni, nj]:
                     continue
                 if not (band[i, j] or band[ni, nj]):
                     continue
-                bx = (nj + 0.5 + offsets[vertex[ni, nj], 0]) * ratio
-                by = (ni + 0.5 + offsets[vertex[ni, nj], 1]) * ratio
-                if _segment_near(src, ax, ay, bx, by, c2, reach):
+                bx = nj + 0.5 + offsets[vertex[ni, nj], 0]
+                by = ni + 0.5 + offsets[vertex[ni, nj], 1]
+                if (_segment_near(src, ax * ratio, ay * ratio, bx * ratio, by * ratio, c2, 0)
+                        or (has_extra and _segment_near(extra, ax, ay, bx, by, cn2, 0))):
                     out[i, j] |= np.uint8(1 << k)
+                    out[ni, nj] |= np.uint8(1 << (7 - k))
 
 
 @dataclass(frozen=True)
@@ -223,41 +262,39 @@ class SourceRows:
     ratio: float
     extra: np.ndarray
 
-    def blocked(self, clearance: float, near_dist: np.ndarray, rescue: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(blocked, vertex): blocked (H, W) bool, the net cells no point of which (centre +
-        OFFSETS, with ``rescue``; else the centre only) keeps ``clearance`` net px from the
+    def blocked(self, clearance: float, near_dist: np.ndarray, rescue: bool = True):
+        """(blocked, vertex, band): blocked (H, W) bool, the net cells no point of which (centre
+        + OFFSETS, with ``rescue``; else the centre only) keeps ``clearance`` net px from the
         source rows' squares and from the ``extra`` pixels' squares; vertex (H, W) int8, the
-        OFFSETS index of the point a free cell's path vertex is at (0: its centre). near_dist:
-        distance (net px) from each cell to the net mask's rows (``plan.astar._distance``),
-        which lie near every source row."""
+        OFFSETS index of the point a free cell's path vertex is at (0: its centre); band (H, W)
+        bool, the free cells whose moves ``forbidden`` checks: centre closer than sqrt(C^2 +
+        1/2) to the squares, or vertex off the centre. near_dist: distance (net px) from each
+        cell to the net mask's rows (``plan.astar._distance``), which lie near every source
+        row."""
         from .astar import grow_rows
 
         out = grow_rows(self.extra, clearance)
-        far = CHAMFER_SLACK * near_dist - FAR_SLACK_PX >= clearance
+        far = CHAMFER_SLACK * near_dist - FAR_SLACK_PX >= math.sqrt(clearance**2 + 0.5)
         vertex = np.zeros(out.shape, np.int8)
+        band = np.zeros(out.shape, np.bool_)
         _blocked(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
-                 far, out, np.ascontiguousarray(self.extra, np.bool_), OFFSETS if rescue else OFFSETS[:1], vertex)
-        return out, vertex
+                 float(math.sqrt(clearance**2 + 0.5) * self.ratio), far, out, band,
+                 np.ascontiguousarray(self.extra, np.bool_), OFFSETS if rescue else OFFSETS[:1], vertex)
+        return out, vertex, band
 
-    def forbidden(self, clearance: float, blocked: np.ndarray, vertex: np.ndarray,
-                  near_dist: np.ndarray) -> np.ndarray:
+    def forbidden(self, clearance: float, blocked: np.ndarray, vertex: np.ndarray, band: np.ndarray) -> np.ndarray:
         """(H, W) uint8: bit k of a cell set where the grid search's move k (MOVE_DY, MOVE_DX)
         from it, between the vertices (``vertex``) of two free cells that both keep
         ``clearance`` net px (``blocked``: the cells that do not), passes closer to a source row
         pixel's square, or to an ``extra`` pixel's (a move that grazes a corner). Only moves
-        touching a cell closer than sqrt(C^2 + 1/2) to the squares at its centre, or whose vertex
-        is not its centre, are checked (exactly): a segment of length L whose ends are
+        touching a ``band`` cell are checked (exactly): a segment of length L whose ends are
         sqrt(C^2 + L^2 / 4) from a convex square keeps C from it all along."""
         out = np.zeros(blocked.shape, np.uint8)
-        band = (self.blocked(math.sqrt(clearance**2 + 0.5), near_dist, rescue=False)[0] | (vertex > 0)) & ~blocked
         if not band.any():
             return out
-        blocked = np.ascontiguousarray(blocked, np.bool_)
         _forbid(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
-                blocked, band, vertex, OFFSETS, MOVE_DY, MOVE_DX, out)
-        if self.extra.any():
-            _forbid(np.ascontiguousarray(self.extra, np.bool_), 1.0, float(clearance), blocked, band, vertex, OFFSETS,
-                    MOVE_DY, MOVE_DX, out)
+                np.ascontiguousarray(self.extra, np.bool_), bool(self.extra.any()),
+                np.ascontiguousarray(blocked, np.bool_), band, vertex, OFFSETS, MOVE_DY, MOVE_DX, out)
         return out
 
     def vertices(self, cells: np.ndarray, vertex: np.ndarray) -> np.ndarray:
@@ -266,9 +303,9 @@ class SourceRows:
 
     def segment_ok(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
         """Whether the whole segment a-b (net px) keeps ``clearance`` net px from the source
-        rows (the samples held to clearance + SAMPLE_PX / 2)."""
+        rows' squares (exactly, in pieces of PIECE_PX)."""
         return bool(_segment_ok(self.src, float(self.ratio), float(a[0]), float(a[1]), float(b[0]), float(b[1]),
-                                float((clearance + SAMPLE_PX / 2) * self.ratio), SAMPLE_PX))
+                                float(clearance * self.ratio), PIECE_PX))
 
 
 def net_rows(rows: np.ndarray) -> SourceRows:

@@ -185,3 +185,20 @@ def test_a_lane_entered_beside_a_row_that_starts_late_keeps_its_own_corridor():
         beside = lane.xy[1:-1][lane.xy[1:-1, 0] > 69 + 12]  # where both its rows stand
         assert len(beside) and np.abs(beside[:, 1] - mid).max() < tol_px, lane.lane_id
         assert np.abs(lane.xy[:, 1] - mid).max() < tol_px, lane.lane_id  # and it runs on to its ends there
+
+
+def test_a_lane_left_out_is_drawn_along_its_corridor():
+    """The left_out layer's line of a curved lane follows the lane between its rows (a straight
+    line between its ends would cut across them), as the planned lanes' lines do."""
+    mask, a, b = curved_field()
+    centre = np.array([270.0, 270.0])
+    radii = drawn_rows(mask, lambda p: np.linalg.norm(p - centre, axis=1))
+    k = 3  # this lane is left out: the plan drives the others
+    keep = [i for i in range(len(a)) if i != k]
+    rm = row_map(mask, abba(a[keep], b[keep]), left_out=[np.stack([a[k], b[k]])])
+    (line,) = rm.left_out_lines
+    assert line is not None and len(line) > 4
+    mid = 0.5 * (radii[k] + radii[k + 1])
+    assert np.abs(np.linalg.norm(line[1:-1] - centre, axis=1) - mid).max() < 0.25 * (radii[k + 1] - radii[k])
+    straight = np.linspace(a[k], b[k], 50)
+    assert np.abs(np.linalg.norm(straight - centre, axis=1) - mid).max() > 0.5 * (radii[k + 1] - radii[k])

@@ -30,7 +30,7 @@ the pipeline): x = column, y = row, continuous, the centre of pixel index i at i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -91,6 +91,9 @@ class RowMap:
     spacing_px: float
     angle: float
     block_area_px: np.ndarray
+    # the lanes left out (``row_map``'s ``left_out``), each a line along its corridor from one
+    # end to the other, in the order given; None where no corridor line was found
+    left_out_lines: list = field(default_factory=list)
 
 
 def _unit(angle) -> np.ndarray:
@@ -444,7 +447,8 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
 
 
 def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
-            spacing_px: float | None = None, corridors: np.ndarray | None = None) -> RowMap:
+            spacing_px: float | None = None, corridors: np.ndarray | None = None,
+            left_out: list | None = None) -> RowMap:
     """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
 
     waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
@@ -452,7 +456,10 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     ``rows.spacing.estimate_row_spacing``, as ``order`` does). corridors: the mask the path
     was planned on, its gaps bridged (the pipeline's ``bridge_gaps`` of ``--max-gap``), whose
     free corridors are the lanes; None: ``mask`` with its gaps shorter than
-    ``config.max_gap_spacings`` row spacings bridged. The rows (and their gaps) are ``mask``'s."""
+    ``config.max_gap_spacings`` row spacings bridged. The rows (and their gaps) are ``mask``'s.
+    left_out: the two ends (2, 2) of each lane left out: their lines are traced along their
+    corridors as the planned lanes' are (``RowMap.left_out_lines``; None where the line does not
+    reach both ends within a row spacing)."""
     mask = np.asarray(mask, bool)
     angle = row_angle(mask, config)
     if angle is None:
@@ -464,7 +471,19 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     dirs = RowDirections(mask, spacing)
     rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
     lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors)
-    return RowMap(rows, lanes, spacing, float(angle), block_area)
+    out_lines = []
+    if left_out:
+        ends = np.concatenate([np.asarray(e, float).reshape(2, 2) for e in left_out])
+        n = len(left_out)
+        pairs = OrderedWaypoints(ends, np.ones(2 * n), np.tile([GROUP_A, 1 - GROUP_A], n), np.repeat(np.arange(n), 2))
+        for k, lane in enumerate(lane_lines(mask, pairs, angle, spacing, dirs, rows, row_ids, blocks, config,
+                                            corridors)):
+            a, b = ends[2 * k], ends[2 * k + 1]
+            xy = np.asarray(lane.xy, float)
+            ok = (len(xy) >= 2 and np.isfinite(xy).all()
+                  and max(np.hypot(*(xy[0] - a)), np.hypot(*(xy[-1] - b))) <= spacing)
+            out_lines.append(xy if ok else None)
+    return RowMap(rows, lanes, spacing, float(angle), block_area, out_lines)
 
 
 def neighbour_spacings(rm: RowMap) -> np.ndarray:

@@ -303,6 +303,10 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         # the lanes' corridors are those the path was planned on (gaps bridged), the rows the mask's
         rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale, corridors=bridged,
                      left_out=[ends[:2] for _, ends, _ in planned.missed])
+        # each lane left out along its corridor where the row map traced it, else between its
+        # ends (the left_out layer and the preview draw these)
+        planned = replace(planned, missed=tuple((lane, ends if line is None else line, reason) for
+                                                (lane, ends, reason), line in zip(planned.missed, rm.left_out_lines)))
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -387,11 +391,8 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
 
     path_ll = lonlat(planned.xy)
     rows, lanes = field_lines(info, grid, rowmap) if rowmap is not None else ([], [])
-    # each lane left out along its corridor when the row map traced it, else between its ends
-    along = list(getattr(rowmap, "left_out_lines", None) or [])
-    along += [None] * (len(planned.missed) - len(along))
-    missed = [FieldLine(lonlat(xy if line is None else line), {"lane_id": int(lane), "reason": reason})
-              for (lane, xy, reason), line in zip(planned.missed, along)]
+    missed = [FieldLine(lonlat(xy), {"lane_id": int(lane), "reason": reason})
+              for lane, xy, reason in planned.missed]
     return FieldPlan(
         name=info.name,
         field_id=field_id or info.name,

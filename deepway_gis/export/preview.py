@@ -54,12 +54,14 @@ def render_preview(
         cv2.polylines(img, [cv2_fixed_point(path)], False, PATH, 2 * line, cv2.LINE_AA, shift=4)
     for lane in left_out or []:
         lane = np.asarray(lane, float).reshape(-1, 2)
-        for a, b in zip(lane[:-1], lane[1:]):
-            n = max(1, int(np.hypot(*(b - a)) / DASH_PX))
-            t = np.linspace(0.0, 1.0, n + 1)[:, None]
-            pts = a + t * (b - a)
-            for k in range(0, n, 2):
-                cv2.polylines(img, [cv2_fixed_point(pts[k:k + 2])], False, LEFT_OUT, 2 * line, cv2.LINE_AA, shift=4)
+        if len(lane) < 2:
+            continue
+        # dashes of DASH_PX along the whole line (a corridor line has many short segments)
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(lane, axis=0).T))])
+        ticks = np.arange(0.0, s[-1] + DASH_PX, DASH_PX)
+        pts = np.stack([np.interp(ticks, s, lane[:, 0]), np.interp(ticks, s, lane[:, 1])], axis=1)
+        for k in range(0, len(pts) - 1, 2):
+            cv2.polylines(img, [cv2_fixed_point(pts[k:k + 2])], False, LEFT_OUT, 2 * line, cv2.LINE_AA, shift=4)
     if waypoints is not None and len(waypoints):
         xy = np.asarray(waypoints, float).reshape(-1, 2)
         grp = np.zeros(len(xy), int) if groups is None else np.asarray(groups, int)

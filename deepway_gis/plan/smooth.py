@@ -42,29 +42,6 @@ CHAMFER_SLACK = 0.98  # OpenCV's 5x5 chamfer distance is within 2 % of the Eucli
 
 
 @njit
-def _near(src, x, y, c2, reach):  # pragma: no cover
-    """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the point (x, y)
-    (src px); the point inside a square counts as near at any clearance. ``reach`` is unused
-    (kept for the callers' signature): the squares scanned are those a disc of radius sqrt(c2)
-    round the point can meet, row by row."""
-    h, w = src.shape
-    c = math.sqrt(c2)
-    for iy in range(max(int(math.floor(y - c)), 0), min(int(math.floor(y + c)) + 1, h)):
-        dy = max(iy - y, y - (iy + 1), 0.0)
-        rest = c2 - dy * dy
-        if rest <= 0.0 and dy > 0.0:
-            continue
-        rx = math.sqrt(max(rest, 0.0))
-        for ix in range(max(int(math.floor(x - rx)), 0), min(int(math.floor(x + rx)) + 1, w)):
-            if src[iy, ix]:
-                dx = max(ix - x, x - (ix + 1), 0.0)
-                d2 = dx * dx + dy * dy
-                if d2 < c2 or d2 == 0.0:  # closer than the clearance, or inside the square
-                    return True
-    return False
-
-
-@njit
 def _near_d2(src, x, y, c2):  # pragma: no cover
     """The squared distance from (x, y) to the nearest True pixel's square of ``src`` (src px),
     or c2 when none lies closer than sqrt(c2); 0 inside a square."""
@@ -126,7 +103,7 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
             for k in range(1, offsets.shape[0]):
                 xk = j + 0.5 + offsets[k, 0]
                 yk = i + 0.5 + offsets[k, 1]
-                if not _near(src, xk * ratio, yk * ratio, c2, 0) and not _near(extra, xk, yk, cn2, 0):
+                if _near_d2(src, xk * ratio, yk * ratio, c2) >= c2 and _near_d2(extra, xk, yk, cn2) >= cn2:
                     vertex[i, j] = k
                     found = True
                     break
@@ -146,7 +123,7 @@ def _segment_ok(src, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cove
         t0 = k / n
         t1 = (k + 1) / n
         if _segment_near(src, (ax + t0 * (bx - ax)) * ratio, (ay + t0 * (by - ay)) * ratio,
-                         (ax + t1 * (bx - ax)) * ratio, (ay + t1 * (by - ay)) * ratio, c2, 0):
+                         (ax + t1 * (bx - ax)) * ratio, (ay + t1 * (by - ay)) * ratio, c2):
             return False
     return True
 
@@ -199,11 +176,11 @@ def _segment_hits_square(ax, ay, bx, by, x0, y0):  # pragma: no cover
 
 
 @njit
-def _segment_near(src, ax, ay, bx, by, c2, reach):  # pragma: no cover
+def _segment_near(src, ax, ay, bx, by, c2):  # pragma: no cover
     """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the segment a-b
     (src px; exact: the segment's ends, the squares' corners, and crossing)."""
     h, w = src.shape
-    c = math.sqrt(c2)  # the squares a segment's c-neighbourhood can meet (``reach`` unused)
+    c = math.sqrt(c2)  # the squares a segment's c-neighbourhood can meet
     for iy in range(max(int(math.floor(min(ay, by) - c)), 0), min(int(math.floor(max(ay, by) + c)) + 1, h)):
         for ix in range(max(int(math.floor(min(ax, bx) - c)), 0), min(int(math.floor(max(ax, bx) + c)) + 1, w)):
             if not src[iy, ix]:
@@ -245,8 +222,8 @@ def _forbid(src, ratio, clearance, extra, has_extra, blocked, band, vertex, offs
                     continue
                 bx = nj + 0.5 + offsets[vertex[ni, nj], 0]
                 by = ni + 0.5 + offsets[vertex[ni, nj], 1]
-                if (_segment_near(src, ax * ratio, ay * ratio, bx * ratio, by * ratio, c2, 0)
-                        or (has_extra and _segment_near(extra, ax, ay, bx, by, cn2, 0))):
+                if (_segment_near(src, ax * ratio, ay * ratio, bx * ratio, by * ratio, c2)
+                        or (has_extra and _segment_near(extra, ax, ay, bx, by, cn2))):
                     out[i, j] |= np.uint8(1 << k)
                     out[ni, nj] |= np.uint8(1 << (7 - k))
 

@@ -46,8 +46,8 @@ Detector = Callable[[np.ndarray], Detections]
 
 @dataclass(frozen=True)
 class PlanSource:
-    """What a net mask was made from, for a planner that measures against the source rows
-    (the vehicle planner, as ``deepway plan`` measures them against the raster's pixels):
+    """What a net mask was made from, for the planners, which measure their clearance against
+    the source rows (as ``deepway plan`` measures it against the raster's pixels):
     source (H, W) bool, the dataset mask after ``--resample`` (True = row); ratio: source px
     per net px (both axes); unbridged: the net mask before gap bridging."""
 

@@ -737,17 +737,9 @@ def plan_vehicle_path(
                             chosen = (lane, entry, None, _end_heading(entry, reach)[1])
                             break
                 else:
-                    if np.hypot(*(line[-1] - pose[:2])) < np.hypot(*(line[0] - pose[:2])):
-                        line = line[::-1]
-                    # entered at the end nearer the vehicle, else (no turn fits there) at the other
-                    for entry in (line, line[::-1]):
-                        if (lane, _runs_as(entry, lines[lane])) in dead:
-                            continue
-                        h0, h1 = _end_heading(entry, reach)
-                        turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
-                        if turn is not None:
-                            chosen = (lane, entry, turn, h1)
-                            break
+                    entered = _enter(planner, pose, lane, line, dead, reach)
+                    if entered is not None:
+                        chosen = (lane, *entered)
                 if chosen is not None:
                     break
             if chosen is None and steps and back_out:
@@ -846,21 +838,30 @@ def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int],
     h = _end_heading(back, reach)[1]
     pose = (back[-1, 0], back[-1, 1], h)
     for lane in candidates:
-        line = lines[lane]
-        if np.hypot(*(line[-1] - back[-1])) < np.hypot(*(line[0] - back[-1])):
-            line = line[::-1]
-        for entry in (line, line[::-1]):
-            if (lane, _runs_as(entry, lines[lane])) in dead:
-                continue
-            h0, h1 = _end_heading(entry, reach)
-            turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
-            if turn is None:
-                continue
-            xy = np.vstack([back, turn.xy[1:]])
-            out = turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
-            if exact:  # body point k is back[k + 1]: the line's vertices, its entry included
-                planner.kept_heads[id(out)] = (out, len(back) - 1)
-            return lane, entry, out, h1
+        entered = _enter(planner, pose, lane, lines[lane], dead, reach)
+        if entered is None:
+            continue
+        entry, turn, h1 = entered
+        xy = np.vstack([back, turn.xy[1:]])
+        out = turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
+        if exact:  # body point k is back[k + 1]: the line's vertices, its entry included
+            planner.kept_heads[id(out)] = (out, len(back) - 1)
+        return lane, entry, out, h1
+    return None
+
+
+def _enter(planner, pose, lane: int, line: np.ndarray, dead: set, reach: float):
+    """(entry, turn, exit heading) of a turn from ``pose`` into ``lane`` (its line ``line``),
+    entered at the end nearer the vehicle, else (no turn fits there) at the other, neither
+    way in ``dead`` (which records the way relative to ``line`` as given)."""
+    first = line[::-1] if np.hypot(*(line[-1] - np.asarray(pose[:2]))) < np.hypot(*(line[0] - np.asarray(pose[:2]))) else line
+    for entry in (first, first[::-1]):
+        if (lane, _runs_as(entry, line)) in dead:
+            continue
+        h0, h1 = _end_heading(entry, reach)
+        turn = planner.turn(pose, (entry[0, 0], entry[0, 1], h0))
+        if turn is not None:
+            return entry, turn, h1
     return None
 
 

@@ -36,6 +36,10 @@ def synth(
         float, typer.Option("--gap-rate", help="Gaps of 0.4-1.6 row spacings (missing plants) per spacing of row "
                             "length, e.g. 0.03; not row ends.")
     ] = 0.0,
+    shapes: Annotated[
+        bool, typer.Option("--shapes", help="Rows shaped as real vineyards': L bends, S curves, fans, wavy field "
+                           "boundaries (instead of --curved's arcs and waves).")
+    ] = False,
     workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 2,
     overwrite: Overwrite = False,
     quiet: Quiet = False,
@@ -49,7 +53,7 @@ def synth(
 
         check("--gsd", gsd, GSD_M)
         check("--workers", workers, WORKERS)
-        options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate, gap_rate)
+        options = SynthOptions(size, curved, placement.value, geotiff, preview, crs, gsd, row_cut_rate, gap_rate, shapes)
         with Progress(disable=quiet, transient=True) as bar:
             task = bar.add_task("fields", total=n)
             seconds = write_dataset(

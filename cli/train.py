@@ -26,7 +26,7 @@ def train(
     threads: Annotated[int, typer.Option(help="CPU threads.")] = 2,
     run_name: Annotated[str, typer.Option("--run", help="Checkpoint folder name under ~/.cache/deepway.")] = "default",
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the run's last checkpoint.")] = False,
-    init: Annotated[str | None, typer.Option("--init", help="Start from the best weights of an earlier "
+    init: Annotated[str | None, typer.Option("--init", help="Start from an ONNX model (a .onnx path: fine-tuned with its normalisation frozen) or the best weights of an earlier "
                                              "run (fine-tuning on new data).")] = None,
     export_only: Annotated[bool, typer.Option("--export-only", help="Only export the run's best checkpoint "
                                               "so far to --out (the run may still be going).")] = False,

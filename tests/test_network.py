@@ -57,3 +57,24 @@ def test_onnx_export_matches_torch(tmp_path):
         want = model(torch.from_numpy(x)).numpy()
     np.testing.assert_allclose(got, want, atol=1e-4)
     assert sess.get_modelmeta().custom_metadata_map["deepway.k"] == "8"
+
+
+def test_onnx_weights_load_back_for_fine_tuning(tmp_path):
+    """The shipped model's folded weights go back into the network: in eval mode, and in train
+    mode with the normalisation frozen, it computes what the ONNX model computes."""
+    import onnxruntime as ort
+
+    from deepway_gis.detect.onnx import default_model_path
+    from deepway_gis.learn.train import freeze_batchnorm, load_onnx_weights
+
+    model = DeepWayNet()
+    load_onnx_weights(model, default_model_path())
+    model.train()
+    freeze_batchnorm(model)
+    rng = np.random.default_rng(0)
+    x = (rng.random((1, 1, 96, 128)) < 0.3).astype(np.float32)
+    with torch.no_grad():
+        got = model(torch.from_numpy(x)).numpy()
+    want = ort.InferenceSession(str(default_model_path())).run(None, {"mask": x})[0]
+    assert np.abs(got - want).max() < 1e-4
+    assert model.training and not model.stem[1].training

@@ -160,12 +160,15 @@ def generate_field(
     placement: str = "followup",
     row_cut_rate: float = P_ROW_CUT,
     gap_rate: float = GAP_RATE,
+    shapes: bool = False,
 ) -> SynthField:
     """Field ``index`` of the set ``seed``: always the same field for the same arguments.
 
     row_cut_rate: the share of row ends cut short by ROW_CUT_SPACINGS (single short rows).
     gap_rate: gaps of GAP_SPACINGS row spacings per spacing of row length (missing plants;
-    not row ends: the waypoints stay at the rows' ends)."""
+    not row ends: the waypoints stay at the rows' ends). shapes: the rows of real vineyards
+    instead of ``curved``'s arcs and waves (``learn.shapes``: L bends, S curves, fans, wavy
+    field boundaries)."""
     if placement not in PLACEMENTS:
         raise ValueError(f"placement must be one of {PLACEMENTS}, not {placement!r}")
     if not 0.0 <= row_cut_rate <= 1.0:
@@ -174,15 +177,19 @@ def generate_field(
         raise ValueError(f"gap_rate must not be negative, not {gap_rate}")
     rng = np.random.default_rng([seed, index])
     while True:
-        field = _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate)
+        field = _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate, shapes)
         if field is not None:
             return field
 
 
-def _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate) -> SynthField | None:
+def _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate, shapes=False) -> SynthField | None:
     import cv2
 
+    from . import shapes as shaped
+
     border = _border(rng, height, width)
+    if shapes:
+        border = shaped.irregular_border(rng, border)
     centre = border.mean(axis=0)
     alpha = rng.uniform(-np.pi / 2, np.pi / 2)
     u = np.array([np.cos(alpha), np.sin(alpha)])
@@ -195,20 +202,26 @@ def _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate) ->
     n_rows = int(rng.integers(lo, hi + 1))
     min_spacing = max(SPACING_PX[0], 2 * (2 * radius + 1) + MIN_GAP_PX)
     spacing = float(np.clip(span / n_rows, min_spacing, SPACING_PX[1]))
+    reach = 1.2 * float(np.max(np.linalg.norm(border - centre, axis=1)))  # covers the field
+    shape = shaped.draw_shape(rng, spacing, reach / 1.2) if shapes else None
+    if shape is not None:  # the fan narrows the lanes to (1 - fan) of the spacing
+        spacing = max(spacing, min_spacing / (1.0 - shape["fan"]))
     n_rows = int(span // spacing)
     if n_rows < MIN_ROWS:
         return None
-    reach = 1.2 * float(np.max(np.linalg.norm(border - centre, axis=1)))  # covers the field
-    bend = _draw_bend(rng, curved, span)
-    extra = int(np.ceil(_bend_margin(bend, reach) / spacing))  # bent rows reach the corners too
+    bend = ("shaped",) if shapes else _draw_bend(rng, curved, span)
+    extra = int(np.ceil((1.3 * reach if shapes else _bend_margin(bend, reach)) / spacing))  # bent rows reach the corners too
     k = np.arange(-extra, n_rows + extra)
     v = across.min() + (k + 0.5) * spacing + (span - n_rows * spacing) / 2
     v = v + rng.uniform(-CENTRE_JITTER, CENTRE_JITTER, len(v)) * spacing
     if bend[0] == "arc":
         v = v[(bend[1] + v) / bend[1] > 0.2]  # no arc around (or through) the arcs' centre
 
-    t = np.arange(-reach, reach, 1.0)
-    pts = _row_points(rng, bend, centre, u, n, v, t, spacing)  # (R, T, 2)
+    if shape is not None:
+        pts = shaped.row_points(shape, centre, u, n, v, reach)  # (R, T, 2), padded
+    else:
+        t = np.arange(-reach, reach, 1.0)
+        pts = _row_points(rng, bend, centre, u, n, v, t, spacing)  # (R, T, 2)
 
     inside = _inside_polygon(pts, border, height, width)
     spans = np.array([_longest_run(r) for r in inside], float)
@@ -239,11 +252,14 @@ def _try_field(rng, height, width, curved, placement, row_cut_rate, gap_rate) ->
     fixed = [cv2_fixed_point(_drawn_vertices(seg, bend[0] != "straight")) for seg in segments]
     cv2.polylines(canvas, fixed, False, 1, thickness=2 * radius, lineType=cv2.LINE_8, shift=4)
     mask = canvas.astype(bool)
-    free_gap = spacing * (1 - 2 * CENTRE_JITTER) - (2 * radius + 1)
+    narrowest = spacing * (1.0 - shape["fan"]) if shape is not None else spacing
+    free_gap = narrowest * (1 - 2 * CENTRE_JITTER) - (2 * radius + 1)
     if rng.random() < P_ROUGH and free_gap >= ROUGH_MIN_GAP_PX:
         mask = _roughen(rng, mask, rng.uniform(0, ROUGH_FRAC))
 
     wp, cls, lane = lane_waypoints(rows, spacing, placement)
+    if shape is not None and not _lanes_adjacent(rows, spacing * (1.0 + shape["fan"])):
+        return None  # two rows in field order whose drawn parts are not neighbours
     return SynthField(
         mask=mask,
         waypoints=wp,
@@ -282,6 +298,18 @@ def lane_waypoints(
     u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
     wp = (a + b) / 2 + np.linalg.norm(b - a, axis=-1, keepdims=True) / 2 * u
     return wp.reshape(-1, 2), classes, lane
+
+
+def _lanes_adjacent(rows: list[np.ndarray], widest: float) -> bool:
+    """Every two consecutive rows are neighbours at both ends: each end of one lies within
+    2.5 spacings (the widest) of the other row. A bent row can leave a convex field and come
+    back; only its longest run inside is drawn, and its neighbour's may lie elsewhere."""
+    for r1, r2 in zip(rows[:-1], rows[1:]):
+        for side in (0, -1):
+            d = min(np.linalg.norm(r2 - r1[side], axis=1).min(), np.linalg.norm(r1 - r2[side], axis=1).min())
+            if d > 2.5 * widest:
+                return False
+    return True
 
 
 def _lane_entrance(row1: np.ndarray, row2: np.ndarray, side: int) -> np.ndarray:

@@ -114,6 +114,7 @@ class SynthOptions:
     gsd_m: float = 0.25
     row_cut_rate: float = P_ROW_CUT
     gap_rate: float = GAP_RATE
+    shapes: bool = False
 
 
 def write_dataset(
@@ -194,7 +195,7 @@ def _write_one(job):
     from .dataset import write_field_png
 
     field = generate_field(seed, index, options.size, options.size, options.curved, options.placement,
-                           options.row_cut_rate, options.gap_rate)
+                           options.row_cut_rate, options.gap_rate, options.shapes)
     name = f"img{index}"
     write_field_png(out / f"{name}.png", field.mask, overwrite)
     if options.geotiff:

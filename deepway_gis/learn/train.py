@@ -46,7 +46,7 @@ class TrainSettings:
     threads: int = 2
     run: str = "default"
     checkpoint_minutes: float = 5.0
-    init: str | None = None  # start from the best weights of this earlier run (fine-tuning)
+    init: str | None = None  # start from the best weights of this earlier run, or an ONNX model (fine-tuning)
     extra_meta: dict = field(default_factory=dict)
 
 
@@ -166,6 +166,7 @@ def predict_torch(model, masks: Sequence[np.ndarray], k: int):
     import torch
 
     outs = []
+    modes = [(m, m.training) for m in model.modules()]  # restored after: frozen layers stay frozen
     model.eval()
     with torch.no_grad():
         for m in masks:
@@ -173,8 +174,56 @@ def predict_torch(model, masks: Sequence[np.ndarray], k: int):
             x = np.zeros((1, 1, _pad16(h), _pad16(w)), np.float32)
             x[0, 0, :h, :w] = m
             outs.append(model(torch.from_numpy(x))[0].numpy()[:, : -(-h // k), : -(-w // k)])
-    model.train()
+    for module, training in modes:
+        module.training = training
     return outs
+
+
+def load_onnx_weights(model, path: str | Path) -> None:
+    """Load an exported model's weights into a DeepWayNet, for fine-tuning the shipped model.
+
+    The export folds each convolution's batch normalisation into the convolution; here the
+    folded weights go back into the convolution and the folded bias into the normalisation's
+    beta, with running mean 0, variance 1 - eps and gamma 1, so the network in eval mode is
+    the exported one. Fine-tune it with the normalisation layers in eval mode
+    (``freeze_batchnorm``): their batch statistics were folded away."""
+    import onnx
+    import torch
+    from onnx import numpy_helper
+
+    proto = onnx.load(str(path))
+    named = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
+    fused = [(named[n.input[1]], named[n.input[2]]) for n in proto.graph.node
+             if n.op_type == "Conv" and n.input[1].startswith("onnx::")]
+    targets = [model.stem]
+    for block in model.blocks:
+        targets += [block.conv, block.reduce, block.shortcut]
+    targets.append(model.merge)
+    if len(fused) != len(targets):
+        raise InputError(f"{path}: {len(fused)} folded convolutions, the network has {len(targets)}")
+    with torch.no_grad():
+        for seq, (w, b) in zip(targets, fused):
+            conv, bn = seq[0], seq[1]
+            if tuple(conv.weight.shape) != w.shape:
+                raise InputError(f"{path}: a convolution of shape {w.shape}, expected {tuple(conv.weight.shape)}")
+            conv.weight.copy_(torch.from_numpy(w.copy()))
+            bn.weight.fill_(1.0)
+            bn.bias.copy_(torch.from_numpy(b.copy()))
+            bn.running_mean.zero_()
+            bn.running_var.fill_(1.0 - bn.eps)
+        state = model.state_dict()
+        for name, value in named.items():
+            if name in state:
+                state[name].copy_(torch.from_numpy(value.copy()))
+
+
+def freeze_batchnorm(model) -> None:
+    """Batch normalisation layers in eval mode (running statistics), the rest unchanged."""
+    import torch
+
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.eval()
 
 
 def validate(model, masks, xys, k: int) -> dict[str, float]:
@@ -244,8 +293,12 @@ def train(settings: TrainSettings, resume: bool = False, progress: Callable[[dic
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
     state = {"epoch": 0, "step": 0, "history": [], "seconds": 0.0}
     rng = np.random.default_rng([settings.seed, 1])
+    from_onnx = bool(settings.init) and str(settings.init).endswith(".onnx")
     if settings.init and not (resume and ckpt_path.is_file()):
-        model.load_state_dict(torch.load(CACHE / settings.init / "best.pt", weights_only=False)["model"])
+        if from_onnx:
+            load_onnx_weights(model, settings.init)
+        else:
+            model.load_state_dict(torch.load(CACHE / settings.init / "best.pt", weights_only=False)["model"])
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, weights_only=False)
         model.load_state_dict(ck["model"])
@@ -268,6 +321,9 @@ def train(settings: TrainSettings, resume: bool = False, progress: Callable[[dic
         _save_atomic({"model": model.state_dict(), "opt": opt.state_dict(), "state": state,
                       "rng": rng.bit_generator.state, "settings": asdict(settings)}, ckpt_path)
 
+    model.train()
+    if from_onnx:
+        freeze_batchnorm(model)
     last_ckpt = time.time()
     while state["epoch"] < total_epochs:
         epoch = state["epoch"]

@@ -106,3 +106,21 @@ def test_the_network_sees_the_occupied_box_and_finds_the_same_waypoints():
     a, b = decode(cropped, det.k, 0.5), decode(whole, det.k, 0.5)
     assert len(a) == len(b) > 0
     assert np.abs(np.sort(a.xy, axis=0) - np.sort(b.xy, axis=0)).max() < 0.5
+
+
+def test_thin_rows_are_widened_to_the_training_width():
+    """Rows 1 px wide (a field of thin rows brought down to the network's spacing) are detected
+    as rows 3 px wide; rows as wide as the training rows are left alone."""
+    from deepway_gis.detect.tiles import row_width_px, widen_thin_rows
+
+    thin = np.zeros((120, 160), bool)
+    thin[20:100:12, 20:140] = True
+    assert abs(row_width_px(thin) - 1.0) < 0.3
+    wide = widen_thin_rows(thin)
+    assert abs(row_width_px(wide) - 3.0) < 0.3
+    assert wide[thin].all() and wide.sum() > 2.5 * thin.sum()
+    three = np.zeros((120, 160), bool)
+    for r in range(20, 100, 12):
+        three[r - 1 : r + 2, 20:140] = True
+    assert widen_thin_rows(three) is three
+    assert row_width_px(np.zeros((8, 8), bool)) is None

@@ -78,3 +78,12 @@ def test_onnx_weights_load_back_for_fine_tuning(tmp_path):
     want = ort.InferenceSession(str(default_model_path())).run(None, {"mask": x})[0]
     assert np.abs(got - want).max() < 1e-4
     assert model.training and not model.stem[1].training
+
+
+def test_a_fine_tuned_model_inherits_its_thresholds_and_target_spacing(tmp_path):
+    from deepway_gis.detect.onnx import default_model_path
+    from deepway_gis.learn.train import _inherited
+
+    got = _inherited(str(default_model_path()))
+    assert got["deepway.conf_threshold"] and got["deepway.target_spacing_px"]
+    assert _inherited(None) == {} and _inherited("run6") == {} and _inherited(str(tmp_path / "no.onnx")) == {}

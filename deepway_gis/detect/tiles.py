@@ -11,6 +11,39 @@ from ..config import Config
 from ..types import Detections, TileWindow
 from .decode import suppress
 
+# The network was trained on rows 3 or 5 px wide (``learn.synth``: radius 1 or 2) at every
+# spacing. A field brought down to the network's spacing (rows.scale, max rule) keeps rows of
+# 1-2 px where its source rows were thin against their spacing (satellite_curved_dev img105,
+# img118: 3 px rows 27-47 px apart, 1 px at 12 px spacing): such rows are widened by one
+# pixel on each side before detection, to the training rows' width. The planner keeps the
+# mask as it is.
+MIN_ROW_WIDTH_PX = 2.5
+
+
+def row_width_px(mask: np.ndarray) -> float | None:
+    """The median width of a mask's rows (px): twice the rows' distance transform along its
+    ridge, less one (a row of n pixels across has its centre n / 2 + 1/2 from the background)."""
+    import cv2
+
+    m = mask.astype(np.uint8)
+    if not m.any():
+        return None
+    dt = cv2.distanceTransform(np.pad(m, 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    ridge = (dt >= cv2.dilate(dt, np.ones((3, 3), np.uint8)) - 1e-6) & (m > 0)
+    return 2.0 * float(np.median(dt[ridge])) - 1.0
+
+
+def widen_thin_rows(mask: np.ndarray) -> np.ndarray:
+    """The detection input: ``mask``, its rows widened by a pixel on each side when they are
+    narrower than MIN_ROW_WIDTH_PX."""
+    import cv2
+
+    width = row_width_px(mask)
+    if width is None or width >= MIN_ROW_WIDTH_PX:
+        return mask
+    return cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+
+
 def tile_windows(height: int, width: int, tile: int, overlap: int) -> list[TileWindow]:
     """Tiles of ``tile`` x ``tile`` px covering a height x width grid, neighbours overlapping
     by at least ``overlap`` px; a side no longer than ``tile`` is one tile of that length.
@@ -67,7 +100,9 @@ def merge_tile_detections(
 
 
 def detect_tiled(detector, mask: np.ndarray, config: Config, progress=None) -> Detections:
-    """Detections on a net px mask of any size: overlapping tiles, merged across seams."""
+    """Detections on a net px mask of any size: overlapping tiles, merged across seams; thin
+    rows are first widened to the training rows' width (``widen_thin_rows``)."""
+    mask = widen_thin_rows(mask)
     tiles = tile_windows(mask.shape[0], mask.shape[1], config.tile_px, config.tile_overlap_px)
     found = []
     for i, t in enumerate(tiles):

@@ -379,6 +379,21 @@ def train(settings: TrainSettings, resume: bool = False, progress: Callable[[dic
     return export_run(settings.run, settings.out, fields=fields, train_count=len(train_idx))
 
 
+INHERITED = ("deepway.conf_threshold", "deepway.suppression_px", "deepway.target_spacing_px")
+
+
+def _inherited(init: str | None) -> dict[str, str]:
+    """The settings measured for the ONNX model a run was fine-tuned from (t_c, d_c, the target
+    spacing), carried over until they are measured again for the new weights
+    (``update_metadata``); nothing for a run started from scratch or from a run."""
+    if not init or not str(init).endswith(".onnx") or not Path(init).is_file():
+        return {}
+    import onnx
+
+    props = {p.key: p.value for p in onnx.load(str(init)).metadata_props}
+    return {k: props[k] for k in INHERITED if k in props}
+
+
 def export_run(run: str, out: str | Path, fields: Fields | None = None, train_count: int | None = None,
                overwrite: bool = True) -> dict:
     """Export the best checkpoint of a run (by validation AP@4, then AP@8) to ONNX with metadata.
@@ -422,6 +437,7 @@ def export_run(run: str, out: str | Path, fields: Fields | None = None, train_co
         "deepway.val_ap": json.dumps({k: round(best[k], 4) for k in ("ap2", "ap4", "ap8")}),
         "deepway.parameters": str(count_parameters(model)),
         "deepway.code_version": __version__,
+        **_inherited(settings.init),
         **{f"deepway.{k}": str(v) for k, v in settings.extra_meta.items()},
     }
     export_onnx(model, out, meta, overwrite=overwrite)

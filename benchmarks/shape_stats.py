@@ -33,6 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from deepway_gis.detect.tiles import row_width_px
 from deepway_gis.learn.dataset import read_dataset
 from deepway_gis.rows.direction import row_directions, tensor_integrals
 from deepway_gis.rows.spacing import measured_spacing_px
@@ -72,10 +73,8 @@ def field_stats(mask: np.ndarray, xy: np.ndarray, classes: np.ndarray, rng) -> d
     total = float(np.percentile(dev, 95) - np.percentile(dev, 5))
 
     m8 = mask.astype(np.uint8)
-    dt_rows = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
-    ridge_rows = (dt_rows >= cv2.dilate(dt_rows, np.ones((3, 3))) - 1e-6) & mask
-    row_width = max(2 * float(np.median(dt_rows[ridge_rows])) - 1, 1.0)
-    k = max(3, int(round(s)) | 1)
+    row_width = max(row_width_px(mask), 1.0)  # the runtime's measure (detection widens thin rows with it)
+    k = max(3, round(s) | 1)
     field = cv2.morphologyEx(m8, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
     free = ((field > 0) & ~mask).astype(np.uint8)
     dt = cv2.distanceTransform(free, cv2.DIST_L2, 5)
@@ -84,7 +83,7 @@ def field_stats(mask: np.ndarray, xy: np.ndarray, classes: np.ndarray, rng) -> d
     lane_cv = float(np.std(widths) / np.mean(widths)) if len(widths) > 20 else np.nan
 
     joined = cv2.dilate(m8, np.ones((3, 3), np.uint8))  # holes of a pixel or two stay one row
-    n, labels, st, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
+    n, labels, _, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
     area = np.bincount(labels[mask], minlength=n)[1:]
     lengths = area / row_width
     lengths = lengths[lengths > 2 * s]

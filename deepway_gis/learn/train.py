@@ -217,6 +217,11 @@ def load_onnx_weights(model, path: str | Path) -> None:
                 state[name].copy_(torch.from_numpy(value.copy()))
 
 
+def _is_onnx(init: str | None) -> bool:
+    """Whether a run's ``init`` names an exported ONNX model (else an earlier run, or none)."""
+    return bool(init) and str(init).endswith(".onnx")
+
+
 def freeze_batchnorm(model) -> None:
     """Batch normalisation layers in eval mode (running statistics), the rest unchanged."""
     import torch
@@ -293,7 +298,7 @@ def train(settings: TrainSettings, resume: bool = False, progress: Callable[[dic
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
     state = {"epoch": 0, "step": 0, "history": [], "seconds": 0.0}
     rng = np.random.default_rng([settings.seed, 1])
-    from_onnx = bool(settings.init) and str(settings.init).endswith(".onnx")
+    from_onnx = _is_onnx(settings.init)
     if settings.init and not (resume and ckpt_path.is_file()):
         if from_onnx:
             load_onnx_weights(model, settings.init)
@@ -386,7 +391,7 @@ def _inherited(init: str | None) -> dict[str, str]:
     """The settings measured for the ONNX model a run was fine-tuned from (t_c, d_c, the target
     spacing), carried over until they are measured again for the new weights
     (``update_metadata``); nothing for a run started from scratch or from a run."""
-    if not init or not str(init).endswith(".onnx") or not Path(init).is_file():
+    if not _is_onnx(init) or not Path(init).is_file():
         return {}
     import onnx
 

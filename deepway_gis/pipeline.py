@@ -198,7 +198,8 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     # clearance allows (``plan.smooth.shortcut``), and simplifying it to the tolerance could cut
     # a corner by up to the tolerance, closer to a row than the clearance
     return VehiclePath(xy, np.arange(len(xy)), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
-                       planned.lanes_total, planned.lanes_planned, list(planned.left_out), planned.missed)
+                       planned.lanes_total, planned.lanes_planned, list(planned.left_out), planned.missed,
+                       planned.corridors)
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
@@ -301,8 +302,15 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         driven = replace(wp, xy=wp.xy[keep], conf=wp.conf[keep], group=np.asarray(wp.group)[keep],
                          lane=np.asarray(wp.lane)[keep])  # fmt: skip
         # the lanes' corridors are those the path was planned on (gaps bridged), the rows the mask's
+        known = planned.corridors  # each lane's corridor centre line, by lane id (None: not known)
+
+        def along(lane: int):
+            return known[lane] if 0 <= lane < len(known) else None
+
         rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale, corridors=bridged,
-                     left_out=[ends[:2] for _, ends, _ in planned.missed])
+                     left_out=[ends[:2] for _, ends, _ in planned.missed],
+                     given=[along(int(lane)) for lane in driven.lane[0::2]],
+                     left_out_given=[along(int(lane)) for lane, _, _ in planned.missed])
         # each lane left out along its corridor where the row map traced it, else between its
         # ends (the left_out layer and the preview draw these)
         planned = replace(planned, missed=tuple((lane, ends if line is None else line, reason) for

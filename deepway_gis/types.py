@@ -83,6 +83,9 @@ class PlannedPath:
     # the lanes left out that have a place: (lane id, (K >= 2, 2) px from one end to the
     # other, the reason), for the ``left_out`` layer (issue 17)
     missed: tuple[tuple[int, np.ndarray, str], ...] = ()
+    # the centre line (K >= 2, 2) px of each lane's corridor, by lane id (None: not known),
+    # however the lane bends: the lanes and left_out layers are drawn along it
+    corridors: tuple = ()
 
     @property
     def complete(self) -> bool:

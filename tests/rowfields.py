@@ -75,5 +75,5 @@ def curved_field(
 # Lanes the default plan drives on sample_fields/straight_utm32n.tif, of its 35: the others
 # narrow to under the default 0.6 m robot (0.3 m from its centre line to the source rows'
 # pixel edges on either side) and are left out (session 6).
-SAMPLE_PLANNED = 32
+SAMPLE_PLANNED = 33
 SAMPLE_LEFT_OUT = 35 - SAMPLE_PLANNED

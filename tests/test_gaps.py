@@ -47,6 +47,40 @@ def test_short_gaps_are_bridged_long_ones_and_lanes_kept(angle):
     assert cv2.connectedComponents(short.astype(np.uint8), connectivity=8)[0] - 1 == 9 + len(GAPS)
 
 
+
+@pytest.mark.parametrize("angle", [0.0, 7.8, 52.0])
+def test_thin_rows_off_the_quantised_angles_are_bridged(angle):
+    """The drone sample's rows are 2 px thick at 7.8 deg: with 15 deg between the closing's
+    angles their gaps stayed row ends."""
+    mask, _, _ = straight_field(9, 12.0, 200.0, angle, 300)
+    _, gapped, _ = _gapped(angle, gap_px=14)
+    gapped &= mask
+    bridged = bridge_gaps(gapped, max_gap_px=18.0, spacing_px=12.0)
+    assert cv2.connectedComponents(bridged.astype(np.uint8), connectivity=8)[0] - 1 == 9
+
+
+def test_bends_and_ragged_edges_are_not_thickened():
+    """Rows with no gap get no pixel: neither the inside of a bend (a straight line along a
+    curved row) nor the notches of a ragged edge (they closed narrow lanes at the clearance)."""
+    mask, _, _ = curved_field(n_rows=8, spacing=12.0)
+    rng = np.random.default_rng(0)
+    rim = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mask
+    ragged = mask | (rim & (rng.random(mask.shape) < 0.3))  # bumps, and notches between them
+    assert cv2.connectedComponents(ragged.astype(np.uint8), connectivity=8)[0] - 1 == 8
+    bridged = bridge_gaps(ragged, max_gap_px=18.0, spacing_px=12.0)
+    assert (bridged & ~ragged).sum() == 0
+
+
+def test_a_row_tip_is_not_joined_to_its_neighbours_side():
+    """Rows converging (a fan, or a row ending against another): the closing's line from a
+    tip reaches the neighbour's side; that closes a lane's end and is no gap."""
+    mask = np.zeros((120, 200), np.uint8)
+    cv2.line(mask, (10, 60), (190, 60), 1, 2)  # a long row
+    cv2.line(mask, (10, 40), (100, 56), 1, 2)  # converging on it, its tip 3 px from the side
+    mask = mask.astype(bool)
+    bridged = bridge_gaps(mask, max_gap_px=18.0, spacing_px=12.0)
+    assert (bridged & ~mask).sum() == 0
+
 def test_row_direction_follows_curved_rows():
     mask, _, _ = curved_field(n_rows=8, spacing=12.0)
     d = row_direction(mask, 12.0)

@@ -893,7 +893,7 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
     ignored = [f"{ends.n_spurious} detection(s) matched no lane end (spurious)"] if ends.n_spurious else []
     wps = OrderedWaypoints(xy, conf, group, position, left_out=[], ignored=ignored)
     labels, boxes = _lane_labels(cs, mask)
-    return wps, LaneMap(labels, boxes, rt.order + 1, cs.spacing_px)
+    return wps, LaneMap(labels, boxes, rt.order + 1, cs.spacing_px, tuple(c.xy for c in cs.corridors))
 
 
 def _lane_labels(cs: Corridors, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -206,13 +206,20 @@ class LaneMap:
     labels: (H, W) int32, the lane corridor each pixel belongs to (0 = none: rows, headland,
     outside); boxes: (n_labels, 4) int, [x, y, width, height] of each label's pixels;
     lane_label: (L,) int, the label of each lane in driving order (0 = paired without a
-    corridor); spacing: the row spacing in px.
+    corridor); spacing: the row spacing in px. lines: the centre line (K >= 2, 2) px of each
+    label's corridor, label k at k - 1, traced along it however it bends (the corridors'
+    ordering; empty from the clusters', which has none).
     """
 
     labels: np.ndarray
     boxes: np.ndarray
     lane_label: np.ndarray
     spacing: float
+    lines: tuple = ()
+
+    def lane_lines(self) -> tuple:
+        """The corridor's centre line of each lane in driving order (None: no corridor)."""
+        return tuple(self.lines[k - 1] if 0 < k <= len(self.lines) else None for k in np.asarray(self.lane_label, int))
 
 
 def order_waypoints(mask: np.ndarray, detections: Detections, config: Config = DEFAULT,

@@ -490,8 +490,9 @@ def plan_ordered(
         if len(ends) >= 2:
             missed.append((lane, np.asarray(ends, float).copy(), reason))
     missed = tuple(missed)
+    corridors = () if lanes is None else lanes.lane_lines()
     if not pieces:
-        return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes, missed=missed)
+        return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes, missed=missed, corridors=corridors)
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
     vertices = grid.clear.vertices(np.concatenate(pieces), grid.vertex)
     path, at_ends = _compress(vertices, np.concatenate([[0], ends]))
@@ -499,5 +500,5 @@ def plan_ordered(
     # below half a px (the paper's protocol, a path through free pixels) it stays as searched
     if grid.clearance >= 0.5:
         path = path[shortcut(path, at_ends, grid.clear, grid.clearance)]
-    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed)
+    return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed, corridors)
 

@@ -18,10 +18,14 @@ import math
 import cv2
 import numpy as np
 
-# The local row direction is quantised into this many angles (the closing line of each is
-# within 180 / 2N = 7.5 deg of the rows: over a 4 m gap that strays 0.5 m across, inside the
-# lane of a 1.5 m vineyard); smoothed over this many row spacings (scale.CURVE_SIGMA_SPACINGS)
-ANGLES = 12
+# The local row direction is quantised into this many angles, and each pixel takes the
+# closings of its own angle and its two neighbours' (so a bridge is not cut where the local
+# direction flickers between two angles): the line is within 180 / N = 5 deg of the rows, and
+# over a gap of 1.5 spacings it strays 0.13 spacings across, a thin row's width. With 12
+# angles (15 deg apart) the drone sample's rows, 7.8 deg off the nearest angle and 2 px thick,
+# kept 15 of their gaps as row ends (47 lanes for 32); with 36, none (32 lanes). Smoothed
+# over this many row spacings (scale.CURVE_SIGMA_SPACINGS)
+ANGLES = 36
 DIRECTION_SIGMA_SPACINGS = 1.5
 
 
@@ -60,8 +64,10 @@ def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.nd
     """The mask with every gap along a row shorter than ``max_gap_px`` filled (bool, same
     shape; a superset of ``mask``). spacing_px: the row spacing (for the local direction).
 
-    For each of ANGLES directions present in the field, the mask is closed with a line of
-    max_gap_px + 2 px at that angle; a pixel takes the closing of its own local direction."""
+    For each of ANGLES directions present in the field (and their neighbours), the mask is
+    closed with a line of max_gap_px + 2 px at that angle; a pixel takes the closings of its
+    own local direction and of the two next to it. Of what the closings add, only the
+    pieces that join two row pieces at their tips are kept (``_bridges``)."""
     occ = np.asarray(mask, bool)
     if max_gap_px <= 0 or not occ.any():
         return occ.copy()
@@ -72,12 +78,99 @@ def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.nd
     bins = np.round(direction / (math.pi / ANGLES)).astype(np.int64) % ANGLES
     # only where a bridge can be: free pixels within half a gap of a row
     reach = cv2.dilate(occ.view(np.uint8), np.ones((3, 3), np.uint8), iterations=max(1, math.ceil(max_gap_px / 2)))
-    candidate = (reach > 0) & ~occ
-    out = occ.copy()
+    cand = np.flatnonzero((reach > 0).ravel() & ~occ.ravel())
+    cand_bin = bins.ravel()[cand]
+    added = np.zeros(occ.size, bool)
     src = occ.view(np.uint8)
-    for b in np.unique(bins[candidate]):
+    present = np.unique(cand_bin)
+    for b in np.unique(np.concatenate([present - 1, present, present + 1]) % ANGLES):
+        off = np.abs(cand_bin - b) % ANGLES
+        sel = cand[np.minimum(off, ANGLES - off) <= 1]  # its own angle or a neighbour's
         kernel = line_kernel(max_gap_px + 2, b * math.pi / ANGLES)
         closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        sel = candidate & (bins == b)
-        out[sel] |= closed[sel] > 0
+        added[sel] |= closed.ravel()[sel] > 0
+    return occ | _bridges(occ, added.reshape(occ.shape), max(spacing_px, 4.0), direction)
+
+
+def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.ndarray) -> np.ndarray:
+    """The pieces of ``added`` (8-connected) that bridge a gap: each meets the rows in two or
+    more separate places, at a row's tip in at least two of them.
+
+    The closing also fills every notch of a ragged row edge and the inside of every bend (a
+    straight line along a curved row): pieces that meet one row along one stretch of its
+    edge. Kept, they thickened the rows by a pixel or two and closed narrow lanes at the
+    robot's clearance (satellite_curved_dev img106: 14 of 19 lanes planned, 19 without them).
+    And where rows converge, the line from one row's tip reaches its neighbour's side: a
+    piece that closes a lane's end, not a gap. A row is met at its tip when, within ``reach``
+    px of where the piece meets it, the row (its part there, connected to the meeting place)
+    lies, all but MAX_BEHIND_SHARE of it, beyond that place as seen from the piece. Rows that
+    touch their neighbours elsewhere (dense satellite masks) are still two tips at a gap. The
+    two tips lie along the local row direction (``direction``, radians), at least MIN_GAP_PX
+    apart: two rows that nearly touch, and have a sliver of lane between them, are not a gap
+    (satellite_curved_dev img124: a fan's lane shut at its end)."""
+    out = np.zeros_like(added)
+    if not added.any():
+        return out
+    n_add, alab, stats, cent = cv2.connectedComponentsWithStats(added.view(np.uint8), connectivity=8)
+    h, w = occ.shape
+    r = math.ceil(reach)
+    ring = np.ones((3, 3), np.uint8)
+    # first, all pieces at once: the separate places (8-connected runs of row pixels next to
+    # the added ones) each piece meets; most (notches) meet one, and are not looked at again
+    contact = (cv2.dilate(added.view(np.uint8), ring) > 0) & occ
+    n_c, clab = cv2.connectedComponents(contact.view(np.uint8), connectivity=8)
+    ys, xs = np.nonzero(added)
+    pad_c = np.pad(clab, 1).astype(np.int64)
+    own = alab[ys, xs].astype(np.int64) * n_c
+    keys = np.concatenate([own + pad_c[ys + 1 + dy, xs + 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx])
+    keys = np.unique(keys[keys % n_c > 0])
+    places = np.bincount(keys // n_c, minlength=n_add)
+    for k in np.flatnonzero(places >= 2):
+        x0, y0, bw, bh = stats[k, :4]
+        ya, yb, xa, xb = max(y0 - r - 1, 0), min(y0 + bh + r + 1, h), max(x0 - r - 1, 0), min(x0 + bw + r + 1, w)
+        mine = (alab[ya:yb, xa:xb] == k).view(np.uint8)
+        rows = occ[ya:yb, xa:xb]
+        contact = (cv2.dilate(mine, ring) > 0) & rows
+        n_c, clab = cv2.connectedComponents(contact.view(np.uint8), connectivity=8)
+        if n_c < 3:  # one place met (or none): a notch or a bend filled
+            continue
+        _, plab = cv2.connectedComponents(rows.view(np.uint8), connectivity=8)  # the rows' parts near it
+        c_xy = cent[k] - (xa, ya)
+        tips = []
+        for c in range(1, n_c):
+            cy, cx = np.nonzero(clab == c)
+            at = np.array([cx.mean(), cy.mean()])
+            u = at - c_xy
+            if np.hypot(*u) < 1e-6:
+                continue
+            u = u / np.hypot(*u)
+            part = np.isin(plab, np.unique(plab[cy, cx]))
+            py, px = np.nonzero(part)
+            near = np.hypot(px - at[0], py - at[1]) <= reach
+            along = (px[near] - at[0]) * u[0] + (py[near] - at[1]) * u[1]
+            if np.count_nonzero(along < -1.5) <= MAX_BEHIND_SHARE * len(along):
+                tips.append(at)
+        if len(tips) < 2:
+            continue
+        # the two tips farthest apart: a gap runs along the rows (two rows converging meet
+        # across them), and is longer than a sliver between two rows that nearly touch
+        tips = np.array(tips)
+        d = np.hypot(*(tips[:, None, :] - tips[None, :, :]).transpose(2, 0, 1))
+        i, j = np.unravel_index(np.argmax(d), d.shape)
+        v = tips[j] - tips[i]
+        t = direction[int(cent[k][1]), int(cent[k][0])]
+        along_v = abs(v[0] * math.cos(t) + v[1] * math.sin(t))
+        across_v = abs(-v[0] * math.sin(t) + v[1] * math.cos(t))
+        if along_v >= MIN_GAP_PX and across_v <= along_v * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0:
+            out[ya:yb, xa:xb] |= mine > 0
     return out
+
+
+# A gap's two tips are this far apart along the rows at least (px), and the line between them
+# leans off the local row direction by this much at most (the closing's own tolerance, 5 deg
+# between angles plus a neighbour's, and a pixel)
+MIN_GAP_PX = 3.0
+MAX_GAP_SLANT_DEG = 12.0
+# A row piece met by a bridge may lie behind the point it is met (as seen from the bridge)
+# by this share of its pixels near that point: a tip cut square, or ragged, has a few.
+MAX_BEHIND_SHARE = 0.15

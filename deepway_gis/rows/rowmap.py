@@ -400,11 +400,26 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
     return np.concatenate(out)
 
 
+# A corridor's centre-line point is moved mid-way between its rows' centre lines only when
+# that is this many row spacings away or less (``lane_lines``)
+MAX_MOVE_SPACINGS = 0.25
+
+
+def _oriented(line, p: np.ndarray) -> np.ndarray:
+    """The polyline (K, 2) from its end nearer p to the other."""
+    line = np.asarray(line, float).reshape(-1, 2)
+    return line[::-1].copy() if np.hypot(*(line[-1] - p)) < np.hypot(*(line[0] - p)) else line
+
+
 def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
                dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
-               config: Config = DEFAULT, corridors: np.ndarray | None = None) -> list[LaneLine]:
+               config: Config = DEFAULT, corridors: np.ndarray | None = None,
+               given: list | None = None) -> list[LaneLine]:
     """The centre line of each planned lane (see the module docstring). corridors: the mask
-    the path was planned on (see ``row_map``)."""
+    the path was planned on (see ``row_map``). given: per lane (consecutive pair), its
+    corridor's centre line (K >= 2, 2) as the ordering traced it, or None: a given line is
+    the lane's, prolonged to its ends, instead of slices across the chord (which cut across
+    the rows of a lane that bends far from its chord: an L, a hairpin)."""
     wp_xy = np.asarray(waypoints.xy, float).reshape(-1, 2)
     n_pairs = len(wp_xy) // 2
     if n_pairs == 0:
@@ -423,8 +438,9 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     u_q = _unit(dirs.angles(q))  # from q back towards p
     u_q = np.where((np.einsum("ij,ij->i", p - q, u_q) < 0)[:, None], -u_q, u_q)
     step = max(1.0, config.rowmap_step_spacings * spacing)
+    given = list(given or []) + [None] * max(0, n_pairs - len(given or []))
     guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], u_q[i], spacing, step)
-              for i in range(n_pairs)]
+              if given[i] is None else _oriented(given[i], p[i]) for i in range(n_pairs)]
     sizes = np.array([len(g) for g in guides])
     lines = np.array([shapely.LineString(r.xy) for r in rows], dtype=object)
     mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)
@@ -432,7 +448,17 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     out = []
     for i in range(n_pairs):
         line, w = mids[bounds[i] : bounds[i + 1]], widths[bounds[i] : bounds[i + 1]]
-        if np.isfinite(w).any():  # points with a row on one side only are off-centre
+        if given[i] is not None:
+            # the corridor's own centre line (mid-way between the rows' pixel edges), each
+            # point moved mid-way between the rows' centre lines where that is near: where
+            # rows bend, their centre lines (slices across their own axis) can be far off
+            # (an unmoved point at either end, past the rows beside it, is left to _to_ends)
+            moved = np.isfinite(w) & (np.hypot(*(line - guides[i]).T) <= MAX_MOVE_SPACINGS * spacing)
+            line = np.where(moved[:, None], line, guides[i])
+            if moved.any():
+                at = np.flatnonzero(moved)
+                line, w = line[at[0] : at[-1] + 1], w[at[0] : at[-1] + 1]
+        elif np.isfinite(w).any():  # points with a row on one side only are off-centre
             line, w = line[np.isfinite(w)], w[np.isfinite(w)]
         line = _to_ends(line, p[i], q[i], dirs)
         mid = line[len(line) // 2]
@@ -441,14 +467,16 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
         out.append(LaneLine(
             lane_id=int(waypoints.lane[first]), order=i,
             direction="AB" if int(waypoints.group[first]) == GROUP_A else "BA",
-            xy=line, width_px=float(np.median(w)) if np.isfinite(w).any() else float(spacing), block=block,
+            xy=line, width_px=float(np.median(w[np.isfinite(w)])) if np.isfinite(w).any() else float(spacing),
+            block=block,
         ))  # fmt: skip
     return out
 
 
 def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
             spacing_px: float | None = None, corridors: np.ndarray | None = None,
-            left_out: list | None = None) -> RowMap:
+            left_out: list | None = None, given: list | None = None,
+            left_out_given: list | None = None) -> RowMap:
     """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
 
     waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
@@ -459,7 +487,9 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     ``config.max_gap_spacings`` row spacings bridged. The rows (and their gaps) are ``mask``'s.
     left_out: the two ends (2, 2) of each lane left out: their lines are traced along their
     corridors as the planned lanes' are (``RowMap.left_out_lines``; None where the line does not
-    reach both ends within a row spacing)."""
+    reach both ends within a row spacing). given, left_out_given: the corridors' centre lines
+    of the lanes planned (per consecutive pair of ``waypoints``) and of those left out, or
+    None (``lane_lines``)."""
     mask = np.asarray(mask, bool)
     angle = row_angle(mask, config)
     if angle is None:
@@ -470,14 +500,14 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
     dirs = RowDirections(mask, spacing)
     rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
-    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors)
+    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors, given)
     out_lines = []
     if left_out:
         ends = np.concatenate([np.asarray(e, float).reshape(2, 2) for e in left_out])
         n = len(left_out)
         pairs = OrderedWaypoints(ends, np.ones(2 * n), np.tile([GROUP_A, 1 - GROUP_A], n), np.repeat(np.arange(n), 2))
         for k, lane in enumerate(lane_lines(mask, pairs, angle, spacing, dirs, rows, row_ids, blocks, config,
-                                            corridors)):
+                                            corridors, left_out_given)):
             a, b = ends[2 * k], ends[2 * k + 1]
             xy = np.asarray(lane.xy, float)
             ok = (len(xy) >= 2 and np.isfinite(xy).all()

@@ -91,10 +91,11 @@ class VehiclePath:
     lanes_planned: int
     left_out: list[str] = field(default_factory=list)
     missed: tuple[tuple[int, np.ndarray, str], ...] = ()
+    corridors: tuple = ()
 
     def planned(self) -> PlannedPath:
         return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out),
-                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed)
+                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed, self.corridors)
 
 
 def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:
@@ -817,7 +818,7 @@ def plan_vehicle_path(
     )
     return VehiclePath(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
-        wps, lanes_total, len(driven), notes, tuple(missed),
+        wps, lanes_total, len(driven), notes, tuple(missed), () if lanes is None else lanes.lane_lines(),
     )
 
 
@@ -896,7 +897,8 @@ def _padded(pad: int, mask: np.ndarray, valid: np.ndarray | None, fine_rows: tur
     boxes = np.array(lanes.boxes, copy=True)
     if boxes.size:
         boxes[:, :2] += pad
-    lanes = LaneMap(np.pad(lanes.labels, pad), boxes, lanes.lane_label, lanes.spacing)
+    lanes = LaneMap(np.pad(lanes.labels, pad), boxes, lanes.lane_label, lanes.spacing,
+                    tuple(line + pad for line in lanes.lines))
     return mask_p, valid_p, fine_rows, wps, lanes
 
 
@@ -906,7 +908,8 @@ def _shifted(path: VehiclePath, by: float) -> VehiclePath:
     wps = OrderedWaypoints(wp.xy + by, wp.conf, wp.group, wp.lane, list(wp.left_out), list(wp.ignored))
     return VehiclePath(path.xy + by, path.keep, path.lanes, path.reverse, wps, path.lanes_total,
                        path.lanes_planned, list(path.left_out),
-                       tuple((lane, xy + by, reason) for lane, xy, reason in path.missed))
+                       tuple((lane, xy + by, reason) for lane, xy, reason in path.missed),
+                       tuple(None if line is None else line + by for line in path.corridors))
 
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,

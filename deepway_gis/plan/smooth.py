@@ -89,6 +89,13 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
     b2 = band_clearance * band_clearance
     cn = clearance / ratio
     cn2 = cn * cn
+    # no point of the cell lies farther than this from its centre (src px): a centre closer
+    # to the rows than the clearance by more than it blocks the cell without trying the points
+    # (the distance to the rows changes by at most the distance moved); most such cells lie in
+    # the rows themselves
+    reach = 0.0
+    for k in range(offsets.shape[0]):
+        reach = max(reach, math.sqrt(offsets[k, 0] ** 2 + offsets[k, 1] ** 2) * ratio)
     for i in range(h):
         for j in range(w):
             if out[i, j] or far[i, j]:
@@ -98,6 +105,10 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
                 continue
             band[i, j] = True
             if d2 >= c2 and d2 > 0.0:
+                continue
+            if math.sqrt(d2) + reach < clearance:
+                out[i, j] = True
+                band[i, j] = False
                 continue
             found = False
             for k in range(1, offsets.shape[0]):

@@ -340,4 +340,15 @@ def shortcut(xy: np.ndarray, keep: np.ndarray, rows: SourceRows, clearance: floa
                         bad = mid
             out.append(good)
             i = good
+    # the doubling assumes that a vertex beyond one out of reach is out of reach too, which a
+    # path that narrows and widens again breaks: drop each vertex whose two neighbours see each
+    # other (a jog the search kept in the sample field's narrowest lanes)
+    fixed = set(stops.tolist())
+    k = 1
+    while k < len(out) - 1:
+        if out[k] not in fixed and ok(out[k - 1], out[k + 1]):
+            del out[k]
+            k = max(k - 1, 1)
+        else:
+            k += 1
     return np.asarray(out, np.int64)

@@ -76,19 +76,16 @@ def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.nd
     max_gap_px = min(float(max_gap_px), math.hypot(*occ.shape))
     direction = row_direction(occ, spacing_px)
     bins = np.round(direction / (math.pi / ANGLES)).astype(np.int64) % ANGLES
-    # only where a bridge can be: free pixels within half a gap of a row
-    reach = cv2.dilate(occ.view(np.uint8), np.ones((3, 3), np.uint8), iterations=max(1, math.ceil(max_gap_px / 2)))
-    cand = np.flatnonzero((reach > 0).ravel() & ~occ.ravel())
-    cand_bin = bins.ravel()[cand]
+    flat_bins, flat_occ = bins.ravel(), occ.ravel()
     added = np.zeros(occ.size, bool)
     src = occ.view(np.uint8)
-    present = np.unique(cand_bin)
+    present = np.flatnonzero(np.bincount(flat_bins[flat_occ], minlength=ANGLES))  # the rows' own angles
     for b in np.unique(np.concatenate([present - 1, present, present + 1]) % ANGLES):
-        off = np.abs(cand_bin - b) % ANGLES
-        sel = cand[np.minimum(off, ANGLES - off) <= 1]  # its own angle or a neighbour's
         kernel = line_kernel(max_gap_px + 2, b * math.pi / ANGLES)
         closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        added[sel] |= closed.ravel()[sel] > 0
+        new = np.flatnonzero((closed.ravel() > 0) & ~flat_occ & ~added)  # few: what this closing adds
+        off = np.abs(flat_bins[new] - b) % ANGLES
+        added[new[np.minimum(off, ANGLES - off) <= 1]] = True  # where its own angle, or a neighbour's, is b
     return occ | _bridges(occ, added.reshape(occ.shape), max(spacing_px, 4.0), direction)
 
 
@@ -134,12 +131,16 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.nda
         n_c, clab = cv2.connectedComponents(contact.view(np.uint8), connectivity=8)
         if n_c < 3:  # one place met (or none): a notch or a bend filled
             continue
+        t = direction[int(cent[k][1]), int(cent[k][0])]
+        places_xy = [np.array([cx.mean(), cy.mean()]) for cy, cx in (np.nonzero(clab == c) for c in range(1, n_c))]
+        if not any(_along_the_rows(q - p, t) for a, p in enumerate(places_xy) for q in places_xy[a + 1 :]):
+            continue  # no two places a gap apart along the rows (the tips, below, are some of them)
         _, plab = cv2.connectedComponents(rows.view(np.uint8), connectivity=8)  # the rows' parts near it
         c_xy = cent[k] - (xa, ya)
         tips = []
         for c in range(1, n_c):
             cy, cx = np.nonzero(clab == c)
-            at = np.array([cx.mean(), cy.mean()])
+            at = places_xy[c - 1]
             u = at - c_xy
             if np.hypot(*u) < 1e-6:
                 continue
@@ -157,13 +158,17 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.nda
         tips = np.array(tips)
         d = np.hypot(*(tips[:, None, :] - tips[None, :, :]).transpose(2, 0, 1))
         i, j = np.unravel_index(np.argmax(d), d.shape)
-        v = tips[j] - tips[i]
-        t = direction[int(cent[k][1]), int(cent[k][0])]
-        along_v = abs(v[0] * math.cos(t) + v[1] * math.sin(t))
-        across_v = abs(-v[0] * math.sin(t) + v[1] * math.cos(t))
-        if along_v >= MIN_GAP_PX and across_v <= along_v * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0:
+        if _along_the_rows(tips[j] - tips[i], t):
             out[ya:yb, xa:xb] |= mine > 0
     return out
+
+
+def _along_the_rows(v: np.ndarray, t: float) -> bool:
+    """Whether the vector v (x, y px) between two tips is a gap along rows of direction t
+    (radians): at least MIN_GAP_PX along them, leaning off them by MAX_GAP_SLANT_DEG at most."""
+    along = abs(v[0] * math.cos(t) + v[1] * math.sin(t))
+    across = abs(-v[0] * math.sin(t) + v[1] * math.cos(t))
+    return along >= MIN_GAP_PX and across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0
 
 
 # A gap's two tips are this far apart along the rows at least (px), and the line between them

@@ -112,3 +112,44 @@ def test_plan_with_2m_gaps_has_no_extra_lane_and_no_waypoint_at_a_gap(tmp_path):
     wp_src = georef.net_to_src(res.planned.waypoints.xy, res.grid)
     d = np.linalg.norm(wp_src[:, None, :] - centres[None, :, :], axis=2)
     assert d.min() > 3 * 12  # no waypoint near a gap: they are all at the rows' ends
+
+
+@pytest.mark.parametrize("angle", [0.0, 20.0, 63.0])
+def test_gaps_in_rows_with_ragged_edges_are_bridged(angle):
+    """Bumps on the rows' edges: the closings fill the notches between them too, pieces joined
+    to a gap's bridge; the gap is still found between its two tips (session 8's review: 39 of
+    147 such gaps stayed row ends)."""
+    size = 300
+    mask, _, _ = straight_field(9, 12.0, 220.0, angle, size)
+    rng = np.random.default_rng(1)
+    rim = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mask
+    mask |= rim & (rng.random(mask.shape) < 0.3)
+    t = np.radians(angle)
+    u, n = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    gapped = mask.copy()
+    for row in (1, 3, 5, 7):
+        for at in (-60, 0, 60):
+            c = np.array([size / 2, size / 2]) + (row - 4) * 12.0 * n + at * u
+            along, across = (xx - c[0]) * u[0] + (yy - c[1]) * u[1], (xx - c[0]) * n[0] + (yy - c[1]) * n[1]
+            gapped &= ~((np.abs(along) <= 4) & (np.abs(across) <= 4))
+    pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)[0]
+    assert cv2.connectedComponents(gapped.astype(np.uint8), connectivity=8)[0] >= pieces + 12  # (and bumps cut off)
+    bridged = bridge_gaps(gapped, max_gap_px=18.0, spacing_px=12.0)
+    assert cv2.connectedComponents(bridged.astype(np.uint8), connectivity=8)[0] == pieces
+
+
+@pytest.mark.parametrize("gap", [2, 5])
+@pytest.mark.parametrize("touch_at", [None, 2, 12])
+def test_a_gap_beside_a_row_touching_its_neighbour_is_bridged(gap, touch_at):
+    """Rows 14 px apart; the gapped row touches the next one through a short bar ``touch_at``
+    px before the gap (or not at all). Within a spacing of the tip the neighbour is not part of
+    the row; a 2 px gap is a gap too (its tips 3 px apart)."""
+    m = np.zeros((120, 240), bool)
+    for y in (30, 44, 58, 72, 86):
+        m[y : y + 3, 10:230] = True
+    m[58:61, 118 : 118 + gap] = False
+    if touch_at is not None:
+        m[61:72, 118 - touch_at] = True
+    bridged = bridge_gaps(m, max_gap_px=18.0, spacing_px=14.0)
+    assert bridged[58:61, 118 : 118 + gap].all()

@@ -90,20 +90,25 @@ def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.nd
 
 
 def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.ndarray) -> np.ndarray:
-    """The pieces of ``added`` (8-connected) that bridge a gap: each meets the rows in two or
-    more separate places, at a row's tip in at least two of them.
+    """The pieces of ``added`` (8-connected) that bridge a gap: each faces the rows, along
+    the local row direction, in two or more separate places, at a row's tip in two of them.
 
     The closing also fills every notch of a ragged row edge and the inside of every bend (a
-    straight line along a curved row): pieces that meet one row along one stretch of its
-    edge. Kept, they thickened the rows by a pixel or two and closed narrow lanes at the
-    robot's clearance (satellite_curved_dev img106: 14 of 19 lanes planned, 19 without them).
-    And where rows converge, the line from one row's tip reaches its neighbour's side: a
-    piece that closes a lane's end, not a gap. A row is met at its tip when, within ``reach``
-    px of where the piece meets it, the row (its part there, connected to the meeting place)
-    lies, all but MAX_BEHIND_SHARE of it, beyond that place as seen from the piece. Rows that
-    touch their neighbours elsewhere (dense satellite masks) are still two tips at a gap. The
-    two tips lie along the local row direction (``direction``, radians), at least MIN_GAP_PX
-    apart: two rows that nearly touch, and have a sliver of lane between them, are not a gap
+    straight line along a curved row): pieces beside one row, not between two tips. Kept,
+    they thickened the rows by a pixel or two and closed narrow lanes at the robot's
+    clearance (satellite_curved_dev img106: 14 of 19 lanes planned, 19 without them). And
+    where rows converge, the line from one row's tip reaches its neighbour's side: a piece
+    that closes a lane's end, not a gap.
+
+    A place is a run of the row pixels the piece touches along the row direction (a row
+    pixel one step along or against the direction from a piece pixel): the end faces of the
+    rows it joins, not the strips beside them that a neighbouring angle's closing fills too.
+    A row is met at its tip when, within ``reach`` px (a row spacing) of the place, the row's
+    part there (the row pixels connected to the place within that disc, and within
+    TIP_BAND_SPACINGS of a spacing across the rows, so a neighbour the row touches is left out)
+    lies, all but MAX_BEHIND_SHARE of it, beyond the place along the rows, away from the
+    places' middle. The two tips farthest apart must lie along the rows (``_along_the_rows``):
+    two rows that nearly touch, with a sliver of lane between them, are no gap
     (satellite_curved_dev img124: a fan's lane shut at its end)."""
     out = np.zeros_like(added)
     if not added.any():
@@ -117,50 +122,78 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.nda
     contact = (cv2.dilate(added.view(np.uint8), ring) > 0) & occ
     n_c, clab = cv2.connectedComponents(contact.view(np.uint8), connectivity=8)
     ys, xs = np.nonzero(added)
-    pad_c = np.pad(clab, 1).astype(np.int64)
+    pad_c = np.pad(clab, 1)
     own = alab[ys, xs].astype(np.int64) * n_c
     keys = np.concatenate([own + pad_c[ys + 1 + dy, xs + 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx])
     keys = np.unique(keys[keys % n_c > 0])
     places = np.bincount(keys // n_c, minlength=n_add)
+    disc = np.hypot(*np.mgrid[-r : r + 1, -r : r + 1]) <= reach
     for k in np.flatnonzero(places >= 2):
         x0, y0, bw, bh = stats[k, :4]
-        ya, yb, xa, xb = max(y0 - r - 1, 0), min(y0 + bh + r + 1, h), max(x0 - r - 1, 0), min(x0 + bw + r + 1, w)
-        mine = (alab[ya:yb, xa:xb] == k).view(np.uint8)
-        rows = occ[ya:yb, xa:xb]
-        contact = (cv2.dilate(mine, ring) > 0) & rows
-        n_c, clab = cv2.connectedComponents(contact.view(np.uint8), connectivity=8)
-        if n_c < 3:  # one place met (or none): a notch or a bend filled
+        ya, yb, xa, xb = max(y0 - 1, 0), min(y0 + bh + 1, h), max(x0 - 1, 0), min(x0 + bw + 1, w)
+        mine = alab[ya:yb, xa:xb] == k
+        t = float(direction[int(cent[k][1]), int(cent[k][0])])
+        sx, sy = round(math.cos(t)), round(math.sin(t))  # one step along the rows
+        hh, ww = mine.shape
+        pm = np.pad(mine, 1)
+        facing = (pm[1 + sy : 1 + sy + hh, 1 + sx : 1 + sx + ww] | pm[1 - sy : 1 - sy + hh, 1 - sx : 1 - sx + ww])
+        facing &= occ[ya:yb, xa:xb]
+        n_f, flab = cv2.connectedComponents(facing.view(np.uint8), connectivity=8)
+        if n_f < 3:  # one place faced (or none): a notch or a bend filled, or a row's side
             continue
-        t = direction[int(cent[k][1]), int(cent[k][0])]
-        places_xy = [np.array([cx.mean(), cy.mean()]) for cy, cx in (np.nonzero(clab == c) for c in range(1, n_c))]
-        if not any(_along_the_rows(q - p, t) for a, p in enumerate(places_xy) for q in places_xy[a + 1 :]):
-            continue  # no two places a gap apart along the rows (the tips, below, are some of them)
-        _, plab = cv2.connectedComponents(rows.view(np.uint8), connectivity=8)  # the rows' parts near it
-        c_xy = cent[k] - (xa, ya)
-        tips = []
-        for c in range(1, n_c):
-            cy, cx = np.nonzero(clab == c)
-            at = places_xy[c - 1]
-            u = at - c_xy
-            if np.hypot(*u) < 1e-6:
-                continue
-            u = u / np.hypot(*u)
-            part = np.isin(plab, np.unique(plab[cy, cx]))
-            py, px = np.nonzero(part)
-            near = np.hypot(px - at[0], py - at[1]) <= reach
-            along = (px[near] - at[0]) * u[0] + (py[near] - at[1]) * u[1]
-            if np.count_nonzero(along < -1.5) <= MAX_BEHIND_SHARE * len(along):
-                tips.append(at)
-        if len(tips) < 2:
-            continue
-        # the two tips farthest apart: a gap runs along the rows (two rows converging meet
-        # across them), and is longer than a sliver between two rows that nearly touch
-        tips = np.array(tips)
-        d = np.hypot(*(tips[:, None, :] - tips[None, :, :]).transpose(2, 0, 1))
-        i, j = np.unravel_index(np.argmax(d), d.shape)
-        if _along_the_rows(tips[j] - tips[i], t):
-            out[ya:yb, xa:xb] |= mine > 0
+        fy, fx = np.nonzero(flab)
+        flat = flab[fy, fx]
+        cnt = np.bincount(flat, minlength=n_f)[1:]
+        at_all = np.stack([np.bincount(flat, fx, n_f)[1:] / cnt + xa, np.bincount(flat, fy, n_f)[1:] / cnt + ya], axis=1)
+        s_dir = np.array([math.cos(t), math.sin(t)])
+        # pairs (a, b) of places, b farther along the rows than a, a gap apart along them
+        # (``_along_the_rows``), nearest first: a piece along a row of separate plants joins many
+        v = at_all[None, :, :] - at_all[:, None, :]  # v[a, b] = at[b] - at[a]
+        along = v @ s_dir
+        across = np.abs(v @ np.array([-s_dir[1], s_dir[0]]))
+        ok = (along >= MIN_GAP_PX - 1e-6) & (across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0)
+        pa, pb = np.nonzero(ok)
+        if len(pa) == 0:
+            continue  # no two places a gap apart along the rows
+        by = np.argsort(along[pa, pb], kind="stable")
+        tip: dict = {}
+        tests = 0
+        for a, b in zip(pa[by], pb[by]):
+            # the gap: a row ends at a (it lies before a, against the rows' direction) and one
+            # starts at b (it lies beyond b)
+            for c, sign in ((a, -1.0), (b, 1.0)):
+                if (c, sign) not in tip:
+                    tip[(c, sign)] = _is_tip(occ, at_all[c], fy[flat == c + 1] + ya, fx[flat == c + 1] + xa,
+                                             sign * s_dir, reach, disc)
+                    tests += 1
+            if tip[(a, -1.0)] and tip[(b, 1.0)]:
+                out[ya:yb, xa:xb] |= mine
+                break
+            if tests >= MAX_TIP_TESTS:
+                break
     return out
+
+
+def _is_tip(occ: np.ndarray, at: np.ndarray, cy: np.ndarray, cx: np.ndarray, u: np.ndarray, reach: float,
+            disc: np.ndarray) -> bool:
+    """Whether the row pixels (cy, cx) (a place, mean ``at``, x y px) are a row's tip with the row
+    beyond them along u (unit, x y): within ``reach`` px, the row's part connected to them (in
+    a band of TIP_BAND_SPACINGS of a spacing across u, so a neighbour the row touches is left
+    out) lies behind the place by more than 1.5 px for at most MAX_BEHIND_SHARE of it."""
+    h, w = occ.shape
+    r = (disc.shape[0] - 1) // 2
+    iy, ix = int(at[1]), int(at[0])
+    wa, wb, va, vb = max(iy - r, 0), min(iy + r + 1, h), max(ix - r, 0), min(ix + r + 1, w)
+    local = occ[wa:wb, va:vb] & disc[wa - iy + r : wb - iy + r, va - ix + r : vb - ix + r]
+    local[cy - wa, cx - va] = True
+    n, plab = cv2.connectedComponents(local.view(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[plab[cy - wa, cx - va]] = True
+    py, px = np.nonzero(keep[plab])
+    dx, dy = px + va - at[0], py + wa - at[1]
+    own = np.abs(-dx * u[1] + dy * u[0]) <= TIP_BAND_SPACINGS * reach
+    along = dx[own] * u[0] + dy[own] * u[1]
+    return bool(np.count_nonzero(along < -1.5) <= MAX_BEHIND_SHARE * len(along))
 
 
 def _along_the_rows(v: np.ndarray, t: float) -> bool:
@@ -168,13 +201,17 @@ def _along_the_rows(v: np.ndarray, t: float) -> bool:
     (radians): at least MIN_GAP_PX along them, leaning off them by MAX_GAP_SLANT_DEG at most."""
     along = abs(v[0] * math.cos(t) + v[1] * math.sin(t))
     across = abs(-v[0] * math.sin(t) + v[1] * math.cos(t))
-    return along >= MIN_GAP_PX and across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0
+    return along >= MIN_GAP_PX - 1e-6 and across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0
 
 
 # A gap's two tips are this far apart along the rows at least (px), and the line between them
 # leans off the local row direction by this much at most (the closing's own tolerance, 5 deg
 # between angles plus a neighbour's, and a pixel)
 MIN_GAP_PX = 3.0
+# Tip tests per piece at most (a piece beside many plants of a row finds its gap in the first few)
+MAX_TIP_TESTS = 24
+# The part of a row a tip is judged on lies within this share of a spacing across the rows
+TIP_BAND_SPACINGS = 0.35
 MAX_GAP_SLANT_DEG = 12.0
 # A row piece met by a bridge may lie behind the point it is met (as seen from the bridge)
 # by this share of its pixels near that point: a tip cut square, or ragged, has a few.

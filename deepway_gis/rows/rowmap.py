@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 import shapely
+import shapely.ops
 
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
@@ -405,10 +406,20 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
 MAX_MOVE_SPACINGS = 0.25
 
 
-def _oriented(line, p: np.ndarray) -> np.ndarray:
-    """The polyline (K, 2) from its end nearer p to the other."""
+def _oriented(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The polyline (K, 2) from the lane end p to q: reversed when its ends lie the other way
+    round, and cut where p and q project onto it (a waypoint can lie inside the corridor's
+    traced ends, up to a spacing along the lane); ``_to_ends`` prolongs it to them."""
     line = np.asarray(line, float).reshape(-1, 2)
-    return line[::-1].copy() if np.hypot(*(line[-1] - p)) < np.hypot(*(line[0] - p)) else line
+    if np.hypot(*(line[-1] - p)) + np.hypot(*(line[0] - q)) < np.hypot(*(line[0] - p)) + np.hypot(*(line[-1] - q)):
+        line = line[::-1].copy()
+    if len(line) < 2:
+        return line
+    ls = shapely.LineString(line)
+    a, b = ls.project(shapely.Point(p)), ls.project(shapely.Point(q))
+    if b - a < 1e-6:
+        return line
+    return np.asarray(shapely.ops.substring(ls, a, b).coords, float).reshape(-1, 2)
 
 
 def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
@@ -440,7 +451,7 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     step = max(1.0, config.rowmap_step_spacings * spacing)
     given = list(given or []) + [None] * max(0, n_pairs - len(given or []))
     guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], u_q[i], spacing, step)
-              if given[i] is None else _oriented(given[i], p[i]) for i in range(n_pairs)]
+              if given[i] is None else _oriented(given[i], p[i], q[i]) for i in range(n_pairs)]
     sizes = np.array([len(g) for g in guides])
     lines = np.array([shapely.LineString(r.xy) for r in rows], dtype=object)
     mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)

@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 import shapely
-import shapely.ops
 
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
@@ -416,10 +415,12 @@ def _oriented(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     if len(line) < 2:
         return line
     ls = shapely.LineString(line)
-    a, b = ls.project(shapely.Point(p)), ls.project(shapely.Point(q))
+    a, b = (float(v) for v in shapely.line_locate_point(ls, shapely.points([p, q])))
     if b - a < 1e-6:
         return line
-    return np.asarray(shapely.ops.substring(ls, a, b).coords, float).reshape(-1, 2)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    keep = np.concatenate([[a], s[(s > a) & (s < b)], [b]])
+    return np.stack([np.interp(keep, s, line[:, 0]), np.interp(keep, s, line[:, 1])], axis=1)
 
 
 def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,

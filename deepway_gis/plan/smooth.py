@@ -96,11 +96,16 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
     reach = 0.0
     for k in range(offsets.shape[0]):
         reach = max(reach, math.sqrt(offsets[k, 0] ** 2 + offsets[k, 1] ** 2) * ratio)
+    sh, sw = src.shape
     for i in range(h):
         for j in range(w):
             if out[i, j] or far[i, j]:
                 continue
-            d2 = _near_d2(src, (j + 0.5) * ratio, (i + 0.5) * ratio, b2)
+            y, x = (i + 0.5) * ratio, (j + 0.5) * ratio
+            if reach < clearance and 0.0 <= y < sh and 0.0 <= x < sw and src[int(y), int(x)]:
+                out[i, j] = True  # the centre in a row pixel (distance 0): blocked, as below
+                continue
+            d2 = _near_d2(src, x, y, b2)
             if d2 >= b2:
                 continue
             band[i, j] = True

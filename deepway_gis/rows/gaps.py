@@ -107,9 +107,10 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.nda
     part there (the row pixels connected to the place within that disc, and within
     TIP_BAND_SPACINGS of a spacing across the rows, so a neighbour the row touches is left out)
     lies, all but MAX_BEHIND_SHARE of it, beyond the place along the rows, away from the
-    places' middle. The two tips farthest apart must lie along the rows (``_along_the_rows``):
-    two rows that nearly touch, with a sliver of lane between them, are no gap
-    (satellite_curved_dev img124: a fan's lane shut at its end)."""
+    other place. The pairs of places are tried nearest first, each pair lying along the rows
+    (``_along_the_rows``), until one is two tips (a piece along a row of separate plants joins
+    many), at most MAX_TIP_TESTS tip tests a piece. Two rows that nearly touch, with a sliver of
+    lane between them, are no gap (satellite_curved_dev img124: a fan's lane shut at its end)."""
     out = np.zeros_like(added)
     if not added.any():
         return out
@@ -146,16 +147,12 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.nda
         cnt = np.bincount(flat, minlength=n_f)[1:]
         at_all = np.stack([np.bincount(flat, fx, n_f)[1:] / cnt + xa, np.bincount(flat, fy, n_f)[1:] / cnt + ya], axis=1)
         s_dir = np.array([math.cos(t), math.sin(t)])
-        # pairs (a, b) of places, b farther along the rows than a, a gap apart along them
-        # (``_along_the_rows``), nearest first: a piece along a row of separate plants joins many
+        # pairs (a, b) of places, b farther along the rows than a, a gap apart, nearest first
         v = at_all[None, :, :] - at_all[:, None, :]  # v[a, b] = at[b] - at[a]
-        along = v @ s_dir
-        across = np.abs(v @ np.array([-s_dir[1], s_dir[0]]))
-        ok = (along >= MIN_GAP_PX - 1e-6) & (across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0)
-        pa, pb = np.nonzero(ok)
+        pa, pb = np.nonzero(_along_the_rows(v, s_dir))
         if len(pa) == 0:
             continue  # no two places a gap apart along the rows
-        by = np.argsort(along[pa, pb], kind="stable")
+        by = np.argsort(v[pa, pb] @ s_dir, kind="stable")
         tip: dict = {}
         tests = 0
         for a, b in zip(pa[by], pb[by]):
@@ -196,12 +193,13 @@ def _is_tip(occ: np.ndarray, at: np.ndarray, cy: np.ndarray, cx: np.ndarray, u: 
     return bool(np.count_nonzero(along < -1.5) <= MAX_BEHIND_SHARE * len(along))
 
 
-def _along_the_rows(v: np.ndarray, t: float) -> bool:
-    """Whether the vector v (x, y px) between two tips is a gap along rows of direction t
-    (radians): at least MIN_GAP_PX along them, leaning off them by MAX_GAP_SLANT_DEG at most."""
-    along = abs(v[0] * math.cos(t) + v[1] * math.sin(t))
-    across = abs(-v[0] * math.sin(t) + v[1] * math.cos(t))
-    return along >= MIN_GAP_PX - 1e-6 and across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0
+def _along_the_rows(v: np.ndarray, s_dir: np.ndarray) -> np.ndarray:
+    """Whether each vector v (..., 2) x y px from one place to another is a gap along rows of
+    unit direction s_dir: at least MIN_GAP_PX forward along them, leaning off them by
+    MAX_GAP_SLANT_DEG (and a pixel) at most."""
+    along = v @ s_dir
+    across = np.abs(v @ np.array([-s_dir[1], s_dir[0]]))
+    return (along >= MIN_GAP_PX - 1e-6) & (across <= along * math.tan(math.radians(MAX_GAP_SLANT_DEG)) + 1.0)
 
 
 # A gap's two tips are this far apart along the rows at least (px), and the line between them
@@ -213,6 +211,6 @@ MAX_TIP_TESTS = 24
 # The part of a row a tip is judged on lies within this share of a spacing across the rows
 TIP_BAND_SPACINGS = 0.35
 MAX_GAP_SLANT_DEG = 12.0
-# A row piece met by a bridge may lie behind the point it is met (as seen from the bridge)
-# by this share of its pixels near that point: a tip cut square, or ragged, has a few.
+# A row's tip may have this share of the row near it behind the place it is met (``_is_tip``):
+# a tip cut square, or ragged, has a few.
 MAX_BEHIND_SHARE = 0.15

@@ -202,3 +202,27 @@ def test_a_lane_left_out_is_drawn_along_its_corridor():
     assert np.abs(np.linalg.norm(line[1:-1] - centre, axis=1) - mid).max() < 0.25 * (radii[k + 1] - radii[k])
     straight = np.linspace(a[k], b[k], 50)
     assert np.abs(np.linalg.norm(straight - centre, axis=1) - mid).max() > 0.5 * (radii[k + 1] - radii[k])
+
+
+def test_nearest_on_polyline_matches_geos(monkeypatch):
+    """``rows.geometry.nearest_on_polyline`` (the row map's and the coverage score's nearest
+    point on a polyline, in numpy) gives GEOS's projection: the same points and arc lengths,
+    also past the ends, at a vertex, on a single-vertex line and in blocks."""
+    import shapely
+
+    from deepway_gis.rows import geometry
+    from deepway_gis.rows.geometry import nearest_on_polyline
+
+    rng = np.random.default_rng(3)
+    poly = np.cumsum(rng.normal(size=(60, 2)), axis=0)
+    pts = np.concatenate([rng.uniform(poly.min() - 5, poly.max() + 5, size=(500, 2)), poly[[0, 7, -1]]])
+    line = shapely.LineString(poly)
+    at = shapely.line_locate_point(line, shapely.points(pts))
+    xy = shapely.get_coordinates(shapely.line_interpolate_point(line, at))
+    for chunk in (geometry.NEAREST_CHUNK, 100):
+        monkeypatch.setattr(geometry, "NEAREST_CHUNK", chunk)
+        got_xy, got_at = nearest_on_polyline(pts, poly)
+        np.testing.assert_allclose(got_xy, xy, atol=1e-9)
+        np.testing.assert_allclose(got_at, at, atol=1e-9)
+    one_xy, one_at = nearest_on_polyline(pts[:3], poly[:1])
+    assert (one_xy == poly[0]).all() and (one_at == 0).all()

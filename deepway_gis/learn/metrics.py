@@ -32,7 +32,7 @@ import numpy as np
 
 from ..config import PAPER_SUPPRESSION_PX
 from ..detect.decode import suppress
-from ..rows.geometry import count_crossings
+from ..rows.geometry import count_crossings, nearest_on_polyline
 from ..types import Detections
 
 RADII_PX = (2, 3, 4, 6, 8)  # r_c of the paper's AP figures (net px)
@@ -279,19 +279,6 @@ def _points_along(path_xy: np.ndarray, arclen: np.ndarray, i0: int, i1: int) -> 
     return np.stack([x, y], axis=1)
 
 
-def _nearest_on_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """For each point (P, 2), the nearest point of the polyline poly (V, 2), same frame."""
-    if len(poly) == 1:
-        return np.repeat(poly, len(points), axis=0)
-    a, ab = poly[:-1], np.diff(poly, axis=0)
-    rel = points[:, None, :] - a[None, :, :]
-    t = np.einsum("pvk,vk->pv", rel, ab) / np.maximum(np.einsum("vk,vk->v", ab, ab), 1e-12)
-    np.clip(t, 0.0, 1.0, out=t)
-    off = rel - t[..., None] * ab[None]
-    best = np.argmin(np.einsum("pvk,pvk->pv", off, off), axis=1)
-    return a[best] + t[np.arange(len(points)), best][:, None] * ab[best]
-
-
 def coverage_score(
     mask: np.ndarray,
     path_xy: np.ndarray,
@@ -340,7 +327,7 @@ def coverage_score(
             (a0, a1), (b0, b1) = (b0, b1), (a0, a1)  # points on the shorter lane
         pts = _points_along(path_xy, arclen, a0, a1)
         starts.append(pts)
-        ends.append(_nearest_on_polyline(pts, path_xy[b0 : b1 + 1]))
+        ends.append(nearest_on_polyline(pts, path_xy[b0 : b1 + 1])[0])
     n_pairs = len(starts)
     if n_pairs:
         crossings = count_crossings(mask, np.concatenate(starts), np.concatenate(ends)).reshape(n_pairs, CS_POINTS)

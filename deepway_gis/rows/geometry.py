@@ -79,6 +79,39 @@ def _crossings(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: np.ndarra
     return new_row.sum(axis=1) + occ[:, 0]
 
 
+NEAREST_CHUNK = 1 << 21  # point-segment pairs per block of ``nearest_on_polyline``
+
+
+def nearest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each point (P, 2), the nearest point of the polyline ``poly`` (V, 2), same frame,
+    and its arc length along ``poly`` from the first vertex: ((P, 2), (P,)). The first nearest
+    segment wins a tie (as GEOS's project does)."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    poly = np.asarray(poly, float).reshape(-1, 2)
+    if len(poly) == 1 or len(points) == 0:
+        return np.repeat(poly[:1], len(points), axis=0), np.zeros(len(points))
+    ax, ay = poly[:-1, 0], poly[:-1, 1]
+    bx, by = np.diff(poly[:, 0]), np.diff(poly[:, 1])
+    seg_len2 = bx * bx + by * by
+    inv = 1.0 / np.maximum(seg_len2, 1e-12)
+    s0 = np.concatenate([[0.0], np.cumsum(np.sqrt(seg_len2))])[:-1]
+    xy, at = np.empty((len(points), 2)), np.empty(len(points))
+    step = max(1, NEAREST_CHUNK // len(ax))
+    for i in range(0, len(points), step):
+        dx = points[i : i + step, 0, None] - ax
+        dy = points[i : i + step, 1, None] - ay
+        t = (dx * bx + dy * by) * inv
+        np.clip(t, 0.0, 1.0, out=t)
+        dx -= t * bx
+        dy -= t * by
+        best = np.argmin(dx * dx + dy * dy, axis=1)
+        tb = t[np.arange(len(best)), best]
+        xy[i : i + step, 0] = ax[best] + tb * bx[best]
+        xy[i : i + step, 1] = ay[best] + tb * by[best]
+        at[i : i + step] = s0[best] + tb * np.sqrt(seg_len2[best])
+    return xy, at
+
+
 def close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
     """Rows with their holes closed along the row direction (a line structuring element
     0.8 row spacings long), so a hole in a row does not join two lanes."""

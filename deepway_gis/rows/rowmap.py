@@ -39,7 +39,7 @@ import shapely
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
 from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle
-from .geometry import close_gaps, field_region, sample_at
+from .geometry import close_gaps, field_region, nearest_on_polyline, sample_at
 
 # deepway info reads the mask at about this many px per row spacing (the network's scale, see
 # the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
@@ -361,7 +361,7 @@ def _corridor_guide(lanes_img, boxes, p, q, u_p, u_q, spacing, step) -> np.ndarr
     return means[full][np.argsort(ms[full])]
 
 
-def _mid_way(guide: np.ndarray, row_ids: np.ndarray, lines: np.ndarray, dirs: RowDirections, spacing: float):
+def _mid_way(guide: np.ndarray, row_ids: np.ndarray, lines: list[np.ndarray], dirs: RowDirections, spacing: float):
     """Each guide point (N, 2) moved mid-way between the centre lines of the rows on its two
     sides: (points, width (N,) centre to centre, NaN where a side has no row within one
     spacing, and the point is left where it was)."""
@@ -374,11 +374,14 @@ def _mid_way(guide: np.ndarray, row_ids: np.ndarray, lines: np.ndarray, dirs: Ro
     out = guide.copy()
     width = np.full(len(guide), np.nan)
     if both.any():
-        pts = shapely.points(guide[both])
+        pts = guide[both]
         ends = []
         for ids in (left[both], right[both]):
-            ln = lines[ids - 1]
-            ends.append(shapely.get_coordinates(shapely.line_interpolate_point(ln, shapely.line_locate_point(ln, pts))))
+            end = np.empty_like(pts)
+            for r in np.unique(ids):
+                at = ids == r
+                end[at] = nearest_on_polyline(pts[at], lines[r - 1])[0]
+            ends.append(end)
         out[both] = 0.5 * (ends[0] + ends[1])
         width[both] = np.linalg.norm(ends[0] - ends[1], axis=1)
     return out, width
@@ -414,8 +417,7 @@ def _oriented(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         line = line[::-1].copy()
     if len(line) < 2:
         return line
-    ls = shapely.LineString(line)
-    a, b = (float(v) for v in shapely.line_locate_point(ls, shapely.points([p, q])))
+    a, b = (float(v) for v in nearest_on_polyline(np.stack([p, q]), line)[1])
     if b - a < 1e-6:
         return line
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
@@ -454,7 +456,7 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], u_q[i], spacing, step)
               if given[i] is None else _oriented(given[i], p[i], q[i]) for i in range(n_pairs)]
     sizes = np.array([len(g) for g in guides])
-    lines = np.array([shapely.LineString(r.xy) for r in rows], dtype=object)
+    lines = [np.asarray(r.xy, float).reshape(-1, 2) for r in rows]
     mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)
     bounds = np.concatenate([[0], np.cumsum(sizes)])
     out = []

@@ -76,11 +76,15 @@ def _register_locator() -> None:
 KERNELS: dict = {}  # "module.name" -> dispatcher of every kernel defined with ``njit`` (modules imported)
 
 
-def njit(fn):
+def njit(fn=None, *, inline: bool = False):
     """``numba.njit(cache=True)`` with the package's cache folder first. The first kernel
     module imported selects the shipped target (``use_shipped_target``) when numba is not
     imported yet, so library users load the shipped kernels too; a program that imported numba
-    before deepway keeps its own target, and deepway's kernels compile for it on first use."""
+    before deepway keeps its own target, and deepway's kernels compile for it on first use.
+    ``@njit(inline=True)``: numba inlines the kernel into the kernels that call it (a small
+    helper in a hot loop: no call, no reference counting of the arrays it is passed)."""
+    if fn is None:
+        return lambda f: njit(f, inline=inline)
     import sys
 
     if "numba" not in sys.modules:
@@ -88,6 +92,6 @@ def njit(fn):
     import numba
 
     _register_locator()
-    kernel = numba.njit(cache=True)(fn)
+    kernel = numba.njit(cache=True, inline="always" if inline else "never")(fn)
     KERNELS[f"{fn.__module__}.{fn.__name__}"] = kernel
     return kernel

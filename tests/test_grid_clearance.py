@@ -121,3 +121,29 @@ def test_a_move_that_grazes_a_corner_is_forbidden():
             dy = np.maximum(np.maximum(5 - pts[:, 1], pts[:, 1] - 6), 0)
             assert np.hypot(dx, dy).min() >= c - 1e-9, (i, j, k)
     assert forbid.any()  # some moves between free cells do graze the corner
+
+
+def test_row_runs_checks_match_the_pixel_checks():
+    """The exact checks along row runs (a source finer than the net grid: ``smooth._runs``)
+    give the pixel-by-pixel answers: the distance to the nearest row square, and whether a
+    segment comes within the clearance, on random masks and points, touching and inside
+    squares included."""
+    from deepway_gis.plan import smooth
+
+    rng = np.random.default_rng(11)
+    for density in (0.05, 0.3, 0.7):
+        src = rng.random((60, 70)) < density
+        src[:, 30:34] = True  # a long run
+        ptr, starts, ends, hint = smooth._runs(src)
+        assert ends.max() <= src.shape[1] and (starts < ends).all()
+        pts = np.concatenate([rng.uniform(-2, 72, size=(400, 2)), rng.integers(0, 60, size=(50, 2)).astype(float)])
+        for c in (0.0, 0.7, 1.9, 4.5):
+            c2 = c * c
+            for x, y in pts:
+                assert smooth._near_runs(ptr, starts, ends, hint, x, y, c2) == smooth._near_px(src, x, y, c2)
+        seg = rng.uniform(-2, 72, size=(300, 4))
+        seg[:, 2:] = seg[:, :2] + rng.normal(0, 3, size=(300, 2))
+        for c in (0.0, 1.2, 3.0):
+            for ax, ay, bx, by in seg:
+                assert (smooth._segment_near_runs(ptr, starts, ends, hint, src.shape[1], ax, ay, bx, by, c * c)
+                        == smooth._segment_near_px(src, ax, ay, bx, by, c * c))

@@ -20,14 +20,18 @@ each piece of it, PIECE_PX long); the search's own moves are checked the same wa
 Frames: points are (x, y) net px (pixel i's centre at i + 0.5); the source mask's pixel j
 spans [j, j + 1) src px, and src = net * ratio (the part's window origin at 0).
 
-Implementation: two small numba kernels (the exact check runs for every net cell near a row
-and every sample of every candidate segment).
+Implementation: small numba kernels (the exact check runs for every net cell near a row
+and every sample of every candidate segment). A source much finer than the net px grid (a
+drone raster: 17 src px per net px at 0.03 m) is read along each src px row's runs of row
+pixels (``_runs``: a run's squares make one rectangle, and bisection finds a row's nearest
+run), so a check costs the rows it looks at, not their pixels; a coarser one pixel by pixel.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -39,12 +43,101 @@ PIECE_PX = 2.0  # a candidate segment is checked exactly in pieces this long (ne
 # row pixel lies within about 1.4 net px of a row pixel of the net mask
 FAR_SLACK_PX = 2.0
 CHAMFER_SLACK = 0.98  # OpenCV's 5x5 chamfer distance is within 2 % of the Euclidean one
+# a source this many src px per net px or finer is checked along its row runs (``_runs``),
+# a coarser one pixel by pixel: at 1 src px per net px the pixel scan is faster (satellite
+# img1: moves' checks 5.4 against 6.8 ms), at 17 (a 0.03 m raster) the runs (35 against 14 ms)
+RUNS_MIN_RATIO = 2.0
 
 
 @njit
-def _near_d2(src, x, y, c2):  # pragma: no cover
+def _runs(mask):  # pragma: no cover
+    """The runs of True pixels of each row of ``mask`` (h, w) bool: (ptr (h + 1,), starts,
+    ends, hint (h,)) int64; row i's runs are ptr[i]:ptr[i + 1], each the pixels [start, end)
+    of the row, in order; hint: each row's last search result (``_first_ending_after``). A
+    run's squares make one rectangle, [start, end] x [i, i + 1]: the distance to
+    it is the distance to the nearest of its squares, and each row's nearest run to a point
+    is found by bisection, so the exact checks below cost the rows they look at, not the
+    pixels (a fine source raster: at 17 src px per net px, 35 rows against 1,000 px)."""
+    h, w = mask.shape
+    n = 0
+    for i in range(h):
+        prev = False
+        for j in range(w):
+            v = mask[i, j]
+            if v and not prev:
+                n += 1
+            prev = v
+    ptr = np.zeros(h + 1, np.int64)
+    starts = np.empty(n, np.int64)
+    ends = np.empty(n, np.int64)
+    k = 0
+    for i in range(h):
+        ptr[i] = k
+        j = 0
+        while j < w:
+            if mask[i, j]:
+                starts[k] = j
+                while j < w and mask[i, j]:
+                    j += 1
+                ends[k] = j
+                k += 1
+            else:
+                j += 1
+    ptr[h] = k
+    return ptr, starts, ends, ptr[:-1].copy()
+
+
+@njit
+def _first_ending_after(ends, a, b, x, hint, iy):  # pragma: no cover
+    """The first run k in [a, b) with ends[k] > x (b when none): runs are disjoint and in
+    order, so their ends are sorted. hint[iy]: row iy's answer to its last query, kept (the
+    next query of a row usually lies near its last: the cells are checked in order), tried
+    first, then bisection."""
+    k = hint[iy]
+    if a <= k <= b and (k == b or ends[k] > x) and (k == a or ends[k - 1] <= x):
+        return k
+    lo, hi = a, b
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ends[mid] > x:
+            hi = mid
+        else:
+            lo = mid + 1
+    hint[iy] = lo
+    return lo
+
+
+@njit
+def _near_runs(ptr, starts, ends, hint, x, y, c2):  # pragma: no cover
+    """``_near_px`` of the True pixels whose row runs are (ptr, starts, ends, hint) (``_runs``)."""
+    h = len(ptr) - 1
+    c = math.sqrt(c2)
+    best = c2
+    for iy in range(max(int(math.floor(y - c)), 0), min(int(math.floor(y + c)) + 1, h)):
+        dy = max(iy - y, y - (iy + 1), 0.0)
+        if best - dy * dy <= 0.0 and dy > 0.0:
+            continue
+        a, b = ptr[iy], ptr[iy + 1]
+        if a == b:
+            continue
+        k = _first_ending_after(ends, a, b, x, hint, iy)
+        dx = math.inf
+        if k < b:
+            dx = max(starts[k] - x, 0.0)  # the run at or right of x
+        if k > a:
+            dx = min(dx, x - ends[k - 1])  # the run left of x (its end <= x)
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best = d2
+            if d2 == 0.0:
+                return 0.0
+    return best
+
+
+@njit
+def _near_px(src, x, y, c2):  # pragma: no cover
     """The squared distance from (x, y) to the nearest True pixel's square of ``src`` (src px),
-    or c2 when none lies closer than sqrt(c2); 0 inside a square."""
+    or c2 when none lies closer than sqrt(c2); 0 inside or on a square."""
     h, w = src.shape
     c = math.sqrt(c2)
     best = c2
@@ -76,15 +169,18 @@ OFFSETS = np.array(sorted(((dx, dy) for dy in _STEPS for dx in _STEPS), key=lamb
 
 
 @njit
-def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offsets, vertex):  # pragma: no cover
+def _blocked(rows, ratio, clearance, band_clearance, far, out, band, extra, offsets, vertex):  # pragma: no cover
     """out (H, W) bool |= the net cells none of whose points centre + ``offsets`` (net px)
-    keeps ``clearance`` (src px) from every True pixel's square of ``src``, and ``clearance /
-    ratio`` from every True pixel's square of ``extra`` (net px) when it is not the centre;
+    keeps ``clearance`` (src px) from every True pixel's square of the source rows, and
+    ``clearance / ratio`` from every True pixel's square of ``extra`` (net px) when it is not
+    the centre (both as ``SourceRows.kernel_rows``);
     vertex (H, W) int8 = the index of the first point that does (0: the centre); band (H, W)
     bool = the free cells whose centre is closer than ``band_clearance`` (src px) to a square
     of ``src``, or whose vertex is not their centre. Cells where ``far`` is True, or ``out``
     already, are skipped."""
     h, w = out.shape
+    src, ptr, starts, ends, hint, use_runs = rows
+    extra_src = extra[0]  # on the net grid: pixel by pixel
     c2 = clearance * clearance
     b2 = band_clearance * band_clearance
     cn = clearance / ratio
@@ -105,7 +201,7 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
             if reach < clearance and 0.0 <= y < sh and 0.0 <= x < sw and src[int(y), int(x)]:
                 out[i, j] = True  # the centre in a row pixel (distance 0): blocked, as below
                 continue
-            d2 = _near_d2(src, x, y, b2)
+            d2 = _near_d2(src, ptr, starts, ends, hint, use_runs, x, y, b2)
             if d2 >= b2:
                 continue
             band[i, j] = True
@@ -119,7 +215,8 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
             for k in range(1, offsets.shape[0]):
                 xk = j + 0.5 + offsets[k, 0]
                 yk = i + 0.5 + offsets[k, 1]
-                if _near_d2(src, xk * ratio, yk * ratio, c2) >= c2 and _near_d2(extra, xk, yk, cn2) >= cn2:
+                if (_near_d2(src, ptr, starts, ends, hint, use_runs, xk * ratio, yk * ratio, c2) >= c2
+                        and _near_px(extra_src, xk, yk, cn2) >= cn2):
                     vertex[i, j] = k
                     found = True
                     break
@@ -129,16 +226,18 @@ def _blocked(src, ratio, clearance, band_clearance, far, out, band, extra, offse
 
 
 @njit
-def _segment_ok(src, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cover
+def _segment_ok(rows, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cover
     """Whether the whole segment a-b (net px) keeps ``clearance`` (src px) from every True
-    pixel's square of ``src``: exactly (``_segment_near``), in pieces of ``step`` net px at most
-    (each piece scans only the squares near it)."""
+    pixel's square of ``rows`` (``SourceRows.kernel_rows``): exactly (``_segment_near``), in
+    pieces of ``step`` net px at most (each piece looks only at the squares near it)."""
     n = max(1, int(math.ceil(math.hypot(bx - ax, by - ay) / step)))
     c2 = clearance * clearance
+    src, ptr, starts, ends, hint, use_runs = rows
     for k in range(n):
         t0 = k / n
         t1 = (k + 1) / n
-        if _segment_near(src, (ax + t0 * (bx - ax)) * ratio, (ay + t0 * (by - ay)) * ratio,
+        if _segment_near(src, ptr, starts, ends, hint, use_runs,
+                         (ax + t0 * (bx - ax)) * ratio, (ay + t0 * (by - ay)) * ratio,
                          (ax + t1 * (bx - ax)) * ratio, (ay + t1 * (by - ay)) * ratio, c2):
             return False
     return True
@@ -150,10 +249,10 @@ MOVE_DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
 
 
 @njit
-def _point_square_d2(x, y, x0, y0):  # pragma: no cover
-    """Squared distance from (x, y) to the unit square [x0, x0 + 1] x [y0, y0 + 1]."""
-    dx = max(x0 - x, x - (x0 + 1.0), 0.0)
-    dy = max(y0 - y, y - (y0 + 1.0), 0.0)
+def _point_rect_d2(x, y, x0, y0, x1, y1):  # pragma: no cover
+    """Squared distance from (x, y) to the rectangle [x0, x1] x [y0, y1]."""
+    dx = max(x0 - x, x - x1, 0.0)
+    dy = max(y0 - y, y - y1, 0.0)
     return dx * dx + dy * dy
 
 
@@ -168,31 +267,66 @@ def _point_segment_d2(px, py, ax, ay, bx, by):  # pragma: no cover
 
 
 @njit
-def _slab(a, d, s0, lo, hi):  # pragma: no cover
-    """Clip the parameter range [lo, hi] of a + t d to the slab [s0, s0 + 1]; hi < lo: empty."""
+def _slab(a, d, s0, s1, lo, hi):  # pragma: no cover
+    """Clip the parameter range [lo, hi] of a + t d to the slab [s0, s1]; hi < lo: empty."""
     if d == 0.0:
-        if a < s0 or a > s0 + 1.0:
+        if a < s0 or a > s1:
             return 1.0, 0.0
         return lo, hi
     t0 = (s0 - a) / d
-    t1 = (s0 + 1.0 - a) / d
+    t1 = (s1 - a) / d
     if t0 > t1:
         t0, t1 = t1, t0
     return max(lo, t0), min(hi, t1)
 
 
 @njit
-def _segment_hits_square(ax, ay, bx, by, x0, y0):  # pragma: no cover
-    """Whether the segment a-b meets the unit square at (x0, y0) (slab clipping)."""
-    lo, hi = _slab(ax, bx - ax, x0, 0.0, 1.0)
+def _segment_hits_rect(ax, ay, bx, by, x0, y0, x1, y1):  # pragma: no cover
+    """Whether the segment a-b meets the rectangle [x0, x1] x [y0, y1] (slab clipping)."""
+    lo, hi = _slab(ax, bx - ax, x0, x1, 0.0, 1.0)
     if lo > hi:
         return False
-    lo, hi = _slab(ay, by - ay, y0, lo, hi)
+    lo, hi = _slab(ay, by - ay, y0, y1, lo, hi)
     return lo <= hi
 
 
+@njit(inline=True)
+def _rect_near(ax, ay, bx, by, x0, y0, x1, y1, c2):  # pragma: no cover
+    """Whether the rectangle [x0, x1] x [y0, y1] lies closer than sqrt(c2) to the segment a-b,
+    exactly: the segment's ends, the rectangle's corners, and crossing."""
+    if (_point_rect_d2(ax, ay, x0, y0, x1, y1) < c2 or _point_rect_d2(bx, by, x0, y0, x1, y1) < c2
+            or _segment_hits_rect(ax, ay, bx, by, x0, y0, x1, y1)):
+        return True
+    for cy in (y0, y1):
+        for cx in (x0, x1):
+            if _point_segment_d2(cx, cy, ax, ay, bx, by) < c2:
+                return True
+    return False
+
+
 @njit
-def _segment_near(src, ax, ay, bx, by, c2):  # pragma: no cover
+def _segment_near_runs(ptr, starts, ends, hint, w, ax, ay, bx, by, c2):  # pragma: no cover
+    """``_segment_near_px`` of the True pixels of a mask of width ``w`` whose row runs are
+    (ptr, starts, ends, hint) (``_runs``): the squares a segment's c-neighbourhood can meet,
+    as the rectangles their runs make there."""
+    h = len(ptr) - 1
+    c = math.sqrt(c2)
+    ix0 = max(int(math.floor(min(ax, bx) - c)), 0)
+    ix1 = min(int(math.floor(max(ax, bx) + c)) + 1, w)  # the squares [ix0, ix1) of each row
+    for iy in range(max(int(math.floor(min(ay, by) - c)), 0), min(int(math.floor(max(ay, by) + c)) + 1, h)):
+        b = ptr[iy + 1]
+        k = _first_ending_after(ends, ptr[iy], b, ix0, hint, iy)
+        y0, y1 = float(iy), iy + 1.0
+        while k < b and starts[k] < ix1:
+            x0, x1 = float(max(starts[k], ix0)), float(min(ends[k], ix1))
+            k += 1
+            if _rect_near(ax, ay, bx, by, x0, y0, x1, y1, c2):
+                return True
+    return False
+
+
+@njit
+def _segment_near_px(src, ax, ay, bx, by, c2):  # pragma: no cover
     """Whether a True pixel's square of ``src`` lies closer than sqrt(c2) to the segment a-b
     (src px; exact: the segment's ends, the squares' corners, and crossing)."""
     h, w = src.shape
@@ -201,30 +335,44 @@ def _segment_near(src, ax, ay, bx, by, c2):  # pragma: no cover
         for ix in range(max(int(math.floor(min(ax, bx) - c)), 0), min(int(math.floor(max(ax, bx) + c)) + 1, w)):
             if not src[iy, ix]:
                 continue
-            x0, y0 = float(ix), float(iy)
-            if (_point_square_d2(ax, ay, x0, y0) < c2 or _point_square_d2(bx, by, x0, y0) < c2
-                    or _segment_hits_square(ax, ay, bx, by, x0, y0)):
+            if _rect_near(ax, ay, bx, by, float(ix), float(iy), ix + 1.0, iy + 1.0, c2):
                 return True
-            for cy in (y0, y0 + 1.0):
-                for cx in (x0, x0 + 1.0):
-                    if _point_segment_d2(cx, cy, ax, ay, bx, by) < c2:
-                        return True
     return False
 
 
+@njit(inline=True)
+def _near_d2(src, ptr, starts, ends, hint, use_runs, x, y, c2):  # pragma: no cover
+    """``_near_px`` of the rows (``SourceRows.kernel_rows``, unpacked)."""
+    if use_runs:
+        return _near_runs(ptr, starts, ends, hint, x, y, c2)
+    return _near_px(src, x, y, c2)
+
+
+@njit(inline=True)
+def _segment_near(src, ptr, starts, ends, hint, use_runs, ax, ay, bx, by, c2):  # pragma: no cover
+    """``_segment_near_px`` of the rows (``SourceRows.kernel_rows``, unpacked)."""
+    if use_runs:
+        return _segment_near_runs(ptr, starts, ends, hint, src.shape[1], ax, ay, bx, by, c2)
+    return _segment_near_px(src, ax, ay, bx, by, c2)
+
+
 @njit
-def _forbid(src, ratio, clearance, extra, has_extra, blocked, band, vertex, offsets, dys, dxs, out):  # pragma: no cover
+def _forbid(rows, ratio, clearance, extra, has_extra, blocked, band, vertex, offsets, dys, dxs,
+            out):  # pragma: no cover
     """out (H, W) uint8 |= bit k where the move k (dys[k], dxs[k]) between two free net cells,
     one of them in ``band``, passes closer than ``clearance`` (src px) to a True pixel's square
-    of ``src``, or closer than ``clearance / ratio`` to one of ``extra`` (net px), exactly,
+    of the source ``rows``, or closer than ``clearance / ratio`` to one of the ``extra``
+    pixels' (net px; both as ``SourceRows.kernel_rows``), exactly,
     from vertex to vertex (centre + offsets[vertex]); the move back (7 - k) is marked on the
     other cell. Moves between cells outside the band keep it by construction."""
-    h, w = blocked.shape
+    h, nw = blocked.shape
+    src, ptr, starts, ends, hint, use_runs = rows
+    extra_src = extra[0]
     c2 = clearance * clearance
     cn = clearance / ratio
     cn2 = cn * cn
     for i in range(h):
-        for j in range(w):
+        for j in range(nw):
             if blocked[i, j]:
                 continue
             ax = j + 0.5 + offsets[vertex[i, j], 0]
@@ -232,16 +380,26 @@ def _forbid(src, ratio, clearance, extra, has_extra, blocked, band, vertex, offs
             for k in range(4, 8):  # the other four are the same moves, from the other cell
                 ni = i + dys[k]
                 nj = j + dxs[k]
-                if ni < 0 or ni >= h or nj < 0 or nj >= w or blocked[ni, nj]:
+                if ni < 0 or ni >= h or nj < 0 or nj >= nw or blocked[ni, nj]:
                     continue
                 if not (band[i, j] or band[ni, nj]):
                     continue
                 bx = nj + 0.5 + offsets[vertex[ni, nj], 0]
                 by = ni + 0.5 + offsets[vertex[ni, nj], 1]
-                if (_segment_near(src, ax * ratio, ay * ratio, bx * ratio, by * ratio, c2)
-                        or (has_extra and _segment_near(extra, ax, ay, bx, by, cn2))):
+                if (_segment_near(src, ptr, starts, ends, hint, use_runs,
+                                  ax * ratio, ay * ratio, bx * ratio, by * ratio, c2)
+                        or (has_extra and _segment_near_px(extra_src, ax, ay, bx, by, cn2))):
                     out[i, j] |= np.uint8(1 << k)
                     out[ni, nj] |= np.uint8(1 << (7 - k))
+
+
+def _kernel_rows(mask: np.ndarray, use_runs: bool) -> tuple:
+    """``SourceRows.kernel_rows`` of a mask (H, W) bool."""
+    mask = np.ascontiguousarray(mask, np.bool_)
+    if use_runs:
+        return (mask, *_runs(mask), True)
+    none = np.zeros(0, np.int64)
+    return mask, np.zeros(mask.shape[0] + 1, np.int64), none, none, np.zeros(mask.shape[0], np.int64), False
 
 
 @dataclass(frozen=True)
@@ -254,6 +412,18 @@ class SourceRows:
     src: np.ndarray
     ratio: float
     extra: np.ndarray
+
+    @cached_property
+    def kernel_rows(self) -> tuple:
+        """The source rows as the exact checks read them: (src, ptr, starts, ends, hint,
+        use_runs): the mask, and its row runs (``_runs``) where the source is finer than the
+        net px grid by RUNS_MIN_RATIO or more (empty arrays otherwise, and use_runs False)."""
+        return _kernel_rows(self.src, self.ratio >= RUNS_MIN_RATIO)
+
+    @cached_property
+    def kernel_extra(self) -> tuple:
+        """The ``extra`` pixels (net px) as the exact checks read them (``kernel_rows``)."""
+        return _kernel_rows(self.extra, False)
 
     def blocked(self, clearance: float, near_dist: np.ndarray, rescue: bool = True):
         """(blocked, vertex, band): blocked (H, W) bool, the net cells no point of which (centre
@@ -270,9 +440,9 @@ class SourceRows:
         far = CHAMFER_SLACK * near_dist - FAR_SLACK_PX >= math.sqrt(clearance**2 + 0.5)
         vertex = np.zeros(out.shape, np.int8)
         band = np.zeros(out.shape, np.bool_)
-        _blocked(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
+        _blocked(self.kernel_rows, float(self.ratio), float(clearance * self.ratio),
                  float(math.sqrt(clearance**2 + 0.5) * self.ratio), far, out, band,
-                 np.ascontiguousarray(self.extra, np.bool_), OFFSETS if rescue else OFFSETS[:1], vertex)
+                 self.kernel_extra, OFFSETS if rescue else OFFSETS[:1], vertex)
         return out, vertex, band
 
     def forbidden(self, clearance: float, blocked: np.ndarray, vertex: np.ndarray, band: np.ndarray) -> np.ndarray:
@@ -285,8 +455,8 @@ class SourceRows:
         out = np.zeros(blocked.shape, np.uint8)
         if not band.any():
             return out
-        _forbid(np.ascontiguousarray(self.src, np.bool_), float(self.ratio), float(clearance * self.ratio),
-                np.ascontiguousarray(self.extra, np.bool_), bool(self.extra.any()),
+        _forbid(self.kernel_rows, float(self.ratio), float(clearance * self.ratio),
+                self.kernel_extra, bool(self.extra.any()),
                 np.ascontiguousarray(blocked, np.bool_), band, vertex, OFFSETS, MOVE_DY, MOVE_DX, out)
         return out
 
@@ -297,7 +467,7 @@ class SourceRows:
     def segment_ok(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
         """Whether the whole segment a-b (net px) keeps ``clearance`` net px from the source
         rows' squares (exactly, in pieces of PIECE_PX)."""
-        return bool(_segment_ok(self.src, float(self.ratio), float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+        return bool(_segment_ok(self.kernel_rows, float(self.ratio), float(a[0]), float(a[1]), float(b[0]), float(b[1]),
                                 float(clearance * self.ratio), PIECE_PX))
 
 

@@ -112,6 +112,24 @@ def nearest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarra
     return xy, at
 
 
+def oriented_between(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The polyline (K, 2) from the lane end p to q: reversed when its ends lie the other way
+    round, and cut where p and q project onto it (a waypoint can lie inside the corridor's
+    traced ends, up to a spacing along the lane). The row map's lane lines (``rowmap._to_ends``
+    prolongs them to p and q) and the vehicle planner's search along a corridor use it."""
+    line = np.asarray(line, float).reshape(-1, 2)
+    if np.hypot(*(line[-1] - p)) + np.hypot(*(line[0] - q)) < np.hypot(*(line[0] - p)) + np.hypot(*(line[-1] - q)):
+        line = line[::-1].copy()
+    if len(line) < 2:
+        return line
+    a, b = (float(v) for v in nearest_on_polyline(np.stack([p, q]), line)[1])
+    if b - a < 1e-6:
+        return line
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    keep = np.concatenate([[a], s[(s > a) & (s < b)], [b]])
+    return np.stack([np.interp(keep, s, line[:, 0]), np.interp(keep, s, line[:, 1])], axis=1)
+
+
 def close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
     """Rows with their holes closed along the row direction (a line structuring element
     0.8 row spacings long), so a hole in a row does not join two lanes."""

@@ -39,7 +39,7 @@ import shapely
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
 from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle
-from .geometry import close_gaps, field_region, nearest_on_polyline, sample_at
+from .geometry import close_gaps, field_region, nearest_on_polyline, oriented_between, sample_at
 
 # deepway info reads the mask at about this many px per row spacing (the network's scale, see
 # the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
@@ -408,23 +408,6 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
 MAX_MOVE_SPACINGS = 0.25
 
 
-def _oriented(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """The polyline (K, 2) from the lane end p to q: reversed when its ends lie the other way
-    round, and cut where p and q project onto it (a waypoint can lie inside the corridor's
-    traced ends, up to a spacing along the lane); ``_to_ends`` prolongs it to them."""
-    line = np.asarray(line, float).reshape(-1, 2)
-    if np.hypot(*(line[-1] - p)) + np.hypot(*(line[0] - q)) < np.hypot(*(line[0] - p)) + np.hypot(*(line[-1] - q)):
-        line = line[::-1].copy()
-    if len(line) < 2:
-        return line
-    a, b = (float(v) for v in nearest_on_polyline(np.stack([p, q]), line)[1])
-    if b - a < 1e-6:
-        return line
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
-    keep = np.concatenate([[a], s[(s > a) & (s < b)], [b]])
-    return np.stack([np.interp(keep, s, line[:, 0]), np.interp(keep, s, line[:, 1])], axis=1)
-
-
 def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
                dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
                config: Config = DEFAULT, corridors: np.ndarray | None = None,
@@ -454,7 +437,7 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     step = max(1.0, config.rowmap_step_spacings * spacing)
     given = list(given or []) + [None] * max(0, n_pairs - len(given or []))
     guides = [_corridor_guide(lanes_img, stats[:, :4], p[i], q[i], u[i], u_q[i], spacing, step)
-              if given[i] is None else _oriented(given[i], p[i], q[i]) for i in range(n_pairs)]
+              if given[i] is None else oriented_between(given[i], p[i], q[i]) for i in range(n_pairs)]
     sizes = np.array([len(g) for g in guides])
     lines = [np.asarray(r.xy, float).reshape(-1, 2) for r in rows]
     mids, widths = _mid_way(np.concatenate(guides) if sizes.sum() else np.zeros((0, 2)), row_ids, lines, dirs, spacing)

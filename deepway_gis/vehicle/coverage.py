@@ -238,6 +238,11 @@ class CoveragePlanner:
         self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
         self._grid_args = (centre_cost, self.spacing)
         self._strict = None
+        # the turns planned, by their two poses: the lane sequence asks for the same turn again
+        # after each backtrack and in its second pass (img113 of satellite_curved_dev: 555
+        # turns asked, 279 different, 2.8 of its 10.6 s in the repeats); a turn depends on the
+        # poses and the drivable area only
+        self._turns: dict = {}
         # ids of the lane lines checked against the exact area (``_medial_line``): every
         # vertex of them is a mission vertex (a simplification would move them)
         self.exact_lines: set[int] = set()
@@ -594,6 +599,12 @@ class CoveragePlanner:
         lane after it (by multiples of R in EXTEND_RADII, as far as that is drivable): a lane
         beside a short row ends before its other row does, and a turn starting at a row's
         tip would sweep the neighbouring row's grown tip. Shortest extensions first."""
+        key = (*map(float, start_pose), *map(float, goal_pose))
+        if key not in self._turns:
+            self._turns[key] = self._turn(start_pose, goal_pose)
+        return self._turns[key]
+
+    def _turn(self, start_pose, goal_pose) -> turns.Turn | None:
         if self.radius <= 0:
             return self._pivot(start_pose, goal_pose)
         x0, y0, h0 = start_pose

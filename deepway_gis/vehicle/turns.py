@@ -23,6 +23,7 @@ px), sampled by ``sample`` in closed form (vectorised over all samples).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -135,13 +136,18 @@ def dubins_words(start, goal, radius: float) -> list[tuple[str, tuple[float, flo
 def sample(start, segments: tuple[Segment, ...], radius: float, step: float) -> Turn:
     """Poses along ``segments`` from pose ``start``, at most ``step`` px apart (segment
     ends included), in closed form."""
+    x, y, th, backward = _poses(*_stations(start, segments, radius, step), radius)
+    return Turn(tuple(segments), float(radius), np.column_stack([x, y]), th, backward)
+
+
+def _stations(start, segments: tuple[Segment, ...], radius: float, step: float):
+    """Where ``sample`` evaluates a turn: per sample, its segment's start pose (x, y, theta),
+    kind, direction and the distance along that segment (arrays)."""
     x0, y0, th0 = map(float, start)
     starts = []
-    for s in segments:  # the pose at each segment's start (a handful of segments)
+    for s in segments:  # the pose at each segment's start (a handful of segments: scalars)
         starts.append((x0, y0, th0))
-        x0, y0, th0 = _advance(np.array([x0]), np.array([y0]), np.array([th0]), s.kind, s.direction,
-                               np.array([s.length]), radius)
-        x0, y0, th0 = float(x0[0]), float(y0[0]), float(th0[0])
+        x0, y0, th0 = _advance_one(x0, y0, th0, s.kind, s.direction, s.length, radius)
     lengths = np.array([s.length for s in segments])
     ends = np.cumsum(lengths)
     total = float(ends[-1]) if len(ends) else 0.0
@@ -152,8 +158,37 @@ def sample(start, segments: tuple[Segment, ...], radius: float, step: float) -> 
     sx, sy, sth = (np.array(v)[k] for v in zip(*starts))
     kind = np.array([s.kind for s in segments])[k]
     direction = np.array([s.direction for s in segments])[k]
+    return sx, sy, sth, kind, direction, local
+
+
+def _poses(sx, sy, sth, kind, direction, local, radius):
+    """(x, y, theta, reversed) at the stations of ``_stations`` (arrays, concatenated for
+    several turns at once)."""
     x, y, th = _advance(sx, sy, sth, kind, direction, local, radius)
-    return Turn(tuple(segments), float(radius), np.column_stack([x, y]), th, direction < 0)
+    return x, y, th, direction < 0
+
+
+def _first_free(start, options: list, radius: float, step: float, free) -> int | None:
+    """The index of the first of ``options`` (segment tuples from ``start``) whose samples
+    at most ``step`` px apart all lie in drivable cells of ``free``, or None; every option
+    sampled and looked up in one pass (a turn's candidates mostly hit a row)."""
+    parts = [_stations(start, segments, radius, step) for segments in options]
+    sizes = np.array([len(p[0]) for p in parts])
+    x, y, _, _ = _poses(*(np.concatenate(a) for a in zip(*parts)), radius)
+    ok = _drivable(np.column_stack([x, y]), free)
+    good = np.logical_and.reduceat(ok, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+    hits = np.flatnonzero(good)
+    return int(hits[0]) if len(hits) else None
+
+
+def _advance_one(x: float, y: float, th: float, kind: int, direction: int, u: float, radius: float):
+    """``_advance`` of one pose, in floats (the same formulas)."""
+    if kind == STRAIGHT:
+        return x + direction * u * math.cos(th), y + direction * u * math.sin(th), th
+    r = radius if radius > 0 else 1.0
+    dphi = kind * direction * u / r
+    cx, cy = x - kind * r * math.sin(th), y + kind * r * math.cos(th)
+    return cx + kind * r * math.sin(th + dphi), cy - kind * r * math.cos(th + dphi), th + dphi
 
 
 def _advance(x, y, th, kind, direction, u, radius):
@@ -329,6 +364,11 @@ def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:
     """Whether every point (K, 2) px lies in a drivable cell (off the grid: not).
 
     free: a ``DrivableArea`` or an (H, W) bool grid of px cells."""
+    return bool(_drivable(xy, free).all())
+
+
+def _drivable(xy: np.ndarray, free: DrivableArea | np.ndarray) -> np.ndarray:
+    """(K,) bool: whether each point (K, 2) px lies in a drivable cell (``collision_free``)."""
     if isinstance(free, DrivableArea):
         grid, f = free.fine, free.factor
     else:
@@ -338,9 +378,9 @@ def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:
     row = np.floor(xy[:, 1] * f).astype(np.int64)
     h, w = grid.shape
     inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-    if not inside.all():
-        return False
-    return bool(grid[row, col].all())
+    ok = np.zeros(len(xy), bool)
+    ok[inside] = grid[row[inside], col[inside]]
+    return ok
 
 
 def plan_turn(start_pose, goal_pose, radius_px: float, free: DrivableArea | np.ndarray, step: float = 0.25,
@@ -352,11 +392,15 @@ def plan_turn(start_pose, goal_pose, radius_px: float, free: DrivableArea | np.n
     if radius_px <= 0:  # pivot on the spot, then drive straight
         heading = np.arctan2(goal_pose[1] - start_pose[1], goal_pose[0] - start_pose[0])
         start_pose = (start_pose[0], start_pose[1], heading)
-    for segments in candidates(start_pose, goal_pose, radius_px, reverse):
-        # most candidates hit a row: a sparse sampling rejects them for a fraction of the cost
-        if not collision_free(sample(start_pose, segments, radius_px, PRECHECK_STEPS * step).xy, free):
-            continue
-        turn = sample(start_pose, segments, radius_px, step)
+    options = candidates(start_pose, goal_pose, radius_px, reverse)
+    while options:
+        # most candidates hit a row: a sparse sampling of all of them rejects those for a
+        # fraction of the cost, then the first that passes is checked in full
+        first = _first_free(start_pose, options, radius_px, PRECHECK_STEPS * step, free)
+        if first is None:
+            return None
+        turn = sample(start_pose, options[first], radius_px, step)
         if collision_free(turn.xy, free):
             return turn
+        options = options[first + 1 :]
     return None

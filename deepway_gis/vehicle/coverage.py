@@ -210,11 +210,14 @@ def _own_share(cells: np.ndarray, lanes: LaneMap, label: int, p: np.ndarray, q: 
 def _line_cells(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(K, 2) [row, col] of the pixels the polyline xy (net px) passes, sampled every
     quarter px, in order, inside ``shape``."""
-    pts = [xy[:1]]
-    for a, b in zip(xy[:-1], xy[1:]):
-        n = max(1, int(np.ceil(4 * np.hypot(*(b - a)))))
-        pts.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
-    cells = np.floor(np.concatenate(pts)[:, ::-1]).astype(int)
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    d = np.diff(xy, axis=0)
+    n = np.maximum(1, np.ceil(4 * np.hypot(d[:, 0], d[:, 1])).astype(np.int64))
+    seg = np.repeat(np.arange(len(d)), n)
+    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + 1  # 1 .. n of each segment
+    t = k * np.repeat(1.0 / n, n)  # as np.linspace(0, 1, n + 1)[1:] computes it, the end exact
+    t[k == n[seg]] = 1.0
+    cells = np.floor(np.vstack([xy[:1], xy[:-1][seg] + t[:, None] * d[seg]])[:, ::-1]).astype(int)
     cells = np.clip(cells, 0, np.array(shape) - 1)
     keep = np.concatenate([[True], np.any(np.diff(cells, axis=0) != 0, axis=1)])
     return cells[keep]

@@ -49,8 +49,7 @@ CHAMFER_SLACK = 0.98  # OpenCV's 5x5 chamfer distance is within 2 % of the Eucli
 RUNS_MIN_RATIO = 2.0
 
 
-@njit
-def _runs(mask):  # pragma: no cover
+def _runs(mask: np.ndarray):
     """The runs of True pixels of each row of ``mask`` (h, w) bool: (ptr (h + 1,), starts,
     ends, hint (h,)) int64; row i's runs are ptr[i]:ptr[i + 1], each the pixels [start, end)
     of the row, in order; hint: each row's last search result (``_first_ending_after``). A
@@ -58,33 +57,62 @@ def _runs(mask):  # pragma: no cover
     it is the distance to the nearest of its squares, and each row's nearest run to a point
     is found by bisection, so the exact checks below cost the rows they look at, not the
     pixels (a fine source raster: at 17 src px per net px, 35 rows against 1,000 px)."""
-    h, w = mask.shape
-    n = 0
-    for i in range(h):
-        prev = False
-        for j in range(w):
-            v = mask[i, j]
-            if v and not prev:
-                n += 1
-            prev = v
+    mask = np.ascontiguousarray(mask, np.bool_)
+    # bit-packed (8 px a byte, first px in the high bit, the row's last byte padded with 0):
+    # a byte of 8 row or 8 free px is skipped whole (a 6,400 px square mask: 12 against 35 ms)
+    packed = np.packbits(mask, axis=1)
+    h = mask.shape[0]
+    none = np.zeros(0, np.int64)
+    n = _scan_runs(packed, mask.shape[1], False, none, none, none)
     ptr = np.zeros(h + 1, np.int64)
     starts = np.empty(n, np.int64)
     ends = np.empty(n, np.int64)
+    _scan_runs(packed, mask.shape[1], True, ptr, starts, ends)
+    return ptr, starts, ends, ptr[:-1].copy()
+
+
+@njit
+def _scan_runs(packed, w, fill, ptr, starts, ends):  # pragma: no cover
+    """The number of runs of the bit-packed rows ``packed`` (h, ceil(w / 8)) uint8 (``_runs``);
+    with ``fill``, also written: ptr (h + 1,), starts and ends (the number, int64)."""
+    h, nb = packed.shape
     k = 0
     for i in range(h):
-        ptr[i] = k
-        j = 0
-        while j < w:
-            if mask[i, j]:
-                starts[k] = j
-                while j < w and mask[i, j]:
-                    j += 1
-                ends[k] = j
-                k += 1
+        if fill:
+            ptr[i] = k
+        prev = 0
+        for byte in range(nb):
+            b = packed[i, byte]
+            if b == 0:
+                if prev:
+                    if fill:
+                        ends[k] = byte * 8
+                    k += 1
+                    prev = 0
+            elif b == 255:
+                if not prev:
+                    if fill:
+                        starts[k] = byte * 8
+                    prev = 1
             else:
-                j += 1
-    ptr[h] = k
-    return ptr, starts, ends, ptr[:-1].copy()
+                for bit in range(8):
+                    v = (b >> (7 - bit)) & 1
+                    if v != prev:
+                        if v:
+                            if fill:
+                                starts[k] = byte * 8 + bit
+                        else:
+                            if fill:
+                                ends[k] = byte * 8 + bit
+                            k += 1
+                        prev = v
+        if prev:
+            if fill:
+                ends[k] = w
+            k += 1
+    if fill:
+        ptr[h] = k
+    return k
 
 
 @njit

@@ -83,13 +83,15 @@ def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale
     ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
     the ordering measures it on the mask); valid: the mapped net px (nodata is not drivable);
     fine_rows: for the vehicle planner, the source raster's rows on its drivable sub-cells
-    (``vehicle_fine_rows``; None: measured on ``mask``); clear: for the grid planner, the
-    source raster's rows its clearance is kept from (``grid_source_rows``; None: the mask's).
+    (``vehicle_fine_rows``; None: measured on ``mask``); clear: the source raster's rows the
+    grid planner keeps its clearance from, which the vehicle planner checks a straight lane
+    against exactly when no sub-cells hold it (``grid_source_rows``; None: the mask's, and for
+    the vehicle planner the sub-cells alone).
     ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
     from .vehicle.coverage import plan_field_path
 
     if config.planner == "vehicle":
-        return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px, fine_rows)
+        return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px, fine_rows, clear)
     return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid, clear)
 
 
@@ -284,7 +286,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     # mask's (resampling moves them by up to a pixel)
     fine_rows = (vehicle_fine_rows(info, part, ratio, mask, bridged, scale.m_per_px)
                  if config.planner == "vehicle" else None)
-    clear = grid_source_rows(info, part, ratio, mask, bridged, valid) if config.planner == "grid" else None
+    clear = grid_source_rows(info, part, ratio, mask, bridged, valid)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear)
     planned = vehicle.planned()
     planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],

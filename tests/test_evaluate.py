@@ -264,16 +264,16 @@ def test_the_vehicle_planner_measures_against_the_source_mask_as_deepway_plan(da
     seen = []
     plan_field_path = coverage.plan_field_path
 
-    def spy(mask, det, config, m_per_px, valid=None, spacing_px=None, fine_rows=None):
-        seen.append((mask, m_per_px, fine_rows))
-        return plan_field_path(mask, det, config, m_per_px, valid, spacing_px, fine_rows)
+    def spy(mask, det, config, m_per_px, valid=None, spacing_px=None, fine_rows=None, clear=None):
+        seen.append((mask, m_per_px, fine_rows, clear))
+        return plan_field_path(mask, det, config, m_per_px, valid, spacing_px, fine_rows, clear)
 
     monkeypatch.setattr(coverage, "plan_field_path", spy)
     config = DEFAULT.with_(planner="vehicle")
     res = evaluate_dataset(dataset, None, planner=evaluate.pipeline_planner(config), config=config,
                            scaler=lambda spacing: 0.8)
     assert len(seen) == 3 and res.coverage > 0.9
-    for i, (mask, m_per_px, fine) in enumerate(seen):
+    for i, (mask, m_per_px, fine, clear) in enumerate(seen):
         source = _field(N_ROWS[i])[0]
         np.testing.assert_array_equal(mask, resample_mask(source, 0.8))
         assert m_per_px == pytest.approx(0.243 / 0.8)
@@ -283,6 +283,9 @@ def test_the_vehicle_planner_measures_against_the_source_mask_as_deepway_plan(da
             ds.write(source.astype(np.uint8)[None])
         want = vehicle_fine_rows(open_field(tif), None, 1.25, mask, mask, m_per_px)
         assert fine is not None and fine.factor == want.factor
+        # and the source rows themselves, which a straight lane is checked against exactly
+        assert clear is not None and clear.ratio == pytest.approx(1.25)
+        np.testing.assert_array_equal(clear.src, source)
         np.testing.assert_array_equal(fine.rows, want.rows)
         assert (fine.valid is None) == (want.valid is None)
         if want.valid is not None:

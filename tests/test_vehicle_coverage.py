@@ -229,3 +229,26 @@ def test_a_pivoting_vehicle_backs_out_of_a_lane_closed_at_its_far_end():
     mission = vp.xy[idx]
     legs = np.vstack([np.linspace(p, q, 100) for p, q in zip(mission[:-1], mission[1:])])
     assert row_edge_distance(legs, mask).min() >= 4.0
+
+
+def test_a_straight_lane_narrower_than_the_subcells_allow_is_checked_exactly():
+    """A lane whose free width exceeds 2 C by less than a drivable sub-cell holds no drivable
+    sub-cell, yet its centre line keeps C: given the source rows (``plan.smooth.SourceRows``),
+    the vehicle planner checks the straight lane exactly and drives it, still at C or more
+    from every row pixel's edge (issue 17's guarantee); without them it leaves it out."""
+    from deepway_gis.plan.smooth import net_rows
+
+    mask, a, b = straight_field(n_rows=5, spacing=12.0, length=120.0, size=200)
+    gaps = np.diff(np.flatnonzero(mask[:, 100])) - 1
+    width = float(np.median(gaps[gaps > 0]))  # the free width of the lanes between rows, px
+    clearance = width / 2 - 0.05  # 0.1 px to spare: less than a quarter-px sub-cell
+    wps, lanes = order_field(mask, Detections(np.vstack([a, b]), np.ones(2 * len(a))))
+    free = turns.drivable(mask, clearance)
+    assert free.factor >= 2 and 1.0 / free.factor > width - 2 * clearance
+    without = coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.0, False, lanes)
+    exact = coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.0, False, lanes,
+                                       clear=net_rows(mask), clearance=clearance)
+    assert without.lanes_planned < without.lanes_total
+    assert exact.lanes_planned == exact.lanes_total == len(a)
+    pts = np.concatenate([p + np.linspace(0, 1, 200)[:, None] * (q - p) for p, q in zip(exact.xy[:-1], exact.xy[1:])])
+    assert row_edge_distance(pts, mask).min() >= clearance - 1e-9

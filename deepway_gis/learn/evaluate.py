@@ -435,10 +435,10 @@ def pipeline_planner(config: Config = DEFAULT) -> Planner:
     def planner(mask: np.ndarray, det: Detections, m_per_px: float, spacing_px: float | None,
                 source: PlanSource | None = None) -> PlannedPath:
         fine_rows = clear = None
-        if config.planner == "vehicle" and source is not None:
-            fine_rows = source_fine_rows(source.source, source.ratio, source.unbridged, mask, m_per_px)
-        elif source is not None:  # the grid planner keeps its clearance from the source rows too
+        if source is not None:  # both planners keep their clearance from the source rows
             clear = SourceRows(source.source, source.ratio, mask & ~source.unbridged)
+            if config.planner == "vehicle":
+                fine_rows = source_fine_rows(source.source, source.ratio, source.unbridged, mask, m_per_px)
         return plan_detections(mask, det, config, FieldScale(m_per_px), spacing_px, fine_rows, clear)
 
     return planner

@@ -68,6 +68,7 @@ SEGMENT_OWN_SHARE = 0.5
 # a lane too thin for cross-sections (``_fine_lane``): its sub-cells' own path, searched within
 # this many spacings of its search path
 FINE_TUBE_SPACINGS = 0.5
+EXACT_SKEW_PX = 1.0  # ``_straight_near``'s exact check: end shifts this close to each other
 
 
 @dataclass(frozen=True)
@@ -227,10 +228,16 @@ class CoveragePlanner:
     """Plans lanes and turns on one drivable grid (see the module docstring)."""
 
     def __init__(self, free: turns.DrivableArea, spacing: float, radius: float, reverse: bool,
-                 centre_cost: float, weight: float, free_curved: turns.DrivableArea | None = None):
+                 centre_cost: float, weight: float, free_curved: turns.DrivableArea | None = None,
+                 clear=None, clearance: float = 0.0):
         from ..plan.astar import Grid
 
         self.exact = free  # for straight pieces: the mission keeps them exactly
+        # the source raster's rows (``plan.smooth.SourceRows``, net px frame) and the clearance
+        # (px): a straight lane no drivable sub-cells hold may still keep the clearance exactly
+        # (``_straight_near``); None: the sub-cells decide alone
+        self.clear = clear
+        self.clearance = float(clearance)
         self.free = free if free_curved is None else free_curved  # curves, simplified later
         self.spacing = float(spacing)
         self.radius = float(radius)
@@ -558,14 +565,27 @@ class CoveragePlanner:
         # them first, for a fraction of the cost (the survivors are checked in full)
         sparse = t[:: STRAIGHT_PRECHECK]
         a, b = seg[0] + o0[:, None] * n, seg[1] + o1[:, None] * n
-        pts = a[:, None, :] + sparse[None, :, None] * (b - a)[:, None, :]
-        ok = self._ok(pts.reshape(-1, 2)).reshape(len(o0), len(sparse)).all(axis=1)
+        sparse_pts = a[:, None, :] + sparse[None, :, None] * (b - a)[:, None, :]
+        ok = self._ok(sparse_pts.reshape(-1, 2)).reshape(len(o0), len(sparse)).all(axis=1)
         survivors = np.flatnonzero(ok)
         for batch in np.array_split(survivors, max(1, len(survivors) // STRAIGHT_BATCH)) if len(survivors) else ():
             a = seg[0] + o0[batch, None] * n  # (C, 2)
             b = seg[1] + o1[batch, None] * n
             pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
             ok[batch] = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+        if not ok.any() and self.clear is not None:
+            # the sub-cells hold the rows covered and the clearance to whole sub-cells: up to
+            # about two sub-cells more than the clearance itself. Checked exactly against the
+            # source rows' squares instead, the pairs that shift the ends by at most
+            # EXACT_SKEW_PX from each other (a straight lane's centre line runs along its rows)
+            near = np.abs(o0 - o1) <= EXACT_SKEW_PX
+            # a chord whose sparse samples fall in a source row pixel cannot keep C (most
+            # chords of a curved lane): only the others are checked
+            inside = self._in_source_rows(sparse_pts[near].reshape(-1, 2)).reshape(int(near.sum()), -1)
+            near[near] = ~inside.any(axis=1)
+            for k in np.flatnonzero(near):
+                a, b = seg[0] + o0[k] * n, seg[1] + o1[k] * n
+                ok[k] = self.clear.segment_ok(a, b, self.clearance)
         # its ends start and end turns: in the curves' area
         for k in np.flatnonzero(ok):
             ok[k] = turns.collision_free(np.stack([seg[0] + o0[k] * n, seg[1] + o1[k] * n]), self.free)
@@ -575,6 +595,16 @@ class CoveragePlanner:
         c0, c1 = o0[ok].mean(), o1[ok].mean()
         k = np.flatnonzero(ok)[int(np.argmin(np.hypot(o0[ok] - c0, o1[ok] - c1)))]
         return np.stack([seg[0] + o0[k] * n, seg[1] + o1[k] * n])
+
+    def _in_source_rows(self, pts: np.ndarray) -> np.ndarray:
+        """(K,) bool: whether each point (K, 2) net px lies in a source row pixel (``clear``)."""
+        src, r = self.clear.src, self.clear.ratio
+        col = np.floor(pts[:, 0] * r).astype(np.int64)
+        row = np.floor(pts[:, 1] * r).astype(np.int64)
+        inside = (row >= 0) & (row < src.shape[0]) & (col >= 0) & (col < src.shape[1])
+        out = np.zeros(len(pts), bool)
+        out[inside] = src[row[inside], col[inside]]
+        return out
 
     def _reach(self, p: np.ndarray, u: np.ndarray, limit: float) -> float:
         """How far (px, at most ``limit``) the vehicle can drive straight from p along u."""
@@ -680,6 +710,8 @@ def plan_vehicle_path(
     centre_cost: float = 4.0,
     weight: float = 1.2,
     free_curved: turns.DrivableArea | None = None,
+    clear=None,
+    clearance: float = 0.0,
 ) -> VehiclePath:
     """The coverage path through the lanes of ``waypoints`` (ordered, two per lane, net px)
     on the drivable grid ``free`` (``turns.drivable``), for a vehicle of turning radius
@@ -688,7 +720,9 @@ def plan_vehicle_path(
     lanes: the ``order.LaneMap`` (corridors) or None. free_curved: the drivable area at the
     clearance plus the mission's simplification tolerance, for every piece that is not
     straight (a simplified curve moves by up to the tolerance; a straight piece does not);
-    None: ``free`` for all. Never raises on a strange field: lanes
+    None: ``free`` for all. clear, clearance: the source rows (``plan.smooth.SourceRows``) and
+    the clearance (px) a straight lane is checked against exactly when no drivable sub-cells
+    hold it (``CoveragePlanner``). Never raises on a strange field: lanes
     and turns that do not fit are listed in ``left_out``.
     """
     notes = list(waypoints.left_out)
@@ -702,7 +736,7 @@ def plan_vehicle_path(
             missed.append((int(lane), np.asarray(ends, float).copy(), reason))
     order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
     lanes_total = len(order)
-    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved)
+    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved, clear, clearance)
     reach = HEADING_REACH_SPACINGS * spacing
 
     lines: dict[int, np.ndarray] = {}
@@ -928,7 +962,7 @@ def _shifted(path: VehiclePath, by: float) -> VehiclePath:
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
                     valid: np.ndarray | None = None, spacing_px: float | None = None,
-                    fine_rows: turns.FineRows | None = None) -> VehiclePath:
+                    fine_rows: turns.FineRows | None = None, clear=None) -> VehiclePath:
     """Order the detections and plan the drivable coverage path of one field (net px).
 
     mask (H, W) bool, True = row; valid (H, W) bool, True = mapped, or None; metres_per_px:
@@ -937,7 +971,10 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     spacing in net px, measured once by the pipeline (None: the ordering measures it);
     fine_rows: the source raster's rows and mapped area on the drivable sub-cells
     (``turns.FineRows``), which the clearance is measured against (None: the rows of
-    ``mask`` and ``valid``).
+    ``mask`` and ``valid``); clear: the source raster's rows as the grid planner keeps its
+    clearance from them (``plan.smooth.SourceRows``, net px), which a straight lane is
+    checked against exactly when no drivable sub-cells hold it (None, or with a headland
+    band: the sub-cells alone).
 
     ``config.headland_m`` > 0: the grid is grown by that band on every side (off the raster
     is unmapped) and unmapped ground within the band of a row is drivable; the path may then
@@ -957,5 +994,6 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid, factor, fine_rows,
                                             headland)
     path = plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
-                             robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved)
+                             robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved,
+                             None if pad else clear, clearance)
     return _shifted(path, -pad) if pad else path

@@ -252,3 +252,25 @@ def test_a_straight_lane_narrower_than_the_subcells_allow_is_checked_exactly():
     assert exact.lanes_planned == exact.lanes_total == len(a)
     pts = np.concatenate([p + np.linspace(0, 1, 200)[:, None] * (q - p) for p, q in zip(exact.xy[:-1], exact.xy[1:])])
     assert row_edge_distance(pts, mask).min() >= clearance - 1e-9
+
+
+def test_the_exact_straight_check_keeps_clear_of_the_extra_pixels():
+    """The exact check of a straight lane keeps its clearance from the ``extra`` pixels too
+    (gaps bridged, nodata: obstacles on the net grid), as the grid planner's shortcuts do: a
+    lane with a nodata spot in its middle is not driven through it."""
+    from deepway_gis.plan.smooth import SourceRows
+
+    mask, a, b = straight_field(n_rows=5, spacing=12.0, length=120.0, size=200)
+    gaps = np.diff(np.flatnonzero(mask[:, 100])) - 1
+    width = float(np.median(gaps[gaps > 0]))
+    clearance = width / 2 - 0.05
+    wps, lanes = order_field(mask, Detections(np.vstack([a, b]), np.ones(2 * len(a))))
+    free = turns.drivable(mask, clearance)
+    extra = np.zeros(mask.shape, bool)
+    mid = 0.5 * (a[1] + b[1])  # the middle of the second lane
+    extra[int(mid[1]), int(mid[0])] = True
+    clear = SourceRows(mask, 1.0, extra)
+    vp = coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.0, False, lanes, clear=clear, clearance=clearance)
+    assert vp.lanes_planned == len(a) - 1
+    pts = np.concatenate([p + np.linspace(0, 1, 200)[:, None] * (q - p) for p, q in zip(vp.xy[:-1], vp.xy[1:])])
+    assert row_edge_distance(pts, mask | extra).min() >= clearance - 1e-9

@@ -498,6 +498,17 @@ class SourceRows:
         return bool(_segment_ok(self.kernel_rows, float(self.ratio), float(a[0]), float(a[1]), float(b[0]), float(b[1]),
                                 float(clearance * self.ratio), PIECE_PX))
 
+    @cached_property
+    def extra_rows(self) -> SourceRows | None:
+        """The ``extra`` pixels as rows of their own (net px, ratio 1), None when there are none."""
+        return net_rows(self.extra) if self.extra.any() else None
+
+    def segment_clear(self, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
+        """``segment_ok`` against the source rows and the ``extra`` pixels both: what a path
+        segment must keep (the grid planner's shortcuts, the vehicle planner's exact lanes)."""
+        extra = self.extra_rows
+        return self.segment_ok(a, b, clearance) and (extra is None or extra.segment_ok(a, b, clearance))
+
 
 def net_rows(rows: np.ndarray) -> SourceRows:
     """The net px mask itself as the rows to keep clear of (no source raster: ratio 1)."""
@@ -516,10 +527,8 @@ def shortcut(xy: np.ndarray, keep: np.ndarray, rows: SourceRows, clearance: floa
     m = len(xy)
     if m <= 2:
         return np.arange(m)
-    extra = net_rows(rows.extra) if rows.extra.any() else None
-
     def ok(i: int, j: int) -> bool:
-        return rows.segment_ok(xy[i], xy[j], clearance) and (extra is None or extra.segment_ok(xy[i], xy[j], clearance))
+        return rows.segment_clear(xy[i], xy[j], clearance)
 
     stops = np.unique(np.concatenate([[0, m - 1], np.asarray(keep, np.int64).ravel()]))
     out = [0]

@@ -235,7 +235,8 @@ class CoveragePlanner:
         self.exact = free  # for straight pieces: the mission keeps them exactly
         # the source raster's rows (``plan.smooth.SourceRows``, net px frame) and the clearance
         # (px): a straight lane no drivable sub-cells hold may still keep the clearance exactly
-        # (``_straight_near``); None: the sub-cells decide alone
+        # from them and from its ``extra`` pixels (gaps bridged, nodata) (``_straight_near``);
+        # None: the sub-cells decide alone
         self.clear = clear
         self.clearance = float(clearance)
         self.free = free if free_curved is None else free_curved  # curves, simplified later
@@ -585,7 +586,7 @@ class CoveragePlanner:
             near[near] = ~inside.any(axis=1)
             for k in np.flatnonzero(near):
                 a, b = seg[0] + o0[k] * n, seg[1] + o1[k] * n
-                ok[k] = self.clear.segment_ok(a, b, self.clearance)
+                ok[k] = self.clear.segment_clear(a, b, self.clearance)
         # its ends start and end turns: in the curves' area
         for k in np.flatnonzero(ok):
             ok[k] = turns.collision_free(np.stack([seg[0] + o0[k] * n, seg[1] + o1[k] * n]), self.free)

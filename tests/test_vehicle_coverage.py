@@ -274,3 +274,22 @@ def test_the_exact_straight_check_keeps_clear_of_the_extra_pixels():
     assert vp.lanes_planned == len(a) - 1
     pts = np.concatenate([p + np.linspace(0, 1, 200)[:, None] * (q - p) for p, q in zip(vp.xy[:-1], vp.xy[1:])])
     assert row_edge_distance(pts, mask | extra).min() >= clearance - 1e-9
+
+
+def test_curved_lanes_the_subcells_close_are_tried_again_exactly():
+    """Curved lanes whose free width exceeds 2 C by less than the sub-cells' margin: the lane
+    is tried again with the points the sub-cells refuse checked exactly against the source
+    rows (``CoveragePlanner._exact_points``), and every lane is driven, C or more from every
+    row pixel's edge all along the path (issue 17's guarantee)."""
+    from deepway_gis.plan.smooth import net_rows
+
+    mask, a, b = curved_field()
+    clearance = 3.6  # px: the sub-cells drive 2 of the 7 lanes at it (measured)
+    wps, lanes = order_field(mask, Detections(np.vstack([a, b]), np.ones(2 * len(a))))
+    free = turns.drivable(mask, clearance)
+    without = coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.0, False, lanes)
+    exact = coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.0, False, lanes,
+                                       clear=net_rows(mask), clearance=clearance)
+    assert without.lanes_planned < exact.lanes_planned == exact.lanes_total == len(a)
+    pts = np.concatenate([p + np.linspace(0, 1, 100)[:, None] * (q - p) for p, q in zip(exact.xy[:-1], exact.xy[1:])])
+    assert row_edge_distance(pts, mask).min() >= clearance - 1e-9

@@ -385,6 +385,30 @@ def _segment_near(src, ptr, starts, ends, hint, use_runs, ax, ay, bx, by, c2):  
 
 
 @njit
+def _points_clear(rows, extra, has_extra, ratio, xs, ys, clearance, out):  # pragma: no cover
+    """out[k] = whether the point (xs[k], ys[k]) net px lies on the net grid (``extra``'s
+    shape) and keeps ``clearance`` net px from the source rows' squares (``rows``) and, with
+    ``has_extra``, from the ``extra`` pixels' (both as ``SourceRows.kernel_rows``)."""
+    src, ptr, starts, ends, hint, use_runs = rows
+    extra_src = extra[0]
+    h, w = extra_src.shape
+    c = clearance * ratio
+    c2 = c * c
+    cn2 = clearance * clearance
+    for k in range(len(xs)):
+        x, y = xs[k], ys[k]
+        if not (0.0 <= x < w and 0.0 <= y < h):
+            out[k] = False
+            continue
+        d2 = _near_d2(src, ptr, starts, ends, hint, use_runs, x * ratio, y * ratio, c2)
+        ok = d2 >= c2 and d2 > 0.0
+        if ok and has_extra:
+            e2 = _near_px(extra_src, x, y, cn2)
+            ok = e2 >= cn2 and e2 > 0.0
+        out[k] = ok
+
+
+@njit
 def _forbid(rows, ratio, clearance, extra, has_extra, blocked, band, vertex, offsets, dys, dxs,
             out):  # pragma: no cover
     """out (H, W) uint8 |= bit k where the move k (dys[k], dxs[k]) between two free net cells,
@@ -497,6 +521,15 @@ class SourceRows:
         rows' squares (exactly, in pieces of PIECE_PX)."""
         return bool(_segment_ok(self.kernel_rows, float(self.ratio), float(a[0]), float(a[1]), float(b[0]), float(b[1]),
                                 float(clearance * self.ratio), PIECE_PX))
+
+    def points_clear(self, pts: np.ndarray, clearance: float) -> np.ndarray:
+        """(K,) bool: whether each point (K, 2) net px lies on the net grid and keeps
+        ``clearance`` net px from the source rows' squares and the ``extra`` pixels' (exactly)."""
+        pts = np.asarray(pts, float).reshape(-1, 2)
+        out = np.zeros(len(pts), np.bool_)
+        _points_clear(self.kernel_rows, self.kernel_extra, bool(self.extra.any()), float(self.ratio),
+                      np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), float(clearance), out)
+        return out
 
     @cached_property
     def extra_rows(self) -> SourceRows | None:

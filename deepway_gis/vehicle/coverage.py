@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from ..order.lanes import LaneMap
+from ..rows.geometry import oriented_between
 from ..types import OrderedWaypoints, PlannedPath
 from . import turns
 
@@ -69,6 +70,10 @@ SEGMENT_OWN_SHARE = 0.5
 # this many spacings of its search path
 FINE_TUBE_SPACINGS = 0.5
 EXACT_SKEW_PX = 1.0  # ``_straight_near``'s exact check: end shifts this close to each other
+# ``_medial`` checked exactly: stations without a drivable run may be skipped over at most
+# this many row spacings in a row (a pinch); longer, the lane is closed
+MEDIAL_SKIP_SPACINGS = 0.5
+EXACT_ACROSS_SUBSTEPS = 4  # ``_medial`` checked exactly: cross-section points per sub-cell
 
 
 @dataclass(frozen=True)
@@ -239,6 +244,10 @@ class CoveragePlanner:
         # None: the sub-cells decide alone
         self.clear = clear
         self.clearance = float(clearance)
+        # while a lane the sub-cells refuse is tried again (``lane_line``): the points they
+        # refuse are checked exactly against ``clear`` (``_ok``)
+        self._exact_points = False
+        self._searches: dict = {}  # ``_searched``
         self.free = free if free_curved is None else free_curved  # curves, simplified later
         self.spacing = float(spacing)
         self.radius = float(radius)
@@ -288,6 +297,20 @@ class CoveragePlanner:
         """A drivable centre line (K, 2) px from lane end p to lane end q, or None; None too
         for a line that runs mostly along other lanes' corridors (``plan.astar.in_other_lane``:
         the lane is closed and the line drives a neighbour, not the lane)."""
+        line = self._own_lane_line(p, q, lanes, label)
+        if line is None and self.clear is not None:
+            # the drivable sub-cells lose up to about two sub-cells to covering the rows and
+            # to being whole: the lane is tried again with the points they refuse checked
+            # exactly (a lane the sub-cells hold keeps its line as before); the searches on
+            # the px grid and the sub-cells are not made again (``_searched``)
+            self._exact_points = True
+            try:
+                line = self._own_lane_line(p, q, lanes, label)
+            finally:
+                self._exact_points = False
+        return line
+
+    def _own_lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
         from ..plan.astar import in_other_lane
 
         line = self._lane_line(p, q, lanes, label)
@@ -324,7 +347,7 @@ class CoveragePlanner:
         # the neighbouring lane's: its path would drive that lane)
         searched = []  # (search path, the corridor label it was kept in)
         for lab in (label, 0) if label > 0 else (0,):
-            cells = self.grid.lane(p2, q2, lanes, lab, self.weight)
+            cells = self._searched(("lane", *p2, *q2, lab), lambda: self.grid.lane(p2, q2, lanes, lab, self.weight))
             if cells is None:
                 continue
             raw = np.vstack([p2, cells[:, ::-1] + 0.5, q2])
@@ -336,9 +359,16 @@ class CoveragePlanner:
             # as the grid planner: a search through the whole grid (a corridor cut in two by the
             # ordering, a lane bending out of the band); ``lane_line`` then refuses a line that
             # runs mostly along other lanes' corridors
-            cells = self.grid.segment(p2, q2, self.weight)
+            cells = self._searched(("segment", *p2, *q2), lambda: self.grid.segment(p2, q2, self.weight))
             if cells is not None and (label <= 0 or _own_share(cells, lanes, label, p2, q2) >= SEGMENT_OWN_SHARE):
                 searched.append((np.vstack([p2, cells[:, ::-1] + 0.5, q2]), 0))
+        if not searched and self._exact_points and 0 < label <= len(lanes.lines):
+            # no search on the px grid found a way along the corridor (a pinch where its drivable
+            # px touch only at a corner): the corridor's own centre line, as the ordering traced
+            # it, guides the cross-sections and the sub-cells' search below
+            along = oriented_between(lanes.lines[label - 1], p2, q2)
+            if len(along) >= 2:
+                searched.append((np.vstack([p2, along, q2]), label))
         # the middle of the drivable sub-cells across the lane, along its search path: a
         # curved lane or one too tight for a smoothed path at the clearance plus the tolerance
         for raw, lab in searched:
@@ -356,8 +386,15 @@ class CoveragePlanner:
         if self.radius <= 0:
             # a pivoting vehicle may drive a search path itself (also between ends the
             # ordering paired across lanes, as the A* planner drove them)
-            return self.fine_search(p2, q2, self.spacing)
+            return self._searched(("fine", *p2, *q2), lambda: self.fine_search(p2, q2, self.spacing))
         return None
+
+    def _searched(self, key: tuple, search):
+        """``search()``'s result, kept by ``key``: a lane tried again exactly (``lane_line``)
+        asks the px grid's and the sub-cells' searches again, which do not depend on it."""
+        if key not in self._searches:
+            self._searches[key] = search()
+        return self._searches[key]
 
     def _medial_line(self, p: np.ndarray, q: np.ndarray, lanes, label: int) -> np.ndarray | None:
         """A drivable polyline (K, 2) px from p to q with few vertices, or None: the middle of
@@ -450,9 +487,12 @@ class CoveragePlanner:
         f = self.exact.factor
         length = float(t[-1])
         half = MEDIAL_HALF_SPACINGS * self.spacing
-        s = np.arange(-np.floor(half * f), np.floor(half * f) + 1) / f  # across, a sub-cell apart
+        # across, a sub-cell apart (checked exactly: a quarter of one, the drivable part of a
+        # pinch being narrower than a sub-cell)
+        fa = f * (EXACT_ACROSS_SUBSTEPS if self._exact_points else 1)
+        s = np.arange(-np.floor(half * fa), np.floor(half * fa) + 1) / fa
         pts = base[:, None, :] + s[None, :, None] * normal[:, None, :]  # (T, S, 2)
-        ok = self._ok(pts.reshape(-1, 2)).reshape(len(t), len(s))
+        ok = self._ok(pts.reshape(-1, 2), margin=0.0).reshape(len(t), len(s))
         if label > 0:  # in the lane's corridor, or (where the lane meets the headland) near an end
             col = np.clip(np.floor(pts[..., 0]).astype(np.int64), 0, lanes.labels.shape[1] - 1)
             row = np.clip(np.floor(pts[..., 1]).astype(np.int64), 0, lanes.labels.shape[0] - 1)
@@ -464,7 +504,7 @@ class CoveragePlanner:
         mid = np.empty(len(t))
         lo_run, hi_run = np.empty(len(t)), np.empty(len(t))
         lo_prev = hi_prev = centre
-        gap = max(1, f // 2)  # sub-cells: half a px
+        gap = max(1, fa // 2)  # cross-section steps: half a px
         for i in range(len(t)):
             all_runs = _runs(ok[i])
             # the run overlapping the previous station's, the widest if several; else one
@@ -474,11 +514,24 @@ class CoveragePlanner:
             if not runs:
                 runs = [(a, b) for a, b in all_runs if a <= hi_prev + gap and b >= lo_prev - gap]
             if not runs:
-                return None
+                if not self._exact_points:
+                    return None
+                # checked exactly, a pinch can be narrower than the cross-section's sub-cell
+                # step: the station is skipped (its middle taken from its neighbours') when
+                # its neighbours keep their runs; ``_split`` checks every chord exactly
+                mid[i] = lo_run[i] = hi_run[i] = np.nan
+                continue
             a, b = max(runs, key=lambda r: r[1] - r[0])
             mid[i] = s[(a + b) // 2] if (a + b) % 2 == 0 else 0.5 * (s[(a + b) // 2] + s[(a + b) // 2 + 1])
             lo_prev, hi_prev = a, b
             lo_run[i], hi_run[i] = s[a], s[b]
+        lost = np.isnan(mid)
+        if lost.any():
+            longest = max(b - a for a, b in _runs(lost))
+            if longest * MEDIAL_STEP_PX > MEDIAL_SKIP_SPACINGS * self.spacing:
+                return None
+            mid[lost] = np.interp(t[lost], t[~lost], mid[~lost])
+            lo_run[lost] = hi_run[lost] = mid[lost]
         mid[0] = mid[-1] = 0.0  # the ends are the first and last stations
         # smoothed along the lane (over one spacing), inside each station's run: fewer
         # vertices; else the middles themselves
@@ -508,6 +561,8 @@ class CoveragePlanner:
         last = len(options[0]) - 1
 
         def reaches(v: np.ndarray, xy: np.ndarray, j: int) -> bool:
+            if self._exact_points:  # the chord itself, exactly
+                return self.clear.segment_clear(v, xy[j], self.clearance)
             return bool(self._ok(_dense(np.stack([v, xy[j]]))).all())
 
         def farthest(v: np.ndarray, xy: np.ndarray, i: int) -> int:
@@ -615,8 +670,11 @@ class CoveragePlanner:
         bad = np.flatnonzero(~ok)
         return float(t[bad[0] - 1]) if len(bad) and bad[0] > 0 else (0.0 if len(bad) else float(t[-1]))
 
-    def _ok(self, pts: np.ndarray) -> np.ndarray:
-        """Drivable flags (K,) of points (K, 2) px."""
+    def _ok(self, pts: np.ndarray, margin: float = 0.5 * SAMPLE_STEP_PX) -> np.ndarray:
+        """Drivable flags (K,) of points (K, 2) px. margin: while points are checked exactly
+        (``_exact_points``), the clearance is kept with this much more (px): half the step
+        of samples along a line keeps the whole line clear; 0 for points that only place a
+        line (the cross-sections of ``_medial``, whose chords are checked exactly)."""
         f = self.exact.factor
         col = np.floor(pts[:, 0] * f).astype(np.int64)
         row = np.floor(pts[:, 1] * f).astype(np.int64)
@@ -624,6 +682,14 @@ class CoveragePlanner:
         inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
         ok = np.zeros(len(pts), bool)
         ok[inside] = self.exact.fine[row[inside], col[inside]]
+        if self._exact_points:
+            # the points refused that lie in no source row pixel, exactly, at the clearance
+            # plus half a sample step (the samples of a line are SAMPLE_STEP_PX apart at most:
+            # between two of them it comes no closer than that)
+            idx = np.flatnonzero(~ok)
+            idx = idx[~self._in_source_rows(pts[idx])]
+            if len(idx):
+                ok[idx] = self.clear.points_clear(pts[idx], self.clearance + margin)
         return ok
 
     def turn(self, start_pose, goal_pose) -> turns.Turn | None:

@@ -239,9 +239,10 @@ class CoveragePlanner:
 
         self.exact = free  # for straight pieces: the mission keeps them exactly
         # the source raster's rows (``plan.smooth.SourceRows``, net px frame) and the clearance
-        # (px): a straight lane no drivable sub-cells hold may still keep the clearance exactly
-        # from them and from its ``extra`` pixels (gaps bridged, nodata) (``_straight_near``);
-        # None: the sub-cells decide alone
+        # (px): a lane no drivable sub-cells hold may still keep the clearance exactly from
+        # them and from their ``extra`` pixels (gaps bridged, nodata): a straight one's chord
+        # (``_straight_near``), any lane tried again point by point (``lane_line``); None: the
+        # sub-cells decide alone
         self.clear = clear
         self.clearance = float(clearance)
         # while a lane the sub-cells refuse is tried again (``lane_line``): the points they

@@ -134,16 +134,16 @@ def test_row_runs_checks_match_the_pixel_checks():
     for density in (0.05, 0.3, 0.7):
         src = rng.random((60, 70)) < density
         src[:, 30:34] = True  # a long run
-        ptr, starts, ends, hint = smooth._runs(src)
+        ptr, starts, ends = smooth._runs(src)
         assert ends.max() <= src.shape[1] and (starts < ends).all()
         pts = np.concatenate([rng.uniform(-2, 72, size=(400, 2)), rng.integers(0, 60, size=(50, 2)).astype(float)])
         for c in (0.0, 0.7, 1.9, 4.5):
             c2 = c * c
             for x, y in pts:
-                assert smooth._near_runs(ptr, starts, ends, hint, x, y, c2) == smooth._near_px(src, x, y, c2)
+                assert smooth._near_runs(ptr, starts, ends, x, y, c2) == smooth._near_px(src, x, y, c2)
         seg = rng.uniform(-2, 72, size=(300, 4))
         seg[:, 2:] = seg[:, :2] + rng.normal(0, 3, size=(300, 2))
         for c in (0.0, 1.2, 3.0):
             for ax, ay, bx, by in seg:
-                assert (smooth._segment_near_runs(ptr, starts, ends, hint, src.shape[1], ax, ay, bx, by, c * c)
+                assert (smooth._segment_near_runs(ptr, starts, ends, src.shape[1], ax, ay, bx, by, c * c)
                         == smooth._segment_near_px(src, ax, ay, bx, by, c * c))

@@ -51,9 +51,8 @@ RUNS_MIN_RATIO = 2.0
 
 def _runs(mask: np.ndarray):
     """The runs of True pixels of each row of ``mask`` (h, w) bool: (ptr (h + 1,), starts,
-    ends, hint (h,)) int64; row i's runs are ptr[i]:ptr[i + 1], each the pixels [start, end)
-    of the row, in order; hint: each row's last search result (``_first_ending_after``). A
-    run's squares make one rectangle, [start, end] x [i, i + 1]: the distance to
+    ends) int64; row i's runs are ptr[i]:ptr[i + 1], each the pixels [start, end) of the row,
+    in order. A run's squares make one rectangle, [start, end] x [i, i + 1]: the distance to
     it is the distance to the nearest of its squares, and each row's nearest run to a point
     is found by bisection, so the exact checks below cost the rows they look at, not the
     pixels (a fine source raster: at 17 src px per net px, 35 rows against 1,000 px)."""
@@ -68,7 +67,7 @@ def _runs(mask: np.ndarray):
     starts = np.empty(n, np.int64)
     ends = np.empty(n, np.int64)
     _scan_runs(packed, mask.shape[1], True, ptr, starts, ends)
-    return ptr, starts, ends, ptr[:-1].copy()
+    return ptr, starts, ends
 
 
 @njit
@@ -116,14 +115,9 @@ def _scan_runs(packed, w, fill, ptr, starts, ends):  # pragma: no cover
 
 
 @njit
-def _first_ending_after(ends, a, b, x, hint, iy):  # pragma: no cover
-    """The first run k in [a, b) with ends[k] > x (b when none): runs are disjoint and in
-    order, so their ends are sorted. hint[iy]: row iy's answer to its last query, kept (the
-    next query of a row usually lies near its last: the cells are checked in order), tried
-    first, then bisection."""
-    k = hint[iy]
-    if a <= k <= b and (k == b or ends[k] > x) and (k == a or ends[k - 1] <= x):
-        return k
+def _first_ending_after(ends, a, b, x):  # pragma: no cover
+    """The first run k in [a, b) with ends[k] > x (b when none), by bisection: runs are
+    disjoint and in order, so their ends are sorted."""
     lo, hi = a, b
     while lo < hi:
         mid = (lo + hi) // 2
@@ -131,13 +125,12 @@ def _first_ending_after(ends, a, b, x, hint, iy):  # pragma: no cover
             hi = mid
         else:
             lo = mid + 1
-    hint[iy] = lo
     return lo
 
 
 @njit
-def _near_runs(ptr, starts, ends, hint, x, y, c2):  # pragma: no cover
-    """``_near_px`` of the True pixels whose row runs are (ptr, starts, ends, hint) (``_runs``)."""
+def _near_runs(ptr, starts, ends, x, y, c2):  # pragma: no cover
+    """``_near_px`` of the True pixels whose row runs are (ptr, starts, ends) (``_runs``)."""
     h = len(ptr) - 1
     c = math.sqrt(c2)
     best = c2
@@ -148,7 +141,7 @@ def _near_runs(ptr, starts, ends, hint, x, y, c2):  # pragma: no cover
         a, b = ptr[iy], ptr[iy + 1]
         if a == b:
             continue
-        k = _first_ending_after(ends, a, b, x, hint, iy)
+        k = _first_ending_after(ends, a, b, x)
         dx = math.inf
         if k < b:
             dx = max(starts[k] - x, 0.0)  # the run at or right of x
@@ -207,7 +200,7 @@ def _blocked(rows, ratio, clearance, band_clearance, far, out, band, extra, offs
     of ``src``, or whose vertex is not their centre. Cells where ``far`` is True, or ``out``
     already, are skipped."""
     h, w = out.shape
-    src, ptr, starts, ends, hint, use_runs = rows
+    src, ptr, starts, ends, use_runs = rows
     extra_src = extra[0]  # on the net grid: pixel by pixel
     c2 = clearance * clearance
     b2 = band_clearance * band_clearance
@@ -229,7 +222,7 @@ def _blocked(rows, ratio, clearance, band_clearance, far, out, band, extra, offs
             if reach < clearance and 0.0 <= y < sh and 0.0 <= x < sw and src[int(y), int(x)]:
                 out[i, j] = True  # the centre in a row pixel (distance 0): blocked, as below
                 continue
-            d2 = _near_d2(src, ptr, starts, ends, hint, use_runs, x, y, b2)
+            d2 = _near_d2(src, ptr, starts, ends, use_runs, x, y, b2)
             if d2 >= b2:
                 continue
             band[i, j] = True
@@ -243,7 +236,7 @@ def _blocked(rows, ratio, clearance, band_clearance, far, out, band, extra, offs
             for k in range(1, offsets.shape[0]):
                 xk = j + 0.5 + offsets[k, 0]
                 yk = i + 0.5 + offsets[k, 1]
-                if (_near_d2(src, ptr, starts, ends, hint, use_runs, xk * ratio, yk * ratio, c2) >= c2
+                if (_near_d2(src, ptr, starts, ends, use_runs, xk * ratio, yk * ratio, c2) >= c2
                         and _near_px(extra_src, xk, yk, cn2) >= cn2):
                     vertex[i, j] = k
                     found = True
@@ -260,11 +253,11 @@ def _segment_ok(rows, ratio, ax, ay, bx, by, clearance, step):  # pragma: no cov
     pieces of ``step`` net px at most (each piece looks only at the squares near it)."""
     n = max(1, int(math.ceil(math.hypot(bx - ax, by - ay) / step)))
     c2 = clearance * clearance
-    src, ptr, starts, ends, hint, use_runs = rows
+    src, ptr, starts, ends, use_runs = rows
     for k in range(n):
         t0 = k / n
         t1 = (k + 1) / n
-        if _segment_near(src, ptr, starts, ends, hint, use_runs,
+        if _segment_near(src, ptr, starts, ends, use_runs,
                          (ax + t0 * (bx - ax)) * ratio, (ay + t0 * (by - ay)) * ratio,
                          (ax + t1 * (bx - ax)) * ratio, (ay + t1 * (by - ay)) * ratio, c2):
             return False
@@ -333,9 +326,9 @@ def _rect_near(ax, ay, bx, by, x0, y0, x1, y1, c2):  # pragma: no cover
 
 
 @njit
-def _segment_near_runs(ptr, starts, ends, hint, w, ax, ay, bx, by, c2):  # pragma: no cover
+def _segment_near_runs(ptr, starts, ends, w, ax, ay, bx, by, c2):  # pragma: no cover
     """``_segment_near_px`` of the True pixels of a mask of width ``w`` whose row runs are
-    (ptr, starts, ends, hint) (``_runs``): the squares a segment's c-neighbourhood can meet,
+    (ptr, starts, ends) (``_runs``): the squares a segment's c-neighbourhood can meet,
     as the rectangles their runs make there."""
     h = len(ptr) - 1
     c = math.sqrt(c2)
@@ -343,7 +336,7 @@ def _segment_near_runs(ptr, starts, ends, hint, w, ax, ay, bx, by, c2):  # pragm
     ix1 = min(int(math.floor(max(ax, bx) + c)) + 1, w)  # the squares [ix0, ix1) of each row
     for iy in range(max(int(math.floor(min(ay, by) - c)), 0), min(int(math.floor(max(ay, by) + c)) + 1, h)):
         b = ptr[iy + 1]
-        k = _first_ending_after(ends, ptr[iy], b, ix0, hint, iy)
+        k = _first_ending_after(ends, ptr[iy], b, ix0)
         y0, y1 = float(iy), iy + 1.0
         while k < b and starts[k] < ix1:
             x0, x1 = float(max(starts[k], ix0)), float(min(ends[k], ix1))
@@ -369,18 +362,18 @@ def _segment_near_px(src, ax, ay, bx, by, c2):  # pragma: no cover
 
 
 @njit(inline=True)
-def _near_d2(src, ptr, starts, ends, hint, use_runs, x, y, c2):  # pragma: no cover
+def _near_d2(src, ptr, starts, ends, use_runs, x, y, c2):  # pragma: no cover
     """``_near_px`` of the rows (``SourceRows.kernel_rows``, unpacked)."""
     if use_runs:
-        return _near_runs(ptr, starts, ends, hint, x, y, c2)
+        return _near_runs(ptr, starts, ends, x, y, c2)
     return _near_px(src, x, y, c2)
 
 
 @njit(inline=True)
-def _segment_near(src, ptr, starts, ends, hint, use_runs, ax, ay, bx, by, c2):  # pragma: no cover
+def _segment_near(src, ptr, starts, ends, use_runs, ax, ay, bx, by, c2):  # pragma: no cover
     """``_segment_near_px`` of the rows (``SourceRows.kernel_rows``, unpacked)."""
     if use_runs:
-        return _segment_near_runs(ptr, starts, ends, hint, src.shape[1], ax, ay, bx, by, c2)
+        return _segment_near_runs(ptr, starts, ends, src.shape[1], ax, ay, bx, by, c2)
     return _segment_near_px(src, ax, ay, bx, by, c2)
 
 
@@ -389,7 +382,7 @@ def _points_clear(rows, extra, has_extra, ratio, xs, ys, clearance, out):  # pra
     """out[k] = whether the point (xs[k], ys[k]) net px lies on the net grid (``extra``'s
     shape) and keeps ``clearance`` net px from the source rows' squares (``rows``) and, with
     ``has_extra``, from the ``extra`` pixels' (both as ``SourceRows.kernel_rows``)."""
-    src, ptr, starts, ends, hint, use_runs = rows
+    src, ptr, starts, ends, use_runs = rows
     extra_src = extra[0]
     h, w = extra_src.shape
     c = clearance * ratio
@@ -400,7 +393,7 @@ def _points_clear(rows, extra, has_extra, ratio, xs, ys, clearance, out):  # pra
         if not (0.0 <= x < w and 0.0 <= y < h):
             out[k] = False
             continue
-        d2 = _near_d2(src, ptr, starts, ends, hint, use_runs, x * ratio, y * ratio, c2)
+        d2 = _near_d2(src, ptr, starts, ends, use_runs, x * ratio, y * ratio, c2)
         ok = d2 >= c2 and d2 > 0.0
         if ok and has_extra:
             e2 = _near_px(extra_src, x, y, cn2)
@@ -418,7 +411,7 @@ def _forbid(rows, ratio, clearance, extra, has_extra, blocked, band, vertex, off
     from vertex to vertex (centre + offsets[vertex]); the move back (7 - k) is marked on the
     other cell. Moves between cells outside the band keep it by construction."""
     h, nw = blocked.shape
-    src, ptr, starts, ends, hint, use_runs = rows
+    src, ptr, starts, ends, use_runs = rows
     extra_src = extra[0]
     c2 = clearance * clearance
     cn = clearance / ratio
@@ -438,7 +431,7 @@ def _forbid(rows, ratio, clearance, extra, has_extra, blocked, band, vertex, off
                     continue
                 bx = nj + 0.5 + offsets[vertex[ni, nj], 0]
                 by = ni + 0.5 + offsets[vertex[ni, nj], 1]
-                if (_segment_near(src, ptr, starts, ends, hint, use_runs,
+                if (_segment_near(src, ptr, starts, ends, use_runs,
                                   ax * ratio, ay * ratio, bx * ratio, by * ratio, c2)
                         or (has_extra and _segment_near_px(extra_src, ax, ay, bx, by, cn2))):
                     out[i, j] |= np.uint8(1 << k)
@@ -451,7 +444,7 @@ def _kernel_rows(mask: np.ndarray, use_runs: bool) -> tuple:
     if use_runs:
         return (mask, *_runs(mask), True)
     none = np.zeros(0, np.int64)
-    return mask, np.zeros(mask.shape[0] + 1, np.int64), none, none, np.zeros(mask.shape[0], np.int64), False
+    return mask, np.zeros(mask.shape[0] + 1, np.int64), none, none, False
 
 
 @dataclass(frozen=True)
@@ -467,9 +460,9 @@ class SourceRows:
 
     @cached_property
     def kernel_rows(self) -> tuple:
-        """The source rows as the exact checks read them: (src, ptr, starts, ends, hint,
-        use_runs): the mask, and its row runs (``_runs``) where the source is finer than the
-        net px grid by RUNS_MIN_RATIO or more (empty arrays otherwise, and use_runs False)."""
+        """The source rows as the exact checks read them: (src, ptr, starts, ends, use_runs):
+        the mask, and its row runs (``_runs``) where the source is finer than the net px grid
+        by RUNS_MIN_RATIO or more (empty arrays otherwise, and use_runs False)."""
         return _kernel_rows(self.src, self.ratio >= RUNS_MIN_RATIO)
 
     @cached_property

@@ -655,13 +655,7 @@ class CoveragePlanner:
 
     def _in_source_rows(self, pts: np.ndarray) -> np.ndarray:
         """(K,) bool: whether each point (K, 2) net px lies in a source row pixel (``clear``)."""
-        src, r = self.clear.src, self.clear.ratio
-        col = np.floor(pts[:, 0] * r).astype(np.int64)
-        row = np.floor(pts[:, 1] * r).astype(np.int64)
-        inside = (row >= 0) & (row < src.shape[0]) & (col >= 0) & (col < src.shape[1])
-        out = np.zeros(len(pts), bool)
-        out[inside] = src[row[inside], col[inside]]
-        return out
+        return turns.cell_flags(pts, self.clear.src, self.clear.ratio)
 
     def _reach(self, p: np.ndarray, u: np.ndarray, limit: float) -> float:
         """How far (px, at most ``limit``) the vehicle can drive straight from p along u."""
@@ -676,13 +670,7 @@ class CoveragePlanner:
         (``_exact_points``), the clearance is kept with this much more (px): half the step
         of samples along a line keeps the whole line clear; 0 for points that only place a
         line (the cross-sections of ``_medial``, whose chords are checked exactly)."""
-        f = self.exact.factor
-        col = np.floor(pts[:, 0] * f).astype(np.int64)
-        row = np.floor(pts[:, 1] * f).astype(np.int64)
-        h, w = self.exact.fine.shape
-        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-        ok = np.zeros(len(pts), bool)
-        ok[inside] = self.exact.fine[row[inside], col[inside]]
+        ok = turns.drivable_flags(pts, self.exact)
         if self._exact_points:
             # the points refused that lie in no source row pixel, exactly, at the clearance
             # plus half a sample step (the samples of a line are SAMPLE_STEP_PX apart at most:

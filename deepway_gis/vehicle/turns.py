@@ -175,7 +175,7 @@ def _first_free(start, options: list, radius: float, step: float, free) -> int |
     parts = [_stations(start, segments, radius, step) for segments in options]
     sizes = np.array([len(p[0]) for p in parts])
     x, y, _, _ = _poses(*(np.concatenate(a) for a in zip(*parts)), radius)
-    ok = _drivable(np.column_stack([x, y]), free)
+    ok = drivable_flags(np.column_stack([x, y]), free)
     good = np.logical_and.reduceat(ok, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
     hits = np.flatnonzero(good)
     return int(hits[0]) if len(hits) else None
@@ -364,18 +364,22 @@ def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:
     """Whether every point (K, 2) px lies in a drivable cell (off the grid: not).
 
     free: a ``DrivableArea`` or an (H, W) bool grid of px cells."""
-    return bool(_drivable(xy, free).all())
+    return bool(drivable_flags(xy, free).all())
 
 
-def _drivable(xy: np.ndarray, free: DrivableArea | np.ndarray) -> np.ndarray:
+def drivable_flags(xy: np.ndarray, free: DrivableArea | np.ndarray) -> np.ndarray:
     """(K,) bool: whether each point (K, 2) px lies in a drivable cell (``collision_free``)."""
     if isinstance(free, DrivableArea):
-        grid, f = free.fine, free.factor
-    else:
-        grid, f = free, 1
+        return cell_flags(xy, free.fine, free.factor)
+    return cell_flags(xy, free)
+
+
+def cell_flags(xy: np.ndarray, grid: np.ndarray, cells_per_px: float = 1.0) -> np.ndarray:
+    """(K,) bool: the value of the cell of the (H, W) bool ``grid`` holding each point (K, 2)
+    px, ``cells_per_px`` cells a px along each axis; False off the grid."""
     xy = np.asarray(xy, float).reshape(-1, 2)
-    col = np.floor(xy[:, 0] * f).astype(np.int64)
-    row = np.floor(xy[:, 1] * f).astype(np.int64)
+    col = np.floor(xy[:, 0] * cells_per_px).astype(np.int64)
+    row = np.floor(xy[:, 1] * cells_per_px).astype(np.int64)
     h, w = grid.shape
     inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
     ok = np.zeros(len(xy), bool)

@@ -349,21 +349,27 @@ def test_resample_axis_maps_continuous_coordinates():
     assert np.flatnonzero(up[0]).tolist() == [148, 149, 150, 151]  # [37, 38) * 4
 
 
-def test_max_rule_shrink_of_rows_is_an_or_of_each_segment():
-    """The shrink along rows ORs 8 px at a time (uint64); it must equal the plain OR of each
-    segment on any width, offset and stride (views of a larger mask included)."""
+def test_max_rule_shrink_is_an_or_of_each_segment():
+    """The shrink ORs 8 px at a time (uint64) along rows, and transposes to shrink along
+    columns; it must equal the plain OR of each segment on any shape, offset and stride
+    (views of a larger mask included)."""
     rng = np.random.default_rng(3)
-    for trial in range(120):
-        a = rng.random(tuple(rng.integers(1, 200, 2))) < rng.random()
+    for trial in range(80):
+        a = rng.random(tuple(rng.integers(1, 400, 2))) < rng.random()
         if trial % 3 == 0:
             a = a[:, 1:]  # rows not starting on an 8-byte boundary
         if trial % 4 == 0:
             a = a[::2]
         ratio = float(rng.uniform(1.01, 9.0))
-        starts = field._shrink_starts(a.shape[0], ratio, field.resampled_length(a.shape[0], ratio))
-        ends = np.append(starts[1:], a.shape[0])
-        expect = np.array([a[s:max(e, s + 1)].any(axis=0) for s, e in zip(starts, ends)]).reshape(-1, a.shape[1])
-        assert np.array_equal(field._or_segments(a, 0, starts), expect), trial
+        for axis in (0, 1):
+            n = a.shape[axis]
+            starts = field._shrink_starts(n, ratio, field.resampled_length(n, ratio))
+            if len(starts) == 0:
+                continue
+            ends = np.maximum(np.append(starts[1:], n), starts + 1)
+            expect = np.stack([np.take(a, np.arange(s, e), axis=axis).any(axis=axis) for s, e in zip(starts, ends)],
+                              axis=axis)
+            assert np.array_equal(field._or_segments(a, axis, starts), expect), (trial, axis)
 
 
 def test_enlarged_and_mixed_reads(tmp_path):

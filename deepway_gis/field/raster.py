@@ -147,6 +147,13 @@ def _or_segments(a: np.ndarray, axis: int, starts: np.ndarray) -> np.ndarray:
     """Logical OR of each segment [starts[r], starts[r + 1]) (the last ends at the array's
     end) along ``axis``. One whole-array gather per position inside a segment: several times
     faster than ``np.logical_or.reduceat``, which reduces segment by segment."""
+    if axis == 1 and a.ndim == 2 and a.dtype == bool and a.shape[0] >= 64 and a.size >= 1 << 16:
+        # along columns: transposed (OpenCV), shrunk along rows as below, transposed back
+        # (13 -> 8 ms on a 2048 x 6400 mask)
+        import cv2  # here: this module is imported before every command, cv2 is not needed by most
+
+        flip = cv2.transpose(np.ascontiguousarray(a).view(np.uint8)).view(bool)
+        return cv2.transpose(_or_segments(flip, 0, starts).view(np.uint8)).view(bool)
     last = np.maximum(np.append(starts[1:], a.shape[axis]) - 1, starts)
     if axis == 0 and a.ndim == 2 and a.dtype == bool and a.shape[1] >= 64 and a.strides[1] == 1:
         # whole rows: OR-ed 8 px at a time, as uint64 (4x faster on a 41 M px mask); the

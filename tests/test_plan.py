@@ -155,6 +155,24 @@ def test_a_lane_closed_by_the_clearance_is_not_driven_through_its_neighbour():
     assert_collision_free(mask, closed.xy, 2.0)
 
 
+def test_a_closed_lane_is_not_driven_by_a_detour_round_its_rows():
+    """A lane closed half-way by the clearance whose two ends are joined only round the outside
+    of its rows, through the headland: that path drives no lane (satellite img26 said 11 of 174
+    lanes, with none driven); the lane is left out, with the reason."""
+    mask, a, b = straight_field(n_rows=2, angle_deg=0)
+    rows = np.unique(np.nonzero(mask)[0]).reshape(-1, 3)  # 3 px thick rows
+    mask = mask.copy()
+    x = int(a[0][0] + 60)
+    mask[rows[0, -1] + 1 : rows[1, 0] - 3, x : x + 6] = True  # a 3 px gap: open at 1 px, closed at 2
+    assert plan_path(mask, _det(a, b), clearance_px=1.0).complete
+    path = plan_path(mask, _det(a, b), clearance_px=2.0)
+    assert path.lanes_total == 1 and path.lanes_planned == 0 and not path.complete
+    reason = "closed; its only collision-free path goes round it, outside its corridor"
+    assert path.left_out == [f"lane 0: {reason}"]
+    ((lane, _, m_reason),) = path.missed
+    assert lane == 0 and m_reason == reason
+
+
 def test_in_other_lane_measures_the_path_against_the_corridors():
     from deepway_gis.order.lanes import LaneMap
     from deepway_gis.plan.astar import in_other_lane

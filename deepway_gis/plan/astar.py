@@ -88,6 +88,13 @@ FIELD_EXPAND_MIN = 300_000
 # the shares are bimodal: 0 for 413 of 432 lanes, above 0.9 for 14 (a closed lane driven along
 # its neighbour), 0.38 for one whose corridor is cut short (img104, its own share 0.62).
 OTHER_LANE_SHARE = 0.25
+# A lane's path found outside its corridor and band (the search over the whole window, when
+# both hold none) drives the lane only when at least this share of its cells farther than a
+# spacing from the ends lie in the lane's own corridor (``lane_share``). Measured on the dev set
+# and 4 satellite fields: such paths that drive their lane have 0.61-0.93 of their cells in it;
+# the others 0 (along other lanes, or a detour through the headland: satellite img26's 11
+# "lanes" went round a block of rows, its plan said 11 of 174 lanes with none driven).
+OWN_LANE_SHARE = 0.5
 # Half-width of the band along p-q in which a lane is searched when its corridor holds no
 # path, in row spacings: 0.5 reaches the lane's rows, not the neighbouring lanes' centres.
 BAND_SPACINGS = 0.5
@@ -365,6 +372,22 @@ def grow_rows(rows: np.ndarray, clearance: float) -> np.ndarray:
     return cv2.dilate(rows.astype(np.uint8), element).astype(bool)
 
 
+def _mid_labels(cells: np.ndarray, lanes: LaneMap, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The corridor labels (``lanes.labels``) of the path ``cells`` (K, 2) [row, col] from p
+    to q (x, y px) at its cells farther than a row spacing from both ends."""
+    xy = cells[:, ::-1] + 0.5
+    r = lanes.spacing
+    mid = (np.hypot(*(xy - p).T) > r) & (np.hypot(*(xy - q).T) > r)
+    return lanes.labels[cells[mid, 0], cells[mid, 1]]
+
+
+def lane_share(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q: np.ndarray) -> float:
+    """The share of the path ``cells`` of lane ``own`` (as ``_mid_labels``) that lies in its
+    own corridor (1.0 when no cell is far from the ends)."""
+    lab = _mid_labels(cells, lanes, p, q)
+    return float(np.count_nonzero(lab == own)) / len(lab) if len(lab) else 1.0
+
+
 def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q: np.ndarray) -> bool:
     """Whether the path ``cells`` (K, 2) [row, col] of the lane with corridor label ``own``
     (from point p to q, x, y px) runs mostly along other lanes: more than OTHER_LANE_SHARE of its cells farther
@@ -374,12 +397,9 @@ def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q:
     corridor (label 0) are never rejected: their corridor is not known."""
     if own <= 0:
         return False
-    xy = cells[:, ::-1] + 0.5
-    r = lanes.spacing
-    mid = (np.hypot(*(xy - p).T) > r) & (np.hypot(*(xy - q).T) > r)
-    if not mid.any():
+    lab = _mid_labels(cells, lanes, p, q)
+    if not len(lab):
         return False
-    lab = lanes.labels[cells[mid, 0], cells[mid, 1]]
     other = np.count_nonzero((lab != 0) & (lab != own))
     return other > OTHER_LANE_SHARE * len(lab) and other > np.count_nonzero(lab == own)
 
@@ -445,7 +465,7 @@ def plan_ordered(
     pieces = []
     at = 0  # index of the waypoint the path has reached
     last = None  # the last cell of the path so far
-    driven, failed, through = set(), set(), set()
+    driven, failed, through, detour = set(), set(), set(), set()
     for i in range(1, len(xy)):
         lane = int(waypoints.lane[i])
         inside = at == i - 1 and waypoints.lane[at] == lane
@@ -453,12 +473,17 @@ def plan_ordered(
         label = int(lanes.lane_label[lane]) if lanes is not None else 0
         if inside and lanes is not None:
             cells = grid.lane(xy[at], xy[i], lanes, label, config.astar_weight)
+        free_search = cells is None  # a search outside the lane's corridor and band
         if cells is None:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
         if inside and cells is not None and label > 0 and in_other_lane(cells, lanes, label, xy[at], xy[i]):
             # the lane is closed (at this clearance): the path found runs along a neighbouring
             # lane, which the lane is not driven through (it would count as driven)
             through.add(lane)
+            cells = None
+        elif (inside and cells is not None and label > 0 and free_search
+              and lane_share(cells, lanes, label, xy[at], xy[i]) < OWN_LANE_SHARE):
+            detour.add(lane)  # closed too: the path goes round it, through the headland
             cells = None
         if cells is None:
             failed.add(lane)
@@ -482,6 +507,8 @@ def plan_ordered(
     for lane in sorted(failed):
         if lane in through:
             reason = "closed; its only collision-free path runs along another lane"
+        elif lane in detour:
+            reason = "closed; its only collision-free path goes round it, outside its corridor"
         else:
             reason = ("no collision-free path reaches it" if grid.budget > 0 else
                       "no collision-free path reaches it within the field's search budget (most lanes closed?)")

@@ -269,12 +269,12 @@ class Grid:
         obstacles, on the whole grid; None when none exists."""
         return self._search(np.asarray(s), np.asarray(g), self.blocked, (0, 0, *self.shape), weight)
 
-    def segment(self, p: np.ndarray, q: np.ndarray, weight: float) -> np.ndarray | None:
+    def segment(self, p: np.ndarray, q: np.ndarray, weight: float, whole_grid: bool = True) -> np.ndarray | None:
         """Cells (K, 2) [row, col] of a path from point p to point q (x, y px), or None.
 
-        Tries the window at the requested clearance, then the whole grid.
+        Tries the window at the requested clearance, then (with ``whole_grid``) the whole grid.
         """
-        for whole in (False, True):
+        for whole in (False, True) if whole_grid else (False,):
             for blocked in self._obstacles():
                 s, g = self._ends(p, q, blocked)
                 if s is None or g is None:
@@ -475,7 +475,9 @@ def plan_ordered(
             cells = grid.lane(xy[at], xy[i], lanes, label, config.astar_weight)
         free_search = cells is None  # a search outside the lane's corridor and band
         if cells is None:
-            cells = grid.segment(xy[at], xy[i], config.astar_weight)
+            # a lane's own path lies near its corridor (``lane_share``): the window around its
+            # ends holds it, the whole grid only detours round its rows
+            cells = grid.segment(xy[at], xy[i], config.astar_weight, whole_grid=not (inside and label > 0))
         if inside and cells is not None and label > 0 and in_other_lane(cells, lanes, label, xy[at], xy[i]):
             # the lane is closed (at this clearance): the path found runs along a neighbouring
             # lane, which the lane is not driven through (it would count as driven)

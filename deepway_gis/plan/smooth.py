@@ -211,8 +211,10 @@ def _blocked(rows, ratio, clearance, band_clearance, far, out, band, extra, offs
     # (the distance to the rows changes by at most the distance moved); most such cells lie in
     # the rows themselves
     reach = 0.0
+    norms = np.empty(offsets.shape[0])  # each point's distance from the centre (src px)
     for k in range(offsets.shape[0]):
-        reach = max(reach, math.sqrt(offsets[k, 0] ** 2 + offsets[k, 1] ** 2) * ratio)
+        norms[k] = math.sqrt(offsets[k, 0] ** 2 + offsets[k, 1] ** 2) * ratio
+        reach = max(reach, norms[k])
     sh, sw = src.shape
     for i in range(h):
         for j in range(w):
@@ -233,7 +235,10 @@ def _blocked(rows, ratio, clearance, band_clearance, far, out, band, extra, offs
                 band[i, j] = False
                 continue
             found = False
+            d = math.sqrt(d2)
             for k in range(1, offsets.shape[0]):
+                if d + norms[k] < clearance - 1e-9:
+                    continue  # a point this near the centre lies closer than the clearance too
                 xk = j + 0.5 + offsets[k, 0]
                 yk = i + 0.5 + offsets[k, 1]
                 if (_near_d2(src, ptr, starts, ends, use_runs, xk * ratio, yk * ratio, c2) >= c2

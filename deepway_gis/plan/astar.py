@@ -90,10 +90,11 @@ FIELD_EXPAND_MIN = 300_000
 OTHER_LANE_SHARE = 0.25
 # A lane's path found outside its corridor and band (the search over the whole window, when
 # both hold none) drives the lane only when at least this share of its cells farther than a
-# spacing from the ends lie in the lane's own corridor (``lane_share``). Measured on the dev set
-# and 4 satellite fields: such paths that drive their lane have 0.61-0.93 of their cells in it;
-# the others 0 (along other lanes, or a detour through the headland: satellite img26's 11
-# "lanes" went round a block of rows, its plan said 11 of 174 lanes with none driven).
+# spacing from the ends lie in the lane's own corridor (``lane_share``; the vehicle planner's
+# rule too): a corridor the ordering cut in two keeps most of it. Measured on the dev set and 4
+# satellite fields: such paths that drive their lane have 0.61-0.93 of their cells in it; the
+# others 0 (along other lanes, or a detour through the headland: satellite img26's 11 "lanes"
+# went round a block of rows, its plan said 11 of 174 lanes with none driven).
 OWN_LANE_SHARE = 0.5
 # Half-width of the band along p-q in which a lane is searched when its corridor holds no
 # path, in row spacings: 0.5 reaches the lane's rows, not the neighbouring lanes' centres.

@@ -62,10 +62,6 @@ MEDIAL_MAX_VERTICES = 10  # more: the lane is too tight to drive smoothly (each 
 # a curved lane's medial polyline (``_medial_along``): its search path, smoothed over this many
 # spacings (sigma), is the reference the cross-sections are taken along
 MEDIAL_REF_SPACINGS = 0.25
-# a search through the whole grid counts as the lane's only when this share of it (away from
-# the ends) runs in the lane's own corridor: a corridor the ordering cut in two keeps most of
-# it; a path round the field's outer row, or along the headland, keeps none
-SEGMENT_OWN_SHARE = 0.5
 # a lane too thin for cross-sections (``_fine_lane``): its sub-cells' own path, searched within
 # this many spacings of its search path
 FINE_TUBE_SPACINGS = 0.5
@@ -200,17 +196,6 @@ def _outwards(p: np.ndarray, away: np.ndarray, free: turns.DrivableArea, reach: 
     d = np.hypot(*(pts - p).T)
     k = int(np.argmin(d))
     return pts[k] if d[k] <= reach / 2 else None
-
-
-def _own_share(cells: np.ndarray, lanes: LaneMap, label: int, p: np.ndarray, q: np.ndarray) -> float:
-    """The share of the cells (K, 2) [row, col] of a path from p to q (x, y px) farther than
-    a row spacing from both ends that lie in the corridor ``label`` (1 when none is that far)."""
-    xy = cells[:, ::-1] + 0.5
-    r = lanes.spacing
-    mid = (np.hypot(*(xy - p).T) > r) & (np.hypot(*(xy - q).T) > r)
-    if not mid.any():
-        return 1.0
-    return float(np.mean(lanes.labels[cells[mid, 0], cells[mid, 1]] == label))
 
 
 def _line_cells(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -360,8 +345,13 @@ class CoveragePlanner:
             # as the grid planner: a search through the whole grid (a corridor cut in two by the
             # ordering, a lane bending out of the band); ``lane_line`` then refuses a line that
             # runs mostly along other lanes' corridors
-            cells = self._searched(("segment", *p2, *q2), lambda: self.grid.segment(p2, q2, self.weight))
-            if cells is not None and (label <= 0 or _own_share(cells, lanes, label, p2, q2) >= SEGMENT_OWN_SHARE):
+            from ..plan.astar import OWN_LANE_SHARE, lane_share
+
+            # (in the window round the ends only, for a lane with a corridor: a path beyond it
+            # goes round the lane's rows, which the share refuses)
+            cells = self._searched(("segment", *p2, *q2),
+                                   lambda: self.grid.segment(p2, q2, self.weight, whole_grid=label <= 0))
+            if cells is not None and (label <= 0 or lane_share(cells, lanes, label, p2, q2) >= OWN_LANE_SHARE):
                 searched.append((np.vstack([p2, cells[:, ::-1] + 0.5, q2]), 0))
         if not searched and self._exact_points and 0 < label <= len(lanes.lines):
             # no search on the px grid found a way along the corridor (a pinch where its drivable

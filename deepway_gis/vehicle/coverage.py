@@ -157,9 +157,19 @@ def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
 
 def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) indices of each run of True in a 1-D bool array."""
-    x = np.concatenate([[False], flags, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(x))
-    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+    return _row_runs(np.asarray(flags, bool)[None, :])[0]
+
+
+def _row_runs(flags: np.ndarray) -> list[list[tuple[int, int]]]:
+    """``_runs`` of each row of a 2-D bool array, in one pass over it."""
+    x = np.zeros((flags.shape[0], flags.shape[1] + 2), np.int8)
+    x[:, 1:-1] = flags
+    d = np.diff(x, axis=1)
+    rs, first = np.nonzero(d == 1)  # row-major: each row's starts and ends in order
+    last = np.nonzero(d == -1)[1] - 1
+    cut = np.searchsorted(rs, np.arange(flags.shape[0] + 1)).tolist()
+    first, last = first.tolist(), last.tolist()
+    return [list(zip(first[a:b], last[a:b])) for a, b in zip(cut[:-1], cut[1:])]
 
 
 def _runs_as(entry: np.ndarray, line: np.ndarray) -> bool:
@@ -496,8 +506,9 @@ class CoveragePlanner:
         lo_run, hi_run = np.empty(len(t)), np.empty(len(t))
         lo_prev = hi_prev = centre
         gap = max(1, fa // 2)  # cross-section steps: half a px
+        station_runs = _row_runs(ok)
         for i in range(len(t)):
-            all_runs = _runs(ok[i])
+            all_runs = station_runs[i]
             # the run overlapping the previous station's, the widest if several; else one
             # within half a px of it (a lane narrower than a px running across the stations
             # diagonally; ``_split`` checks every chord)

@@ -359,7 +359,7 @@ class CoveragePlanner:
 
             # (in the window round the ends only, for a lane with a corridor: a path beyond it
             # goes round the lane's rows, which the share refuses)
-            cells = self._searched(("segment", *p2, *q2),
+            cells = self._searched(("segment", *p2, *q2, label > 0),
                                    lambda: self.grid.segment(p2, q2, self.weight, whole_grid=label <= 0))
             if cells is not None and (label <= 0 or lane_share(cells, lanes, label, p2, q2) >= OWN_LANE_SHARE):
                 searched.append((np.vstack([p2, cells[:, ::-1] + 0.5, q2]), 0))

@@ -55,6 +55,7 @@ per second on this machine), and no per-node Python loop runs at run time.
 from __future__ import annotations
 
 import heapq
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -183,14 +184,10 @@ class Grid:
         mask = np.asarray(mask, bool)
         self.shape = mask.shape
         self.rows = mask
-        self.dist = _distance(mask)
+        self._centre = (float(centre_cost), spacing)
         # what the clearance is kept from: the mask's row pixels' squares, or (from ``deepway
         # plan``) the source raster's (``plan.smooth.SourceRows``)
         self.clear = net_rows(mask) if clear is None else clear
-        size = int(spacing) | 1
-        ridge = cv2.dilate(self.dist, np.ones((size, size), np.uint8))
-        off_centre = 1.0 - self.dist / np.maximum(ridge, 1e-6)
-        self.cost = (1.0 + centre_cost * off_centre**2).astype(np.float64)
         self.clearance = float(clearance_px)
         # vertex: where in its cell a free cell's path vertex lies (``plan.smooth.OFFSETS``; 0:
         # the centre); forbid: moves between two free cells' vertices that graze a row's corner
@@ -220,6 +217,22 @@ class Grid:
         # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``; with
         # ``budget`` only: the grid planner's field grid, not the vehicle planner's windows)
         self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n)) if budget else np.iinfo(np.int64).max
+
+    @cached_property
+    def dist(self) -> np.ndarray:
+        """Distance (px) from each cell to the mask's rows (``_distance``); computed when first
+        needed (a grid whose every search is refused by its parts never needs it)."""
+        return _distance(self.rows)
+
+    @cached_property
+    def cost(self) -> np.ndarray:
+        """(H, W) step cost factors: 1 on a lane's centre line (the ridge of ``dist`` over a
+        row spacing), up to 1 + centre_cost beside the rows."""
+        centre_cost, spacing = self._centre
+        size = int(spacing) | 1
+        ridge = cv2.dilate(self.dist, np.ones((size, size), np.uint8))
+        off_centre = 1.0 - self.dist / np.maximum(ridge, 1e-6)
+        return (1.0 + centre_cost * off_centre**2).astype(np.float64)
 
     def snap(self, cell: np.ndarray, blocked: np.ndarray) -> np.ndarray | None:
         """The free cell [row, col] nearest to ``cell``; None when none lies near."""

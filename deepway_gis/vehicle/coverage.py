@@ -50,6 +50,7 @@ PIVOT_MARGIN_SPACINGS = 2.0
 # lanes tried from where the vehicle is before the rest are left out (each try costs searches)
 LANE_TRIES = 8
 MAX_BACKTRACKS = 64  # lanes taken back, in all, when the vehicle reaches no further lane
+INSERT_TRIES = 4  # a lane the sequence left out is tried after the steps nearest its ends
 HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many spacings
 # straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
 # row, or rows of ragged length; the sample field's need up to ~6 R)
@@ -873,7 +874,7 @@ def plan_vehicle_path(
         other = sequence(True)
         if len(other) > len(best):
             best = other
-    steps = best  # the sequence that drove the most lanes
+    steps = _insert_left_out(planner, list(best), lines, position, reach)  # the sequence that drove the most lanes
     in_steps = {st[0] for st in steps}
     for lane in lines:
         if lane not in in_steps:
@@ -938,9 +939,9 @@ def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int],
     # in the curves' area (simplified with the turn), else an exact line driven back as it is
     # (every vertex kept: its chords keep C)
     exact = not turns.collision_free(_dense(back), planner.free)
-    if exact and not (any(id(ln) in planner.exact_lines and (np.array_equal(ln, last) or np.array_equal(ln, back))
-                          for ln in lines.values()) and turns.collision_free(_dense(back), planner.exact)):
-        return None
+    if exact and not any(id(ln) in planner.exact_lines and (np.array_equal(ln, last) or np.array_equal(ln, back))
+                         for ln in lines.values()):
+        return None  # (an exact line keeps C along every chord, checked exactly: either way)
     h = _end_heading(back, reach)[1]
     pose = (back[-1, 0], back[-1, 1], h)
     for lane in candidates:
@@ -954,6 +955,46 @@ def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int],
             planner.kept_heads[id(out)] = (out, len(back) - 1)
         return lane, entry, out, h1
     return None
+
+
+def _insert_left_out(planner, steps: list, lines: dict, position: dict, reach: float) -> list:
+    """``steps`` (lane, line as driven, turn into it, exit heading) with the lanes that have a
+    line but that the sequence left out put in where turns join them: after the step whose exit
+    is nearest one of the lane's ends (of the INSERT_TRIES nearest, then the last step), when a
+    turn leads from that exit into the lane and another from the lane's exit into the next step
+    (or the lane comes last: one that ends where no turn leaves it), or, for a vehicle that
+    pivots, the lane driven back to its entry first (``_back_out``). The backtracking sequence
+    can leave a lane behind that it entered once and took back (satellite img87: two lanes the
+    grid planner drives)."""
+    if not steps:
+        return steps
+    done = {st[0] for st in steps}
+    for lane in sorted((ln for ln in lines if ln not in done), key=lambda ln: position[ln]):
+        line = lines[lane]
+        exits = np.array([st[1][-1] for st in steps])
+        d = np.minimum(np.hypot(*(exits - line[0]).T), np.hypot(*(exits - line[-1]).T))
+        nearest = [int(k) for k in np.argsort(d, kind="stable")[:INSERT_TRIES]]
+        for k in nearest + ([len(steps) - 1] if len(steps) - 1 not in nearest else []):
+            pose = (steps[k][1][-1, 0], steps[k][1][-1, 1], steps[k][3])
+            entered = _enter(planner, pose, lane, line, set(), reach)
+            if entered is None:
+                continue
+            entry, turn, heading = entered
+            if k + 1 < len(steps):
+                nxt_lane, nxt_line, _, nxt_heading = steps[k + 1]
+                into = planner.turn((entry[-1, 0], entry[-1, 1], heading),
+                                    (nxt_line[0, 0], nxt_line[0, 1], _end_heading(nxt_line, reach)[0]))
+                if into is None and planner.radius <= 0:
+                    # a lane closed at its far end: driven back to its entry, then a pivot turn
+                    # into the next step's lane, entered as before
+                    back = _back_out(planner, entry, [nxt_lane], {lane: line, nxt_lane: nxt_line}, {(nxt_lane, False)}, reach)
+                    into = None if back is None else back[2]
+                if into is None:
+                    continue
+                steps[k + 1] = (nxt_lane, nxt_line, into, nxt_heading)
+            steps.insert(k + 1, (lane, entry, turn, heading))
+            break
+    return steps
 
 
 def _enter(planner, pose, lane: int, line: np.ndarray, dead: set, reach: float):

@@ -160,21 +160,20 @@ def _or_segments(a: np.ndarray, axis: int, starts: np.ndarray) -> np.ndarray:
         # columns past the last multiple of 8 as bool
         w8 = a.shape[1] - a.shape[1] % 8
         out = np.empty((len(starts), a.shape[1]), bool)
-        out[:, :w8] = _or_rows(a[:, :w8].view(np.uint64), starts, last).view(bool)
+        out[:, :w8] = _or_gathers(a[:, :w8].view(np.uint64), 0, starts, last).view(bool)
         if w8 < a.shape[1]:
-            out[:, w8:] = _or_rows(a[:, w8:], starts, last)
+            out[:, w8:] = _or_gathers(a[:, w8:], 0, starts, last)
         return out
+    return _or_gathers(a, axis, starts, last)
+
+
+def _or_gathers(a: np.ndarray, axis: int, starts: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """``_or_segments``' OR of the segments [starts, last] (inclusive) along ``axis``, one
+    whole-array gather per position inside a segment (a bool or uint64 array)."""
     out = np.take(a, starts, axis=axis)
     for k in range(1, int((last - starts).max()) + 1):
         # Shorter segments repeat their last element: OR-ing it again changes nothing.
         out |= np.take(a, np.minimum(starts + k, last), axis=axis)
-    return out
-
-
-def _or_rows(a: np.ndarray, starts: np.ndarray, last: np.ndarray) -> np.ndarray:
-    out = np.take(a, starts, axis=0)
-    for k in range(1, int((last - starts).max()) + 1):
-        out |= np.take(a, np.minimum(starts + k, last), axis=0)
     return out
 
 

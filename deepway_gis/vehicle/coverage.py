@@ -162,15 +162,13 @@ def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _row_runs(flags: np.ndarray) -> list[list[tuple[int, int]]]:
-    """``_runs`` of each row of a 2-D bool array, in one pass over it."""
-    x = np.zeros((flags.shape[0], flags.shape[1] + 2), np.int8)
-    x[:, 1:-1] = flags
-    d = np.diff(x, axis=1)
-    rs, first = np.nonzero(d == 1)  # row-major: each row's starts and ends in order
-    last = np.nonzero(d == -1)[1] - 1
-    cut = np.searchsorted(rs, np.arange(flags.shape[0] + 1)).tolist()
-    first, last = first.tolist(), last.tolist()
-    return [list(zip(first[a:b], last[a:b])) for a, b in zip(cut[:-1], cut[1:])]
+    """``_runs`` of each row of a 2-D bool array, from the rows' runs the grid's exact
+    clearance reads (``plan.smooth._runs``: [start, end) each)."""
+    from ..plan.smooth import _runs as row_runs
+
+    ptr, starts, ends = (v.tolist() for v in row_runs(flags))
+    last = [e - 1 for e in ends]
+    return [list(zip(starts[a:b], last[a:b])) for a, b in zip(ptr[:-1], ptr[1:])]
 
 
 def _runs_as(entry: np.ndarray, line: np.ndarray) -> bool:

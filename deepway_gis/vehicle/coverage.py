@@ -980,16 +980,14 @@ def _insert_left_out(planner, steps: list, lines: dict, position: dict, reach: f
             entry, turn, heading = entered
             if k + 1 < len(steps):
                 nxt_lane, nxt_line, _, nxt_heading = steps[k + 1]
-                into = planner.turn((entry[-1, 0], entry[-1, 1], heading),
-                                    (nxt_line[0, 0], nxt_line[0, 1], _end_heading(nxt_line, reach)[0]))
-                if into is None and planner.radius <= 0:
+                as_before = {(nxt_lane, False)}  # the next step's lane entered the way it was
+                again = _enter(planner, (entry[-1, 0], entry[-1, 1], heading), nxt_lane, nxt_line, as_before, reach)
+                if again is None and planner.radius <= 0:
                     # a lane closed at its far end: driven back to its entry, then a pivot turn
-                    # into the next step's lane, entered as before
-                    back = _back_out(planner, entry, [nxt_lane], {lane: line, nxt_lane: nxt_line}, {(nxt_lane, False)}, reach)
-                    into = None if back is None else back[2]
-                if into is None:
+                    again = _back_out(planner, entry, [nxt_lane], {lane: line, nxt_lane: nxt_line}, as_before, reach)
+                if again is None:
                     continue
-                steps[k + 1] = (nxt_lane, nxt_line, into, nxt_heading)
+                steps[k + 1] = (nxt_lane, nxt_line, again[-2], nxt_heading)
             steps.insert(k + 1, (lane, entry, turn, heading))
             break
     return steps

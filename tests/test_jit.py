@@ -23,8 +23,10 @@ use_shipped_target()  # as the CLI does, before numba is imported
 from deepway_gis.config import DEFAULT
 from deepway_gis.learn.jit_cache import compiled_here
 from deepway_gis.pipeline import plan_field
+from deepway_gis.robot import Robot
+turning = DEFAULT.with_(planner="vehicle", robot=Robot(width_m=1.0, turning_radius_m=1.5))
 for path in sys.argv[1:]:
-    for config in (DEFAULT, DEFAULT.with_(planner="vehicle")):
+    for config in (DEFAULT, DEFAULT.with_(planner="vehicle"), turning):
         plan_field(path, config)
 print(json.dumps(compiled_here()))
 """

@@ -293,3 +293,37 @@ def test_curved_lanes_the_subcells_close_are_tried_again_exactly():
     assert without.lanes_planned < exact.lanes_planned == exact.lanes_total == len(a)
     pts = np.concatenate([p + np.linspace(0, 1, 100)[:, None] * (q - p) for p, q in zip(exact.xy[:-1], exact.xy[1:])])
     assert row_edge_distance(pts, mask).min() >= clearance - 1e-9
+
+
+def test_every_point_keeping_the_clearance_exactly_lies_in_the_maybe_sub_cells():
+    """``CoveragePlanner.maybe`` (the sub-cells at the clearance less MAYBE_SLACK_SUBCELLS,
+    mapped or not) holds every point that keeps C exactly from the source rows' squares and
+    the bridged gaps: the exact checks skip the points outside it, so it must."""
+    from deepway_gis.field.raster import mask_cover
+    from deepway_gis.plan.smooth import SourceRows
+    from deepway_gis.vehicle import turns
+    from deepway_gis.vehicle.coverage import MAYBE_SLACK_SUBCELLS
+
+    rng = np.random.default_rng(21)
+    checked = 0
+    for case in range(40):
+        h, w = (int(v) for v in rng.integers(8, 24, 2))
+        ratio = float(rng.choice([1.0, 2.0, 3.0, 2.7]))  # src px per net px
+        src = rng.random((int(h * ratio), int(w * ratio))) < rng.choice([0.01, 0.05, 0.2])
+        valid = rng.random(src.shape) > 0.05
+        extra = rng.random((h, w)) < 0.02  # bridged gaps, on the net grid
+        f = int(rng.choice([4, 5, 8]))
+        rows_f, valid_f = mask_cover(src & valid, valid, (h * f, w * f), ratio / f)
+        rows_f |= np.repeat(np.repeat(extra, f, axis=0), f, axis=1)
+        clearance = float(rng.uniform(0.7, 3.0))  # net px
+        low = clearance * f - MAYBE_SLACK_SUBCELLS
+        if low <= 1:
+            continue
+        fine = turns.FineRows(rows_f, valid_f, f)
+        _, maybe = turns.drivable_areas(np.zeros((h, w), bool), [clearance], None, f, fine, 0.0, [low / f])
+        clear = SourceRows(src & valid, ratio, extra)
+        pts = rng.uniform(0, [w, h], (4000, 2))
+        keeps = clear.points_clear(pts, clearance)
+        assert turns.drivable_flags(pts[keeps], maybe).all(), case
+        checked += int(keeps.sum())
+    assert checked > 10_000

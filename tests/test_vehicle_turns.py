@@ -150,6 +150,16 @@ def _drivable_by_distance_transform(rows, clearances, valid, factor, headland):
     return [free & (gap >= c * factor) for c in clearances]
 
 
+def _anywhere_by_distance_transform(rows, clearances, factor):
+    """``drivable_areas``' ``anywhere_px`` areas by their definition: mapped or not."""
+    import cv2
+
+    fine = np.repeat(np.repeat(rows, factor, axis=0), factor, axis=1)
+    grown = cv2.dilate(fine.astype(np.uint8), np.ones((3, 3), np.uint8))
+    gap = cv2.distanceTransform(1 - grown, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return [~fine & (gap >= c * factor) for c in clearances]
+
+
 def test_drivable_areas_equal_the_exact_distance_transform():
     rng = np.random.default_rng(7)
     for case in range(150):
@@ -162,7 +172,65 @@ def test_drivable_areas_equal_the_exact_distance_transform():
         # radii on integer distances and their squares' neighbours, where float32 rounding decides
         clearances = [float(rng.choice([0.0, 0.5, 1.0, np.sqrt(2), 2.5, 5.0, np.sqrt(50)])), float(rng.random() * 8)]
         headland = float(rng.choice([0.0, 0.5, 1.0, 3.0]))
-        got = turns.drivable_areas(rows, clearances, valid, factor, headland_px=headland)
-        want = _drivable_by_distance_transform(rows, clearances, valid, factor, headland)
+        anywhere = [float(rng.random() * 6)] if case % 2 else []
+        got = turns.drivable_areas(rows, clearances, valid, factor, headland_px=headland, anywhere_px=anywhere)
+        want = (_drivable_by_distance_transform(rows, clearances, valid, factor, headland)
+                + _anywhere_by_distance_transform(rows, anywhere, factor))
+        assert len(got) == len(want)
         for a, b in zip(got, want):
             assert np.array_equal(a.fine, b), (case, h, w, factor, clearances, headland)
+
+
+def test_compiled_cell_lookup_is_numpys():
+    """``turns.cell_flags`` (compiled, ``vehicle.lookup``) against numpy's index arrays, with
+    points off the grid, on cell edges, NaN and infinite."""
+    rng = np.random.default_rng(3)
+    for case in range(60):
+        h, w = (int(v) for v in rng.integers(1, 30, 2))
+        grid = rng.random((h, w)) < 0.5
+        per_px = float(rng.choice([1.0, 4.0, 8.0, 2.5]))
+        xy = rng.uniform(-3, max(h, w) / per_px + 3, (500, 2))
+        xy[::7] = np.round(xy[::7] * per_px) / per_px  # on cell edges
+        xy[1::50, 0] = np.nan
+        xy[2::50, 1] = np.inf
+        xy[3::50, 0] = -np.inf
+        with np.errstate(invalid="ignore"):
+            col = np.floor(xy[:, 0] * per_px).astype(np.int64)
+            row = np.floor(xy[:, 1] * per_px).astype(np.int64)
+        finite = np.isfinite(xy).all(axis=1)
+        inside = finite & (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        want = np.zeros(len(xy), bool)
+        want[inside] = grid[row[inside], col[inside]]
+        assert np.array_equal(turns.cell_flags(xy, grid, per_px), want), case
+
+
+def _first_free_by_sampling(start, options, radius, steps, free):
+    """The first option whose ``turns.sample`` at every one of ``steps`` lies in drivable
+    cells: what the compiled ``lookup.first_free_turn`` finds."""
+    for k, option in enumerate(options):
+        if all(turns.collision_free(turns.sample(start, option, radius, step).xy, free) for step in steps):
+            return k
+    return None
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_compiled_turn_check_is_the_sampled_turns(reverse):
+    """``turns._first_free`` (compiled: every candidate's samples computed in the kernel)
+    picks the turn that sampling each candidate with numpy picks, between rows."""
+    rng = np.random.default_rng(11 if reverse else 5)
+    found = 0
+    for case in range(80):
+        grid = np.ones((60, 60), bool)
+        for _ in range(int(rng.integers(0, 6))):
+            x0, y0 = (int(v) for v in rng.integers(0, 55, 2))
+            grid[y0 : y0 + int(rng.integers(1, 30)), x0 : x0 + int(rng.integers(1, 4))] = False
+        free = turns.DrivableArea(np.repeat(np.repeat(grid, 4, axis=0), 4, axis=1), 4) if case % 2 else grid
+        start = (float(rng.uniform(10, 50)), float(rng.uniform(10, 50)), float(rng.uniform(-np.pi, np.pi)))
+        goal = (float(rng.uniform(10, 50)), float(rng.uniform(10, 50)), float(rng.uniform(-np.pi, np.pi)))
+        radius = float(rng.choice([0.0, 2.0, 5.0]))
+        options = turns.candidates(start, goal, radius, reverse)
+        steps = (2.0, 0.25)
+        want = _first_free_by_sampling(start, options, radius, steps, free)
+        assert turns._first_free(start, options, radius, steps, free) == want, case
+        found += want is not None
+    assert 10 < found < 80  # some turns blocked, some found

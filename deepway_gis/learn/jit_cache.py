@@ -30,7 +30,7 @@ def compiled_here() -> dict:
 
 def build(sample_fields: Path | None = None) -> dict:
     """Rebuild ``_jit/``: clear it, then plan every sample field with both planners and both
-    orderings (and cluster a few points), which compiles every kernel signature those runs use.
+    orderings, and the vehicle planner with a turning radius (and cluster a few points), which compiles every kernel signature those runs use.
     Returns ``compiled_here()``. Run it as ``python -m deepway_gis.learn.jit_cache`` in the source tree;
     the process must have the shipped target set before numba is imported (``main`` does)."""
     import shutil
@@ -40,6 +40,7 @@ def build(sample_fields: Path | None = None) -> dict:
     from ..config import DEFAULT
     from ..order.cluster import dbscan
     from ..pipeline import plan_field
+    from ..robot import Robot
 
     folder = sample_fields or PACKAGE.parent / "sample_fields"
     fields = sorted(folder.glob("*.tif"))
@@ -47,8 +48,11 @@ def build(sample_fields: Path | None = None) -> dict:
         raise SystemExit(f"no sample fields in {folder} (run this in the source tree)")
     shutil.rmtree(CACHE_DIR, ignore_errors=True)
     CACHE_DIR.mkdir()
+    # (a turning radius: the vehicle planner's turns of radius R > 0, and its exact retries of
+    # lanes a 1 m vehicle's sub-cells refuse)
+    turning = DEFAULT.with_(planner="vehicle", robot=Robot(width_m=1.0, turning_radius_m=1.5))
     for path in fields:
-        for config in (DEFAULT, DEFAULT.with_(ordering="clusters"), DEFAULT.with_(planner="vehicle")):
+        for config in (DEFAULT, DEFAULT.with_(ordering="clusters"), DEFAULT.with_(planner="vehicle"), turning):
             plan_field(path, config)
     dbscan(np.random.default_rng(0).random((50, 2)), 0.1, 2)
     return compiled_here()

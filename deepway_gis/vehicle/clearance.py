@@ -81,9 +81,10 @@ def _column_changes(rows, valid, has_valid):
 
 
 @njit
-def _free_cells(rows, valid, has_valid, starts, tables, has_head, out):
+def _free_cells(rows, valid, has_valid, starts, tables, has_head, plain, out):
     """out[k] = ~rows & (valid | near the rows by the head table) & ~(near the rows by
-    tables[k]) for k < K (out.shape[0]); tables[K] is the head table when has_head.
+    tables[k]) for k < K (out.shape[0]), or with ``plain[k]`` ~rows & ~(near the rows by
+    tables[k]), mapped or not; tables[K] is the head table when has_head.
 
     starts: the first column of each block of equal columns (of ``rows`` and ``valid``), which
     share g: per block, the rows to the nearest row cell (capped at cap), down the grid, then
@@ -139,8 +140,8 @@ def _free_cells(rows, valid, has_valid, starts, tables, has_head, out):
                 continue
             mapped = valid[y, a] if has_valid else True
             for k in range(n_out):
-                out[k, y, a:b] = mapped
-                if not mapped and has_head:  # unmapped, but near the rows by the headland
+                out[k, y, a:b] = mapped or plain[k]
+                if not mapped and has_head and not plain[k]:  # unmapped, but near the rows by the headland
                     out[k, y, a : pre[n_out, i] + 1] = True
                     out[k, y, suf[n_out, i] : b] = True
                 out[k, y, a : pre[k, i] + 1] = False
@@ -148,16 +149,19 @@ def _free_cells(rows, valid, has_valid, starts, tables, has_head, out):
 
 
 def free_cells(rows: np.ndarray, clearances: list[float], valid: np.ndarray | None = None,
-               headland: float = 0.0) -> np.ndarray | None:
+               headland: float = 0.0, anywhere=()) -> np.ndarray | None:
     """(K, H, W) bool: ``~rows & valid' & (gap >= clearances[k])`` where gap is the exact
     distance (sub-cells) of a cell's centre to the nearest cell of ``rows`` grown by one cell,
-    and valid' = valid | (gap <= headland) when headland > 0 (valid None: all mapped).
-    None when a radius exceeds MAX_RADIUS, or for no or more than 7 clearances (the caller
-    measures the distance itself)."""
+    and valid' = valid | (gap <= headland) when headland > 0 (valid None: all mapped); then,
+    for each clearance of ``anywhere``, ``~rows & (gap >= c)``, mapped or not.
+    None when a radius exceeds MAX_RADIUS, or for no or more than 7 clearances in all (the
+    caller measures the distance itself)."""
     rows = np.ascontiguousarray(rows, dtype=bool)
+    clearances = list(clearances) + list(anywhere)
     if not clearances or len(clearances) > 7:  # one bit per threshold and the headland's in a byte
         return None
     blocked = [threshold(c, below=False) for c in clearances]
+    plain = np.array([k >= len(clearances) - len(anywhere) for k in range(len(clearances))], np.bool_)
     head = threshold(headland, below=True) + 1 if headland > 0 and valid is not None else 0
     radius = math.isqrt(max(blocked + [head, 1]))
     if radius > MAX_RADIUS:
@@ -169,5 +173,5 @@ def free_cells(rows: np.ndarray, clearances: list[float], valid: np.ndarray | No
     out = np.empty((len(blocked),) + rows.shape, bool)
     # blocks of equal columns (a source px spans several sub-cells)
     starts = np.concatenate([[0], np.flatnonzero(_column_changes(rows, valid_a, has_valid))]).astype(np.int64)
-    _free_cells(rows, valid_a, has_valid, starts, tables, head > 0, out)
+    _free_cells(rows, valid_a, has_valid, starts, tables, head > 0, plain, out)
     return out

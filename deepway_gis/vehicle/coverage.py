@@ -37,6 +37,7 @@ from ..order.lanes import LaneMap
 from ..rows.geometry import oriented_between
 from ..types import OrderedWaypoints, PlannedPath
 from . import turns
+from .lookup import chords_free, section_flags
 
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
@@ -71,6 +72,12 @@ EXACT_SKEW_PX = 1.0  # ``_straight_near``'s exact check: end shifts this close t
 # this many row spacings in a row (a pinch); longer, the lane is closed
 MEDIAL_SKIP_SPACINGS = 0.5
 EXACT_ACROSS_SUBSTEPS = 4  # ``_medial`` checked exactly: cross-section points per sub-cell
+# a point that keeps the clearance C exactly from the source rows' squares lies in a sub-cell
+# that keeps C - 2 sqrt(2) sub-cells from the covered rows (the sub-cell's diagonal, and a
+# covered row sub-cell's: it overlaps a row pixel); one more for the covering's rounding.
+# The sub-cells at that clearance (``CoveragePlanner.maybe``) are the only ones whose points
+# are worth checking exactly (``_ok``)
+MAYBE_SLACK_SUBCELLS = 2 * np.sqrt(2) + 1
 
 
 @dataclass(frozen=True)
@@ -156,6 +163,16 @@ def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
     return float(np.arctan2(d0[1], d0[0])), float(np.arctan2(d1[1], d1[0]))
 
 
+def _chords_free(a: np.ndarray, b: np.ndarray, t: np.ndarray, free: turns.DrivableArea) -> np.ndarray:
+    """(K,) bool: whether every point a[k] + t * (b[k] - a[k]) (a, b (K, 2) px; t (S,)) lies
+    in a drivable sub-cell of ``free`` (``lookup.chords_free``)."""
+    out = np.empty(len(a), bool)
+    if len(a):
+        chords_free(np.ascontiguousarray(a, float), np.ascontiguousarray(b, float), np.ascontiguousarray(t, float),
+                    free.fine, float(free.factor), out)
+    return out
+
+
 def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) indices of each run of True in a 1-D bool array."""
     return _row_runs(np.asarray(flags, bool)[None, :])[0]
@@ -228,7 +245,7 @@ class CoveragePlanner:
 
     def __init__(self, free: turns.DrivableArea, spacing: float, radius: float, reverse: bool,
                  centre_cost: float, weight: float, free_curved: turns.DrivableArea | None = None,
-                 clear=None, clearance: float = 0.0):
+                 clear=None, clearance: float = 0.0, maybe: turns.DrivableArea | None = None):
         from ..plan.astar import Grid
 
         self.exact = free  # for straight pieces: the mission keeps them exactly
@@ -239,6 +256,11 @@ class CoveragePlanner:
         # sub-cells decide alone
         self.clear = clear
         self.clearance = float(clearance)
+        # the sub-cells that may hold a point keeping the clearance exactly (mapped or not,
+        # MAYBE_SLACK_SUBCELLS closer to the rows than ``free``): a point outside them is
+        # not checked exactly (``_ok``); None: every point the sub-cells refuse outside the
+        # source rows is
+        self.maybe = maybe
         # while a lane the sub-cells refuse is tried again (``lane_line``): the points they
         # refuse are checked exactly against ``clear`` (``_ok``)
         self._exact_points = False
@@ -441,6 +463,16 @@ class CoveragePlanner:
         drivable (``_split`` over the path smoothed over half a spacing and the path itself);
         None when the sub-cells do not connect the ends. Every chord is drivable in the exact
         area: the mission keeps every vertex."""
+        path = self._searched(("fine lane", raw.tobytes()), lambda: self._fine_path(raw))
+        if path is None or not self._ok(_dense(path)).all():
+            return None
+        path = _arc_resample(path, 1.0 / self.exact.factor)
+        options = [_smooth(path, 0.5 * self.spacing * self.exact.factor), path]
+        return self._split(options)
+
+    def _fine_path(self, raw: np.ndarray) -> np.ndarray | None:
+        """``_fine_lane``'s A* path (K, 2) px on the sub-cells, or None (it does not depend on
+        ``_exact_points``: a lane tried again exactly asks for it again)."""
         from ..plan.astar import Grid
 
         f = self.exact.factor
@@ -472,12 +504,7 @@ class CoveragePlanner:
         cells = grid.segment((p - origin) * f, (q - origin) * f, self.weight)
         if cells is None:
             return None
-        path = np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
-        if not self._ok(_dense(path)).all():
-            return None
-        path = _arc_resample(path, 1.0 / f)
-        options = [_smooth(path, 0.5 * self.spacing * f), path]
-        return self._split(options)
+        return np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
 
     def _medial(self, base: np.ndarray, normal: np.ndarray, t: np.ndarray, lanes, label: int,
                 max_vertices: int) -> np.ndarray | None:
@@ -491,13 +518,23 @@ class CoveragePlanner:
         # pinch being narrower than a sub-cell)
         fa = f * (EXACT_ACROSS_SUBSTEPS if self._exact_points else 1)
         s = np.arange(-np.floor(half * fa), np.floor(half * fa) + 1) / fa
-        pts = base[:, None, :] + s[None, :, None] * normal[:, None, :]  # (T, S, 2)
-        ok = self._ok(pts.reshape(-1, 2), margin=0.0).reshape(len(t), len(s))
-        if label > 0:  # in the lane's corridor, or (where the lane meets the headland) near an end
-            col = np.clip(np.floor(pts[..., 0]).astype(np.int64), 0, lanes.labels.shape[1] - 1)
-            row = np.clip(np.floor(pts[..., 1]).astype(np.int64), 0, lanes.labels.shape[0] - 1)
-            near_end = (t < self.spacing) | (t > length - self.spacing)
-            ok &= (lanes.labels[row, col] == label) | near_end[:, None]
+        # the points base + s * normal (T, S) drivable (``_ok``), and for a lane with a
+        # corridor in it or (where the lane meets the headland) near an end: in one pass
+        ok = np.empty((len(t), len(s)), bool)
+        near_end = (t < self.spacing) | (t > length - self.spacing)
+        exact = 0 if not self._exact_points else (1 if self.maybe is not None else 2)
+        maybe = self.exact if self.maybe is None else self.maybe
+        cand = np.empty(ok.size if exact else 0, np.int64)
+        labels = lanes.labels if label > 0 else np.zeros((1, 1), np.int32)
+        n = section_flags(np.ascontiguousarray(base, float), np.ascontiguousarray(normal, float), s,
+                          self.exact.fine, float(f), maybe.fine, exact, labels, int(label), near_end, ok, cand)
+        if n:  # the points the sub-cells refuse that may keep the clearance: exactly
+            i, j = np.divmod(cand[:n], len(s))
+            pts = base[i] + s[j, None] * normal[i]
+            if self.maybe is None:
+                keep = ~self._in_source_rows(pts)
+                i, j, pts = i[keep], j[keep], pts[keep]
+            ok[i, j] = self.clear.points_clear(pts, self.clearance)
         centre = len(s) // 2
         if not (ok[0, centre] and ok[-1, centre]):
             return None
@@ -622,30 +659,36 @@ class CoveragePlanner:
         # them first, for a fraction of the cost (the survivors are checked in full)
         sparse = t[:: STRAIGHT_PRECHECK]
         a, b = seg[0] + o0[:, None] * n, seg[1] + o1[:, None] * n
-        sparse_pts = a[:, None, :] + sparse[None, :, None] * (b - a)[:, None, :]
-        ok = self._ok(sparse_pts.reshape(-1, 2)).reshape(len(o0), len(sparse)).all(axis=1)
-        survivors = np.flatnonzero(ok)
-        for batch in np.array_split(survivors, max(1, len(survivors) // STRAIGHT_BATCH)) if len(survivors) else ():
-            a = seg[0] + o0[batch, None] * n  # (C, 2)
-            b = seg[1] + o1[batch, None] * n
-            pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (C, K, 2)
-            ok[batch] = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+        if self._exact_points:
+            sparse_pts = a[:, None, :] + sparse[None, :, None] * (b - a)[:, None, :]
+            ok = self._ok(sparse_pts.reshape(-1, 2)).reshape(len(o0), len(sparse)).all(axis=1)
+            survivors = np.flatnonzero(ok)
+            for batch in np.array_split(survivors, max(1, len(survivors) // STRAIGHT_BATCH)) if len(survivors) else ():
+                pts = a[batch, None, :] + t[None, :, None] * (b[batch] - a[batch])[:, None, :]  # (C, K, 2)
+                ok[batch] = self._ok(pts.reshape(-1, 2)).reshape(len(batch), len(t)).all(axis=1)
+        else:  # the same samples, compiled, each pair stopping at its first blocked one
+            ok = _chords_free(a, b, sparse, self.exact)
+            survivors = np.flatnonzero(ok)
+            ok[survivors] = _chords_free(a[survivors], b[survivors], t, self.exact)
         if not ok.any() and self.clear is not None:
             # the sub-cells hold the rows covered and the clearance to whole sub-cells: up to
             # about two sub-cells more than the clearance itself. Checked exactly against the
             # source rows' squares instead, the pairs that shift the ends by at most
             # EXACT_SKEW_PX from each other (a straight lane's centre line runs along its rows)
-            near = np.abs(o0 - o1) <= EXACT_SKEW_PX
-            # a chord whose sparse samples fall in a source row pixel cannot keep C (most
-            # chords of a curved lane): only the others are checked
-            inside = self._in_source_rows(sparse_pts[near].reshape(-1, 2)).reshape(int(near.sum()), -1)
-            near[near] = ~inside.any(axis=1)
-            for k in np.flatnonzero(near):
-                a, b = seg[0] + o0[k] * n, seg[1] + o1[k] * n
-                ok[k] = self.clear.segment_clear(a, b, self.clearance)
+            near = np.flatnonzero(np.abs(o0 - o1) <= EXACT_SKEW_PX)
+            # a chord with a sparse sample in a source row pixel, or outside the sub-cells that
+            # may keep C (``maybe``), cannot keep C (most chords of a curved lane): only the
+            # others are checked
+            if self.maybe is not None:
+                near = near[_chords_free(a[near], b[near], sparse, self.maybe)]
+            else:
+                sparse_pts = a[near, None, :] + sparse[None, :, None] * (b[near] - a[near])[:, None, :]
+                near = near[~self._in_source_rows(sparse_pts.reshape(-1, 2)).reshape(len(near), -1).any(axis=1)]
+            for k in near:
+                ok[k] = self.clear.segment_clear(a[k], b[k], self.clearance)
         # its ends start and end turns: in the curves' area
-        for k in np.flatnonzero(ok):
-            ok[k] = turns.collision_free(np.stack([seg[0] + o0[k] * n, seg[1] + o1[k] * n]), self.free)
+        idx = np.flatnonzero(ok)
+        ok[idx] = turns.drivable_flags(a[idx], self.free) & turns.drivable_flags(b[idx], self.free)
         if not ok.any():
             return None
         # the drivable pair nearest the middle of the drivable pairs
@@ -676,7 +719,10 @@ class CoveragePlanner:
             # plus half a sample step (the samples of a line are SAMPLE_STEP_PX apart at most:
             # between two of them it comes no closer than that)
             idx = np.flatnonzero(~ok)
-            idx = idx[~self._in_source_rows(pts[idx])]
+            if self.maybe is not None:  # (a point in a source row pixel lies outside them)
+                idx = idx[turns.drivable_flags(pts[idx], self.maybe)]
+            else:
+                idx = idx[~self._in_source_rows(pts[idx])]
             if len(idx):
                 ok[idx] = self.clear.points_clear(pts[idx], self.clearance + margin)
         return ok
@@ -768,6 +814,7 @@ def plan_vehicle_path(
     free_curved: turns.DrivableArea | None = None,
     clear=None,
     clearance: float = 0.0,
+    maybe: turns.DrivableArea | None = None,
 ) -> VehiclePath:
     """The coverage path through the lanes of ``waypoints`` (ordered, two per lane, net px)
     on the drivable grid ``free`` (``turns.drivable``), for a vehicle of turning radius
@@ -778,7 +825,8 @@ def plan_vehicle_path(
     straight (a simplified curve moves by up to the tolerance; a straight piece does not);
     None: ``free`` for all. clear, clearance: the source rows (``plan.smooth.SourceRows``) and
     the clearance (px) a straight lane is checked against exactly when no drivable sub-cells
-    hold it (``CoveragePlanner``). Never raises on a strange field: lanes
+    hold it (``CoveragePlanner``); maybe: the sub-cells that may hold a point keeping the
+    clearance exactly (``CoveragePlanner``). Never raises on a strange field: lanes
     and turns that do not fit are listed in ``left_out``.
     """
     notes = list(waypoints.left_out)
@@ -792,7 +840,8 @@ def plan_vehicle_path(
             missed.append((int(lane), np.asarray(ends, float).copy(), reason))
     order = list(dict.fromkeys(lane_ids.tolist()))  # lanes in driving order
     lanes_total = len(order)
-    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved, clear, clearance)
+    planner = CoveragePlanner(free, spacing, radius, reverse, centre_cost, weight, free_curved, clear, clearance,
+                              maybe)
     reach = HEADING_REACH_SPACINGS * spacing
 
     lines: dict[int, np.ndarray] = {}
@@ -1085,9 +1134,13 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     if pad:
         _check_band(pad, mask.shape, factor, config.headland_m)
         mask, valid, fine_rows, waypoints, lanes = _padded(pad, mask, valid, fine_rows, waypoints, lanes)
-    free, free_curved = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid, factor, fine_rows,
-                                            headland)
+    clear = None if pad else clear
+    # the sub-cells worth checking exactly (``CoveragePlanner.maybe``), when points are
+    low = clearance * factor - MAYBE_SLACK_SUBCELLS
+    anywhere = [low / factor] if clear is not None and low > 1 else []
+    free, free_curved, *maybe = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid, factor,
+                                                     fine_rows, headland, anywhere)
     path = plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
                              robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved,
-                             None if pad else clear, clearance)
+                             clear, clearance, maybe[0] if maybe else None)
     return _shifted(path, -pad) if pad else path

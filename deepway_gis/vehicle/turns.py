@@ -86,51 +86,66 @@ def _mod2pi(a):
     return np.mod(a, TWO_PI)
 
 
+def _m2(a: float) -> float:
+    """``_mod2pi`` of a float (Python's % is numpy's mod: the same value)."""
+    return a % TWO_PI
+
+
+def _sqrt_or_nan(v: float) -> float:
+    return math.sqrt(v) if v >= 0 else math.nan
+
+
+def _atan2(y: float, x: float) -> float:
+    # numpy's arctan2, hypot and arccos differ from the C library's in the last bit for some
+    # arguments: these three stay numpy's, so that the words are what they always were
+    return float(np.arctan2(y, x))
+
+
 def dubins_words(start, goal, radius: float) -> list[tuple[str, tuple[float, float, float]]]:
     """The feasible Dubins words from pose ``start`` to pose ``goal`` with turning radius
-    ``radius`` (> 0), shortest first: (name, segment lengths in px)."""
+    ``radius`` (> 0), shortest first: (name, segment lengths in px). Scalar arithmetic
+    (thousands of turns a field are asked for; numpy's per-call cost was most of it)."""
     x0, y0, th0 = map(float, start)
     x1, y1, th1 = map(float, goal)
     dx, dy = x1 - x0, y1 - y0
-    d = np.hypot(dx, dy) / radius
-    phi = np.arctan2(dy, dx) if d > 0 else 0.0
-    a, b = _mod2pi(th0 - phi), _mod2pi(th1 - phi)
-    sa, sb, ca, cb = np.sin(a), np.sin(b), np.cos(a), np.cos(b)
-    cab = np.cos(a - b)
-    with np.errstate(invalid="ignore"):
-        # squared straight lengths (CSC) or cosine of the middle arc (CCC); NaN = infeasible
-        p2 = np.array([
-            2 + d * d - 2 * cab + 2 * d * (sa - sb),  # LSL
-            2 + d * d - 2 * cab + 2 * d * (sb - sa),  # RSR
-            -2 + d * d + 2 * cab + 2 * d * (sa + sb),  # LSR
-            -2 + d * d + 2 * cab - 2 * d * (sa + sb),  # RSL
-        ])
-        p_csc = np.sqrt(np.where(p2 >= 0, p2, np.nan))
-        c_ccc = np.array([
-            (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8,  # RLR
-            (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8,  # LRL
-        ])
-        p_ccc = _mod2pi(TWO_PI - np.arccos(np.where(np.abs(c_ccc) <= 1, c_ccc, np.nan)))
-        t = np.empty(6)
-        q = np.empty(6)
-        tmp = np.arctan2(cb - ca, d + sa - sb)
-        t[0], q[0] = _mod2pi(tmp - a), _mod2pi(b - tmp)
-        tmp = np.arctan2(ca - cb, d - sa + sb)
-        t[1], q[1] = _mod2pi(a - tmp), _mod2pi(tmp - b)
-        tmp = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p_csc[2])
-        t[2], q[2] = _mod2pi(tmp - a), _mod2pi(tmp - b)
-        tmp = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p_csc[3])
-        t[3], q[3] = _mod2pi(a - tmp), _mod2pi(b - tmp)
-        t[4] = _mod2pi(a - np.arctan2(ca - cb, d - sa + sb) + p_ccc[0] / 2)
-        q[4] = _mod2pi(a - b - t[4] + p_ccc[0])
-        t[5] = _mod2pi(-a - np.arctan2(ca - cb, d + sa - sb) + p_ccc[1] / 2)
-        q[5] = _mod2pi(b - a - t[5] + p_ccc[1])
-    p = np.concatenate([p_csc, p_ccc])
-    lengths = np.column_stack([t, p, q]) * radius
-    total = lengths.sum(axis=1)
+    d = float(np.hypot(dx, dy)) / radius
+    phi = _atan2(dy, dx) if d > 0 else 0.0
+    a, b = _m2(th0 - phi), _m2(th1 - phi)
+    sa, sb, ca, cb = math.sin(a), math.sin(b), math.cos(a), math.cos(b)
+    cab = math.cos(a - b)
+    # squared straight lengths (CSC) or cosine of the middle arc (CCC); NaN = infeasible
+    p_csc = [_sqrt_or_nan(v) for v in (
+        2 + d * d - 2 * cab + 2 * d * (sa - sb),  # LSL
+        2 + d * d - 2 * cab + 2 * d * (sb - sa),  # RSR
+        -2 + d * d + 2 * cab + 2 * d * (sa + sb),  # LSR
+        -2 + d * d + 2 * cab - 2 * d * (sa + sb),  # RSL
+    )]
+    c_ccc = (
+        (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8,  # RLR
+        (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8,  # LRL
+    )
+    p_ccc = [_m2(TWO_PI - float(np.arccos(c))) if abs(c) <= 1 else math.nan for c in c_ccc]
+    t = [0.0] * 6
+    q = [0.0] * 6
+    tmp = _atan2(cb - ca, d + sa - sb)
+    t[0], q[0] = _m2(tmp - a), _m2(b - tmp)
+    tmp = _atan2(ca - cb, d - sa + sb)
+    t[1], q[1] = _m2(a - tmp), _m2(tmp - b)
+    tmp = _atan2(-ca - cb, d + sa + sb) - _atan2(-2.0, p_csc[2])
+    t[2], q[2] = _m2(tmp - a), _m2(tmp - b)
+    tmp = _atan2(ca + cb, d - sa - sb) - _atan2(2.0, p_csc[3])
+    t[3], q[3] = _m2(a - tmp), _m2(b - tmp)
+    t[4] = _m2(a - _atan2(ca - cb, d - sa + sb) + p_ccc[0] / 2)
+    q[4] = _m2(a - b - t[4] + p_ccc[0])
+    t[5] = _m2(-a - _atan2(ca - cb, d + sa - sb) + p_ccc[1] / 2)
+    q[5] = _m2(b - a - t[5] + p_ccc[1])
+    p = p_csc + p_ccc
+    lengths = [(t[i] * radius, p[i] * radius, q[i] * radius) for i in range(6)]
+    total = [u + v + w for u, v, w in lengths]
     names = list(DUBINS_WORDS)
-    order = [i for i in np.argsort(total) if np.isfinite(total[i])]
-    return [(names[i], tuple(float(v) for v in lengths[i])) for i in order]
+    # (numpy's argsort: its order of equal totals, e.g. LSR and RSL of a turn in place)
+    order = [int(i) for i in np.argsort(np.array(total)) if math.isfinite(total[i])]
+    return [(names[i], lengths[i]) for i in order]
 
 
 def sample(start, segments: tuple[Segment, ...], radius: float, step: float) -> Turn:
@@ -168,17 +183,24 @@ def _poses(sx, sy, sth, kind, direction, local, radius):
     return x, y, th, direction < 0
 
 
-def _first_free(start, options: list, radius: float, step: float, free) -> int | None:
+def _first_free(start, options: list, radius: float, steps, free) -> int | None:
     """The index of the first of ``options`` (segment tuples from ``start``) whose samples
-    at most ``step`` px apart all lie in drivable cells of ``free``, or None; every option
-    sampled and looked up in one pass (a turn's candidates mostly hit a row)."""
-    parts = [_stations(start, segments, radius, step) for segments in options]
-    sizes = np.array([len(p[0]) for p in parts])
-    x, y, _, _ = _poses(*(np.concatenate(a) for a in zip(*parts)), radius)
-    ok = drivable_flags(np.column_stack([x, y]), free)
-    good = np.logical_and.reduceat(ok, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
-    hits = np.flatnonzero(good)
-    return int(hits[0]) if len(hits) else None
+    at most each of ``steps`` px apart (``sample``'s stations) all lie in drivable cells of
+    ``free``, or None."""
+    from .lookup import first_free_turn
+
+    segments = [s for option in options for s in option]
+    offsets = np.concatenate([[0], np.cumsum([len(option) for option in options])]).astype(np.int64)
+    if isinstance(free, DrivableArea):
+        grid, per_px = free.fine, float(free.factor)
+    else:
+        grid, per_px = free, 1.0
+    x0, y0, th0 = map(float, start)
+    k = first_free_turn(x0, y0, th0, np.array([s.kind for s in segments], np.int64),
+                        np.array([s.direction for s in segments], np.int64),
+                        np.array([s.length for s in segments], np.float64), offsets, float(radius),
+                        np.asarray(steps, np.float64), np.ascontiguousarray(grid, dtype=np.bool_), per_px)
+    return None if k < 0 else int(k)
 
 
 def _advance_one(x: float, y: float, th: float, kind: int, direction: int, u: float, radius: float):
@@ -316,13 +338,16 @@ def drivable(rows: np.ndarray, clearance_px: float, valid: np.ndarray | None = N
 
 def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = None,
                    factor: int | None = None, fine_rows: FineRows | None = None,
-                   headland_px: float = 0.0) -> list[DrivableArea]:
+                   headland_px: float = 0.0, anywhere_px=()) -> list[DrivableArea]:
     """``drivable`` at several clearances, from one distance transform.
 
     fine_rows: the rows and mapped area on the sub-cells (see ``FineRows``; its factor is
     the sub-cells'); then ``rows`` gives only the grid's shape and ``valid`` is not used.
     headland_px: unmapped ground within this distance of a row pixel's square counts as
-    mapped (``--headland``: the user says the headland there is free)."""
+    mapped (``--headland``: the user says the headland there is free). anywhere_px: more
+    clearances, whose areas (after those of ``clearances_px``) hold the sub-cells keeping
+    them from the rows, mapped or not."""
+    clearances_px, anywhere_px = list(clearances_px), list(anywhere_px)
     rows = np.asarray(rows, bool)
     h, w = rows.shape
     if fine_rows is not None:
@@ -342,14 +367,16 @@ def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = N
         valid_f = None if valid is None else fine(np.asarray(valid, bool))
     if not rows.any():
         free = ~rows_f if valid_f is None else ~rows_f & valid_f
-        return [DrivableArea(free, f) for _ in clearances_px]
+        return [DrivableArea(free, f) for _ in clearances_px] + [DrivableArea(~rows_f, f) for _ in anywhere_px]
     from .clearance import MAX_RADIUS, free_cells
 
     # the same comparisons with the exact distance, without computing it (``clearance``), up to
     # its MAX_RADIUS (beyond it free_cells returns None, and its float32 thresholds of far larger
     # radii failed with an IndexError: a 23 km --robot-width was exit 3); else the distance below
     radii = [c * f for c in clearances_px] + [headland_px * f if headland_px > 0 else 0.0]
-    out = free_cells(rows_f, radii[:-1], valid_f, radii[-1]) if max(radii) <= MAX_RADIUS else None
+    plain = [c * f for c in anywhere_px]
+    out = (free_cells(rows_f, radii[:-1], valid_f, radii[-1], plain)
+           if max(radii + plain) <= MAX_RADIUS else None)
     if out is not None:
         return [DrivableArea(a, f) for a in out]
     grown = cv2.dilate(rows_f.astype(np.uint8), np.ones((3, 3), np.uint8))
@@ -357,7 +384,8 @@ def drivable_areas(rows: np.ndarray, clearances_px, valid: np.ndarray | None = N
     if valid_f is not None and headland_px > 0:
         valid_f = valid_f | (gap <= headland_px * f)
     free = ~rows_f if valid_f is None else ~rows_f & valid_f
-    return [DrivableArea(free & (gap >= c * f), f) for c in clearances_px]
+    return ([DrivableArea(free & (gap >= c * f), f) for c in clearances_px]
+            + [DrivableArea(~rows_f & (gap >= c * f), f) for c in anywhere_px])
 
 
 def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:
@@ -377,13 +405,13 @@ def drivable_flags(xy: np.ndarray, free: DrivableArea | np.ndarray) -> np.ndarra
 def cell_flags(xy: np.ndarray, grid: np.ndarray, cells_per_px: float = 1.0) -> np.ndarray:
     """(K,) bool: the value of the cell of the (H, W) bool ``grid`` holding each point (K, 2)
     px, ``cells_per_px`` cells a px along each axis; False off the grid."""
+    from .lookup import cell_flags as kernel
+
     xy = np.asarray(xy, float).reshape(-1, 2)
-    col = np.floor(xy[:, 0] * cells_per_px).astype(np.int64)
-    row = np.floor(xy[:, 1] * cells_per_px).astype(np.int64)
-    h, w = grid.shape
-    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-    ok = np.zeros(len(xy), bool)
-    ok[inside] = grid[row[inside], col[inside]]
+    ok = np.empty(len(xy), bool)
+    if len(xy):
+        kernel(np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]),
+               np.ascontiguousarray(grid, dtype=np.bool_), float(cells_per_px), ok)
     return ok
 
 
@@ -398,13 +426,13 @@ def plan_turn(start_pose, goal_pose, radius_px: float, free: DrivableArea | np.n
         start_pose = (start_pose[0], start_pose[1], heading)
     options = candidates(start_pose, goal_pose, radius_px, reverse)
     while options:
-        # most candidates hit a row: a sparse sampling of all of them rejects those for a
-        # fraction of the cost, then the first that passes is checked in full
-        first = _first_free(start_pose, options, radius_px, PRECHECK_STEPS * step, free)
+        # most candidates hit a row: each is checked at a sparse sampling first, then in full,
+        # stopping at its first blocked sample (compiled: ``lookup.first_free_turn``)
+        first = _first_free(start_pose, options, radius_px, (PRECHECK_STEPS * step, step), free)
         if first is None:
             return None
         turn = sample(start_pose, options[first], radius_px, step)
-        if collision_free(turn.xy, free):
+        if collision_free(turn.xy, free):  # (the same samples, as numpy computes them)
             return turn
         options = options[first + 1 :]
     return None

@@ -35,7 +35,8 @@ def warn(message: str) -> None:
 
 def run(fn: Callable[[], T], verbose: bool = False) -> T:
     """Run a command body; typed library errors become one line and their exit status."""
-    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED, DeepwayError, Terminated
+    from deepway_gis.errors import (EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED, DeepwayError, PlanIncomplete,
+                                    Terminated)
 
     verbose = verbose or bool(os.environ.get("DEEPWAY_VERBOSE"))
     _terminate_like_ctrl_c()
@@ -45,7 +46,7 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
         error_line("terminated (SIGTERM); no partial outputs were left")
         raise typer.Exit(EXIT_TERMINATED) from None
     except DeepwayError as exc:
-        if verbose:
+        if verbose and not isinstance(exc, PlanIncomplete):  # (an outcome, not a failure: no traceback)
             import traceback
 
             traceback.print_exc()

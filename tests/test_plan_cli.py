@@ -145,6 +145,9 @@ def test_incomplete_plan_writes_its_outputs_and_exits_1(tmp_path, model):
     mission = tmp_path / "m.waypoints"
     _one_line(deepway("export", out, "--mavlink", mission), 2, f"no path in {out}")
     assert not mission.exists()
+    # --verbose lists the lanes; an incomplete plan is an outcome, not a failure: no traceback
+    res = deepway("plan", "--model", model, _field(tmp_path), "-o", out, "--overwrite", "--verbose")
+    assert res.exit_code == 1 and "Traceback" not in res.output, res.output
 
 
 def test_output_folder_missing_or_a_file(tmp_path, model):

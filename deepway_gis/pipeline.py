@@ -317,6 +317,13 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         # ends (the left_out layer and the preview draw these)
         planned = replace(planned, missed=tuple((lane, ends if line is None else line, reason) for
                                                 (lane, ends, reason), line in zip(planned.missed, rm.left_out_lines)))
+    elif planned.missed:
+        # no row map: each lane left out along the corridor the ordering traced (the preview and
+        # ``--left-out`` draw these), not straight across the field between its ends
+        reach = spacing.spacing_px * grid.scale
+        planned = replace(planned, missed=tuple(
+            (lane, corridor_between(ends, planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None,
+                                    reach), reason) for lane, ends, reason in planned.missed))
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -545,6 +552,22 @@ def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: Missio
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
         written = write_outputs(result, outputs, missions, overwrite)
     return field_report(path, result, written, time.perf_counter() - t0)
+
+
+def corridor_between(ends: np.ndarray, corridor, reach: float) -> np.ndarray:
+    """The polyline (K, 2) px of a lane from its first end to its second (``ends`` (2, 2))
+    along its corridor's centre line (``corridor`` (M, 2) or None) where that line passes
+    within ``reach`` px of both ends, else the two ends."""
+    from .rows.geometry import oriented_between
+
+    ends = np.asarray(ends, float).reshape(-1, 2)
+    if corridor is None or len(ends) != 2 or len(corridor) < 2:
+        return ends
+    a, b = ends
+    line = oriented_between(corridor, a, b)
+    if len(line) < 2 or max(np.hypot(*(line[0] - a)), np.hypot(*(line[-1] - b))) > reach:
+        return ends
+    return np.vstack([a, line, b])
 
 
 def needs_lines(path, rows=None, lanes=None) -> bool:

@@ -204,6 +204,23 @@ def test_a_lane_left_out_is_drawn_along_its_corridor():
     assert np.abs(np.linalg.norm(straight - centre, axis=1) - mid).max() > 0.5 * (radii[k + 1] - radii[k])
 
 
+def test_a_lane_left_out_follows_its_corridor_without_the_row_map_too():
+    """With no row map (a GeoJSON or Shapefile plan, its preview and ``--left-out``), a lane
+    left out is drawn along the corridor the ordering traced, from its first end to its
+    second; straight between its ends only where no corridor passes them."""
+    from deepway_gis.pipeline import corridor_between
+
+    angle = np.linspace(0.0, np.pi / 2, 60)
+    arc = np.stack([100 + 80 * np.cos(angle), 100 + 80 * np.sin(angle)], axis=1)  # a quarter circle
+    a, b = arc[-1] + (0.0, 3.0), arc[0] + (3.0, 0.0)  # the ends, a little past the corridor's
+    line = corridor_between(np.stack([a, b]), arc, reach=12.0)
+    assert len(line) > 10 and (line[0] == a).all() and (line[-1] == b).all()
+    assert np.abs(np.hypot(*(line[1:-1] - 100).T) - 80).max() < 1e-6  # on the arc, not across it
+    assert corridor_between(np.stack([a, b]), None, 12.0).shape == (2, 2)
+    far = np.stack([a + (0.0, 40.0), b])  # an end the corridor does not reach
+    assert (corridor_between(far, arc, 12.0) == far).all()
+
+
 def test_nearest_on_polyline_matches_geos(monkeypatch):
     """``rows.geometry.nearest_on_polyline`` (the row map's and the coverage score's nearest
     point on a polyline, in numpy) gives GEOS's projection: the same points and arc lengths,

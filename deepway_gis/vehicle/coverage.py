@@ -497,8 +497,10 @@ class CoveragePlanner:
             return None
         if not (allowed[tuple(s_cell)] and allowed[tuple(g_cell)]):
             return None
-        parts = cv2.connectedComponents(allowed.astype(np.uint8), connectivity=4)[1]
-        if parts[tuple(s_cell)] != parts[tuple(g_cell)]:
+        # the start's 4-connected part (a flood fill costs the tube, not the window)
+        part = allowed.astype(np.uint8)
+        cv2.floodFill(part, None, (int(s_cell[1]), int(s_cell[0])), 2, 0, 0, 4)
+        if part[tuple(g_cell)] != 2:
             return None  # not connected: no search
         grid = Grid(~allowed, 0.0, self._grid_args[0], self._grid_args[1] * f)
         cells = grid.segment((p - origin) * f, (q - origin) * f, self.weight)

@@ -234,3 +234,27 @@ def test_compiled_turn_check_is_the_sampled_turns(reverse):
         assert turns._first_free(start, options, radius, steps, free) == want, case
         found += want is not None
     assert 10 < found < 80  # some turns blocked, some found
+
+
+def test_compiled_polyline_check_is_the_resampled_polylines():
+    """``coverage._dense_free`` (compiled: ``lookup.polyline_free``) decides as checking
+    every point of ``coverage._dense`` (numpy's linspace and interp) does, on polylines with
+    repeated vertices, zero-length ones and single points, between random obstacles."""
+    from deepway_gis.vehicle.coverage import _dense, _dense_free
+
+    rng = np.random.default_rng(17)
+    agree = blocked = 0
+    for case in range(400):
+        grid = rng.random((30, 30)) > 0.02
+        free = turns.DrivableArea(np.repeat(np.repeat(grid, 4, axis=0), 4, axis=1), 4)
+        k = int(rng.integers(1, 8))
+        xy = rng.uniform(1, 29, (k, 2))
+        if case % 5 == 0 and k > 2:
+            xy[1] = xy[0]  # a repeated vertex
+        if case % 17 == 0:
+            xy[:] = xy[0]  # no length at all
+        want = turns.collision_free(_dense(xy), free)
+        assert _dense_free(xy, free) == want, case
+        agree += 1
+        blocked += not want
+    assert 50 < blocked < agree

@@ -37,7 +37,7 @@ from ..order.lanes import LaneMap
 from ..rows.geometry import oriented_between
 from ..types import OrderedWaypoints, PlannedPath
 from . import turns
-from .lookup import chords_free, section_flags
+from .lookup import chords_free, polyline_free, section_flags
 
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
@@ -150,6 +150,18 @@ def _straight_fit(xy: np.ndarray) -> np.ndarray:
 
 def _dense(xy: np.ndarray) -> np.ndarray:
     return _arc_resample(xy, SAMPLE_STEP_PX) if len(xy) > 1 else xy
+
+
+def _dense_free(xy: np.ndarray, free: turns.DrivableArea) -> bool:
+    """``turns.collision_free(_dense(xy), free)``: the same samples, compiled
+    (``lookup.polyline_free``), stopping at the first blocked one."""
+    xy = np.ascontiguousarray(xy, float).reshape(-1, 2)
+    if len(xy) > 1:
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+        if s[-1] > 0:
+            return bool(polyline_free(xy, s, float(SAMPLE_STEP_PX), free.fine, float(free.factor)))
+        xy = xy[:1]
+    return turns.collision_free(xy, free)
 
 
 def _end_heading(line: np.ndarray, reach: float) -> tuple[float, float]:
@@ -308,7 +320,7 @@ class CoveragePlanner:
         if cells is None:
             return None
         xy = np.vstack([p, (cells[:, ::-1] + 0.5) / f + origin, q])
-        return xy if turns.collision_free(_dense(xy), self.free) else None
+        return xy if _dense_free(xy, self.free) else None
 
     def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
         """A drivable centre line (K, 2) px from lane end p to lane end q, or None; None too
@@ -603,7 +615,7 @@ class CoveragePlanner:
         def reaches(v: np.ndarray, xy: np.ndarray, j: int) -> bool:
             if self._exact_points:  # the chord itself, exactly
                 return self.clear.segment_clear(v, xy[j], self.clearance)
-            return bool(self._ok(_dense(np.stack([v, xy[j]]))).all())
+            return _dense_free(np.stack([v, xy[j]]), self.exact)
 
         def farthest(v: np.ndarray, xy: np.ndarray, i: int) -> int:
             if reaches(v, xy, last):
@@ -638,7 +650,7 @@ class CoveragePlanner:
         sigma = self.spacing
         while sigma >= 1.0:
             smooth = _smooth(dense, sigma)
-            if turns.collision_free(_dense(smooth), self.free):
+            if _dense_free(smooth, self.free):
                 return smooth
             sigma /= 2
         return None
@@ -792,14 +804,14 @@ class CoveragePlanner:
                 xy = np.vstack([head[:-1], centres, tail[1:]])
         if xy is None and np.hypot(*(q - p)) <= PIVOT_FINE_SPACINGS * self.spacing:
             xy = self.fine_search(p, q, PIVOT_MARGIN_SPACINGS * self.spacing)
-        if xy is None or not turns.collision_free(_dense(xy), self.free):
+        if xy is None or not _dense_free(xy, self.free):
             return None
         return turns.Turn((), 0.0, xy, np.zeros(len(xy)), np.zeros(len(xy), bool))
 
     def _join(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """A drivable polyline from a to b, two points apart by a cell or so."""
         line = np.stack([a, b])
-        if turns.collision_free(_dense(line), self.free):
+        if _dense_free(line, self.free):
             return line
         return self.fine_search(a, b, 2.0)
 
@@ -987,7 +999,7 @@ def _back_out(planner: CoveragePlanner, last: np.ndarray, candidates: list[int],
     back = last[::-1]
     # in the curves' area (simplified with the turn), else an exact line driven back as it is
     # (every vertex kept: its chords keep C)
-    exact = not turns.collision_free(_dense(back), planner.free)
+    exact = not _dense_free(back, planner.free)
     if exact and not any(id(ln) in planner.exact_lines and (np.array_equal(ln, last) or np.array_equal(ln, back))
                          for ln in lines.values()):
         return None  # (an exact line keeps C along every chord, checked exactly: either way)

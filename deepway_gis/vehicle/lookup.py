@@ -149,3 +149,28 @@ def chords_free(a, b, t, grid, cells_per_px, out):  # pragma: no cover
                 free = False
                 break
         out[k] = free
+
+
+@njit
+def polyline_free(xy, s, step, grid, cells_per_px):  # pragma: no cover
+    """Whether the polyline xy (K >= 2, 2) px, resampled at ``step`` px of arc length
+    (``coverage._arc_resample``: s (K,) its cumulative arc length, > 0 at the end; the samples
+    numpy's linspace and interp give), lies in True cells of ``grid`` (``cells_per_px`` a
+    px) at every sample; stops at the first that does not."""
+    k_n = len(s)
+    total = s[k_n - 1]
+    n = max(int(np.ceil(total / step)), 1)
+    delta = total / n
+    j = 0
+    for i in range(n + 1):
+        u = total if i == n else i * delta
+        while j < k_n - 1 and s[j + 1] <= u:  # the last vertex at or before u
+            j += 1
+        if j == k_n - 1 or s[j] == u:
+            x, y = xy[j, 0], xy[j, 1]
+        else:
+            x = (xy[j + 1, 0] - xy[j, 0]) / (s[j + 1] - s[j]) * (u - s[j]) + xy[j, 0]
+            y = (xy[j + 1, 1] - xy[j, 1]) / (s[j + 1] - s[j]) * (u - s[j]) + xy[j, 1]
+        if not _in_cell(grid, cells_per_px, x, y):
+            return False
+    return True

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -53,8 +54,9 @@ DRIVABLE_MAX_CELLS = 40_000_000
 PRECHECK_STEPS = 8  # a turn is first checked at this many sample steps apart
 
 
-@dataclass(frozen=True)
-class Segment:
+class Segment(NamedTuple):
+    """One piece of a turn (a named tuple: thousands of candidate turns are made a field)."""
+
     kind: int  # LEFT, STRAIGHT or RIGHT
     direction: int  # +1 forward, -1 reverse
     length: float  # px driven (arc length for a turn)
@@ -189,16 +191,15 @@ def _first_free(start, options: list, radius: float, steps, free) -> int | None:
     ``free``, or None."""
     from .lookup import first_free_turn
 
-    segments = [s for option in options for s in option]
+    segments = np.array([s for option in options for s in option], np.float64).reshape(-1, 3)
     offsets = np.concatenate([[0], np.cumsum([len(option) for option in options])]).astype(np.int64)
     if isinstance(free, DrivableArea):
         grid, per_px = free.fine, float(free.factor)
     else:
         grid, per_px = free, 1.0
     x0, y0, th0 = map(float, start)
-    k = first_free_turn(x0, y0, th0, np.array([s.kind for s in segments], np.int64),
-                        np.array([s.direction for s in segments], np.int64),
-                        np.array([s.length for s in segments], np.float64), offsets, float(radius),
+    k = first_free_turn(x0, y0, th0, segments[:, 0].astype(np.int64), segments[:, 1].astype(np.int64),
+                        np.ascontiguousarray(segments[:, 2]), offsets, float(radius),
                         np.asarray(steps, np.float64), np.ascontiguousarray(grid, dtype=np.bool_), per_px)
     return None if k < 0 else int(k)
 

@@ -2,7 +2,7 @@
 
 The few loops that numpy cannot express (the A* of ``plan.astar``, the corridor tracing and
 centre-line test of ``order.corridors``, the DBSCAN of ``order.cluster``, the vehicle's
-drivable sub-cells of ``vehicle.clearance``) are compiled by
+drivable sub-cells of ``vehicle.clearance`` and its point lookups of ``vehicle.lookup``) are compiled by
 numba the first time they run: about 5 s on a 2-core machine, most of the first
 ``deepway plan`` after ``pip install`` (issue 20). So the package ships them compiled:
 

@@ -204,6 +204,25 @@ def test_unreachable_lane_is_reported():
     assert path.left_out and "lane 1" in path.left_out[0]
 
 
+def test_a_closed_lane_is_reported_closed_not_unreached():
+    """A lane the clearance closes is left out as closed, whether or not the path reached its
+    entry: "no collision-free path reaches it" is kept for an entry in a pocket of free space
+    the path never enters (before, every lane whose entry or own path failed was "unreached",
+    although the lane itself had no path: satellite_curved_dev img120, img124, img141)."""
+    mask, a, b = straight_field(angle_deg=0)
+    wall = mask.copy()
+    wall[:, 119:122] = True  # across every lane and beyond the rows: each lane is cut in two
+    waypoints = OrderedWaypoints(
+        np.array([a[1], b[1], b[2], a[2]]), np.ones(4),
+        np.array([GROUP_A, GROUP_B, GROUP_B, GROUP_A]), np.array([0, 0, 1, 1]),
+    )
+    path = plan_ordered(wall, waypoints, clearance_px=0.5)
+    assert path.lanes_planned == 0
+    # lane 0's own path was searched; lane 1's entry (across the wall) was never reached
+    assert path.left_out == [f"lane {k}: closed; no collision-free path along it keeps the clearance"
+                             for k in (0, 1)]
+
+
 def test_a_first_waypoint_fenced_in_does_not_stop_the_path():
     """A path whose first waypoint lies in a pocket of free space that reaches no other (a
     detection inside a fence of rows) starts at the next waypoint: the other lanes are driven

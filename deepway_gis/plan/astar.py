@@ -97,6 +97,10 @@ OTHER_LANE_SHARE = 0.25
 # others 0 (along other lanes, or a detour through the headland: satellite img26's 11 "lanes"
 # went round a block of rows, its plan said 11 of 174 lanes with none driven).
 OWN_LANE_SHARE = 0.5
+# A lane end whose free space holds fewer cells than this many square row spacings is in a
+# pocket (a detection fenced in by rows): "no collision-free path reaches it". A lane from an
+# end in the open whose own path fails is closed (a lane is many spacings long, a spacing wide)
+POCKET_SPACINGS2 = 2.0
 # Half-width of the band along p-q in which a lane is searched when its corridor holds no
 # path, in row spacings: 0.5 reaches the lane's rows, not the neighbouring lanes' centres.
 BAND_SPACINGS = 0.5
@@ -217,6 +221,11 @@ class Grid:
         # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``; with
         # ``budget`` only: the grid planner's field grid, not the vehicle planner's windows)
         self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n)) if budget else np.iinfo(np.int64).max
+
+    @cached_property
+    def part_cells(self) -> np.ndarray:
+        """The number of cells of each part of the free space (``part``'s labels)."""
+        return np.bincount(self.part.ravel())
 
     @cached_property
     def dist(self) -> np.ndarray:
@@ -418,6 +427,36 @@ def in_other_lane(cells: np.ndarray, lanes: LaneMap, own: int, p: np.ndarray, q:
     return other > OTHER_LANE_SHARE * len(lab) and other > np.count_nonzero(lab == own)
 
 
+def _lane_path(grid: Grid, p: np.ndarray, q: np.ndarray, lanes: LaneMap | None, label: int,
+               weight: float) -> tuple[np.ndarray | None, str]:
+    """A lane's own path from its entry p to its exit q (x, y px): (cells, "ok"), or (None,
+    why): "through" (the only path runs along a neighbouring lane: the lane is closed at this
+    clearance, and that path would count it as driven), "detour" (it goes round the lane,
+    through the headland, outside its corridor) or "none". In the lane's corridor (label >
+    0) or its band first, then in the window round its ends (a lane's own path lies near its
+    corridor, ``lane_share``; the whole grid only detours round its rows); without a
+    corridor over the whole grid."""
+    cells = grid.lane(p, q, lanes, label, weight) if lanes is not None else None
+    free_search = cells is None  # a search outside the lane's corridor and band
+    if cells is None:
+        cells = grid.segment(p, q, weight, whole_grid=label <= 0)
+    if cells is None:
+        return None, "none"
+    if label > 0 and in_other_lane(cells, lanes, label, p, q):
+        return None, "through"
+    if label > 0 and free_search and lane_share(cells, lanes, label, p, q) < OWN_LANE_SHARE:
+        return None, "detour"
+    return cells, "ok"
+
+
+def _enclosed(grid: Grid, p: np.ndarray) -> bool:
+    """Whether the lane end p (x, y px) lies in a pocket of free space (no free cell near,
+    or a part of it smaller than POCKET_SPACINGS2 square row spacings): nothing reaches it,
+    where a lane from an end in the open whose own path fails is closed at the clearance."""
+    s = grid.snap(np.floor(np.asarray(p, float)[::-1]).astype(int), grid.blocked)
+    return s is None or grid.part_cells[grid.part[s[0], s[1]]] < POCKET_SPACINGS2 * grid._centre[1] ** 2
+
+
 def _compress(cells: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop the vertices (cells, or their points) where the path goes straight on by the same
     step (the polyline is unchanged), except the indices in ``keep`` (the waypoints' cells, so
@@ -479,28 +518,24 @@ def plan_ordered(
     pieces = []
     at = 0  # index of the waypoint the path has reached
     last = None  # the last cell of the path so far
-    driven, failed, through, detour = set(), set(), set(), set()
+    driven, failed, through, detour, closed = set(), set(), set(), set(), set()
+    tried = set()  # the lanes whose own path was searched (their entry was reached)
     for i in range(1, len(xy)):
         lane = int(waypoints.lane[i])
         inside = at == i - 1 and waypoints.lane[at] == lane
-        cells = None
         label = int(lanes.lane_label[lane]) if lanes is not None else 0
-        if inside and lanes is not None:
-            cells = grid.lane(xy[at], xy[i], lanes, label, config.astar_weight)
-        free_search = cells is None  # a search outside the lane's corridor and band
-        if cells is None:
-            # a lane's own path lies near its corridor (``lane_share``): the window around its
-            # ends holds it, the whole grid only detours round its rows
-            cells = grid.segment(xy[at], xy[i], config.astar_weight, whole_grid=not (inside and label > 0))
-        if inside and cells is not None and label > 0 and in_other_lane(cells, lanes, label, xy[at], xy[i]):
-            # the lane is closed (at this clearance): the path found runs along a neighbouring
-            # lane, which the lane is not driven through (it would count as driven)
-            through.add(lane)
-            cells = None
-        elif (inside and cells is not None and label > 0 and free_search
-              and lane_share(cells, lanes, label, xy[at], xy[i]) < OWN_LANE_SHARE):
-            detour.add(lane)  # closed too: the path goes round it, through the headland
-            cells = None
+        if inside:
+            tried.add(lane)
+            cells, verdict = _lane_path(grid, xy[at], xy[i], lanes, label, config.astar_weight)
+            if verdict == "through":
+                through.add(lane)
+            elif verdict == "detour":
+                detour.add(lane)
+            elif cells is None and grid.budget > 0 and (pieces or not _enclosed(grid, xy[at])):
+                # the path reached its entry (or the entry is not in a pocket)
+                closed.add(lane)  # (with the budget spent, a search may have stopped short)
+        else:
+            cells = grid.segment(xy[at], xy[i], config.astar_weight)
         if cells is None:
             failed.add(lane)
             if not pieces:  # nothing driven yet: the path starts at this waypoint instead (the
@@ -519,12 +554,31 @@ def plan_ordered(
         if inside:
             driven.add(lane)
         at = i
+    for lane in sorted(failed - tried):
+        # a lane whose entry no path reached: is the lane itself closed? (searched after the
+        # path is planned, with the budget left: the reason is told right, the path unchanged)
+        ends = np.flatnonzero(waypoints.lane == lane)
+        if len(ends) != 2 or grid.budget <= 0:
+            continue
+        p, q = xy[ends[0]], xy[ends[1]]
+        if _enclosed(grid, p):
+            continue  # its entry in a pocket of free space: nothing reaches it, rightly said
+        label = int(lanes.lane_label[lane]) if lanes is not None else 0
+        cells, verdict = _lane_path(grid, p, q, lanes, label, config.astar_weight)
+        if verdict == "through":
+            through.add(lane)
+        elif verdict == "detour":
+            detour.add(lane)
+        elif cells is None and grid.budget > 0:
+            closed.add(lane)
     missed = []  # the lanes left out, with their ends, for the left_out layer
     for lane in sorted(failed):
         if lane in through:
             reason = "closed; its only collision-free path runs along another lane"
         elif lane in detour:
             reason = "closed; its only collision-free path goes round it, outside its corridor"
+        elif lane in closed:
+            reason = "closed; no collision-free path along it keeps the clearance"
         else:
             reason = ("no collision-free path reaches it" if grid.budget > 0 else
                       "no collision-free path reaches it within the field's search budget (most lanes closed?)")

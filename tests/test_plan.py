@@ -155,6 +155,21 @@ def test_a_lane_closed_by_the_clearance_is_not_driven_through_its_neighbour():
     assert_collision_free(mask, closed.xy, 2.0)
 
 
+def test_the_path_does_not_go_to_a_closed_lanes_ends():
+    """A lane the clearance closes is found closed before the path goes to its entry: the
+    path goes on from the lane before it to the lane after it (before, it drove to the closed
+    lane's entry and from there round the field: satellite_curved_dev img141's path went
+    round the outside of its block to the mouth of a closed lane and back)."""
+    mask, a, b = _pinched_field()
+    path = plan_path(mask, _det(a, b), clearance_px=2.0)
+    (lane,) = set(range(len(a))) - set(path.driven)
+    closed = path.missed[0][1]  # the closed lane's two ends
+    gap = np.hypot(*(path.xy[:, None, :] - closed[None, :, :]).transpose(2, 0, 1)).min()
+    assert gap > 6.0, gap  # half a spacing: it passes them by at most in the headland
+    assert path.lanes_planned == len(a) - 1
+    assert_collision_free(mask, path.xy, 2.0)
+
+
 def test_a_closed_lane_is_not_driven_by_a_detour_round_its_rows():
     """A lane closed half-way by the clearance whose two ends are joined only round the outside
     of its rows, through the headland: that path drives no lane (satellite img26 said 11 of 174

@@ -519,14 +519,37 @@ def plan_ordered(
     at = 0  # index of the waypoint the path has reached
     last = None  # the last cell of the path so far
     driven, failed, through, detour, closed = set(), set(), set(), set(), set()
-    tried = set()  # the lanes whose own path was searched (their entry was reached)
+    tried = set()  # the lanes whose own path was searched
+    ahead = {}  # lane -> its own path and verdict, searched before the path goes to its entry
+    skip = -1  # the exit of a closed lane: not driven to either
     for i in range(1, len(xy)):
+        if i == skip:
+            continue
         lane = int(waypoints.lane[i])
         inside = at == i - 1 and waypoints.lane[at] == lane
         label = int(lanes.lane_label[lane]) if lanes is not None else 0
+        if not inside and i + 1 < len(xy) and int(waypoints.lane[i + 1]) == lane and grid.budget > 0:
+            # i is the lane's entry: a lane closed at the clearance is not worth the trip to
+            # its entry (nor its exit); an open one's path is kept for when the path gets there
+            tried.add(lane)
+            ahead[lane] = _lane_path(grid, xy[i], xy[i + 1], lanes, label, config.astar_weight)
+            cells, verdict = ahead[lane]
+            if cells is None:
+                if verdict == "through":
+                    through.add(lane)
+                elif verdict == "detour":
+                    detour.add(lane)
+                elif grid.budget > 0 and not _enclosed(grid, xy[i]):
+                    closed.add(lane)
+                failed.add(lane)
+                skip = i + 1
+                continue
         if inside:
             tried.add(lane)
-            cells, verdict = _lane_path(grid, xy[at], xy[i], lanes, label, config.astar_weight)
+            if lane in ahead:  # (searched from this entry to this exit already)
+                cells, verdict = ahead.pop(lane)
+            else:
+                cells, verdict = _lane_path(grid, xy[at], xy[i], lanes, label, config.astar_weight)
             if verdict == "through":
                 through.add(lane)
             elif verdict == "detour":

@@ -238,6 +238,21 @@ def test_a_closed_lane_is_reported_closed_not_unreached():
                              for k in (0, 1)]
 
 
+@pytest.mark.parametrize("end", ["entry", "exit"])
+def test_a_lane_with_an_end_fenced_in_is_unreached_not_closed(end):
+    """A lane whose entry or exit lies in a pocket of free space (fenced in by rows) is left
+    out as unreached: its own path fails, but the lane is not closed by the clearance (a
+    review found the exit's pocket reported as closed)."""
+    mask, a, b = straight_field(angle_deg=0)
+    order = [p for k in range(len(a)) for p in ((a[k], b[k]) if k % 2 == 0 else (b[k], a[k]))]
+    waypoints = OrderedWaypoints(np.array(order), np.ones(len(order)),
+                                 np.array([GROUP_A, GROUP_B] * len(a)), np.repeat(np.arange(len(a)), 2))
+    pocket = order[6] if end == "entry" else order[7]  # lane 3, driven b -> a
+    path = plan_ordered(fenced(mask, pocket), waypoints, clearance_px=1.0)
+    assert path.left_out == ["lane 3: no collision-free path reaches it"]
+    assert sorted(path.driven) == [k for k in range(len(a)) if k != 3]
+
+
 def test_a_first_waypoint_fenced_in_does_not_stop_the_path():
     """A path whose first waypoint lies in a pocket of free space that reaches no other (a
     detection inside a fence of rows) starts at the next waypoint: the other lanes are driven

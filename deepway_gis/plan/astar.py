@@ -539,7 +539,7 @@ def plan_ordered(
                     through.add(lane)
                 elif verdict == "detour":
                     detour.add(lane)
-                elif grid.budget > 0 and not _enclosed(grid, xy[i]):
+                elif grid.budget > 0 and not (_enclosed(grid, xy[i]) or _enclosed(grid, xy[i + 1])):
                     closed.add(lane)
                 failed.add(lane)
                 skip = i + 1
@@ -554,8 +554,10 @@ def plan_ordered(
                 through.add(lane)
             elif verdict == "detour":
                 detour.add(lane)
-            elif cells is None and grid.budget > 0 and (pieces or not _enclosed(grid, xy[at])):
-                # the path reached its entry (or the entry is not in a pocket)
+            elif (cells is None and grid.budget > 0 and not _enclosed(grid, xy[i])
+                  and (pieces or not _enclosed(grid, xy[at]))):
+                # the path reached its entry (or the entry is not in a pocket), and its exit is
+                # not in one
                 closed.add(lane)  # (with the budget spent, a search may have stopped short)
         else:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
@@ -584,8 +586,8 @@ def plan_ordered(
         if len(ends) != 2 or grid.budget <= 0:
             continue
         p, q = xy[ends[0]], xy[ends[1]]
-        if _enclosed(grid, p):
-            continue  # its entry in a pocket of free space: nothing reaches it, rightly said
+        if _enclosed(grid, p) or _enclosed(grid, q):
+            continue  # an end in a pocket of free space: nothing reaches it, rightly said
         label = int(lanes.lane_label[lane]) if lanes is not None else 0
         cells, verdict = _lane_path(grid, p, q, lanes, label, config.astar_weight)
         if verdict == "through":
@@ -594,6 +596,9 @@ def plan_ordered(
             detour.add(lane)
         elif cells is None and grid.budget > 0:
             closed.add(lane)
+    # (a lane whose entry no path reached before anything was driven is where the path starts:
+    # it may be driven after all)
+    failed -= driven
     missed = []  # the lanes left out, with their ends, for the left_out layer
     for lane in sorted(failed):
         if lane in through:

@@ -38,6 +38,26 @@ LOW_SPACE_MB = 64
 _PENDING: ContextVar[list | None] = ContextVar("deepway_atomic_pending", default=None)
 
 
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM are held (blocked, then delivered) while the block runs: the
+    renames into place and the removal of temporary folders finish before a Ctrl-C or a
+    SIGTERM raises (one during the removal left an empty temporary folder behind in an
+    interrupted batch). Where signals cannot be blocked, the block just runs."""
+    import signal
+
+    held = {getattr(signal, name) for name in ("SIGINT", "SIGTERM") if hasattr(signal, name)}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def sidecars(path: Path) -> list[Path]:
     """The files that one output name stands for (a Shapefile is several files)."""
     path = Path(path)
@@ -83,11 +103,12 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
     target = Path(target)
     check_writable([target], overwrite)
     remove_stale_temporaries(target.parent)
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
-                                   dir=target.parent))
-    tmp = tmpdir / target.name
-    pending = _PENDING.get()
-    deferred = False
+    with _signals_held():  # (the folder made and its removal armed, or neither)
+        tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
+                                       dir=target.parent))
+        tmp = tmpdir / target.name
+        pending = _PENDING.get()
+        deferred = False
     try:
         try:
             yield tmp
@@ -95,14 +116,16 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
             raise write_error(target, exc) from None
         if not tmp.exists():
             raise OutputError(f"nothing was written for {target}")
-        if pending is None:
-            _replace(tmp, target, overwrite)
-        else:
-            pending.append((tmpdir, tmp, target, overwrite))
-            deferred = True
+        with _signals_held():
+            if pending is None:
+                _replace(tmp, target, overwrite)
+            else:
+                pending.append((tmpdir, tmp, target, overwrite))
+                deferred = True
     finally:
         if not deferred:
-            shutil.rmtree(tmpdir, ignore_errors=True)
+            with _signals_held():
+                shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 def _alive(pid: int) -> bool:
@@ -207,16 +230,18 @@ def commit(pending: list) -> None:
     try:
         for _, _, target, overwrite in pending:
             check_writable([target], overwrite)
-        for _, tmp, target, overwrite in pending:
-            _replace(Path(tmp), Path(target), overwrite)
+        with _signals_held():  # (all renamed, or none past the one that failed)
+            for _, tmp, target, overwrite in pending:
+                _replace(Path(tmp), Path(target), overwrite)
     finally:
         discard(pending)
 
 
 def discard(pending: list) -> None:
     """Remove the temporary folders of staged outputs (the targets are untouched)."""
-    for tmpdir, *_ in pending:
-        shutil.rmtree(tmpdir, ignore_errors=True)
+    with _signals_held():
+        for tmpdir, *_ in pending:
+            shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 @contextmanager

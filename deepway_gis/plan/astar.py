@@ -522,6 +522,18 @@ def plan_ordered(
     tried = set()  # the lanes whose own path was searched
     ahead = {}  # lane -> its own path and verdict, searched before the path goes to its entry
     skip = -1  # the exit of a closed lane: not driven to either
+
+    def note(lane: int, cells, verdict: str, ends) -> None:
+        """Why a lane's own path failed (``_lane_path``'s verdict): closed at the clearance
+        unless one of the points ``ends`` lies in a pocket of free space, or the budget is
+        spent (a search may have stopped short)."""
+        if verdict == "through":
+            through.add(lane)
+        elif verdict == "detour":
+            detour.add(lane)
+        elif cells is None and grid.budget > 0 and not any(_enclosed(grid, e) for e in ends):
+            closed.add(lane)
+
     for i in range(1, len(xy)):
         if i == skip:
             continue
@@ -535,12 +547,7 @@ def plan_ordered(
             ahead[lane] = _lane_path(grid, xy[i], xy[i + 1], lanes, label, config.astar_weight)
             cells, verdict = ahead[lane]
             if cells is None:
-                if verdict == "through":
-                    through.add(lane)
-                elif verdict == "detour":
-                    detour.add(lane)
-                elif grid.budget > 0 and not (_enclosed(grid, xy[i]) or _enclosed(grid, xy[i + 1])):
-                    closed.add(lane)
+                note(lane, cells, verdict, (xy[i], xy[i + 1]))
                 failed.add(lane)
                 skip = i + 1
                 continue
@@ -550,15 +557,8 @@ def plan_ordered(
                 cells, verdict = ahead.pop(lane)
             else:
                 cells, verdict = _lane_path(grid, xy[at], xy[i], lanes, label, config.astar_weight)
-            if verdict == "through":
-                through.add(lane)
-            elif verdict == "detour":
-                detour.add(lane)
-            elif (cells is None and grid.budget > 0 and not _enclosed(grid, xy[i])
-                  and (pieces or not _enclosed(grid, xy[at]))):
-                # the path reached its entry (or the entry is not in a pocket), and its exit is
-                # not in one
-                closed.add(lane)  # (with the budget spent, a search may have stopped short)
+            # (its entry is asked about only when the path has not reached it)
+            note(lane, cells, verdict, (xy[i],) if pieces else (xy[i], xy[at]))
         else:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
         if cells is None:
@@ -590,12 +590,7 @@ def plan_ordered(
             continue  # an end in a pocket of free space: nothing reaches it, rightly said
         label = int(lanes.lane_label[lane]) if lanes is not None else 0
         cells, verdict = _lane_path(grid, p, q, lanes, label, config.astar_weight)
-        if verdict == "through":
-            through.add(lane)
-        elif verdict == "detour":
-            detour.add(lane)
-        elif cells is None and grid.budget > 0:
-            closed.add(lane)
+        note(lane, cells, verdict, ())
     # (a lane whose entry no path reached before anything was driven is where the path starts:
     # it may be driven after all)
     failed -= driven

@@ -108,10 +108,14 @@ class VehiclePath:
                            tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed, self.corridors)
 
 
+def _arclength(xy: np.ndarray) -> np.ndarray:
+    """(K,) the cumulative arc length of the polyline xy (K, 2) at each vertex."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+
 def _arc_resample(xy: np.ndarray, step: float) -> np.ndarray:
     """The polyline resampled at ``step`` px of arc length (ends kept)."""
-    seg = np.hypot(*np.diff(xy, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
+    s = _arclength(xy)
     if s[-1] == 0:
         return xy[:1]
     u = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)), 1) + 1)
@@ -157,7 +161,7 @@ def _dense_free(xy: np.ndarray, free: turns.DrivableArea) -> bool:
     (``lookup.polyline_free``), stopping at the first blocked one."""
     xy = np.ascontiguousarray(xy, float).reshape(-1, 2)
     if len(xy) > 1:
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+        s = _arclength(xy)  # (the samples of ``_arc_resample``)
         if s[-1] > 0:
             return bool(polyline_free(xy, s, float(SAMPLE_STEP_PX), free.fine, float(free.factor)))
         xy = xy[:1]

@@ -84,12 +84,8 @@ class Turn:
         return int(np.count_nonzero(drive[1:] != drive[:-1]))
 
 
-def _mod2pi(a):
-    return np.mod(a, TWO_PI)
-
-
 def _m2(a: float) -> float:
-    """``_mod2pi`` of a float (Python's % is numpy's mod: the same value)."""
+    """a mod 2 pi, in [0, 2 pi) (Python's % gives numpy's mod's value)."""
     return a % TWO_PI
 
 
@@ -153,8 +149,9 @@ def dubins_words(start, goal, radius: float) -> list[tuple[str, tuple[float, flo
 def sample(start, segments: tuple[Segment, ...], radius: float, step: float) -> Turn:
     """Poses along ``segments`` from pose ``start``, at most ``step`` px apart (segment
     ends included), in closed form."""
-    x, y, th, backward = _poses(*_stations(start, segments, radius, step), radius)
-    return Turn(tuple(segments), float(radius), np.column_stack([x, y]), th, backward)
+    sx, sy, sth, kind, direction, local = _stations(start, segments, radius, step)
+    x, y, th = _advance(sx, sy, sth, kind, direction, local, radius)
+    return Turn(tuple(segments), float(radius), np.column_stack([x, y]), th, direction < 0)
 
 
 def _stations(start, segments: tuple[Segment, ...], radius: float, step: float):
@@ -178,13 +175,6 @@ def _stations(start, segments: tuple[Segment, ...], radius: float, step: float):
     return sx, sy, sth, kind, direction, local
 
 
-def _poses(sx, sy, sth, kind, direction, local, radius):
-    """(x, y, theta, reversed) at the stations of ``_stations`` (arrays, concatenated for
-    several turns at once)."""
-    x, y, th = _advance(sx, sy, sth, kind, direction, local, radius)
-    return x, y, th, direction < 0
-
-
 def _first_free(start, options: list, radius: float, steps, free) -> int | None:
     """The index of the first of ``options`` (segment tuples from ``start``) whose samples
     at most each of ``steps`` px apart (``sample``'s stations) all lie in drivable cells of
@@ -193,14 +183,11 @@ def _first_free(start, options: list, radius: float, steps, free) -> int | None:
 
     segments = np.array([s for option in options for s in option], np.float64).reshape(-1, 3)
     offsets = np.concatenate([[0], np.cumsum([len(option) for option in options])]).astype(np.int64)
-    if isinstance(free, DrivableArea):
-        grid, per_px = free.fine, float(free.factor)
-    else:
-        grid, per_px = free, 1.0
+    grid, per_px = _cells(free)
     x0, y0, th0 = map(float, start)
     k = first_free_turn(x0, y0, th0, segments[:, 0].astype(np.int64), segments[:, 1].astype(np.int64),
                         np.ascontiguousarray(segments[:, 2]), offsets, float(radius),
-                        np.asarray(steps, np.float64), np.ascontiguousarray(grid, dtype=np.bool_), per_px)
+                        np.asarray(steps, np.float64), np.ascontiguousarray(grid, dtype=np.bool_), float(per_px))
     return None if k < 0 else int(k)
 
 
@@ -398,9 +385,15 @@ def collision_free(xy: np.ndarray, free: DrivableArea | np.ndarray) -> bool:
 
 def drivable_flags(xy: np.ndarray, free: DrivableArea | np.ndarray) -> np.ndarray:
     """(K,) bool: whether each point (K, 2) px lies in a drivable cell (``collision_free``)."""
+    return cell_flags(xy, *_cells(free))
+
+
+def _cells(free: DrivableArea | np.ndarray) -> tuple[np.ndarray, float]:
+    """The cell grid of a drivable area or of an (H, W) bool grid of px cells, and its cells
+    per px."""
     if isinstance(free, DrivableArea):
-        return cell_flags(xy, free.fine, free.factor)
-    return cell_flags(xy, free)
+        return free.fine, free.factor
+    return free, 1.0
 
 
 def cell_flags(xy: np.ndarray, grid: np.ndarray, cells_per_px: float = 1.0) -> np.ndarray:

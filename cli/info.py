@@ -26,8 +26,10 @@ def _describe(path: Path, invert: bool) -> dict:
     stats = describe_rows(info, rs.spacing_px)
     return {
         "file": str(path),
-        "width": info.width,
-        "height": info.height,
+        # the raster's own size and pixels (``FieldInfo.stretch``: pixels not square on the ground
+        # are read on a virtual grid of square ones, whose px the row spacing is given in)
+        "width": info.width if info.raster_shape is None else info.raster_shape[1],
+        "height": info.height if info.raster_shape is None else info.raster_shape[0],
         "bands": info.count,
         "dtype": info.dtype,
         "crs": info.crs_name,

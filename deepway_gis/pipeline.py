@@ -111,7 +111,7 @@ def grid_source_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, brid
     w, h = (info.width, info.height) if window is None else (int(window.width), int(window.height))
     if w * h > SOURCE_ROWS_MAX_PX:
         return None
-    occ, src_valid = read_mask(info, window)
+    occ, src_valid = read_mask(info, window, cover=True)  # pixels not square: their rows covered
     extra = bridged & ~mask
     if valid is not None:
         extra |= ~valid
@@ -174,9 +174,8 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     nothing is driven in reverse."""
     from .plan.astar import plan_path
 
-    blocked = mask if valid is None else (mask | ~valid)
-    planned = plan_path(blocked, detections, config, clearance_px=scale.px(config.robot.clearance),
-                        spacing_px=spacing_px, clear=clear)
+    planned = plan_path(mask, detections, config, clearance_px=scale.px(config.robot.clearance),
+                        spacing_px=spacing_px, clear=clear, obstacles=None if valid is None else ~valid)
     xy, wp = planned.xy, planned.waypoints
     driven = np.isin(wp.lane, np.asarray(planned.driven, int))
     if not driven.all():

@@ -139,7 +139,7 @@ class FieldInfo:
     """What ``field.open_field`` learns from a GeoTIFF's metadata (no pixel data kept).
 
     transform: rasterio ``Affine`` from src px (continuous, pixel centre at index + 0.5) to
-    crs. crs: rasterio ``CRS``. gsd_x / gsd_y: ground metres per src px along a column step
+    crs. crs: rasterio ``CRS``. gsd_x / gsd_y: ground metres per raster px along a column step
     (x) and a row step (y) at the field's centre. ground_jacobian: ((e_x, e_y), (n_x, n_y)),
     metres east and north per src px step along x and y at the centre (for lengths in any
     pixel direction). centre_lonlat: WGS84 (lon, lat) of the raster's centre. gsd_note: a
@@ -147,6 +147,12 @@ class FieldInfo:
     threshold: occupied = values >= threshold (< with invert), for soft masks; rows_value:
     occupied = values equal to it, for classed masks; both None: occupied = non-zero.
     values_note: how the values were read (soft mask thresholded), or None.
+    stretch: (x, y) raster px per src px step when the raster's pixels are not square on the
+    ground (a geographic CRS's square degrees): ``src px`` are then the px of a virtual grid
+    of square ground px over the same extent (``field.raster`` reads it; ``transform``,
+    ``width``, ``height`` and ``ground_jacobian`` are the virtual grid's, ``gsd_x`` and
+    ``gsd_y`` the raster's own); (1, 1) else. raster_shape: the raster's own (height, width),
+    None when it has no stretch.
     """
 
     path: str
@@ -169,6 +175,8 @@ class FieldInfo:
     threshold: float | None = None
     rows_value: float | None = None
     values_note: str | None = None
+    stretch: tuple[float, float] = (1.0, 1.0)
+    raster_shape: tuple[int, int] | None = None
 
     def metres_per_px(self, angle: float) -> float:
         """Ground metres of one src px step in direction ``angle`` (radians from +x, y down)."""

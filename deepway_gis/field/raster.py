@@ -20,6 +20,7 @@ import rasterio
 from pyproj.exceptions import ProjError
 from rasterio.enums import MaskFlags, Resampling
 from rasterio.errors import NotGeoreferencedWarning, RasterioError, RasterioIOError
+from rasterio.transform import Affine
 from rasterio.windows import Window
 
 from .. import georef
@@ -38,6 +39,17 @@ SAMPLE_MAX_SIDE = 4096  # occupancy of larger rasters is measured on a decimated
 VALUES_SAMPLE_SIDE = 1024
 MAX_CLASSES = 8
 GDAL_CACHE_MB = 128  # GDAL's default (5 % of RAM) doubled the peak memory of a 20k x 20k read
+# Pixels whose ground sizes along x and y differ by more than this (a geographic CRS's square
+# degrees: 1.41 : 1 at latitude 45) are read on a virtual grid of square ground pixels
+# (``FieldInfo.stretch``): the network, the row spacing and the clearance all assume square
+# ones (in EPSG:4326 the dev set's spacings came out 3-11 % long, and 19 fewer of 443 lanes
+# were planned)
+ANISOTROPY_TOL = 0.01
+# The virtual px is the finer axis's px divided by this. The rows the clearance is kept from
+# cover the raster's (a virtual px is a row where any raster px it overlaps is), so they are
+# up to one virtual px wider: dev set warped to EPSG:4326 at latitude 45 (0.21 x 0.30 m px),
+# 0.3 m clearance, 358 of 441 lanes planned at 1, 383 of 446 at 2 (UTM original: 419 of 443)
+ANISOTROPY_REFINE = 2
 
 
 def _fail(path: Path, message: str) -> InputError:
@@ -261,6 +273,20 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
             note = (f"{which} exaggerates lengths by {k:.3f}x at latitude {ll[4, 1]:.2f}: nominal "
                     f"{n_x:.4g} x {n_y:.4g} m/px, true {g_x:.4g} x {g_y:.4g} m/px on the ground (used)")
     gsd_x, gsd_y = float(np.hypot(*jac[:, 0])), float(np.hypot(*jac[:, 1]))
+    stretch, raster_shape = (1.0, 1.0), None
+    if abs(gsd_x / gsd_y - 1.0) > ANISOTROPY_TOL:
+        # square px of half the finer axis's size: the clearance's rows cover the raster's
+        # (``_read_classified``) to within half a raster px of that axis
+        g = min(gsd_x, gsd_y) / ANISOTROPY_REFINE
+        kx, ky = gsd_x / g, gsd_y / g  # virtual px per raster px
+        raster_shape = (height, width)
+        stretch = (1.0 / kx, 1.0 / ky)
+        width, height = max(1, math.floor(width * kx + 1e-6)), max(1, math.floor(height * ky + 1e-6))
+        transform = transform @ Affine.scale(stretch[0], stretch[1])
+        jac = jac * np.array([stretch[0], stretch[1]])[None, :]
+        pixel_note = (f"pixels {gsd_x:.4g} x {gsd_y:.4g} m on the ground (not square); read as {g:.4g} m squares, "
+                      f"{raster_shape[1]} x {raster_shape[0]} -> {width} x {height} px")
+        note = pixel_note if note is None else f"{note}; {pixel_note}"
     return FieldInfo(
         path=str(path),
         name=path.stem,
@@ -279,6 +305,8 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         centre_lonlat=(float(ll[4, 0]), float(ll[4, 1])),
         gsd_note=note,
         invert=invert,
+        stretch=stretch,
+        raster_shape=raster_shape,
         **rule,
     )
 
@@ -356,6 +384,56 @@ def _classify(ds, data: np.ndarray, window: Window, info: FieldInfo) -> tuple[np
     return occupied, valid
 
 
+def _raster_index(info: FieldInfo, window: Window, cover: bool):
+    """The raster px under ``window``'s src px when the raster's pixels are not square on the
+    ground (``FieldInfo.stretch``): per src row and column, the first and last raster px it
+    overlaps (``cover``) or twice the one under its centre (nearest neighbour)."""
+    (sx, sy), (h, w) = info.stretch, info.raster_shape
+
+    def axis(start: int, n: int, s: float, size: int):
+        i = np.arange(start, start + n, dtype=np.float64)
+        if not cover:
+            k = np.clip(np.floor((i + 0.5) * s).astype(np.int64), 0, size - 1)
+            return k, k
+        lo = np.clip(np.floor(i * s).astype(np.int64), 0, size - 1)
+        return lo, np.clip(np.maximum(np.ceil((i + 1) * s).astype(np.int64) - 1, lo), 0, size - 1)
+
+    return (*axis(int(window.row_off), int(window.height), sy, h),
+            *axis(int(window.col_off), int(window.width), sx, w))
+
+
+def _stretched(occ: np.ndarray, valid: np.ndarray, index, origin=(0, 0)) -> tuple[np.ndarray, np.ndarray]:
+    """(occupied, valid) of raster px arrays (their first px at raster px ``origin``, (row,
+    col)) on the src px of ``_raster_index``: occupied where any raster px is, valid where
+    all are (the same px twice: nearest neighbour). A stretch is at most 1 raster px per src
+    px, so a src px overlaps at most two along each axis."""
+    r_lo, r_hi, c_lo, c_hi = (a - o for a, o in zip(index, (origin[0], origin[0], origin[1], origin[1])))
+    o, v = occ[r_lo][:, c_lo], valid[r_lo][:, c_lo]
+    for r, c in ((r_hi, c_lo), (r_lo, c_hi), (r_hi, c_hi)):
+        if (r is r_lo or not np.array_equal(r, r_lo)) and (c is c_lo or not np.array_equal(c, c_lo)):
+            o |= occ[r][:, c]
+            v &= valid[r][:, c]
+    return o, v
+
+
+def _read_classified(ds, info: FieldInfo, window: Window, cover: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(occupied, valid) of ``window`` (src px) of band 1: read as it is, or on the virtual
+    grid of square px when the raster's are not square on the ground (``FieldInfo.stretch``;
+    ``cover``: a src px is occupied when any raster px it overlaps is, valid when all are, so
+    the rows' squares cover the raster's rows, which the clearance is kept from; else nearest
+    neighbour)."""
+    if info.raster_shape is None:
+        return _classify(ds, ds.read(1, window=window), window, info)
+    n_r, n_c = int(window.height), int(window.width)
+    if n_r <= 0 or n_c <= 0:
+        return np.zeros((max(n_r, 0), max(n_c, 0)), bool), np.zeros((max(n_r, 0), max(n_c, 0)), bool)
+    index = _raster_index(info, window, cover)
+    r0, c0 = int(index[0][0]), int(index[2][0])
+    src = Window(c0, r0, int(index[3][-1]) - c0 + 1, int(index[1][-1]) - r0 + 1)
+    o, v = _classify(ds, ds.read(1, window=src), src, info)
+    return _stretched(o, v, index, (r0, c0))
+
+
 # A raster of at most this many px is classified once, whole, and kept (the last one): the
 # reads of one field (the spacing estimate, the net px mask, the clearance's source rows, the
 # vehicle's cover) then slice it instead of opening and decoding the file each time.
@@ -364,9 +442,11 @@ _FULL: dict = {}
 
 
 def _full_classified(info: FieldInfo):
-    """(occupied, valid) of the whole raster, kept for the next call on the same file, version
-    and value rule; None for a raster over FULL_CACHE_PX."""
-    if info.width * info.height > FULL_CACHE_PX:
+    """(occupied, valid) of the whole raster (its own px: ``FieldInfo.raster_shape`` when it
+    has a stretch), kept for the next call on the same file, version and value rule; None for
+    a raster over FULL_CACHE_PX."""
+    h, w = (info.height, info.width) if info.raster_shape is None else info.raster_shape
+    if w * h > FULL_CACHE_PX:
         return None
     path = Path(info.path)
     if is_gdal_virtual(info.path):  # no local file to stat: keyed by its name
@@ -377,18 +457,21 @@ def _full_classified(info: FieldInfo):
     if key not in _FULL:
         _FULL.clear()
         with _open(path) as ds:
-            whole = Window(0, 0, info.width, info.height)
+            whole = Window(0, 0, w, h)
             _FULL[key] = _classify(ds, ds.read(1, window=whole), whole, info)
     return _FULL[key]
 
 
 @contextmanager
-def _strips(info: FieldInfo):
+def _strips(info: FieldInfo, cover: bool = False):
     """A function window -> (occupied, valid) of that window of band 1 (fresh arrays): slices
-    of ``_full_classified`` for a small raster, else read from the open file."""
+    of ``_full_classified`` for a small raster, else read from the open file. ``cover``: see
+    ``_read_classified`` (only a raster whose px are not square on the ground reads otherwise)."""
     full = _full_classified(info)
     if full is not None:
         def cut(w: Window):
+            if info.raster_shape is not None:
+                return _stretched(full[0], full[1], _raster_index(info, w, cover))
             rows = slice(int(w.row_off), int(w.row_off) + int(w.height))
             cols = slice(int(w.col_off), int(w.col_off) + int(w.width))
             return full[0][rows, cols].copy(), full[1][rows, cols].copy()
@@ -396,12 +479,16 @@ def _strips(info: FieldInfo):
         yield cut
         return
     with _open(Path(info.path)) as ds:
-        yield lambda w: _classify(ds, ds.read(1, window=w), w, info)
+        yield lambda w: _read_classified(ds, info, w, cover)
 
 
 def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[int, int] | None = None,
-              ratio: float | None = None):
+              ratio: float | None = None, cover: bool = False):
     """Read (occupied, valid) bool arrays of the field, or of ``window`` (src px).
+
+    cover: on a raster whose px are not square on the ground (``FieldInfo.stretch``), a src
+    px is a row where any raster px it overlaps is (the rows a clearance is kept from), else
+    where the raster px under its centre is (see ``_read_classified``).
 
     ratio: src px per output px, the same on both axes (so ``net = src / ratio`` exactly, as
     ``georef.NetGrid(scale=1 / ratio)`` says); the output shape follows from it. Give either
@@ -434,7 +521,7 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     val = np.empty((n_rows, out_w), bool)
     rows_per_strip = max(1, STRIP_PIXELS // max(1, width))
     try:
-        with _strips(info) as classified:
+        with _strips(info, cover) as classified:
             r = 0
             while r < n_rows:
                 e = max(r + 1, int(np.searchsorted(bounds, bounds[r] + rows_per_strip, side="right")) - 1)
@@ -491,7 +578,7 @@ def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int
     col_off, row_off = int(win.col_off), int(win.row_off)
     width, height = int(win.width), int(win.height)
     try:
-        with _strips(info) as classified:
+        with _strips(info, cover=True) as classified:
             def read(s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
                 return classified(Window(col_off, row_off + s0, width, s1 - s0))
 
@@ -578,7 +665,7 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
                 rows_per_strip = max(1, STRIP_PIXELS // info.width)
                 for s0 in range(0, info.height, rows_per_strip):
                     strip = Window(0, s0, info.width, min(info.height, s0 + rows_per_strip) - s0)
-                    o, v = _classify(ds, ds.read(1, window=strip), strip, info)
+                    o, v = _read_classified(ds, info, strip)
                     n_valid += int(v.sum())
                     n_occ += int(o.sum())
     except RasterioError as exc:

@@ -476,11 +476,16 @@ def plan_path(
     clearance_px: float | None = None,
     spacing_px: float | None = None,
     clear: SourceRows | None = None,
+    obstacles: np.ndarray | None = None,
 ) -> PlannedPath:
     """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
     ``order.lanes.order_field``) and plan the path through them.
 
-    mask (H, W) bool, True = row, in the frame of the detections (net px). clearance_px:
+    mask (H, W) bool, True = row, in the frame of the detections (net px); the lanes are
+    found between its rows. obstacles: the ground the path may not enter besides (nodata,
+    outside a block), kept clear of like rows but no row of the ordering's (a nodata border
+    taken for a row made a lane of the headland along it and split the field's corridors).
+    clearance_px:
     rows are grown by this many px (the caller converts ``config.clearance_m`` with the
     field's ground resolution); None: DEFAULT_CLEARANCE_PX. Never raises on a strange
     field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
@@ -488,7 +493,8 @@ def plan_path(
     the clearance is kept from instead of the mask's (``plan.smooth.SourceRows``).
     """
     waypoints, lanes = order_detections(mask, detections, config, spacing_px)
-    return plan_ordered(mask, waypoints, config, clearance_px, lanes, clear)
+    blocked = mask if obstacles is None else (mask | obstacles)
+    return plan_ordered(blocked, waypoints, config, clearance_px, lanes, clear)
 
 
 def plan_ordered(

@@ -1,0 +1,116 @@
+"""The same field in other georeferencings plans the same (issue 15: any CRS, any shape).
+
+A nodata border is not a row: the ordering once took it for one, made a lane of the headland
+along it and split the field's corridors (19 of 19 lanes planned became 3 of 15 on a dev
+field). Pixels that are not square on the ground (EPSG:4326's square degrees) are read on a
+virtual grid of square ones: the spacing in metres and the plan match the UTM field's.
+"""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import Affine, from_origin
+
+from deepway_gis import georef
+from deepway_gis.config import DEFAULT
+from deepway_gis.detect.onnx import default_model_path
+from deepway_gis.field.raster import open_field, read_mask
+from deepway_gis.learn.synth import generate_field
+from deepway_gis.rows.spacing import estimate_field_row_spacing, row_spacing_m
+
+pytestmark = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+
+GSD = 0.5  # the generated rows are 8 px apart: 4 m, lanes wide enough for the 0.6 m vehicle
+
+
+@pytest.fixture(scope="module")
+def mask():
+    return generate_field(seed=5, index=0, height=400, width=400).mask  # rows at 50 deg: diagonal
+
+
+def _write(path, data, crs, transform, nodata=None):
+    profile = dict(driver="GTiff", height=data.shape[0], width=data.shape[1], count=1, dtype="uint8", crs=crs,
+                   transform=transform)
+    if nodata is not None:
+        profile["nodata"] = nodata
+    with rasterio.open(path, "w", **profile) as dst:
+        dst.write(data.astype(np.uint8)[None])
+    return path
+
+
+def _plan(path):
+    from deepway_gis.pipeline import plan_field
+
+    return plan_field(path, DEFAULT)
+
+
+def test_a_nodata_border_plans_as_the_field_without_it(tmp_path, mask):
+    base = _write(tmp_path / "base.tif", mask, "EPSG:32632", from_origin(500_000, 5_000_000, GSD, GSD))
+    pad = 30
+    framed = np.full((mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad), 255, np.uint8)
+    framed[pad:-pad, pad:-pad] = mask
+    bordered = _write(tmp_path / "nodata.tif", framed, "EPSG:32632",
+                      from_origin(500_000 - pad * GSD, 5_000_000 + pad * GSD, GSD, GSD), nodata=255)
+    a, b = _plan(base), _plan(bordered)
+    assert a.planned.lanes_total > 5 and a.planned.lanes_planned == a.planned.lanes_total
+    assert (b.planned.lanes_total, b.planned.lanes_planned) == (a.planned.lanes_total, a.planned.lanes_planned)
+    assert len(b.detections) == len(a.detections)
+    # the path stays on mapped ground
+    info = b.info
+    src = georef.lonlat_to_src(b.plan.path_lonlat, info.transform, info.crs)
+    _, valid = read_mask(info)
+    col = np.clip(np.floor(src[:, 0]).astype(int), 0, info.width - 1)
+    row = np.clip(np.floor(src[:, 1]).astype(int), 0, info.height - 1)
+    assert valid[row, col].all()
+
+
+def _square_degrees(mask, lat):
+    """The mask's ground (GSD m px) in EPSG:4326 with square-degree px, as gdalwarp makes it:
+    the columns are cos(lat) as wide on the ground, so there are 1 / cos(lat) times as many."""
+    k = 1.0 / math.cos(math.radians(lat))
+    wide = cv2.resize(mask.astype(np.uint8), (round(mask.shape[1] * k), mask.shape[0]), interpolation=cv2.INTER_NEAREST)
+    deg = GSD / 111_132.0  # degrees per metre of latitude, about
+    return wide, Affine(deg, 0, 9.0, 0, -deg, lat + mask.shape[0] * deg / 2)
+
+
+def test_square_degree_pixels_are_read_as_square_ground_pixels(tmp_path, mask):
+    wide, transform = _square_degrees(mask, 50.0)
+    path = _write(tmp_path / "deg.tif", wide, "EPSG:4326", transform)
+    info = open_field(path)
+    assert info.raster_shape == wide.shape
+    assert info.gsd_x == pytest.approx(info.gsd_y * math.cos(math.radians(50.0)), rel=0.01)  # the raster's own
+    assert info.metres_per_px(0.0) == pytest.approx(info.metres_per_px(math.pi / 2), rel=1e-9)
+    assert "not square" in info.gsd_note
+    occ, valid = read_mask(info)
+    assert occ.shape == (info.height, info.width) and valid.all()
+    # nearest neighbour: every src px is the raster px under its centre
+    sx, sy = info.stretch
+    rows = np.floor((np.arange(info.height) + 0.5) * sy).astype(int)
+    cols = np.floor((np.arange(info.width) + 0.5) * sx).astype(int)
+    np.testing.assert_array_equal(occ, wide[rows][:, cols] > 0)
+    # the covering read: a src px is a row where any raster px it overlaps is
+    cover, _ = read_mask(info, cover=True)
+    assert (cover >= occ).all() and cover.sum() > occ.sum()
+
+
+def test_square_degree_pixels_give_the_utm_spacing_and_plan(tmp_path, mask):
+    utm = _write(tmp_path / "utm.tif", mask, "EPSG:32632", from_origin(500_000, 5_000_000, GSD, GSD))
+    wide, transform = _square_degrees(mask, 50.0)
+    deg = _write(tmp_path / "deg.tif", wide, "EPSG:4326", transform)
+    spacing = []
+    for path in (utm, deg):
+        info = open_field(path)
+        spacing.append(row_spacing_m(info, estimate_field_row_spacing(info)))
+    # issue 15's 3 %, which the estimator itself needs here: it gives 4.10 m on the UTM mask and
+    # 4.19 m on it upsampled 2x; read with the stretched px as they were, 11 % long
+    assert spacing[1] == pytest.approx(spacing[0], rel=0.03)
+    a, b = _plan(utm), _plan(deg)
+    assert a.planned.lanes_planned == a.planned.lanes_total > 5
+    # the columns' nearest-neighbour resampling leaves one more short corridor, which is
+    # reported left out
+    assert b.planned.lanes_planned == a.planned.lanes_planned
+    assert a.planned.lanes_total <= b.planned.lanes_total <= a.planned.lanes_total + 1
+    assert b.plan.length_m == pytest.approx(a.plan.length_m, rel=0.05)

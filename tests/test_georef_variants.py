@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import rasterio
 from rasterio.transform import Affine, from_origin
+from rasterio.windows import Window
 
 from deepway_gis import georef
 from deepway_gis.config import DEFAULT
@@ -114,3 +115,36 @@ def test_square_degree_pixels_give_the_utm_spacing_and_plan(tmp_path, mask):
     assert b.planned.lanes_planned == a.planned.lanes_planned
     assert a.planned.lanes_total <= b.planned.lanes_total <= a.planned.lanes_total + 1
     assert b.plan.length_m == pytest.approx(a.plan.length_m, rel=0.05)
+
+
+@pytest.mark.parametrize("ratio", [0.3, 0.5, 1.0, 1.7])
+def test_the_vehicle_cover_of_stretched_px_covers_the_raster_px_once(tmp_path, ratio):
+    """``read_mask_cover`` of a raster whose px are not square: each output px is a row where
+    any raster px its square overlaps is (brute force over the raster px), valid where all are
+    (a covering of the raster's own px, not of the virtual grid's, which would widen twice)."""
+    from deepway_gis.field.raster import read_mask_cover
+
+    rng = np.random.default_rng(3)
+    data = (rng.random((37, 29)) < 0.2).astype(np.uint8)
+    data[rng.random(data.shape) < 0.05] = 255  # nodata
+    path = _write(tmp_path / "r.tif", data, "EPSG:32632", Affine(0.3, 0, 500_000, 0, -0.47, 5_000_000), nodata=255)
+    info = open_field(path)
+    sx, sy = info.stretch
+    assert info.raster_shape == (37, 29) and sx != sy
+    window = Window(3, 5, info.width - 7, info.height - 9)
+    shape = (math.ceil(window.height / ratio) + 1, math.ceil(window.width / ratio) + 1)
+    rows, valid = read_mask_cover(info, window, shape, ratio)
+    occ, val = data == 1, data != 255
+    for r in range(shape[0]):
+        for c in range(shape[1]):
+            y0, y1 = (window.row_off + r * ratio) * sy, (window.row_off + (r + 1) * ratio) * sy
+            x0, x1 = (window.col_off + c * ratio) * sx, (window.col_off + (c + 1) * ratio) * sx
+            if r * ratio >= window.height or c * ratio >= window.width:  # past the window: nothing
+                assert not rows[r, c] and not valid[r, c]
+                continue
+            if any(abs(v - round(v)) < 1e-9 for v in (y0, y1, x0, x1)):
+                continue  # touching a raster px's edge only: in or out, by rounding
+            ys = slice(math.floor(y0), min(37, math.ceil(y1)))
+            xs = slice(math.floor(x0), min(29, math.ceil(x1)))
+            assert rows[r, c] == (occ[ys, xs] & val[ys, xs]).any(), (r, c)
+            assert valid[r, c] == val[ys, xs].all(), (r, c)

@@ -10,6 +10,7 @@ Every problem with the input is an ``InputError`` with one line that names the f
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from contextlib import contextmanager
@@ -542,12 +543,12 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     return occ, val
 
 
-def _cover_ranges(n_in: int, ratio: float, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+def _cover_ranges(n_in: int, ratio: float, n_out: int, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """First and last input pixel that output pixel k overlaps, when output pixel k spans
-    the input interval [k * ratio, (k + 1) * ratio) (any ratio)."""
+    the input interval [offset + k * ratio, offset + (k + 1) * ratio) (any ratio)."""
     k = np.arange(n_out, dtype=np.float64)
-    lo = np.floor(k * ratio).astype(np.int64)
-    hi = np.ceil((k + 1) * ratio).astype(np.int64) - 1
+    lo = np.floor(offset + k * ratio).astype(np.int64)
+    hi = np.ceil(offset + (k + 1) * ratio).astype(np.int64) - 1
     lo = np.clip(lo, 0, n_in - 1)
     return lo, np.clip(np.maximum(hi, lo), 0, n_in - 1)
 
@@ -577,14 +578,58 @@ def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int
     win = Window(0, 0, info.width, info.height) if window is None else window
     col_off, row_off = int(win.col_off), int(win.row_off)
     width, height = int(win.width), int(win.height)
+    if info.raster_shape is not None:  # px not square on the ground: the raster's own px covered
+        return _raster_cover(info, col_off, row_off, width, height, out_shape, ratio)
     try:
-        with _strips(info, cover=True) as classified:
+        with _strips(info) as classified:
             def read(s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
                 return classified(Window(col_off, row_off + s0, width, s1 - s0))
 
             return _cover(read, height, width, out_shape, ratio)
     except RasterioError as exc:
         raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+
+
+def _raster_cover(info: FieldInfo, col_off: int, row_off: int, width: int, height: int,
+                  out_shape: tuple[int, int], ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """``read_mask_cover`` of a raster whose px are not square on the ground
+    (``FieldInfo.stretch``): each output px covers the raster px its square overlaps (src px
+    [c * ratio, (c + 1) * ratio) of the window is raster px [x0 + c * ratio * sx, ...)), not
+    the virtual grid's, which cover them already (two coverings would widen the rows twice)."""
+    path = Path(info.path)
+    (sx, sy), (h_r, w_r) = info.stretch, info.raster_shape
+    out_h, out_w = int(out_shape[0]), int(out_shape[1])
+    rows = np.zeros((out_h, out_w), bool)
+    valid = np.zeros((out_h, out_w), bool)
+    n_h = min(out_h, max(0, math.ceil(height / ratio)))
+    n_w = min(out_w, max(0, math.ceil(width / ratio)))
+    y0, x0 = row_off * sy, col_off * sx  # the window's corner in raster px (continuous)
+    r0, c0 = min(h_r - 1, max(0, math.floor(y0))), min(w_r - 1, max(0, math.floor(x0)))
+    if n_h == 0 or n_w == 0:
+        return rows, valid
+    rlo, rhi = _cover_ranges(h_r - r0, ratio * sy, n_h, y0 - r0)
+    clo, chi = _cover_ranges(w_r - c0, ratio * sx, n_w, x0 - c0)
+    c1 = int(chi[-1]) + 1
+    per_strip = max(1, int(STRIP_PIXELS // max(1, c1) / max(ratio * sy, 1.0)))
+    full = _full_classified(info)
+    try:
+        with contextlib.ExitStack() as stack:
+            ds = None if full is not None else stack.enter_context(_open(path))
+            for k0 in range(0, n_h, per_strip):
+                k1 = min(n_h, k0 + per_strip)
+                s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1
+                if full is not None:
+                    o, v = full[0][r0 + s0:r0 + s1, c0:c0 + c1], full[1][r0 + s0:r0 + s1, c0:c0 + c1]
+                else:
+                    strip = Window(c0, r0 + s0, c1, s1 - s0)
+                    o, v = _classify(ds, ds.read(1, window=strip), strip, info)
+                o = o & v
+                o = _or_ranges(_or_ranges(o, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
+                bad = _or_ranges(_or_ranges(~v, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
+                rows[k0:k1, :n_w], valid[k0:k1, :n_w] = o, ~bad
+    except RasterioError as exc:
+        raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+    return rows, valid
 
 
 def mask_cover(occupied: np.ndarray, valid: np.ndarray | None, out_shape: tuple[int, int],

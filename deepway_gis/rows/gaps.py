@@ -43,6 +43,23 @@ def row_direction(mask: np.ndarray, spacing_px: float) -> np.ndarray:
     """(H, W) float: the rows' direction around each pixel, radians in [0, pi), from the
     mask's structure tensor smoothed over DIRECTION_SIGMA_SPACINGS row spacings (computed on
     blocks of a third of the smoothing, then expanded)."""
+    return _RowDirection(mask, spacing_px).at(slice(None)).reshape(mask.shape)
+
+
+class _RowDirection:
+    """``row_direction`` at the pixels asked for only (flat indices): the doubled-angle
+    vectors are expanded to every pixel, the angle taken where it is needed (the rows and
+    what the closings add: an arctan2 over a whole 800 x 800 mask was 4 ms of a field's 16)."""
+
+    def __init__(self, mask: np.ndarray, spacing_px: float):
+        self.c, self.s = _direction_vectors(mask, spacing_px)
+
+    def at(self, flat) -> np.ndarray:
+        return (0.5 * np.arctan2(self.s.ravel()[flat], self.c.ravel()[flat])) % math.pi
+
+
+def _direction_vectors(mask: np.ndarray, spacing_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) of twice ``row_direction`` at every pixel, float32 (H, W) each."""
     h, w = mask.shape
     f = mask.astype(np.float32)
     gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
@@ -57,7 +74,7 @@ def row_direction(mask: np.ndarray, spacing_px: float) -> np.ndarray:
     # doubled-angle vectors resize without the wrap-around at 0 / pi
     c = cv2.resize(np.cos(2 * along).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
     s = cv2.resize(np.sin(2 * along).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-    return (0.5 * np.arctan2(s, c)) % math.pi
+    return c, s
 
 
 def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.ndarray:
@@ -74,22 +91,25 @@ def bridge_gaps(mask: np.ndarray, max_gap_px: float, spacing_px: float) -> np.nd
     # no gap is longer than the mask's diagonal: a longer line kernel bridges nothing more, and
     # its size (and OpenCV's buffers) grew with the option (--max-gap 40000: 27 GB, exit 3)
     max_gap_px = min(float(max_gap_px), math.hypot(*occ.shape))
-    direction = row_direction(occ, spacing_px)
-    bins = np.round(direction / (math.pi / ANGLES)).astype(np.int64) % ANGLES
-    flat_bins, flat_occ = bins.ravel(), occ.ravel()
+    direction = _RowDirection(occ, spacing_px)
+
+    def bins(flat) -> np.ndarray:
+        return np.round(direction.at(flat) / (math.pi / ANGLES)).astype(np.int64) % ANGLES
+
+    flat_occ = occ.ravel()
     added = np.zeros(occ.size, bool)
     src = occ.view(np.uint8)
-    present = np.flatnonzero(np.bincount(flat_bins[flat_occ], minlength=ANGLES))  # the rows' own angles
+    present = np.flatnonzero(np.bincount(bins(np.flatnonzero(flat_occ)), minlength=ANGLES))  # the rows' own angles
     for b in np.unique(np.concatenate([present - 1, present, present + 1]) % ANGLES):
         kernel = line_kernel(max_gap_px + 2, b * math.pi / ANGLES)
         closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
         new = np.flatnonzero((closed.ravel() > 0) & ~flat_occ & ~added)  # few: what this closing adds
-        off = np.abs(flat_bins[new] - b) % ANGLES
+        off = np.abs(bins(new) - b) % ANGLES
         added[new[np.minimum(off, ANGLES - off) <= 1]] = True  # where its own angle, or a neighbour's, is b
     return occ | _bridges(occ, added.reshape(occ.shape), max(spacing_px, 4.0), direction)
 
 
-def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.ndarray) -> np.ndarray:
+def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: _RowDirection) -> np.ndarray:
     """The pieces of ``added`` (8-connected) that bridge a gap: each faces the rows, along
     the local row direction, in two or more separate places, at a row's tip in two of them.
 
@@ -133,7 +153,7 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: np.nda
         x0, y0, bw, bh = stats[k, :4]
         ya, yb, xa, xb = max(y0 - 1, 0), min(y0 + bh + 1, h), max(x0 - 1, 0), min(x0 + bw + 1, w)
         mine = alab[ya:yb, xa:xb] == k
-        t = float(direction[int(cent[k][1]), int(cent[k][0])])
+        t = float(direction.at(int(cent[k][1]) * w + int(cent[k][0])))
         sx, sy = round(math.cos(t)), round(math.sin(t))  # one step along the rows
         hh, ww = mine.shape
         pm = np.pad(mine, 1)

@@ -81,9 +81,14 @@ def _scan_gaps(
     x = (centre[0] - 0.5 + s[:, None] * d[0] + t[None, :] * normal[0]).astype(np.float32)
     y = (centre[1] - 0.5 + s[:, None] * d[1] + t[None, :] * normal[1]).astype(np.float32)
     v = cv2.remap(occ.view(np.uint8), x, y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    edge = np.diff(v.astype(np.int8), axis=1, prepend=0, append=0)
-    line_up, t_up = np.nonzero(edge == 1)
-    _, t_down = np.nonzero(edge == -1)
+    # where each line enters (up) and leaves (down) a run of row samples: one pass over the
+    # changes, which alternate up, down along a line (both ends are background)
+    n_t = v.shape[1] + 1
+    padded = np.zeros((v.shape[0], n_t + 1), np.uint8)
+    padded[:, 1:-1] = v
+    changes = np.flatnonzero(padded[:, 1:] != padded[:, :-1])
+    line_up, t_up = np.divmod(changes[0::2], n_t)
+    t_down = changes[1::2] % n_t
     tc = -half + 0.5 * (t_up + t_down - 1) * step
     same_line = line_up[1:] == line_up[:-1]
     gaps = np.diff(tc)[same_line]
@@ -120,13 +125,20 @@ def _spectral_normal_angle(win: np.ndarray, spacing: float, guess: float) -> flo
     ph, pw = cv2.getOptimalDFTSize(h), cv2.getOptimalDFTSize(w)
     f = cv2.copyMakeBorder(f, 0, ph - h, 0, pw - w, cv2.BORDER_CONSTANT, value=0)
     spec = cv2.dft(f, flags=cv2.DFT_COMPLEX_OUTPUT)[:, : pw // 2 + 1]
-    power = spec[..., 0] ** 2 + spec[..., 1] ** 2
-    fy = np.fft.fftfreq(ph)[:, None]
-    fx = np.fft.rfftfreq(pw)[None, :]
+    # only the bins that can lie in the ring (|fx|, |fy| <= 1.15 / spacing): the same bins,
+    # in the same order, as over the whole spectrum (3-4 ms less on an 800 px window)
+    reach = 1.15 / spacing * (1.0 + 1e-9)
+    fy_all, fx_all = np.fft.fftfreq(ph), np.fft.rfftfreq(pw)
+    rows, cols = np.flatnonzero(np.abs(fy_all) <= reach), np.flatnonzero(fx_all <= reach)
+    fy, fx = fy_all[rows][:, None], fx_all[cols][None, :]
     ring = np.abs(np.hypot(fx, fy) * spacing - 1.0) <= 0.15
     if not ring.any():
         return guess
+    sub = spec[rows][:, cols]
+    power = sub[..., 0] ** 2 + sub[..., 1] ** 2
     p_ring = np.where(ring, power, 0.0)
+    if p_ring.max() == 0.0:  # every bin of the spectrum "strong", all of weight 0: atan2(0, 0)
+        return 0.0
     strong = p_ring >= 0.5 * p_ring.max()
     yy, xx = np.nonzero(strong)
     ang2 = 2.0 * np.arctan2(fy[yy, 0], fx[0, xx])

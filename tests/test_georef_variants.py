@@ -148,3 +148,41 @@ def test_the_vehicle_cover_of_stretched_px_covers_the_raster_px_once(tmp_path, r
             xs = slice(math.floor(x0), min(29, math.ceil(x1)))
             assert rows[r, c] == (occ[ys, xs] & val[ys, xs]).any(), (r, c)
             assert valid[r, c] == val[ys, xs].all(), (r, c)
+
+
+def test_a_grey_band_with_an_alpha_band_plans_as_nodata(tmp_path, mask):
+    """``gdalwarp -dstalpha`` writes the mask with an alpha band: the alpha says which px are
+    mapped (2 bands were refused as "not a single-band mask")."""
+    pad = 30
+    framed = np.zeros((mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad), np.uint8)
+    framed[pad:-pad, pad:-pad] = mask
+    alpha = np.zeros_like(framed)
+    alpha[pad:-pad, pad:-pad] = 255
+    transform = from_origin(500_000 - pad * GSD, 5_000_000 + pad * GSD, GSD, GSD)
+    path = tmp_path / "alpha.tif"
+    with rasterio.open(path, "w", driver="GTiff", height=framed.shape[0], width=framed.shape[1], count=2,
+                       dtype="uint8", crs="EPSG:32632", transform=transform, photometric="MINISBLACK",
+                       alpha="YES") as dst:
+        dst.write(np.stack([framed, alpha]))
+    with rasterio.open(path) as ds:
+        assert ds.count == 2 and ds.colorinterp[1] == rasterio.enums.ColorInterp.alpha
+    info = open_field(path)
+    _, valid = read_mask(info)
+    assert valid.sum() == mask.size
+    with_nodata = np.where(alpha > 0, framed, 255).astype(np.uint8)
+    nodata = _write(tmp_path / "nodata.tif", with_nodata, "EPSG:32632", transform, nodata=255)
+    a, b = _plan(nodata), _plan(path)
+    assert a.planned.lanes_planned > 5
+    assert (b.planned.lanes_total, b.planned.lanes_planned) == (a.planned.lanes_total, a.planned.lanes_planned)
+    np.testing.assert_array_equal(b.planned.xy, a.planned.xy)
+
+
+def test_two_bands_without_alpha_are_still_refused(tmp_path, mask):
+    from deepway_gis.errors import InputError
+
+    path = tmp_path / "two.tif"
+    with rasterio.open(path, "w", driver="GTiff", height=mask.shape[0], width=mask.shape[1], count=2, dtype="uint8",
+                       crs="EPSG:32632", transform=from_origin(500_000, 5_000_000, GSD, GSD)) as dst:
+        dst.write(np.stack([mask, mask]).astype(np.uint8))
+    with pytest.raises(InputError, match="single-band occupancy mask; two.tif has 2 bands"):
+        open_field(path)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import rasterio
 from pyproj.exceptions import ProjError
-from rasterio.enums import MaskFlags, Resampling
+from rasterio.enums import ColorInterp, MaskFlags, Resampling
 from rasterio.errors import NotGeoreferencedWarning, RasterioError, RasterioIOError
 from rasterio.transform import Affine
 from rasterio.windows import Window
@@ -225,7 +225,10 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         if width < MIN_SIDE_PX or height < MIN_SIDE_PX:
             raise _fail(path, f"is only {width} x {height} px; a field mask needs at least "
                         f"{MIN_SIDE_PX} x {MIN_SIDE_PX} px")
-        if count != 1:
+        # a grey band with an alpha band (``gdalwarp -dstalpha``, a clip with an alpha band):
+        # the alpha is the mask of valid px (``_classify`` reads it as GDAL's mask band)
+        grey_alpha = count == 2 and ds.colorinterp[1] == ColorInterp.alpha
+        if count != 1 and not grey_alpha:
             hint = " (an RGB image?)" if count in (3, 4) else ""
             raise _fail(path, f"deepway needs a single-band occupancy mask; {path.name} has "
                         f"{count} bands{hint}")

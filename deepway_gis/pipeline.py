@@ -104,17 +104,23 @@ def grid_source_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, brid
     raster's row pixels at their own resolution (of the part's window), and on the net px grid
     the gaps ``bridge_gaps`` closed and the ground that is not drivable (nodata, outside the
     part). None (the net px mask is used) when the window holds over SOURCE_ROWS_MAX_PX px."""
-    from .field.raster import read_mask
+    from .field.raster import ANISOTROPY_CLEARANCE_REFINE, read_mask, read_mask_cover
     from .plan.smooth import SourceRows
 
     window = None if part is None else part.rio_window()
     w, h = (info.width, info.height) if window is None else (int(window.width), int(window.height))
     if w * h > SOURCE_ROWS_MAX_PX:
         return None
-    occ, src_valid = read_mask(info, window, cover=True)  # pixels not square: their rows covered
     extra = bridged & ~mask
     if valid is not None:
         extra |= ~valid
+    if info.raster_shape is not None:
+        # px not square on the ground: the squares that cover the raster's row px, on a grid m
+        # times finer than the src px (the covering is at most one of its px too wide)
+        m = max(1, min(ANISOTROPY_CLEARANCE_REFINE, math.isqrt(SOURCE_ROWS_MAX_PX // max(1, w * h))))
+        occ, _ = read_mask_cover(info, window, (h * m, w * m), 1.0 / m)
+        return SourceRows(occ, ratio * m, extra)
+    occ, src_valid = read_mask(info, window)
     return SourceRows(occ & src_valid, ratio, extra)
 
 

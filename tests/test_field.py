@@ -243,10 +243,10 @@ def test_gsd_metre_crs(tmp_path):
     info = _info(tmp_path, "EPSG:32755", from_origin(300000.0, 6000000.0, 0.08, 0.1))
     assert (info.gsd_x, info.gsd_y) == pytest.approx((0.08, 0.1))
     assert info.epsg == 32755 and "UTM zone 55S" in info.crs_name
-    # px not square on the ground: read as 0.04 m squares (the finer axis halved)
-    assert "not square" in info.gsd_note and "read as 0.04 m squares" in info.gsd_note
-    assert info.stretch == pytest.approx((0.5, 0.4)) and info.raster_shape == (120, 160)
-    assert (info.width, info.height) == (320, 300)
+    # px not square on the ground: read as 0.08 m squares (the finer axis's)
+    assert "not square" in info.gsd_note and "read as 0.08 m squares" in info.gsd_note
+    assert info.stretch == pytest.approx((1.0, 0.8)) and info.raster_shape == (120, 160)
+    assert (info.width, info.height) == (160, 150)
     square = _info(tmp_path, "EPSG:32755", from_origin(300000.0, 6000000.0, 0.1, 0.1), "sq.tif")
     assert square.gsd_note is None and square.raster_shape is None and square.stretch == (1.0, 1.0)
 
@@ -281,9 +281,9 @@ def test_gsd_rotated_and_sheared_transforms(tmp_path):
     rot = Affine.translation(500000.0, 5000000.0) @ Affine.rotation(30.0) @ Affine.scale(0.2, -0.3)
     info = _info(tmp_path, UTM, rot, "rot.tif")
     assert (info.gsd_x, info.gsd_y) == pytest.approx((0.2, 0.3))
-    # read on square px of 0.1 m (half the finer axis), along the rotated column vector too
-    assert info.metres_per_px(0.0) == pytest.approx(0.1)
-    assert info.metres_per_px(math.pi / 2) == pytest.approx(0.1)
+    # read on square px of 0.2 m (the finer axis's), along the rotated column vector too
+    assert info.metres_per_px(0.0) == pytest.approx(0.2)
+    assert info.metres_per_px(math.pi / 2) == pytest.approx(0.2)
     shear = Affine(0.2, 0.1, 500000.0, 0.0, -0.3, 5000000.0)
     info = _info(tmp_path, UTM, shear, "shear.tif")
     assert (info.gsd_x, info.gsd_y) == pytest.approx((0.2, math.hypot(0.1, 0.3)))
@@ -292,10 +292,10 @@ def test_gsd_rotated_and_sheared_transforms(tmp_path):
 def test_metres_per_px_along_a_diagonal(tmp_path):
     info = _info(tmp_path, UTM, from_origin(500000.0, 5000000.0, 0.3, 0.3))
     assert info.metres_per_px(math.atan2(1, 1)) == pytest.approx(0.3)
-    # px not square: the virtual grid's are, 0.15 m along every direction
+    # px not square: the virtual grid's are, 0.3 m along every direction
     info = _info(tmp_path, UTM, from_origin(500000.0, 5000000.0, 0.3, 0.4), "b.tif")
     for angle in (0.0, math.atan2(1, 1), math.pi / 2, 1.0):
-        assert info.metres_per_px(angle) == pytest.approx(0.15)
+        assert info.metres_per_px(angle) == pytest.approx(0.3)
 
 
 # --- windowed and resampled reads ------------------------------------------------------------

@@ -92,9 +92,17 @@ def test_square_degree_pixels_are_read_as_square_ground_pixels(tmp_path, mask):
     rows = np.floor((np.arange(info.height) + 0.5) * sy).astype(int)
     cols = np.floor((np.arange(info.width) + 0.5) * sx).astype(int)
     np.testing.assert_array_equal(occ, wide[rows][:, cols] > 0)
-    # the covering read: a src px is a row where any raster px it overlaps is
-    cover, _ = read_mask(info, cover=True)
-    assert (cover >= occ).all() and cover.sum() > occ.sum()
+    # the rows the grid planner keeps its clearance from cover the raster's row px, on a grid
+    # ANISOTROPY_CLEARANCE_REFINE times finer than the src px
+    from deepway_gis.field.raster import ANISOTROPY_CLEARANCE_REFINE as m
+    from deepway_gis.pipeline import grid_source_rows
+
+    net = np.zeros((info.height // 2, info.width // 2), bool)
+    clear = grid_source_rows(info, None, 2.0, net, net, None)
+    assert clear.src.shape == (info.height * m, info.width * m) and clear.ratio == 2.0 * m
+    fine_rows = np.floor((np.arange(info.height * m) + 0.5) / m * sy).astype(int)
+    fine_cols = np.floor((np.arange(info.width * m) + 0.5) / m * sx).astype(int)
+    assert (clear.src >= (wide[fine_rows][:, fine_cols] > 0)).all()  # every raster row px covered
 
 
 def test_square_degree_pixels_give_the_utm_spacing_and_plan(tmp_path, mask):

@@ -43,14 +43,20 @@ GDAL_CACHE_MB = 128  # GDAL's default (5 % of RAM) doubled the peak memory of a 
 # Pixels whose ground sizes along x and y differ by more than this (a geographic CRS's square
 # degrees: 1.41 : 1 at latitude 45) are read on a virtual grid of square ground pixels
 # (``FieldInfo.stretch``): the network, the row spacing and the clearance all assume square
-# ones (in EPSG:4326 the dev set's spacings came out 3-11 % long, and 19 fewer of 443 lanes
-# were planned)
+# ones (in EPSG:4326 the dev set's spacings came out 3-11 % long, and the clearance was
+# 0.21 m along one axis)
 ANISOTROPY_TOL = 0.01
-# The virtual px is the finer axis's px divided by this. The rows the clearance is kept from
-# cover the raster's (a virtual px is a row where any raster px it overlaps is), so they are
-# up to one virtual px wider: dev set warped to EPSG:4326 at latitude 45 (0.21 x 0.30 m px),
-# 0.3 m clearance, 358 of 441 lanes planned at 1, 383 of 446 at 2 (UTM original: 419 of 443)
-ANISOTROPY_REFINE = 2
+# The virtual px is the finer axis's px divided by this (1: the finer axis's own), and the
+# rows the grid planner keeps its clearance from cover the raster's px on a grid
+# ANISOTROPY_CLEARANCE_REFINE times finer again (``pipeline.grid_source_rows``; a px of that
+# grid is a row where it overlaps a raster row px, so the rows are up to one of its px wider
+# than the raster's). Measured on the dev set warped to EPSG:4326 at latitude 45 (0.21 x 0.30 m
+# px; UTM original 419 of 443 lanes, median 0.29 s a field), 0.3 m clearance, lanes planned /
+# found and median seconds a field, (refine, clearance refine): (2, 1) 383 / 446 0.48 s,
+# (2, 2) 394 / 446 0.46 s, (2, 4) 393 / 446 0.54 s, (1, 2) 379 / 441 0.32 s, (1, 3) 389 / 441
+# 0.36 s, (1, 4) 395 / 441 0.29 s, (1, 6) 390 / 441 0.34 s, (1, 8) 396 / 441 0.37 s
+ANISOTROPY_REFINE = 1
+ANISOTROPY_CLEARANCE_REFINE = 4
 
 
 def _fail(path: Path, message: str) -> InputError:
@@ -279,8 +285,7 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
     gsd_x, gsd_y = float(np.hypot(*jac[:, 0])), float(np.hypot(*jac[:, 1]))
     stretch, raster_shape = (1.0, 1.0), None
     if abs(gsd_x / gsd_y - 1.0) > ANISOTROPY_TOL:
-        # square px of half the finer axis's size: the clearance's rows cover the raster's
-        # (``_read_classified``) to within half a raster px of that axis
+        # square px of the finer axis's size (over ANISOTROPY_REFINE)
         g = min(gsd_x, gsd_y) / ANISOTROPY_REFINE
         kx, ky = gsd_x / g, gsd_y / g  # virtual px per raster px
         raster_shape = (height, width)
@@ -398,54 +403,34 @@ def _classify(ds, data: np.ndarray, window: Window, info: FieldInfo) -> tuple[np
     return occupied, valid
 
 
-def _raster_index(info: FieldInfo, window: Window, cover: bool):
-    """The raster px under ``window``'s src px when the raster's pixels are not square on the
-    ground (``FieldInfo.stretch``): per src row and column, the first and last raster px it
-    overlaps (``cover``) or twice the one under its centre (nearest neighbour)."""
+def _raster_index(info: FieldInfo, window: Window) -> tuple[np.ndarray, np.ndarray]:
+    """The raster px under the centre of each src row and column of ``window`` when the
+    raster's pixels are not square on the ground (``FieldInfo.stretch``): nearest neighbour."""
     (sx, sy), (h, w) = info.stretch, info.raster_shape
 
-    def axis(start: int, n: int, s: float, size: int):
+    def axis(start: int, n: int, s: float, size: int) -> np.ndarray:
         i = np.arange(start, start + n, dtype=np.float64)
-        if not cover:
-            k = np.clip(np.floor((i + 0.5) * s).astype(np.int64), 0, size - 1)
-            return k, k
-        lo = np.clip(np.floor(i * s).astype(np.int64), 0, size - 1)
-        return lo, np.clip(np.maximum(np.ceil((i + 1) * s).astype(np.int64) - 1, lo), 0, size - 1)
+        return np.clip(np.floor((i + 0.5) * s).astype(np.int64), 0, size - 1)
 
-    return (*axis(int(window.row_off), int(window.height), sy, h),
-            *axis(int(window.col_off), int(window.width), sx, w))
+    return (axis(int(window.row_off), int(window.height), sy, h),
+            axis(int(window.col_off), int(window.width), sx, w))
 
 
-def _stretched(occ: np.ndarray, valid: np.ndarray, index, origin=(0, 0)) -> tuple[np.ndarray, np.ndarray]:
-    """(occupied, valid) of raster px arrays (their first px at raster px ``origin``, (row,
-    col)) on the src px of ``_raster_index``: occupied where any raster px is, valid where
-    all are (the same px twice: nearest neighbour). A stretch is at most 1 raster px per src
-    px, so a src px overlaps at most two along each axis."""
-    r_lo, r_hi, c_lo, c_hi = (a - o for a, o in zip(index, (origin[0], origin[0], origin[1], origin[1])))
-    o, v = occ[r_lo][:, c_lo], valid[r_lo][:, c_lo]
-    for r, c in ((r_hi, c_lo), (r_lo, c_hi), (r_hi, c_hi)):
-        if (r is r_lo or not np.array_equal(r, r_lo)) and (c is c_lo or not np.array_equal(c, c_lo)):
-            o |= occ[r][:, c]
-            v &= valid[r][:, c]
-    return o, v
-
-
-def _read_classified(ds, info: FieldInfo, window: Window, cover: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def _read_classified(ds, info: FieldInfo, window: Window) -> tuple[np.ndarray, np.ndarray]:
     """(occupied, valid) of ``window`` (src px) of band 1: read as it is, or on the virtual
-    grid of square px when the raster's are not square on the ground (``FieldInfo.stretch``;
-    ``cover``: a src px is occupied when any raster px it overlaps is, valid when all are, so
-    the rows' squares cover the raster's rows, which the clearance is kept from; else nearest
-    neighbour)."""
+    grid of square px when the raster's are not square on the ground (``FieldInfo.stretch``:
+    the raster px under each src px's centre; the clearance's rows cover the raster's own px
+    instead, ``read_mask_cover``)."""
     if info.raster_shape is None:
         return _classify(ds, ds.read(1, window=window), window, info)
     n_r, n_c = int(window.height), int(window.width)
     if n_r <= 0 or n_c <= 0:
         return np.zeros((max(n_r, 0), max(n_c, 0)), bool), np.zeros((max(n_r, 0), max(n_c, 0)), bool)
-    index = _raster_index(info, window, cover)
-    r0, c0 = int(index[0][0]), int(index[2][0])
-    src = Window(c0, r0, int(index[3][-1]) - c0 + 1, int(index[1][-1]) - r0 + 1)
+    rows, cols = _raster_index(info, window)
+    src = Window(int(cols[0]), int(rows[0]), int(cols[-1] - cols[0]) + 1, int(rows[-1] - rows[0]) + 1)
     o, v = _classify(ds, ds.read(1, window=src), src, info)
-    return _stretched(o, v, index, (r0, c0))
+    iy, ix = rows - rows[0], cols - cols[0]
+    return o[iy][:, ix], v[iy][:, ix]
 
 
 # A raster of at most this many px is classified once, whole, and kept (the last one): the
@@ -477,15 +462,16 @@ def _full_classified(info: FieldInfo):
 
 
 @contextmanager
-def _strips(info: FieldInfo, cover: bool = False):
+def _strips(info: FieldInfo):
     """A function window -> (occupied, valid) of that window of band 1 (fresh arrays): slices
-    of ``_full_classified`` for a small raster, else read from the open file. ``cover``: see
-    ``_read_classified`` (only a raster whose px are not square on the ground reads otherwise)."""
+    of ``_full_classified`` for a small raster, else read from the open file (on the virtual
+    grid of square px for a raster whose px are not: ``_read_classified``)."""
     full = _full_classified(info)
     if full is not None:
         def cut(w: Window):
             if info.raster_shape is not None:
-                return _stretched(full[0], full[1], _raster_index(info, w, cover))
+                rows, cols = _raster_index(info, w)
+                return full[0][rows][:, cols], full[1][rows][:, cols]
             rows = slice(int(w.row_off), int(w.row_off) + int(w.height))
             cols = slice(int(w.col_off), int(w.col_off) + int(w.width))
             return full[0][rows, cols].copy(), full[1][rows, cols].copy()
@@ -493,16 +479,12 @@ def _strips(info: FieldInfo, cover: bool = False):
         yield cut
         return
     with _open(Path(info.path)) as ds:
-        yield lambda w: _read_classified(ds, info, w, cover)
+        yield lambda w: _read_classified(ds, info, w)
 
 
 def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[int, int] | None = None,
-              ratio: float | None = None, cover: bool = False):
+              ratio: float | None = None):
     """Read (occupied, valid) bool arrays of the field, or of ``window`` (src px).
-
-    cover: on a raster whose px are not square on the ground (``FieldInfo.stretch``), a src
-    px is a row where any raster px it overlaps is (the rows a clearance is kept from), else
-    where the raster px under its centre is (see ``_read_classified``).
 
     ratio: src px per output px, the same on both axes (so ``net = src / ratio`` exactly, as
     ``georef.NetGrid(scale=1 / ratio)`` says); the output shape follows from it. Give either
@@ -535,7 +517,7 @@ def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[in
     val = np.empty((n_rows, out_w), bool)
     rows_per_strip = max(1, STRIP_PIXELS // max(1, width))
     try:
-        with _strips(info, cover) as classified:
+        with _strips(info) as classified:
             r = 0
             while r < n_rows:
                 e = max(r + 1, int(np.searchsorted(bounds, bounds[r] + rows_per_strip, side="right")) - 1)

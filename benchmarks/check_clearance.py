@@ -4,7 +4,8 @@
 
 Every line of the layer (default: the GeoPackage's ``path``, or the file's only layer) is
 sampled every 1/20 of a source pixel; each sample's distance to the nearest occupied pixel's
-*square* (its edges, not its centre) is computed exactly over the pixels around it. Prints the
+*rectangle* (its edges, not its centre; px need not be square on the ground) is computed exactly
+over the pixels around it. Prints the
 minimum in metres and the share of samples closer than the clearance. Independent of the
 planner's own checks (no numba, no deepway import), so it can judge them.
 """
@@ -20,11 +21,14 @@ import rasterio
 from pyproj import Geod
 
 
-def metres_per_px(ds) -> float:
+def metres_per_px(ds) -> tuple[float, float]:
+    """Ground metres of one px step along x and along y (at the raster's centre in a
+    geographic CRS: a square-degree px is narrower than it is tall)."""
     if ds.crs is not None and ds.crs.is_geographic:
         lon, lat = ds.transform * (ds.width / 2, ds.height / 2)
-        return Geod(ellps="WGS84").inv(lon, lat, lon, lat + abs(ds.res[1]))[2]
-    return float(ds.res[0])
+        geod = Geod(ellps="WGS84")
+        return geod.inv(lon, lat, lon + abs(ds.res[0]), lat)[2], geod.inv(lon, lat, lon, lat + abs(ds.res[1]))[2]
+    return float(ds.res[0]), float(ds.res[1])
 
 
 def main(argv=None) -> int:
@@ -39,7 +43,7 @@ def main(argv=None) -> int:
         if ds.nodata is not None:
             rows &= ds.read(1) != ds.nodata
         inv, crs, res = ~ds.transform, ds.crs, metres_per_px(ds)
-        step = abs(ds.res[0]) / 20
+        step = min(abs(ds.res[0]), abs(ds.res[1])) / 20
     layer = args.layer
     if layer is None and args.plan.endswith(".gpkg"):
         layer = "path"
@@ -51,7 +55,8 @@ def main(argv=None) -> int:
             c, r = inv * (xy[:, 0], xy[:, 1])
             pts.append(np.stack([c, r], axis=1))
     p = np.concatenate(pts)
-    reach = int(math.ceil(args.clearance / res)) + 2
+    mx, my = res
+    reach = int(math.ceil(args.clearance / min(res))) + 2
     best = np.full(len(p), np.inf)
     cx, cy = np.floor(p[:, 0]).astype(int), np.floor(p[:, 1]).astype(int)
     for oy in range(-reach, reach + 1):
@@ -62,8 +67,8 @@ def main(argv=None) -> int:
             hit[inside] = rows[iy[inside], ix[inside]]
             dx = np.maximum(np.maximum(ix - p[:, 0], p[:, 0] - ix - 1), 0)
             dy = np.maximum(np.maximum(iy - p[:, 1], p[:, 1] - iy - 1), 0)
-            best = np.where(hit, np.minimum(best, np.hypot(dx, dy)), best)
-    d = best * res
+            best = np.where(hit, np.minimum(best, np.hypot(dx * mx, dy * my)), best)
+    d = best
     print(f"{args.plan}: minimum distance to the rows' pixel edges {d.min():.4f} m over {len(p)} samples; "
           f"closer than {args.clearance} m: {np.mean(d < args.clearance):.5f} of them")
     return 0 if d.min() >= args.clearance else 1

@@ -123,6 +123,38 @@ def test_square_degree_pixels_give_the_utm_spacing_and_plan(tmp_path, mask):
     assert b.planned.lanes_planned == a.planned.lanes_planned
     assert a.planned.lanes_total <= b.planned.lanes_total <= a.planned.lanes_total + 1
     assert b.plan.length_m == pytest.approx(a.plan.length_m, rel=0.05)
+    # the clearance holds to the raster's own px (rectangles on the ground), measured apart
+    assert _clearance_m(deg, b.plan.path_lonlat) >= DEFAULT.robot.clearance - 1e-6
+
+
+def _clearance_m(path, lonlat) -> float:
+    """The least ground distance (m) from the path (lon, lat vertices, sampled finely) to a row
+    px's rectangle of the raster at ``path``, with the px's own size along x and y."""
+    from pyproj import Geod
+
+    with rasterio.open(path) as ds:
+        rows, transform = ds.read(1) > 0, ds.transform
+    lon, lat = transform * (rows.shape[1] / 2, rows.shape[0] / 2)
+    geod = Geod(ellps="WGS84")
+    mx = geod.inv(lon, lat, lon + transform.a, lat)[2]
+    my = geod.inv(lon, lat, lon, lat - transform.e)[2]
+    px = np.column_stack(~transform * (lonlat[:, 0], lonlat[:, 1]))
+    seg = np.diff(px, axis=0)
+    n = np.maximum(1, np.ceil(np.abs(seg).max(axis=1) * 10).astype(int))
+    pts = np.concatenate([px[i] + np.outer(np.arange(k) / k, seg[i]) for i, k in enumerate(n)] + [px[-1:]])
+    reach = int(math.ceil(1.0 / min(mx, my))) + 2
+    best = np.full(len(pts), np.inf)
+    cx, cy = np.floor(pts[:, 0]).astype(int), np.floor(pts[:, 1]).astype(int)
+    for oy in range(-reach, reach + 1):
+        for ox in range(-reach, reach + 1):
+            ix, iy = cx + ox, cy + oy
+            inside = (ix >= 0) & (iy >= 0) & (ix < rows.shape[1]) & (iy < rows.shape[0])
+            hit = np.zeros(len(pts), bool)
+            hit[inside] = rows[iy[inside], ix[inside]]
+            dx = np.maximum(np.maximum(ix - pts[:, 0], pts[:, 0] - ix - 1), 0) * mx
+            dy = np.maximum(np.maximum(iy - pts[:, 1], pts[:, 1] - iy - 1), 0) * my
+            best = np.where(hit, np.minimum(best, np.hypot(dx, dy)), best)
+    return float(best.min())
 
 
 @pytest.mark.parametrize("ratio", [0.3, 0.5, 1.0, 1.7])

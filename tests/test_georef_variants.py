@@ -87,10 +87,18 @@ def test_square_degree_pixels_are_read_as_square_ground_pixels(tmp_path, mask):
     assert "not square" in info.gsd_note
     occ, valid = read_mask(info)
     assert occ.shape == (info.height, info.width) and valid.all()
+    from deepway_gis.field.raster import check_occupancy
+
+    # the fractions count the raster's own px (a virtual grid's total made them 0.64 once)
+    occupancy = check_occupancy(info)
+    assert occupancy.valid_fraction == 1.0
+    assert occupancy.occupied_fraction == pytest.approx(wide.mean(), rel=1e-9)
     # nearest neighbour: every src px is the raster px under its centre
     sx, sy = info.stretch
-    rows = np.floor((np.arange(info.height) + 0.5) * sy).astype(int)
-    cols = np.floor((np.arange(info.width) + 0.5) * sx).astype(int)
+    # (the grid is rounded up: its last px may reach past the raster, and reads its last px)
+    rows = np.minimum(np.floor((np.arange(info.height) + 0.5) * sy).astype(int), wide.shape[0] - 1)
+    cols = np.minimum(np.floor((np.arange(info.width) + 0.5) * sx).astype(int), wide.shape[1] - 1)
+    assert len(np.unique(rows)) == wide.shape[0] and len(np.unique(cols)) == wide.shape[1]  # none skipped
     np.testing.assert_array_equal(occ, wide[rows][:, cols] > 0)
     # the rows the grid planner keeps its clearance from cover the raster's row px, on a grid
     # ANISOTROPY_CLEARANCE_REFINE times finer than the src px
@@ -100,8 +108,8 @@ def test_square_degree_pixels_are_read_as_square_ground_pixels(tmp_path, mask):
     net = np.zeros((info.height // 2, info.width // 2), bool)
     clear = grid_source_rows(info, None, 2.0, net, net, None)
     assert clear.src.shape == (info.height * m, info.width * m) and clear.ratio == 2.0 * m
-    fine_rows = np.floor((np.arange(info.height * m) + 0.5) / m * sy).astype(int)
-    fine_cols = np.floor((np.arange(info.width * m) + 0.5) / m * sx).astype(int)
+    fine_rows = np.minimum(np.floor((np.arange(info.height * m) + 0.5) / m * sy).astype(int), wide.shape[0] - 1)
+    fine_cols = np.minimum(np.floor((np.arange(info.width * m) + 0.5) / m * sx).astype(int), wide.shape[1] - 1)
     assert (clear.src >= (wide[fine_rows][:, fine_cols] > 0)).all()  # every raster row px covered
 
 
@@ -192,9 +200,10 @@ def test_the_vehicle_cover_of_stretched_px_covers_the_raster_px_once(tmp_path, r
 
 def test_a_grey_band_with_an_alpha_band_plans_as_nodata(tmp_path, mask):
     """``gdalwarp -dstalpha`` writes the mask with an alpha band: the alpha says which px are
-    mapped (2 bands were refused as "not a single-band mask")."""
+    mapped (2 bands were refused as "not a single-band mask"), and the values under alpha 0 are
+    not the mask's (a fill of 255 there made it "3 distinct values")."""
     pad = 30
-    framed = np.zeros((mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad), np.uint8)
+    framed = np.full((mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad), 255, np.uint8)
     framed[pad:-pad, pad:-pad] = mask
     alpha = np.zeros_like(framed)
     alpha[pad:-pad, pad:-pad] = 255

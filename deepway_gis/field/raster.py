@@ -290,7 +290,9 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         kx, ky = gsd_x / g, gsd_y / g  # virtual px per raster px
         raster_shape = (height, width)
         stretch = (1.0 / kx, 1.0 / ky)
-        width, height = max(1, math.floor(width * kx + 1e-6)), max(1, math.floor(height * ky + 1e-6))
+        # rounded up: the last raster row and column keep a virtual px's centre (the virtual
+        # grid reaches past the raster by less than one px, read as its last px)
+        width, height = max(1, math.ceil(width * kx - 1e-6)), max(1, math.ceil(height * ky - 1e-6))
         transform = transform @ Affine.scale(stretch[0], stretch[1])
         jac = jac * np.array([stretch[0], stretch[1]])[None, :]
         pixel_note = (f"pixels {gsd_x:.4g} x {gsd_y:.4g} m on the ground (not square); read as {g:.4g} m squares, "
@@ -349,6 +351,8 @@ def mask_values(path: Path, ds, threshold: float | None, rows_value: float | Non
     valid = np.ones(data.shape, bool) if not np.issubdtype(data.dtype, np.floating) else ~np.isnan(data)
     if ds.nodata is not None and not math.isnan(ds.nodata):
         valid &= data != ds.nodata
+    if MaskFlags.per_dataset in ds.mask_flag_enums[0]:  # an alpha or internal mask band
+        valid &= ds.read_masks(1, out_shape=shape, resampling=Resampling.nearest) > 0
     values = _distinct(data[valid] if not valid.all() else data.ravel())
     shown = ", ".join(f"{v:g}" for v in values[:MAX_CLASSES])
     if rows_value is not None:
@@ -690,6 +694,7 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
     shape = sample_shape(info)
     sampled = shape != (info.height, info.width)
     n_valid = n_occ = 0
+    total = shape[0] * shape[1]
     try:
         with _open(path) as ds:
             if sampled:
@@ -701,6 +706,7 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
                 n_valid, n_occ = int(v.sum()), int(o.sum())
             elif (full := _full_classified(info)) is not None:
                 n_valid, n_occ = int(np.count_nonzero(full[1])), int(np.count_nonzero(full[0]))
+                total = full[1].size  # the raster's own px (not the virtual grid's, if stretched)
             else:
                 rows_per_strip = max(1, STRIP_PIXELS // info.width)
                 for s0 in range(0, info.height, rows_per_strip):
@@ -710,7 +716,6 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
                     n_occ += int(o.sum())
     except RasterioError as exc:
         raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
-    total = shape[0] * shape[1]
     if n_valid == 0:
         raise _fail(path, "has no valid pixels (every pixel is nodata or NaN)")
     zero, nonzero = ("non-zero", "zero") if info.invert else ("zero", "non-zero")

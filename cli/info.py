@@ -44,6 +44,7 @@ def _describe(path: Path, invert: bool) -> dict:
         "fractions_sampled": occ.sampled,
         "occupied_means": "zero" if invert else "non-zero",
         "row_spacing_px": rs.spacing_px,
+        "row_spacing_px_square_grid": info.raster_shape is not None,  # px of the virtual grid
         "row_spacing_m": scale.row_spacing_m(info, rs),
         "row_angle_deg": math.degrees(rs.angle),
         "row_spacing_quality": rs.quality,
@@ -75,7 +76,8 @@ def _print(d: dict) -> None:
         f"  nodata      {nodata}; valid {d['valid_fraction']:.1%} of the pixels{sampled}",
         f"  occupied    {d['occupied_fraction']:.1%} of the valid pixels ({d['occupied_means']} = occupied)",
         (
-            f"  row spacing {d['row_spacing_px']:.2f} px = {d['row_spacing_m']:.3g} m, rows at "
+            f"  row spacing {d['row_spacing_px']:.2f} px{' (square px, as read)' if d['row_spacing_px_square_grid'] else ''}"
+            f" = {d['row_spacing_m']:.3g} m, rows at "
             f"{d['row_angle_deg']:.1f} deg from +x (clockwise), regularity {d['row_spacing_quality']:.2f}"
         ),
     ]

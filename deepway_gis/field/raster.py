@@ -10,7 +10,6 @@ Every problem with the input is an ``InputError`` with one line that names the f
 
 from __future__ import annotations
 
-import contextlib
 import math
 import warnings
 from contextlib import contextmanager
@@ -466,14 +465,16 @@ def _full_classified(info: FieldInfo):
 
 
 @contextmanager
-def _strips(info: FieldInfo):
+def _strips(info: FieldInfo, own_px: bool = False):
     """A function window -> (occupied, valid) of that window of band 1 (fresh arrays): slices
     of ``_full_classified`` for a small raster, else read from the open file (on the virtual
-    grid of square px for a raster whose px are not: ``_read_classified``)."""
+    grid of square px for a raster whose px are not: ``_read_classified``; with ``own_px``,
+    windows of the raster's own px, as they are)."""
+    stretched = info.raster_shape is not None and not own_px
     full = _full_classified(info)
     if full is not None:
         def cut(w: Window):
-            if info.raster_shape is not None:
+            if stretched:
                 rows, cols = _raster_index(info, w)
                 return full[0][rows][:, cols], full[1][rows][:, cols]
             rows = slice(int(w.row_off), int(w.row_off) + int(w.height))
@@ -483,7 +484,10 @@ def _strips(info: FieldInfo):
         yield cut
         return
     with _open(Path(info.path)) as ds:
-        yield lambda w: _read_classified(ds, info, w)
+        if stretched:
+            yield lambda w: _read_classified(ds, info, w)
+        else:
+            yield lambda w: _classify(ds, ds.read(1, window=w), w, info)
 
 
 def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[int, int] | None = None,
@@ -577,58 +581,27 @@ def read_mask_cover(info: FieldInfo, window: Window | None, out_shape: tuple[int
     win = Window(0, 0, info.width, info.height) if window is None else window
     col_off, row_off = int(win.col_off), int(win.row_off)
     width, height = int(win.width), int(win.height)
-    if info.raster_shape is not None:  # px not square on the ground: the raster's own px covered
-        return _raster_cover(info, col_off, row_off, width, height, out_shape, ratio)
+    # the src px read and covered, or, for a raster whose px are not square on the ground, the
+    # raster's own px under the window (the virtual grid's px cover them already: covering
+    # those would widen the rows twice): src px [c * ratio, (c + 1) * ratio) of the window is
+    # raster px [x0 + c * ratio * sx, ...)
+    (sx, sy), stretched = info.stretch, info.raster_shape is not None
+    c0, r0, origin, extent = col_off, row_off, (0.0, 0.0), (height, width)
+    if stretched:
+        (h_r, w_r), y0, x0 = info.raster_shape, row_off * sy, col_off * sx
+        r0, c0 = min(h_r - 1, max(0, math.floor(y0))), min(w_r - 1, max(0, math.floor(x0)))
+        origin = (y0 - r0, x0 - c0)
+        # (past the window's last output px, which reaches under ratio src px beyond it)
+        extent = (min(h_r - r0, math.ceil(origin[0] + (height + ratio) * sy) + 1),
+                  min(w_r - c0, math.ceil(origin[1] + (width + ratio) * sx) + 1))
     try:
-        with _strips(info) as classified:
+        with _strips(info, own_px=True) as classified:
             def read(s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
-                return classified(Window(col_off, row_off + s0, width, s1 - s0))
+                return classified(Window(c0, r0 + s0, extent[1], s1 - s0))
 
-            return _cover(read, height, width, out_shape, ratio)
+            return _cover(read, height, width, out_shape, ratio, (sy, sx), origin, extent)
     except RasterioError as exc:
         raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
-
-
-def _raster_cover(info: FieldInfo, col_off: int, row_off: int, width: int, height: int,
-                  out_shape: tuple[int, int], ratio: float) -> tuple[np.ndarray, np.ndarray]:
-    """``read_mask_cover`` of a raster whose px are not square on the ground
-    (``FieldInfo.stretch``): each output px covers the raster px its square overlaps (src px
-    [c * ratio, (c + 1) * ratio) of the window is raster px [x0 + c * ratio * sx, ...)), not
-    the virtual grid's, which cover them already (two coverings would widen the rows twice)."""
-    path = Path(info.path)
-    (sx, sy), (h_r, w_r) = info.stretch, info.raster_shape
-    out_h, out_w = int(out_shape[0]), int(out_shape[1])
-    rows = np.zeros((out_h, out_w), bool)
-    valid = np.zeros((out_h, out_w), bool)
-    n_h = min(out_h, max(0, math.ceil(height / ratio)))
-    n_w = min(out_w, max(0, math.ceil(width / ratio)))
-    y0, x0 = row_off * sy, col_off * sx  # the window's corner in raster px (continuous)
-    r0, c0 = min(h_r - 1, max(0, math.floor(y0))), min(w_r - 1, max(0, math.floor(x0)))
-    if n_h == 0 or n_w == 0:
-        return rows, valid
-    rlo, rhi = _cover_ranges(h_r - r0, ratio * sy, n_h, y0 - r0)
-    clo, chi = _cover_ranges(w_r - c0, ratio * sx, n_w, x0 - c0)
-    c1 = int(chi[-1]) + 1
-    per_strip = max(1, int(STRIP_PIXELS // max(1, c1) / max(ratio * sy, 1.0)))
-    full = _full_classified(info)
-    try:
-        with contextlib.ExitStack() as stack:
-            ds = None if full is not None else stack.enter_context(_open(path))
-            for k0 in range(0, n_h, per_strip):
-                k1 = min(n_h, k0 + per_strip)
-                s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1
-                if full is not None:
-                    o, v = full[0][r0 + s0:r0 + s1, c0:c0 + c1], full[1][r0 + s0:r0 + s1, c0:c0 + c1]
-                else:
-                    strip = Window(c0, r0 + s0, c1, s1 - s0)
-                    o, v = _classify(ds, ds.read(1, window=strip), strip, info)
-                o = o & v
-                o = _or_ranges(_or_ranges(o, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
-                bad = _or_ranges(_or_ranges(~v, 1, clo, chi), 0, rlo[k0:k1] - s0, rhi[k0:k1] - s0)
-                rows[k0:k1, :n_w], valid[k0:k1, :n_w] = o, ~bad
-    except RasterioError as exc:
-        raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
-    return rows, valid
 
 
 def mask_cover(occupied: np.ndarray, valid: np.ndarray | None, out_shape: tuple[int, int],
@@ -646,11 +619,16 @@ def mask_cover(occupied: np.ndarray, valid: np.ndarray | None, out_shape: tuple[
     return _cover(read, height, width, out_shape, ratio)
 
 
-def _cover(read, height: int, width: int, out_shape: tuple[int, int],
-           ratio: float) -> tuple[np.ndarray, np.ndarray]:
-    """The covering of ``read_mask_cover`` for a src grid of height x width px whose
-    (occupied, valid) rows s0 .. s1 - 1 ``read(s0, s1)`` gives."""
+def _cover(read, height: int, width: int, out_shape: tuple[int, int], ratio: float,
+           stretch: tuple[float, float] = (1.0, 1.0), origin: tuple[float, float] = (0.0, 0.0),
+           extent: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The covering of ``read_mask_cover`` for a src grid of height x width px, read from an
+    input grid whose (occupied, valid) rows s0 .. s1 - 1 ``read(s0, s1)`` gives: the src grid
+    itself, or (``stretch``, (y, x) input px per src px; ``origin``, the window's corner in
+    input px; ``extent``, the input's (rows, cols)) the raster's own px under it."""
     out_h, out_w = int(out_shape[0]), int(out_shape[1])
+    (ky, kx), (oy, ox) = stretch, origin
+    in_h, in_w = (height, width) if extent is None else extent
     # output pixels that start inside the window (the rest overlap nothing)
     n_h = min(out_h, max(0, math.ceil(height / ratio)))
     n_w = min(out_w, max(0, math.ceil(width / ratio)))
@@ -658,9 +636,9 @@ def _cover(read, height: int, width: int, out_shape: tuple[int, int],
     valid = np.zeros((out_h, out_w), bool)
     if n_h == 0 or n_w == 0:
         return rows, valid
-    rlo, rhi = _cover_ranges(height, ratio, n_h)
-    clo, chi = _cover_ranges(width, ratio, n_w)
-    per_strip = max(1, int(STRIP_PIXELS // max(1, width) / max(ratio, 1.0)))  # output rows at once
+    rlo, rhi = _cover_ranges(in_h, ratio * ky, n_h, oy)
+    clo, chi = _cover_ranges(in_w, ratio * kx, n_w, ox)
+    per_strip = max(1, int(STRIP_PIXELS // max(1, in_w) / max(ratio * ky, 1.0)))  # output rows at once
     for k0 in range(0, n_h, per_strip):
         k1 = min(n_h, k0 + per_strip)
         s0, s1 = int(rlo[k0]), int(rhi[k1 - 1]) + 1

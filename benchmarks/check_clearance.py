@@ -31,6 +31,26 @@ def metres_per_px(ds) -> tuple[float, float]:
     return float(ds.res[0]), float(ds.res[1])
 
 
+def distances_m(rows: np.ndarray, p: np.ndarray, res: tuple[float, float], within_m: float) -> np.ndarray:
+    """(N,) ground metres from each point p (N, 2) (x, y raster px, continuous) to the nearest
+    True pixel's rectangle of ``rows`` (res: metres per px along x and y), exactly where one
+    lies within ``within_m`` (inf where none does)."""
+    mx, my = res
+    reach = int(math.ceil(within_m / min(res))) + 2
+    best = np.full(len(p), np.inf)
+    cx, cy = np.floor(p[:, 0]).astype(int), np.floor(p[:, 1]).astype(int)
+    for oy in range(-reach, reach + 1):
+        for ox in range(-reach, reach + 1):
+            ix, iy = cx + ox, cy + oy
+            inside = (ix >= 0) & (iy >= 0) & (ix < rows.shape[1]) & (iy < rows.shape[0])
+            hit = np.zeros(len(p), bool)
+            hit[inside] = rows[iy[inside], ix[inside]]
+            dx = np.maximum(np.maximum(ix - p[:, 0], p[:, 0] - ix - 1), 0)
+            dy = np.maximum(np.maximum(iy - p[:, 1], p[:, 1] - iy - 1), 0)
+            best = np.where(hit, np.minimum(best, np.hypot(dx * mx, dy * my)), best)
+    return best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("field")
@@ -55,20 +75,7 @@ def main(argv=None) -> int:
             c, r = inv * (xy[:, 0], xy[:, 1])
             pts.append(np.stack([c, r], axis=1))
     p = np.concatenate(pts)
-    mx, my = res
-    reach = int(math.ceil(args.clearance / min(res))) + 2
-    best = np.full(len(p), np.inf)
-    cx, cy = np.floor(p[:, 0]).astype(int), np.floor(p[:, 1]).astype(int)
-    for oy in range(-reach, reach + 1):
-        for ox in range(-reach, reach + 1):
-            ix, iy = cx + ox, cy + oy
-            inside = (ix >= 0) & (iy >= 0) & (ix < rows.shape[1]) & (iy < rows.shape[0])
-            hit = np.zeros(len(p), bool)
-            hit[inside] = rows[iy[inside], ix[inside]]
-            dx = np.maximum(np.maximum(ix - p[:, 0], p[:, 0] - ix - 1), 0)
-            dy = np.maximum(np.maximum(iy - p[:, 1], p[:, 1] - iy - 1), 0)
-            best = np.where(hit, np.minimum(best, np.hypot(dx * mx, dy * my)), best)
-    d = best
+    d = distances_m(rows, p, res, args.clearance)
     print(f"{args.plan}: minimum distance to the rows' pixel edges {d.min():.4f} m over {len(p)} samples; "
           f"closer than {args.clearance} m: {np.mean(d < args.clearance):.5f} of them")
     return 0 if d.min() >= args.clearance else 1

@@ -7,6 +7,8 @@ virtual grid of square ones: the spacing in metres and the plan match the UTM fi
 """
 
 import math
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -137,32 +139,18 @@ def test_square_degree_pixels_give_the_utm_spacing_and_plan(tmp_path, mask):
 
 def _clearance_m(path, lonlat) -> float:
     """The least ground distance (m) from the path (lon, lat vertices, sampled finely) to a row
-    px's rectangle of the raster at ``path``, with the px's own size along x and y."""
-    from pyproj import Geod
+    px's rectangle of the raster at ``path``, with the px's own size along x and y (by
+    ``benchmarks/check_clearance.py``'s brute force, which knows nothing of deepway)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from check_clearance import distances_m, metres_per_px  # (benchmarks/ is not installed)
 
     with rasterio.open(path) as ds:
-        rows, transform = ds.read(1) > 0, ds.transform
-    lon, lat = transform * (rows.shape[1] / 2, rows.shape[0] / 2)
-    geod = Geod(ellps="WGS84")
-    mx = geod.inv(lon, lat, lon + transform.a, lat)[2]
-    my = geod.inv(lon, lat, lon, lat - transform.e)[2]
+        rows, transform, res = ds.read(1) > 0, ds.transform, metres_per_px(ds)
     px = np.column_stack(~transform * (lonlat[:, 0], lonlat[:, 1]))
     seg = np.diff(px, axis=0)
     n = np.maximum(1, np.ceil(np.abs(seg).max(axis=1) * 10).astype(int))
     pts = np.concatenate([px[i] + np.outer(np.arange(k) / k, seg[i]) for i, k in enumerate(n)] + [px[-1:]])
-    reach = int(math.ceil(1.0 / min(mx, my))) + 2
-    best = np.full(len(pts), np.inf)
-    cx, cy = np.floor(pts[:, 0]).astype(int), np.floor(pts[:, 1]).astype(int)
-    for oy in range(-reach, reach + 1):
-        for ox in range(-reach, reach + 1):
-            ix, iy = cx + ox, cy + oy
-            inside = (ix >= 0) & (iy >= 0) & (ix < rows.shape[1]) & (iy < rows.shape[0])
-            hit = np.zeros(len(pts), bool)
-            hit[inside] = rows[iy[inside], ix[inside]]
-            dx = np.maximum(np.maximum(ix - pts[:, 0], pts[:, 0] - ix - 1), 0) * mx
-            dy = np.maximum(np.maximum(iy - pts[:, 1], pts[:, 1] - iy - 1), 0) * my
-            best = np.where(hit, np.minimum(best, np.hypot(dx, dy)), best)
-    return float(best.min())
+    return float(distances_m(rows, pts, res, 1.0).min())
 
 
 @pytest.mark.parametrize("ratio", [0.3, 0.5, 1.0, 1.7])

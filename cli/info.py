@@ -37,6 +37,8 @@ def _describe(path: Path, invert: bool) -> dict:
         "gsd_x_m": info.gsd_x,
         "gsd_y_m": info.gsd_y,
         "gsd_note": info.gsd_note,
+        # a mirrored raster (south-up) is read with its rows in reverse (``FieldInfo.flip_rows``)
+        "rows_read_in_reverse": info.flip_rows,
         "centre_lonlat": list(info.centre_lonlat),
         "nodata": info.nodata,
         "valid_fraction": occ.valid_fraction,
@@ -72,6 +74,8 @@ def _print(d: dict) -> None:
     ]
     if d["gsd_note"]:
         lines.append(f"              {d['gsd_note']}")
+    if d["rows_read_in_reverse"]:
+        lines.append("              mirrored on the ground (south-up): its rows are read in reverse, as seen from above")
     lines += [
         f"  nodata      {nodata}; valid {d['valid_fraction']:.1%} of the pixels{sampled}",
         f"  occupied    {d['occupied_fraction']:.1%} of the valid pixels ({d['occupied_means']} = occupied)",

@@ -152,7 +152,10 @@ class FieldInfo:
     of square ground px over the same extent (``field.raster`` reads it; ``transform``,
     ``width``, ``height`` and ``ground_jacobian`` are the virtual grid's, ``gsd_x`` and
     ``gsd_y`` the raster's own); (1, 1) else. raster_shape: the raster's own (height, width),
-    None when it has no stretch.
+    None when it has no stretch. flip_rows: the raster is mirrored on the ground (south-up, a
+    geotransform of positive determinant in east/north): its rows are read in reverse (src
+    row r is the file's row height - 1 - r; ``transform`` says so), so that every field is seen
+    as from above.
     """
 
     path: str
@@ -177,6 +180,7 @@ class FieldInfo:
     values_note: str | None = None
     stretch: tuple[float, float] = (1.0, 1.0)
     raster_shape: tuple[int, int] | None = None
+    flip_rows: bool = False
 
     def metres_per_px(self, angle: float) -> float:
         """Ground metres of one src px step in direction ``angle`` (radians from +x, y down)."""

@@ -223,3 +223,52 @@ def test_two_bands_without_alpha_are_still_refused(tmp_path, mask):
         dst.write(np.stack([mask, mask]).astype(np.uint8))
     with pytest.raises(InputError, match="single-band occupancy mask; two.tif has 2 bands"):
         open_field(path)
+
+
+def _south_up(data, transform):
+    """The same ground in a raster whose rows run north (positive N-S pixel size): the rows
+    in reverse, the geotransform mirrored to match."""
+    return data[::-1], transform @ Affine(1, 0, 0, 0, -1, data.shape[0])
+
+
+def test_a_south_up_raster_plans_as_the_north_up_one(tmp_path, mask):
+    """The network is not mirror-symmetric (a south-up copy of the dev set planned 6 lanes
+    fewer): a mirrored raster is read with its rows in reverse, and plans the same path."""
+    north = from_origin(500_000, 5_000_000, GSD, GSD)
+    utm = _write(tmp_path / "north.tif", mask, "EPSG:32632", north)
+    flipped, south = _south_up(mask, north)
+    assert south.e > 0
+    up = _write(tmp_path / "south.tif", flipped, "EPSG:32632", south)
+    info = open_field(up)
+    assert info.flip_rows and not open_field(utm).flip_rows
+    np.testing.assert_allclose(tuple(info.transform), tuple(north), atol=1e-6)
+    occ, _ = read_mask(info)
+    np.testing.assert_array_equal(occ, mask > 0)
+    a, b = _plan(utm), _plan(up)
+    assert a.planned.lanes_planned == a.planned.lanes_total > 5
+    assert (b.planned.lanes_total, b.planned.lanes_planned) == (a.planned.lanes_total, a.planned.lanes_planned)
+    np.testing.assert_allclose(b.plan.path_lonlat, a.plan.path_lonlat, atol=1e-9)
+
+
+@pytest.mark.parametrize("cached", [True, False])
+def test_a_south_up_raster_reads_the_north_up_windows(tmp_path, mask, monkeypatch, cached):
+    """Windows, shrinking reads and the covers of a mirrored raster, from the whole-raster
+    cache or from the file, are those of the north-up raster; also with square-degree px."""
+    from deepway_gis.field import raster
+
+    if not cached:
+        monkeypatch.setattr(raster, "FULL_CACHE_PX", 0)
+    wide, deg = _square_degrees(mask, 50.0)
+    for name, data, crs, transform in (("utm", mask, "EPSG:32632", from_origin(500_000, 5_000_000, GSD, GSD)),
+                                       ("deg", wide, "EPSG:4326", deg)):
+        raster._FULL.clear()
+        north = open_field(_write(tmp_path / f"{name}_n.tif", data, crs, transform))
+        flipped, mirrored = _south_up(data, transform)
+        south = open_field(_write(tmp_path / f"{name}_s.tif", flipped, crs, mirrored))
+        assert south.flip_rows and (south.width, south.height) == (north.width, north.height)
+        for window, ratio in ((None, None), (Window(37, 51, 120, 90), None), (None, 2.6), (Window(10, 200, 150, 99), 1.7)):
+            for a, b in zip(read_mask(north, window, ratio=ratio), read_mask(south, window, ratio=ratio)):
+                np.testing.assert_array_equal(a, b)
+        shape = (north.height // 3, north.width // 3)
+        for a, b in zip(raster.read_mask_cover(north, None, shape, 3.0), raster.read_mask_cover(south, None, shape, 3.0)):
+            np.testing.assert_array_equal(a, b)

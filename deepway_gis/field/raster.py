@@ -269,6 +269,14 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
 
     centre = np.array([width / 2.0, height / 2.0])
     jac = _ground_jacobian(transform, crs, centre)
+    # a mirrored raster (south-up: rows run north, or any geotransform of positive
+    # determinant on the ground) is read with its rows in reverse, so the network and the
+    # planner see the field as from above, as in a north-up raster of the same ground (the
+    # network is not mirror-symmetric: a south-up copy planned 6 of 443 lanes fewer)
+    flip_rows = bool(jac[0, 0] * jac[1, 1] - jac[0, 1] * jac[1, 0] > 0.0)
+    if flip_rows:
+        transform = transform @ Affine(1.0, 0.0, 0.0, 0.0, -1.0, float(height))
+        jac = jac * np.array([1.0, -1.0])[None, :]
     note = None
     if crs.is_projected:
         nominal = _nominal_jacobian(transform, crs)
@@ -317,6 +325,7 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         invert=invert,
         stretch=stretch,
         raster_shape=raster_shape,
+        flip_rows=flip_rows,
         **rule,
     )
 
@@ -406,6 +415,18 @@ def _classify(ds, data: np.ndarray, window: Window, info: FieldInfo) -> tuple[np
     return occupied, valid
 
 
+def _read_own(ds, info: FieldInfo, window: Window) -> tuple[np.ndarray, np.ndarray]:
+    """(occupied, valid) of ``window`` of the raster's own px (``_classify``), its rows in
+    reverse for a mirrored raster (``FieldInfo.flip_rows``: row r is the file's row
+    height - 1 - r)."""
+    if not info.flip_rows:
+        return _classify(ds, ds.read(1, window=window), window, info)
+    n = int(window.height)
+    flipped = Window(int(window.col_off), ds.height - int(window.row_off) - n, int(window.width), n)
+    o, v = _classify(ds, ds.read(1, window=flipped), flipped, info)
+    return np.ascontiguousarray(o[::-1]), np.ascontiguousarray(v[::-1])
+
+
 def _raster_index(info: FieldInfo, window: Window) -> tuple[np.ndarray, np.ndarray]:
     """The raster px under the centre of each src row and column of ``window`` when the
     raster's pixels are not square on the ground (``FieldInfo.stretch``): nearest neighbour."""
@@ -425,13 +446,13 @@ def _read_classified(ds, info: FieldInfo, window: Window) -> tuple[np.ndarray, n
     the raster px under each src px's centre; the clearance's rows cover the raster's own px
     instead, ``read_mask_cover``)."""
     if info.raster_shape is None:
-        return _classify(ds, ds.read(1, window=window), window, info)
+        return _read_own(ds, info, window)
     n_r, n_c = int(window.height), int(window.width)
     if n_r <= 0 or n_c <= 0:
         return np.zeros((max(n_r, 0), max(n_c, 0)), bool), np.zeros((max(n_r, 0), max(n_c, 0)), bool)
     rows, cols = _raster_index(info, window)
     src = Window(int(cols[0]), int(rows[0]), int(cols[-1] - cols[0]) + 1, int(rows[-1] - rows[0]) + 1)
-    o, v = _classify(ds, ds.read(1, window=src), src, info)
+    o, v = _read_own(ds, info, src)
     iy, ix = rows - rows[0], cols - cols[0]
     return o[iy][:, ix], v[iy][:, ix]
 
@@ -460,7 +481,7 @@ def _full_classified(info: FieldInfo):
         _FULL.clear()
         with _open(path) as ds:
             whole = Window(0, 0, w, h)
-            _FULL[key] = _classify(ds, ds.read(1, window=whole), whole, info)
+            _FULL[key] = _read_own(ds, info, whole)
     return _FULL[key]
 
 
@@ -487,7 +508,7 @@ def _strips(info: FieldInfo, own_px: bool = False):
         if stretched:
             yield lambda w: _read_classified(ds, info, w)
         else:
-            yield lambda w: _classify(ds, ds.read(1, window=w), w, info)
+            yield lambda w: _read_own(ds, info, w)
 
 
 def read_mask(info: FieldInfo, window: Window | None = None, out_shape: tuple[int, int] | None = None,

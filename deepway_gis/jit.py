@@ -73,6 +73,35 @@ def _register_locator() -> None:
     impl._locator_classes = [ShippedLocator, *impl._locator_classes]
 
 
+def in_background(fn, *args, **kwargs):
+    """Start ``fn(*args, **kwargs)`` in a thread; returns a function that waits for it
+    and returns its result (or raises its exception), once or many times. The kernels
+    release the GIL (``njit``), as OpenCV and numpy's array loops do: a grid built in the
+    background runs beside the network or the ordering on the other core."""
+    import threading
+
+    out: dict = {}
+
+    def run():
+        try:
+            out["value"] = fn(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 (re-raised in the caller's thread)
+            out["error"] = exc
+
+    # not a daemon: the interpreter waits for it before it shuts down (a daemon thread still in
+    # OpenCV's C++ when a Ctrl-C ends the run is unwound by force there, and the process aborts)
+    thread = threading.Thread(target=run, name=f"deepway-{getattr(fn, '__name__', 'job')}", daemon=False)
+    thread.start()
+
+    def result():
+        thread.join()
+        if "error" in out:
+            raise out["error"]
+        return out["value"]
+
+    return result
+
+
 KERNELS: dict = {}  # "module.name" -> dispatcher of every kernel defined with ``njit`` (modules imported)
 
 
@@ -82,7 +111,9 @@ def njit(fn=None, *, inline: bool = False):
     imported yet, so library users load the shipped kernels too; a program that imported numba
     before deepway keeps its own target, and deepway's kernels compile for it on first use.
     ``@njit(inline=True)``: numba inlines the kernel into the kernels that call it (a small
-    helper in a hot loop: no call, no reference counting of the arrays it is passed)."""
+    helper in a hot loop: no call, no reference counting of the arrays it is passed).
+    Every kernel releases the GIL (``nogil``): none touches a Python object, and
+    ``in_background`` runs them beside the main thread."""
     if fn is None:
         return lambda f: njit(f, inline=inline)
     import sys
@@ -92,6 +123,6 @@ def njit(fn=None, *, inline: bool = False):
     import numba
 
     _register_locator()
-    kernel = numba.njit(cache=True, inline="always" if inline else "never")(fn)
+    kernel = numba.njit(cache=True, nogil=True, inline="always" if inline else "never")(fn)
     KERNELS[f"{fn.__module__}.{fn.__name__}"] = kernel
     return kernel

@@ -77,7 +77,7 @@ def field_occupancy(info: FieldInfo, config: Config):
 
 def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
                  spacing_px: float | None = None, valid: np.ndarray | None = None,
-                 fine_rows=None, clear=None) -> VehiclePath:
+                 fine_rows=None, clear=None, prepared=None) -> VehiclePath:
     """Order and plan one field's detections (net px) as ``deepway plan`` does, for the vehicle
     ``config.robot`` (issue 17): every option in metres becomes net px through the field's
     ``scale``; ``spacing_px``: the row spacing in net px measured once for the field (None:
@@ -86,13 +86,31 @@ def plan_vehicle(mask: np.ndarray, detections: Detections, config: Config, scale
     (``vehicle_fine_rows``; None: measured on ``mask``); clear: the source raster's rows the
     grid planner keeps its clearance from, which the vehicle planner checks a straight lane
     against exactly when no sub-cells hold it (``grid_source_rows``; None: the mask's, and for
-    the vehicle planner the sub-cells alone).
+    the vehicle planner the sub-cells alone). prepared: the grid planner's ``prepare_grid_path``
+    of the same mask, scale, valid and clear, started before the detections were found.
     ``plan_field``, ``deepway evaluate`` and the benchmarks plan through this one function."""
     from .vehicle.coverage import plan_field_path
 
     if config.planner == "vehicle":
         return plan_field_path(mask, detections, config, scale.m_per_px, valid, spacing_px, fine_rows, clear)
-    return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid, clear)
+    return grid_vehicle_path(mask, detections, config, scale, spacing_px, valid, clear, prepared)
+
+
+def _grid_path_args(config: Config, scale: FieldScale, valid: np.ndarray | None) -> dict:
+    """The grid planner's clearance (net px) and obstacles (nodata) for ``plan.astar``."""
+    return {"clearance_px": scale.px(config.robot.clearance), "obstacles": None if valid is None else ~valid}
+
+
+def prepare_grid_path(mask: np.ndarray, config: Config, scale: FieldScale, valid: np.ndarray | None,
+                      clear, max_detections: int):
+    """Start building the grid planner's search grid and corridors for ``grid_vehicle_path``
+    (the same arguments) in the background (``plan.astar.prepare_path``): ``plan_field`` starts
+    them before the network runs, for at most ``max_detections`` detections
+    (``detection_cap``)."""
+    from .plan.astar import prepare_path
+
+    return prepare_path(mask, config, clear=clear, max_detections=max_detections,
+                        **_grid_path_args(config, scale, valid))
 
 
 SOURCE_ROWS_MAX_PX = 64_000_000  # a larger source is kept clear of on the net px grid instead
@@ -173,15 +191,15 @@ def _fine_rows(rows: np.ndarray, valid: np.ndarray, f: int, mask: np.ndarray, br
 
 def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,
                       spacing_px: float | None = None, valid: np.ndarray | None = None,
-                      clear=None) -> VehiclePath:
+                      clear=None, prepared=None) -> VehiclePath:
     """The "grid" planner (``plan.astar.plan_path``: A* on the rows grown by the robot's
     clearance; nodata, when ``valid`` is given, is an obstacle too) as a ``VehiclePath``: every
     waypoint is a kept vertex, each driven lane runs from its entry to its exit waypoint,
     nothing is driven in reverse."""
     from .plan.astar import plan_path
 
-    planned = plan_path(mask, detections, config, clearance_px=scale.px(config.robot.clearance),
-                        spacing_px=spacing_px, clear=clear, obstacles=None if valid is None else ~valid)
+    planned = plan_path(mask, detections, config, spacing_px=spacing_px, clear=clear, prepared=prepared,
+                        **_grid_path_args(config, scale, valid))
     xy, wp = planned.xy, planned.waypoints
     driven = np.isin(wp.lane, np.asarray(planned.driven, int))
     if not driven.all():
@@ -217,13 +235,18 @@ def plan_detections(mask: np.ndarray, detections: Detections, config: Config, sc
     return plan_vehicle(mask, detections, config, scale, spacing_px, fine_rows=fine_rows, clear=clear).planned()
 
 
+def detection_cap(shape: tuple[int, int], spacing_px: float, config: Config) -> int:
+    """The most detections ``cap_detections`` keeps on a net px grid of ``shape``."""
+    area = shape[0] * shape[1] / max(spacing_px, 1.0) ** 2
+    return max(config.min_detections_cap, int(config.max_detections_per_spacing2 * area))
+
+
 def cap_detections(det: Detections, shape: tuple[int, int], spacing_px: float,
                    config: Config) -> tuple[Detections, str | None]:
     """At most ``config.max_detections_per_spacing2`` detections per spacing_px^2 of a net px
     grid of ``shape`` (and never fewer than ``config.min_detections_cap``): the most
     confident, and a sentence saying so when some were dropped (else None)."""
-    area = shape[0] * shape[1] / max(spacing_px, 1.0) ** 2
-    cap = max(config.min_detections_cap, int(config.max_detections_per_spacing2 * area))
+    cap = detection_cap(shape, spacing_px, config)
     if len(det) <= cap:
         return det, None
     keep = np.sort(np.argsort(-det.conf, kind="stable")[:cap])
@@ -280,24 +303,31 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["bridge"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    scale = FieldScale.of(spacing, spacing_m, factor)
+    # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
+    # the vehicle's clearance is to the source raster's row pixel edges, not to the net px
+    # mask's (resampling moves them by up to a pixel)
+    clear = grid_source_rows(info, part, ratio, mask, bridged, valid)
+    # the grid planner's search grid and corridors need no detections: they are built in the
+    # background while the network runs (on the other core; the wait is counted in "plan")
+    prepared = (prepare_grid_path(bridged, config, scale, valid, clear, detection_cap(mask.shape, spacing_net, config))
+                if config.planner == "grid" else None)
+    seconds["plan"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     det = detect_tiled(detector, bridged, config, progress)
     det, too_many = cap_detections(det, mask.shape, spacing_net, config)
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    scale = FieldScale.of(spacing, spacing_m, factor)
-    # on the bridged mask: no lane is split at a gap, and the path never crosses a row through one
-    # the vehicle's clearance is to the source raster's row pixel edges, not to the net px
-    # mask's (resampling moves them by up to a pixel)
     fine_rows = (vehicle_fine_rows(info, part, ratio, mask, bridged, scale.m_per_px)
                  if config.planner == "vehicle" else None)
-    clear = grid_source_rows(info, part, ratio, mask, bridged, valid)
-    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear)
+    vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear, prepared)
     planned = vehicle.planned()
     planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],
                       waypoints=replace(planned.waypoints,
                                         ignored=[place_positions(n, info, grid) for n in planned.waypoints.ignored]))
-    seconds["plan"] = time.perf_counter() - t0
+    seconds["plan"] += time.perf_counter() - t0
     if progress:
         progress("plan", 1, 1)
 

@@ -61,6 +61,10 @@ class Detector:
         opts.intra_op_num_threads = threads or min(2, _cpu_count())
         opts.inter_op_num_threads = 1
         opts.log_severity_level = 3
+        # no busy-waiting of the pool's threads after a run: the grid planner's background
+        # work (``plan.astar.prepare_path``) and the main thread use the cores then (spinning,
+        # the planning stage of a satellite field took 0.097 s against 0.079, same detect)
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own untyped errors

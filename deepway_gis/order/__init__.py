@@ -14,15 +14,18 @@ ORDERINGS = ("corridors", "clusters")
 
 
 def order_detections(mask: np.ndarray, detections: Detections, config: Config,
-                     spacing_px: float | None = None) -> tuple[OrderedWaypoints, object]:
+                     spacing_px: float | None = None, corridors=None) -> tuple[OrderedWaypoints, object]:
     """The ordering ``config.ordering`` names (the one call every planner uses): "corridors"
     (``order.corridors.order_corridors``: lanes from the mask's free corridors, detections
     matched to their ends) or "clusters" (``order.lanes.order_field``: the paper's Hough angle,
-    DBSCAN and A/B groups). Returns the waypoints in driving order and the lanes' ``LaneMap``."""
+    DBSCAN and A/B groups). Returns the waypoints in driving order and the lanes' ``LaneMap``.
+    corridors: a function returning the mask's ``corridors.prepare_corridors`` (for at least
+    this many detections), or None: found here."""
     if config.ordering == "corridors":
         from .corridors import order_corridors
 
-        return order_corridors(mask, detections, config, spacing_px=spacing_px)
+        return order_corridors(mask, detections, config, spacing_px=spacing_px,
+                               prepared=None if corridors is None else corridors())
     from .lanes import order_field
 
     return order_field(mask, detections, config, spacing_px)

@@ -55,11 +55,13 @@ per second on this machine), and no per-node Python loop runs at run time.
 from __future__ import annotations
 
 import heapq
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import cached_property
 
 import cv2
 import numpy as np
-from ..jit import njit
+from ..jit import in_background, njit
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
@@ -221,6 +223,12 @@ class Grid:
         # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``; with
         # ``budget`` only: the grid planner's field grid, not the vehicle planner's windows)
         self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n)) if budget else np.iinfo(np.int64).max
+
+    def set_spacing(self, spacing: float) -> None:
+        """The row spacing (px) the step cost's centre line is found over (``cost``), when
+        it was not known as the grid was built (``prepare_path``: before the ordering)."""
+        self._centre = (self._centre[0], spacing)
+        self.__dict__.pop("cost", None)
 
     @cached_property
     def part_cells(self) -> np.ndarray:
@@ -469,6 +477,37 @@ def _compress(cells: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return cells[turn], (np.cumsum(turn) - 1)[keep]
 
 
+@dataclass(frozen=True)
+class PathPrep:
+    """What ``plan_path`` needs before the detections, started in the background
+    (``prepare_path``): ``grid`` and ``corridors`` return, when they are done, the search's
+    ``Grid`` and the ordering's ``order.corridors.prepare_corridors`` (None: the ordering
+    finds its own)."""
+
+    grid: Callable[[], Grid]
+    corridors: Callable[[], tuple] | None
+
+
+def prepare_path(mask: np.ndarray, config: Config = DEFAULT, clearance_px: float | None = None,
+                 clear: SourceRows | None = None, obstacles: np.ndarray | None = None,
+                 max_detections: int | None = None) -> PathPrep:
+    """Start building, in background threads, what ``plan_path`` (the same mask, config,
+    clearance, clear and obstacles) needs of the mask alone: the search grid (the rows grown
+    by the clearance, the moves that graze them: ``Grid``) and, with ``max_detections`` (at
+    least the number of detections the path will be planned through) and the corridors'
+    ordering, the corridors. ``deepway plan`` starts them before the network runs, and they
+    run beside it on the other core (the kernels release the GIL)."""
+    blocked = mask if obstacles is None else (mask | obstacles)
+    clearance = DEFAULT_CLEARANCE_PX if clearance_px is None else clearance_px
+    grid = in_background(Grid, blocked, clearance, config.centre_cost, DEFAULT_SPACING_PX, clear, budget=True)
+    corridors = None
+    if max_detections is not None and config.ordering == "corridors":
+        from ..order.corridors import prepare_corridors
+
+        corridors = in_background(prepare_corridors, mask, max_detections)
+    return PathPrep(grid, corridors)
+
+
 def plan_path(
     mask: np.ndarray,
     detections: Detections,
@@ -477,6 +516,7 @@ def plan_path(
     spacing_px: float | None = None,
     clear: SourceRows | None = None,
     obstacles: np.ndarray | None = None,
+    prepared: PathPrep | None = None,
 ) -> PlannedPath:
     """Order the detections (``config.ordering``: ``order.corridors.order_corridors`` or
     ``order.lanes.order_field``) and plan the path through them.
@@ -491,10 +531,16 @@ def plan_path(
     field: what is missing is listed in ``PlannedPath.left_out``. spacing_px: the row spacing
     in net px when measured already (``order.order_field``). clear: the source raster's rows
     the clearance is kept from instead of the mask's (``plan.smooth.SourceRows``).
+    prepared: ``prepare_path`` of the same arguments, started earlier; else the grid is built
+    in the background while the detections are ordered.
     """
-    waypoints, lanes = order_detections(mask, detections, config, spacing_px)
+    if prepared is None:
+        prepared = prepare_path(mask, config, clearance_px, clear, obstacles)
+    waypoints, lanes = order_detections(mask, detections, config, spacing_px, prepared.corridors)
+    grid = prepared.grid()
+    grid.set_spacing(DEFAULT_SPACING_PX if lanes is None else lanes.spacing)
     blocked = mask if obstacles is None else (mask | obstacles)
-    return plan_ordered(blocked, waypoints, config, clearance_px, lanes, clear)
+    return plan_ordered(blocked, waypoints, config, clearance_px, lanes, clear, grid=grid)
 
 
 def plan_ordered(
@@ -504,6 +550,7 @@ def plan_ordered(
     clearance_px: float | None = None,
     lanes: LaneMap | None = None,
     clear: SourceRows | None = None,
+    grid: Grid | None = None,
 ) -> PlannedPath:
     """Plan the path through waypoints already in driving order (same frame as the mask).
 
@@ -518,8 +565,9 @@ def plan_ordered(
     if len(waypoints) == 0:
         return PlannedPath(np.zeros((0, 2)), waypoints, 0, 0, notes or ["no waypoints"])
     clearance = DEFAULT_CLEARANCE_PX if clearance_px is None else clearance_px
-    grid = Grid(mask, clearance, config.centre_cost, DEFAULT_SPACING_PX if lanes is None else lanes.spacing,
-                clear, budget=True)
+    if grid is None:  # (``plan_path`` builds it in the background)
+        grid = Grid(mask, clearance, config.centre_cost, DEFAULT_SPACING_PX if lanes is None else lanes.spacing,
+                    clear, budget=True)
     xy = waypoints.xy
     pieces = []
     at = 0  # index of the waypoint the path has reached

@@ -22,6 +22,7 @@ from . import georef
 from .atomic import all_or_nothing
 from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
+from .jit import in_background
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
@@ -269,7 +270,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     from .field.raster import open_field, read_mask, resampled_length
     from .rows.blocks import part_row_spacing
     from .rows.gaps import bridge_gaps
-    from .rows.rowmap import row_map
+    from .rows.rowmap import map_rows, row_map
 
     seconds = {}
     t0 = time.perf_counter()
@@ -320,6 +321,10 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["detect"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    # the rows of the row map need no plan: traced in the background while the path is
+    # planned (the network is done; the grid planner's lane searches use one core)
+    spacing_rows = spacing.spacing_px * grid.scale
+    rows_mapped = in_background(map_rows, mask, config, spacing_rows) if lines else None
     fine_rows = (vehicle_fine_rows(info, part, ratio, mask, bridged, scale.m_per_px)
                  if config.planner == "vehicle" else None)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear, prepared)
@@ -344,10 +349,10 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         def along(lane: int):
             return known[lane] if 0 <= lane < len(known) else None
 
-        rm = row_map(mask, driven, config, spacing_px=spacing.spacing_px * grid.scale, corridors=bridged,
+        rm = row_map(mask, driven, config, spacing_px=spacing_rows, corridors=bridged,
                      left_out=[ends[:2] for _, ends, _ in planned.missed],
                      given=[along(int(lane)) for lane in driven.lane[0::2]],
-                     left_out_given=[along(int(lane)) for lane, _, _ in planned.missed])
+                     left_out_given=[along(int(lane)) for lane, _, _ in planned.missed], rows_mapped=rows_mapped)
         # each lane left out along its corridor where the row map traced it, else between its
         # ends (the left_out layer and the preview draw these)
         planned = replace(planned, missed=tuple((lane, ends if line is None else line, reason) for

@@ -470,10 +470,27 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     return out
 
 
+def map_rows(mask: np.ndarray, config: Config = DEFAULT, spacing_px: float | None = None) -> tuple | None:
+    """The part of ``row_map`` that needs the mask alone (``deepway plan`` builds it in the
+    background while the path is planned): (angle, spacing, directions, rows, row ids,
+    blocks, block areas), or None for a mask without a row direction."""
+    mask = np.asarray(mask, bool)
+    angle = row_angle(mask, config)
+    if angle is None:
+        return None
+    angle = (angle + np.pi / 2) % np.pi - np.pi / 2  # rows run towards +x (up when vertical)
+    from .spacing import measured_spacing_px  # rasterio: imported when needed
+
+    spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
+    dirs = RowDirections(mask, spacing)
+    rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
+    return angle, spacing, dirs, rows, row_ids, blocks, block_area
+
+
 def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
             spacing_px: float | None = None, corridors: np.ndarray | None = None,
             left_out: list | None = None, given: list | None = None,
-            left_out_given: list | None = None) -> RowMap:
+            left_out_given: list | None = None, rows_mapped=None) -> RowMap:
     """Rows, planned lanes and blocks of a mask (bool, True = row), all in its pixel frame.
 
     waypoints: the ordered waypoints the plan drives (consecutive pairs are lanes).
@@ -486,17 +503,13 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     corridors as the planned lanes' are (``RowMap.left_out_lines``; None where the line does not
     reach both ends within a row spacing). given, left_out_given: the corridors' centre lines
     of the lanes planned (per consecutive pair of ``waypoints``) and of those left out, or
-    None (``lane_lines``)."""
+    None (``lane_lines``). rows_mapped: a function returning ``map_rows`` of the same mask,
+    config and spacing_px (started earlier), or None: mapped here."""
     mask = np.asarray(mask, bool)
-    angle = row_angle(mask, config)
-    if angle is None:
+    mapped = map_rows(mask, config, spacing_px) if rows_mapped is None else rows_mapped()
+    if mapped is None:
         return RowMap([], [], float(spacing_px or DEFAULT_SPACING_PX), 0.0, np.zeros(1))
-    angle = (angle + np.pi / 2) % np.pi - np.pi / 2  # rows run towards +x (up when vertical)
-    from .spacing import measured_spacing_px  # rasterio: imported when needed
-
-    spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
-    dirs = RowDirections(mask, spacing)
-    rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
+    angle, spacing, dirs, rows, row_ids, blocks, block_area = mapped
     lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors, given)
     out_lines = []
     if left_out:

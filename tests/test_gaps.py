@@ -153,3 +153,28 @@ def test_a_gap_beside_a_row_touching_its_neighbour_is_bridged(gap, touch_at):
         m[61:72, 118 - touch_at] = True
     bridged = bridge_gaps(m, max_gap_px=18.0, spacing_px=14.0)
     assert bridged[58:61, 118 : 118 + gap].all()
+
+
+def test_a_bridge_lies_in_a_rows_line_not_beside_a_row_or_in_a_lane():
+    """What the closing adds between two tips is kept only where the gap lies in a row's line,
+    free across the rows on both sides: not a sliver beside a row, nor one along a lane (dev
+    img130 at 0.03 m/px: a notch of one row joined to the next row's side in a bend, which split
+    an L-shaped lane)."""
+    from deepway_gis.rows.gaps import _in_a_rows_line
+
+    mask = np.zeros((64, 200), bool)
+    for y in (20, 32, 44):  # rows 3 px wide, 12 px apart, along +x
+        mask[y - 1 : y + 2, 10:190] = True
+    gap = np.zeros_like(mask)
+    gap[31:34, 90:100] = True
+    mask &= ~gap  # a 10 px gap in the middle row
+    along = np.array([1.0, 0.0])
+    assert _in_a_rows_line(mask, gap, 0, 0, along, 12.0)
+    in_lane = np.zeros_like(mask)
+    in_lane[22:25, 60:120] = True  # along the lane between the first two rows, against the first
+    assert not _in_a_rows_line(mask, in_lane, 0, 0, along, 12.0)
+    beside = np.zeros_like(mask)
+    beside[46, 40:80] = True  # a sliver along the last row's outer edge (nothing beyond it)
+    assert not _in_a_rows_line(mask, beside, 0, 0, along, 12.0)
+    # the window's offset is honoured
+    assert _in_a_rows_line(mask, gap[20:50, 80:110], 20, 80, along, 12.0)

@@ -184,11 +184,39 @@ def _bridges(occ: np.ndarray, added: np.ndarray, reach: float, direction: _RowDi
                                              sign * s_dir, reach, disc)
                     tests += 1
             if tip[(a, -1.0)] and tip[(b, 1.0)]:
-                out[ya:yb, xa:xb] |= mine
+                if _in_a_rows_line(occ, mine, ya, xa, s_dir, reach):
+                    out[ya:yb, xa:xb] |= mine
                 break
             if tests >= MAX_TIP_TESTS:
                 break
     return out
+
+
+def _in_a_rows_line(occ: np.ndarray, mine: np.ndarray, ya: int, xa: int, s_dir: np.ndarray, reach: float) -> bool:
+    """Whether the piece ``mine`` (a bool window of the mask at row ya, column xa) lies in a
+    row's line: at least one of its px has free ground across the rows (along the normal to
+    ``s_dir``) for IN_LINE_FREE_SPACINGS of a spacing (``reach``) on both sides, as a gap
+    between two row tips has, its neighbouring rows a spacing away. A piece beside a row, or
+    in a lane between two (a bend's inside joined to a notch of the next row: dev img130 at
+    0.03 m/px, one L-shaped lane split in two), has a row nearer across on one side."""
+    h, w = occ.shape
+    ys, xs = np.nonzero(mine)
+    ys, xs = ys + ya, xs + xa
+    piece = np.zeros(occ.shape, bool)
+    piece[ys, xs] = True
+    nx, ny = -s_dir[1], s_dir[0]
+    need = IN_LINE_FREE_SPACINGS * reach
+    ok = np.ones(len(ys), bool)
+    for sign in (1.0, -1.0):
+        for d in range(1, math.ceil(need) + 1):
+            yy = np.round(ys + sign * d * ny).astype(np.int64)
+            xx = np.round(xs + sign * d * nx).astype(np.int64)
+            inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+            yc, xc = np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)
+            ok &= ~(inside & occ[yc, xc] & ~piece[yc, xc])
+            if not ok.any():
+                return False
+    return True
 
 
 def _is_tip(occ: np.ndarray, at: np.ndarray, cy: np.ndarray, cx: np.ndarray, u: np.ndarray, reach: float,
@@ -234,3 +262,6 @@ MAX_GAP_SLANT_DEG = 12.0
 # A row's tip may have this share of the row near it behind the place it is met (``_is_tip``):
 # a tip cut square, or ragged, has a few.
 MAX_BEHIND_SHARE = 0.15
+# A bridge lies in a row's line: some px of it has no row nearer across the rows than this
+# share of a spacing, on either side (``_in_a_rows_line``; a lane is about 0.6-0.8 of one)
+IN_LINE_FREE_SPACINGS = 0.3

@@ -270,6 +270,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     from .field.raster import open_field, read_mask, resampled_length
     from .rows.blocks import part_row_spacing
     from .rows.gaps import bridge_gaps
+    from .plan.astar import BACKGROUND_MAX_PX
     from .rows.rowmap import map_rows, row_map
 
     seconds = {}
@@ -324,10 +325,11 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     # the rows of the row map need no plan: traced in the background while the path is
     # planned (the network is done; the grid planner's lane searches use one core)
     spacing_rows = spacing.spacing_px * grid.scale
-    rows_mapped = in_background(map_rows, mask, config, spacing_rows) if lines else None
+    rows_mapped = in_background(map_rows, mask, config, spacing_rows) if lines and mask.size <= BACKGROUND_MAX_PX else None
     fine_rows = (vehicle_fine_rows(info, part, ratio, mask, bridged, scale.m_per_px)
                  if config.planner == "vehicle" else None)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear, prepared)
+    prepared = None  # its result holds the search grid: freed now, before the row map (memory)
     planned = vehicle.planned()
     planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],
                       waypoints=replace(planned.waypoints,
@@ -353,6 +355,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
                      left_out=[ends[:2] for _, ends, _ in planned.missed],
                      given=[along(int(lane)) for lane in driven.lane[0::2]],
                      left_out_given=[along(int(lane)) for lane, _, _ in planned.missed], rows_mapped=rows_mapped)
+        rows_mapped = None  # (its result holds the rows' directions)
         # each lane left out along its corridor where the row map traced it, else between its
         # ends (the left_out layer and the preview draw these)
         planned = replace(planned, missed=tuple((lane, ends if line is None else line, reason) for

@@ -55,3 +55,22 @@ def test_prepared_corridors_are_the_corridors_or_none_for_noise(field):
     noise = np.random.default_rng(0).random((300, 300)) < 0.3
     n, cs = prepare_corridors(noise, 10)
     assert cs is None and n > 8 * 10 + 256  # the ordering falls back to the clusters' without them
+
+
+def test_a_large_field_is_prepared_in_sequence(field, monkeypatch):
+    """Over BACKGROUND_MAX_PX net px nothing runs in the background (the grid beside the
+    network's buffers raised an 18.5 M px field's peak memory from 1.73 to 2.41 GB): the
+    grid is built when the plan asks for it, and the plan is the same."""
+    import deepway_gis.plan.astar as astar
+
+    mask, det = field
+    expected = plan_path(mask, det, DEFAULT, clearance_px=1.5)
+    monkeypatch.setattr(astar, "BACKGROUND_MAX_PX", mask.size - 1)
+
+    def no_thread(*args, **kwargs):
+        raise AssertionError("a thread was started")
+
+    monkeypatch.setattr(astar, "in_background", no_thread)
+    prepared = prepare_path(mask, DEFAULT, 1.5, max_detections=len(det))
+    assert prepared.corridors is None
+    _same(plan_path(mask, det, DEFAULT, clearance_px=1.5, prepared=prepared), expected)

@@ -488,6 +488,14 @@ class PathPrep:
     corridors: Callable[[], tuple] | None
 
 
+# Fields of at most this many net px are prepared in background threads (``prepare_path``);
+# larger ones in sequence, when first needed: beside the network's buffers, the grid and the
+# corridors raised the peak memory of an 18.5 M px one-block field from 1.73 to 2.41 GB
+# (/usr/bin/time -v, GeoPackage out), over the 2 GB that MAX_NET_PIXELS is sized for. A
+# satellite field is 0.3-0.6 M net px.
+BACKGROUND_MAX_PX = 4_000_000
+
+
 def prepare_path(mask: np.ndarray, config: Config = DEFAULT, clearance_px: float | None = None,
                  clear: SourceRows | None = None, obstacles: np.ndarray | None = None,
                  max_detections: int | None = None) -> PathPrep:
@@ -496,16 +504,32 @@ def prepare_path(mask: np.ndarray, config: Config = DEFAULT, clearance_px: float
     by the clearance, the moves that graze them: ``Grid``) and, with ``max_detections`` (at
     least the number of detections the path will be planned through) and the corridors'
     ordering, the corridors. ``deepway plan`` starts them before the network runs, and they
-    run beside it on the other core (the kernels release the GIL)."""
+    run beside it on the other core (the kernels release the GIL). A field over BACKGROUND_MAX_PX
+    is built in sequence instead, when ``plan_path`` asks for it."""
     blocked = mask if obstacles is None else (mask | obstacles)
     clearance = DEFAULT_CLEARANCE_PX if clearance_px is None else clearance_px
-    grid = in_background(Grid, blocked, clearance, config.centre_cost, DEFAULT_SPACING_PX, clear, budget=True)
+    args = (Grid, blocked, clearance, config.centre_cost, DEFAULT_SPACING_PX, clear)
+    if mask.size > BACKGROUND_MAX_PX:  # in sequence, when asked for (memory)
+        return PathPrep(_when_asked(*args, budget=True), None)
+    grid = in_background(*args, budget=True)
     corridors = None
     if max_detections is not None and config.ordering == "corridors":
         from ..order.corridors import prepare_corridors
 
         corridors = in_background(prepare_corridors, mask, max_detections)
     return PathPrep(grid, corridors)
+
+
+def _when_asked(fn, *args, **kwargs) -> Callable:
+    """``in_background``'s interface, computed in the caller's thread when first asked for."""
+    out = []
+
+    def result():
+        if not out:
+            out.append(fn(*args, **kwargs))
+        return out[0]
+
+    return result
 
 
 def plan_path(

@@ -13,7 +13,7 @@ sets' resolution) in these variants, then each variant's folder is planned as on
 - ``rot30``: UTM with a geotransform rotated 30 degrees (the same px);
 - ``southup``: UTM, rows of px stored south to north (positive y step; the image flipped);
 - ``nodata``: UTM with a 40 px border of nodata (255) round the mask;
-- ``up4``: UTM at 0.06 m/px (each px 4 x 4);
+- ``up4``, ``up8``: UTM at 0.06 and 0.03 m/px (each px 4 x 4, 8 x 8: a drone's resolution);
 - ``w4326``, ``w3857``, ``wutm33``, ``w3035``: the ``utm`` rasters warped (nearest, as
   ``gdalwarp`` does by default) to EPSG:4326 (square degrees: px 0.21 x 0.30 m), 3857, UTM 33N
   and the European LAEA.
@@ -41,12 +41,12 @@ from rasterio.transform import Affine
 from rasterio.warp import Resampling, calculate_default_transform, reproject
 
 M = 0.243
-VARIANTS = ("utm", "wgs84", "merc60", "ncft", "rot30", "southup", "nodata", "up4", "w4326", "w3857", "wutm33", "w3035")
+VARIANTS = ("utm", "wgs84", "merc60", "ncft", "rot30", "southup", "nodata", "up4", "up8", "w4326", "w3857", "wutm33", "w3035")
 WARPS = {"w4326": "EPSG:4326", "w3857": "EPSG:3857", "wutm33": "EPSG:32633", "w3035": "EPSG:3035"}
 
 
 def _write(path: Path, rows: np.ndarray, crs: str, transform: Affine, nodata=None) -> None:
-    profile = dict(driver="GTiff", width=rows.shape[1], height=rows.shape[0], count=1, dtype="uint8", crs=crs,
+    profile = dict(driver="GTiff", width=rows.shape[1], height=rows.shape[0], count=1, dtype="uint8", crs=crs, compress="deflate",
                    transform=transform)
     if nodata is not None:
         profile["nodata"] = nodata
@@ -75,7 +75,9 @@ def _variants(rows: np.ndarray) -> dict:
     framed = np.full((h + 80, w + 80), 255, np.uint8)
     framed[40:-40, 40:-40] = rows
     out["nodata"] = (framed, "EPSG:32632", Affine(M, 0, 500000 - 40 * M, 0, -M, 5000000 + 40 * M), 255)
-    out["up4"] = (np.repeat(np.repeat(rows, 4, 0), 4, 1), "EPSG:32632", Affine(M / 4, 0, 500000, 0, -M / 4, 5000000), None)
+    for k in (4, 8):
+        out[f"up{k}"] = (np.repeat(np.repeat(rows, k, 0), k, 1), "EPSG:32632", Affine(M / k, 0, 500000, 0, -M / k, 5000000),
+                         None)
     return out
 
 

@@ -51,10 +51,38 @@ def test_a_prepared_plan_is_the_sequential_one(field):
 def test_prepared_corridors_are_the_corridors_or_none_for_noise(field):
     mask, det = field
     n, cs = prepare_corridors(mask, len(det))
-    assert n > 0 and len(cs) == len(find_corridors(mask))
+    assert n > 0 and len(cs()) == len(find_corridors(mask))
+    n, cs = prepare_corridors(mask, len(det), start=in_background)
+    assert len(cs()) == len(find_corridors(mask))
     noise = np.random.default_rng(0).random((300, 300)) < 0.3
     n, cs = prepare_corridors(noise, 10)
     assert cs is None and n > 8 * 10 + 256  # the ordering falls back to the clusters' without them
+
+
+def test_more_detections_than_prepared_for_fall_back_without_error():
+    """A noisy mask prepared for fewer detections than it gets (no corridors prepared) is
+    ordered by the clusters' fallback, as without the preparation, and never raises."""
+    rng = np.random.default_rng(0)
+    noise = rng.random((300, 300)) < 0.3
+    det = Detections(rng.random((2000, 2)) * 300, np.ones(2000))
+    prepared = prepare_path(noise, DEFAULT, 1.0, max_detections=10)
+    assert prepared.corridors[1] is None
+    _same(plan_path(noise, det, DEFAULT, clearance_px=1.0, prepared=prepared),
+          plan_path(noise, det, DEFAULT, clearance_px=1.0))
+
+
+def test_no_waypoints_build_no_grid(monkeypatch):
+    """A mask without detections asks for no grid (over BACKGROUND_MAX_PX it was built in
+    sequence for nothing: 1.6 s on a 5.8 M px mask)."""
+    import deepway_gis.plan.astar as astar
+
+    mask = generate_field(seed=3, index=0, height=200, width=200).mask > 0
+    monkeypatch.setattr(astar, "BACKGROUND_MAX_PX", 1)
+    built = []
+    real = astar.Grid
+    monkeypatch.setattr(astar, "Grid", lambda *a, **k: built.append(1) or real(*a, **k))
+    out = plan_path(mask, Detections.empty(), DEFAULT, clearance_px=1.0)
+    assert len(out.xy) == 0 and built == []
 
 
 def test_a_large_field_is_prepared_in_sequence(field, monkeypatch):

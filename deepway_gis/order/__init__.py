@@ -19,13 +19,12 @@ def order_detections(mask: np.ndarray, detections: Detections, config: Config,
     (``order.corridors.order_corridors``: lanes from the mask's free corridors, detections
     matched to their ends) or "clusters" (``order.lanes.order_field``: the paper's Hough angle,
     DBSCAN and A/B groups). Returns the waypoints in driving order and the lanes' ``LaneMap``.
-    corridors: a function returning the mask's ``corridors.prepare_corridors`` (for at least
-    this many detections), or None: found here."""
+    corridors: the mask's ``corridors.prepare_corridors``, started already, or None: found
+    here."""
     if config.ordering == "corridors":
         from .corridors import order_corridors
 
-        return order_corridors(mask, detections, config, spacing_px=spacing_px,
-                               prepared=None if corridors is None else corridors())
+        return order_corridors(mask, detections, config, spacing_px=spacing_px, prepared=corridors)
     from .lanes import order_field
 
     return order_field(mask, detections, config, spacing_px)

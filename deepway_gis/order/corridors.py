@@ -32,6 +32,7 @@ a dynamic programme, blocks nearest first (see its docstring).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -844,23 +845,33 @@ MAX_CORRIDORS_PER_DETECTION = 2.0
 MAX_PIECES_PER_DETECTION = 8.0
 
 
-def prepare_corridors(mask: np.ndarray, max_detections: int,
-                      corridor_config: CorridorConfig = DEFAULT_CORRIDORS) -> tuple[int, Corridors | None]:
+def prepare_corridors(mask: np.ndarray, max_detections: int, corridor_config: CorridorConfig = DEFAULT_CORRIDORS,
+                      start: Callable | None = None) -> tuple[int, Callable | None]:
     """What ``order_corridors`` finds on the mask alone, before the detections: the rows'
-    connected pieces (8-connected) and the corridors (``find_corridors``); the corridors are
-    None when the pieces are too many for even ``max_detections`` detections (noise: the
-    ordering then falls back to the clusters' without them)."""
+    connected pieces (8-connected, counted here) and a function that returns the corridors
+    (``find_corridors``, started by ``start``, e.g. ``jit.in_background``; by default found
+    when first asked for); None when the pieces are too many for even ``max_detections``
+    detections (noise: the ordering falls back to the clusters' without them)."""
     import cv2
 
     mask = np.asarray(mask, bool)
     n_pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)[0] - 1
     if n_pieces > MAX_PIECES_PER_DETECTION * max_detections + 256:
         return n_pieces, None
-    return n_pieces, find_corridors(mask, corridor_config)
+    if start is not None:
+        return n_pieces, start(find_corridors, mask, corridor_config)
+    found = []
+
+    def corridors() -> Corridors:
+        if not found:
+            found.append(find_corridors(mask, corridor_config))
+        return found[0]
+
+    return n_pieces, corridors
 
 
 def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: CorridorConfig = DEFAULT_CORRIDORS,
-                    spacing_px: float | None = None, prepared: tuple[int, Corridors | None] | None = None):
+                    spacing_px: float | None = None, prepared: tuple[int, Callable | None] | None = None):
     """The ordering stage by corridors: lanes from the mask, ends from the detections (or
     the geometry), the route; what ``plan.astar.plan_ordered`` drives.
 
@@ -873,8 +884,8 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
     ordering (``order.lanes.order_field``), which reports what it cannot order. Spurious detections are one note in
     ``ignored`` (a count, no positions). spacing_px: the pipeline's row spacing (net px),
     for the fallback only (the corridors measure their own, locally). prepared: this mask's
-    ``prepare_corridors`` for at least ``len(detections)`` detections, found already (in the
-    background, while the network ran). Never raises on a strange field.
+    ``prepare_corridors``, started already (in the background, while the network ran). Never
+    raises on a strange field.
     """
     from ..config import DEFAULT
     from ..types import GROUP_A, GROUP_B, OrderedWaypoints
@@ -882,9 +893,10 @@ def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: 
 
     config = DEFAULT if config is None else config
     mask = np.asarray(mask, bool)
-    n_pieces, cs = prepare_corridors(mask, len(detections), corridor_config) if prepared is None else prepared
+    n_pieces, corridors = prepare_corridors(mask, len(detections), corridor_config) if prepared is None else prepared
     if n_pieces > MAX_PIECES_PER_DETECTION * len(detections) + 256:  # noise, not rows: see below
-        return order_field(mask, detections, config, spacing_px)
+        return order_field(mask, detections, config, spacing_px)  # (not waiting for prepared corridors)
+    cs = find_corridors(mask, corridor_config) if corridors is None else corridors()
     if len(cs) == 0 or len(cs) > MAX_CORRIDORS_PER_DETECTION * len(detections) + 64:
         # no corridor, or far more than the detections' lane ends could open (a noisy mask:
         # a JPEG-compressed 2000 px mask gives 6,228 corridors for 1,800 detections, and

@@ -480,12 +480,12 @@ def _compress(cells: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarr
 @dataclass(frozen=True)
 class PathPrep:
     """What ``plan_path`` needs before the detections, started in the background
-    (``prepare_path``): ``grid`` and ``corridors`` return, when they are done, the search's
-    ``Grid`` and the ordering's ``order.corridors.prepare_corridors`` (None: the ordering
+    (``prepare_path``): ``grid`` returns, when it is done, the search's ``Grid``;
+    ``corridors`` is the ordering's ``order.corridors.prepare_corridors`` (None: the ordering
     finds its own)."""
 
     grid: Callable[[], Grid]
-    corridors: Callable[[], tuple] | None
+    corridors: tuple | None
 
 
 # Fields of at most this many net px are prepared in background threads (``prepare_path``);
@@ -516,7 +516,7 @@ def prepare_path(mask: np.ndarray, config: Config = DEFAULT, clearance_px: float
     if max_detections is not None and config.ordering == "corridors":
         from ..order.corridors import prepare_corridors
 
-        corridors = in_background(prepare_corridors, mask, max_detections)
+        corridors = prepare_corridors(mask, max_detections, start=in_background)
     return PathPrep(grid, corridors)
 
 
@@ -561,8 +561,10 @@ def plan_path(
     if prepared is None:
         prepared = prepare_path(mask, config, clearance_px, clear, obstacles)
     waypoints, lanes = order_detections(mask, detections, config, spacing_px, prepared.corridors)
-    grid = prepared.grid()
-    grid.set_spacing(DEFAULT_SPACING_PX if lanes is None else lanes.spacing)
+    grid = None
+    if len(waypoints):  # (none: nothing to search, and no grid to wait for or build)
+        grid = prepared.grid()
+        grid.set_spacing(DEFAULT_SPACING_PX if lanes is None else lanes.spacing)
     blocked = mask if obstacles is None else (mask | obstacles)
     return plan_ordered(blocked, waypoints, config, clearance_px, lanes, clear, grid=grid)
 

@@ -208,7 +208,7 @@ def _in_a_rows_line(occ: np.ndarray, mine: np.ndarray, ya: int, xa: int, s_dir: 
     need = IN_LINE_FREE_SPACINGS * reach
     ok = np.ones(len(ys), bool)
     for sign in (1.0, -1.0):
-        for d in range(1, math.ceil(need) + 1):
+        for d in range(1, math.floor(need) + 1):  # the row px nearer than ``need`` across
             yy = np.round(ys + sign * d * ny).astype(np.int64)
             xx = np.round(xs + sign * d * nx).astype(np.int64)
             inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)

@@ -843,6 +843,12 @@ MAX_CORRIDORS_PER_DETECTION = 2.0
 # The same for the rows' connected pieces (a row with holes is a few pieces), checked before
 # the corridors are traced: the noisy mask above has 17,960 pieces for 1,800 detections.
 MAX_PIECES_PER_DETECTION = 8.0
+# Corridors are found in the background (``prepare_corridors``, before the detections are
+# known) only for up to this many pieces per detection the field may have (its cap) and 256:
+# a speckled mask (5,555 pieces, cap 715, 250 detections) falls back to the clusters' ordering,
+# and its corridors, traced for nothing beside the planning, slowed it 0.26 -> 0.99 s. Real
+# fields (183: satellite, dev, sample, generated with gaps) have at most 243 pieces.
+BACKGROUND_PIECES_PER_DETECTION = 1.0
 
 
 def prepare_corridors(mask: np.ndarray, max_detections: int, corridor_config: CorridorConfig = DEFAULT_CORRIDORS,
@@ -851,14 +857,15 @@ def prepare_corridors(mask: np.ndarray, max_detections: int, corridor_config: Co
     connected pieces (8-connected, counted here) and a function that returns the corridors
     (``find_corridors``, started by ``start``, e.g. ``jit.in_background``; by default found
     when first asked for); None when the pieces are too many for even ``max_detections``
-    detections (noise: the ordering falls back to the clusters' without them)."""
+    detections (noise: the ordering falls back to the clusters' without them). More pieces
+    than BACKGROUND_PIECES_PER_DETECTION per detection are not started in the background."""
     import cv2
 
     mask = np.asarray(mask, bool)
     n_pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)[0] - 1
     if n_pieces > MAX_PIECES_PER_DETECTION * max_detections + 256:
         return n_pieces, None
-    if start is not None:
+    if start is not None and n_pieces <= BACKGROUND_PIECES_PER_DETECTION * max_detections + 256:
         return n_pieces, start(find_corridors, mask, corridor_config)
     found = []
 

@@ -102,6 +102,19 @@ def in_background(fn, *args, **kwargs):
     return result
 
 
+def when_asked(fn, *args, **kwargs):
+    """``in_background``'s interface without the thread: ``fn(*args, **kwargs)`` computed in
+    the caller's thread the first time the returned function is called, then kept."""
+    out: list = []
+
+    def result():
+        if not out:
+            out.append(fn(*args, **kwargs))
+        return out[0]
+
+    return result
+
+
 KERNELS: dict = {}  # "module.name" -> dispatcher of every kernel defined with ``njit`` (modules imported)
 
 

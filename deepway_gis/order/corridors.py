@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from ..jit import njit
+from ..jit import njit, when_asked
 
 
 @dataclass(frozen=True)
@@ -865,16 +865,9 @@ def prepare_corridors(mask: np.ndarray, max_detections: int, corridor_config: Co
     n_pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)[0] - 1
     if n_pieces > MAX_PIECES_PER_DETECTION * max_detections + 256:
         return n_pieces, None
-    if start is not None and n_pieces <= BACKGROUND_PIECES_PER_DETECTION * max_detections + 256:
-        return n_pieces, start(find_corridors, mask, corridor_config)
-    found = []
-
-    def corridors() -> Corridors:
-        if not found:
-            found.append(find_corridors(mask, corridor_config))
-        return found[0]
-
-    return n_pieces, corridors
+    if start is None or n_pieces > BACKGROUND_PIECES_PER_DETECTION * max_detections + 256:
+        start = when_asked
+    return n_pieces, start(find_corridors, mask, corridor_config)
 
 
 def order_corridors(mask: np.ndarray, detections, config=None, corridor_config: CorridorConfig = DEFAULT_CORRIDORS,

@@ -61,7 +61,7 @@ from functools import cached_property
 
 import cv2
 import numpy as np
-from ..jit import in_background, njit
+from ..jit import in_background, njit, when_asked
 
 from ..config import DEFAULT, Config
 from ..rows.direction import DEFAULT_SPACING_PX
@@ -510,7 +510,7 @@ def prepare_path(mask: np.ndarray, config: Config = DEFAULT, clearance_px: float
     clearance = DEFAULT_CLEARANCE_PX if clearance_px is None else clearance_px
     args = (Grid, blocked, clearance, config.centre_cost, DEFAULT_SPACING_PX, clear)
     if mask.size > BACKGROUND_MAX_PX:  # in sequence, when asked for (memory)
-        return PathPrep(_when_asked(*args, budget=True), None)
+        return PathPrep(when_asked(*args, budget=True), None)
     grid = in_background(*args, budget=True)
     corridors = None
     if max_detections is not None and config.ordering == "corridors":
@@ -518,18 +518,6 @@ def prepare_path(mask: np.ndarray, config: Config = DEFAULT, clearance_px: float
 
         corridors = prepare_corridors(mask, max_detections, start=in_background)
     return PathPrep(grid, corridors)
-
-
-def _when_asked(fn, *args, **kwargs) -> Callable:
-    """``in_background``'s interface, computed in the caller's thread when first asked for."""
-    out = []
-
-    def result():
-        if not out:
-            out.append(fn(*args, **kwargs))
-        return out[0]
-
-    return result
 
 
 def plan_path(

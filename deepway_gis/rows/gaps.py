@@ -201,9 +201,7 @@ def _in_a_rows_line(occ: np.ndarray, mine: np.ndarray, ya: int, xa: int, s_dir: 
     0.03 m/px, one L-shaped lane split in two), has a row nearer across on one side."""
     h, w = occ.shape
     ys, xs = np.nonzero(mine)
-    ys, xs = ys + ya, xs + xa
-    piece = np.zeros(occ.shape, bool)
-    piece[ys, xs] = True
+    ys, xs = ys + ya, xs + xa  # (the piece's px are not in ``occ``: what the closing added)
     nx, ny = -s_dir[1], s_dir[0]
     need = IN_LINE_FREE_SPACINGS * reach
     ok = np.ones(len(ys), bool)
@@ -213,7 +211,7 @@ def _in_a_rows_line(occ: np.ndarray, mine: np.ndarray, ya: int, xa: int, s_dir: 
             xx = np.round(xs + sign * d * nx).astype(np.int64)
             inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
             yc, xc = np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)
-            ok &= ~(inside & occ[yc, xc] & ~piece[yc, xc])
+            ok &= ~(inside & occ[yc, xc])
             if not ok.any():
                 return False
     return True

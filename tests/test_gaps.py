@@ -178,3 +178,30 @@ def test_a_bridge_lies_in_a_rows_line_not_beside_a_row_or_in_a_lane():
     assert not _in_a_rows_line(mask, beside, 0, 0, along, 12.0)
     # the window's offset is honoured
     assert _in_a_rows_line(mask, gap[20:50, 80:110], 20, 80, along, 12.0)
+
+
+def test_the_compiled_tip_test_is_the_numpy_one():
+    """``_is_tip`` (a compiled flood fill) answers as ``_is_tip_numpy`` (OpenCV's labels) for
+    places at random on ragged random rows, in every direction, near the mask's borders too."""
+    from deepway_gis.rows.gaps import _is_tip, _is_tip_numpy
+
+    rng = np.random.default_rng(11)
+    mask, _, _ = straight_field(angle_deg=17)
+    mask = mask & (rng.random(mask.shape) > 0.15)
+    ys, xs = np.nonzero(mask)
+    answers = set()
+    for reach in (4.0, 9.5, 14.0):
+        r = int(np.ceil(reach))
+        disc = np.hypot(*np.mgrid[-r : r + 1, -r : r + 1]) <= reach
+        for _ in range(150):
+            k = rng.integers(len(ys))
+            n = int(rng.integers(1, 5))
+            cy = np.clip(ys[k] + rng.integers(-1, 2, n), 0, mask.shape[0] - 1)
+            cx = np.clip(xs[k] + rng.integers(-1, 2, n), 0, mask.shape[1] - 1)
+            at = np.array([cx.mean(), cy.mean()])
+            t = rng.uniform(0, 2 * np.pi)
+            u = np.array([np.cos(t), np.sin(t)])
+            fast = _is_tip(mask, at, cy, cx, u, reach, disc)
+            assert fast == _is_tip_numpy(mask, at, cy, cx, u, reach, disc)
+            answers.add(fast)
+    assert answers == {True, False}

@@ -290,3 +290,46 @@ def test_search_cost_follows_the_segment_not_the_field():
     small_path = plan_path(mask, _det(a, b))
     big_path = plan_path(big, _det(a, b))
     assert np.allclose(small_path.xy, big_path.xy)
+
+
+def test_window_parts_refuse_only_searches_that_find_nothing():
+    """``Grid._search(parts=True)`` labels the window's free parts first: it refuses exactly
+    the searches whose ends lie in different parts, which A* could not join either (same
+    paths where one exists), and a refused search spends none of the field's budget."""
+    rng = np.random.default_rng(5)
+    refused = 0
+    for trial in range(12):
+        mask = rng.random((90, 120)) < 0.08
+        mask = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        grid = Grid(mask, 1.0, DEFAULT.centre_cost, 10.0, budget=True)
+        free = np.argwhere(~grid.blocked)
+        for _ in range(10):
+            s, g = free[rng.integers(len(free), size=2)]
+            lo = np.maximum(np.minimum(s, g) - 8, 0)
+            hi = np.minimum(np.maximum(s, g) + 9, grid.shape)
+            box = (lo[0], lo[1], hi[0], hi[1])
+            before = grid.budget
+            with_parts = grid._search(s, g, grid.blocked, box, 1.2, parts=True)
+            spent = before - grid.budget
+            without = grid._search(s, g, grid.blocked, box, 1.2)
+            assert (with_parts is None) == (without is None)
+            if with_parts is not None:
+                assert np.array_equal(with_parts, without)
+            elif spent == 0:
+                refused += 1
+    assert refused > 0  # (the random windows do cut some ends apart)
+
+
+def test_a_window_cut_in_two_is_refused_without_a_search():
+    """Two points joined only far round a wall (outside their search window): the window's
+    search with ``parts`` is refused at once and spends none of the field's budget; without,
+    A* runs to the window's cap and fails the same way."""
+    mask = np.zeros((200, 200), bool)
+    mask[20:200, 100:103] = True  # a wall open only at the top
+    for parts, spends in ((True, False), (False, True)):
+        grid = Grid(mask, 1.0, DEFAULT.centre_cost, 10.0, budget=True)
+        before = grid.budget
+        p, q = np.array([60.5, 180.5]), np.array([140.5, 180.5])
+        assert grid.segment(p, q, 1.2, whole_grid=False, parts=parts) is None
+        assert (grid.budget < before) == spends
+        assert grid.segment(p, q, 1.2, whole_grid=True, parts=parts) is not None  # round the wall

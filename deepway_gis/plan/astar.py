@@ -266,9 +266,16 @@ class Grid:
                 return free[np.argmin(np.hypot(free[:, 0] - r0, free[:, 1] - c0))]
         return None
 
-    def _search(self, s, g, blocked, box, weight, allowed=None, max_expand=MAX_EXPAND) -> np.ndarray | None:
+    def _search(self, s, g, blocked, box, weight, allowed=None, max_expand=MAX_EXPAND,
+                parts: bool = False) -> np.ndarray | None:
         """A* between cells s and g inside box (y0, x0, y1, x1); allowed: (y1-y0, x1-x0) bool
-        or None (all). Returns the cells (K, 2) [row, col] or None."""
+        or None (all). Returns the cells (K, 2) [row, col] or None. parts: first label the
+        window's free 4-connected parts (as ``part``, a C pass over the window) and refuse s
+        and g in different ones at once (``_lane_path``'s search of a lane whose corridor
+        held no path: on satellite img26, img33 and img92, whose lanes the 0.3 m clearance
+        closes, 90 of 240 window searches were such, 1.5 of 3.5 s of search, most of them up
+        to their window's expansion cap; on other fields a window search almost always finds
+        its path, and the labels would cost more than they save)."""
         y0, x0, y1, x1 = box
         if not all(y0 <= c[0] < y1 and x0 <= c[1] < x1 for c in (s, g)):
             return None  # an end outside the window (a snapped end): the caller's wider search follows
@@ -281,6 +288,10 @@ class Grid:
             return None  # no path anywhere, so none in the window
         if self.budget <= 0:
             return None
+        if parts and win.shape != self.shape:
+            label = cv2.connectedComponents((~win).view(np.uint8), connectivity=4)[1]
+            if label[s[0] - y0, s[1] - x0] != label[g[0] - y0, g[1] - x0]:
+                return None
         self._token += 1
         cells = _astar(
             self.cost, win, self.forbid, y0, x0, s[0], s[1], g[0], g[1], float(weight), min(max_expand, self.budget),
@@ -300,10 +311,12 @@ class Grid:
         obstacles, on the whole grid; None when none exists."""
         return self._search(np.asarray(s), np.asarray(g), self.blocked, (0, 0, *self.shape), weight)
 
-    def segment(self, p: np.ndarray, q: np.ndarray, weight: float, whole_grid: bool = True) -> np.ndarray | None:
+    def segment(self, p: np.ndarray, q: np.ndarray, weight: float, whole_grid: bool = True,
+                parts: bool = False) -> np.ndarray | None:
         """Cells (K, 2) [row, col] of a path from point p to point q (x, y px), or None.
 
         Tries the window at the requested clearance, then (with ``whole_grid``) the whole grid.
+        parts: the window's search checks its free parts first (``_search``).
         """
         for whole in (False, True) if whole_grid else (False,):
             for blocked in self._obstacles():
@@ -319,7 +332,7 @@ class Grid:
                     hi = np.minimum(np.maximum(s, g) + margin + 1, self.shape)
                     box = (lo[0], lo[1], hi[0], hi[1])
                     cap = int(min(MAX_EXPAND, max(WINDOW_EXPAND_MIN, WINDOW_EXPAND_PER_PX * dist)))
-                cells = self._search(s, g, blocked, box, weight, max_expand=cap)
+                cells = self._search(s, g, blocked, box, weight, max_expand=cap, parts=parts)
                 if cells is not None:
                     return cells
         return None
@@ -447,7 +460,7 @@ def _lane_path(grid: Grid, p: np.ndarray, q: np.ndarray, lanes: LaneMap | None, 
     cells = grid.lane(p, q, lanes, label, weight) if lanes is not None else None
     free_search = cells is None  # a search outside the lane's corridor and band
     if cells is None:
-        cells = grid.segment(p, q, weight, whole_grid=label <= 0)
+        cells = grid.segment(p, q, weight, whole_grid=label <= 0, parts=lanes is not None)
     if cells is None:
         return None, "none"
     if label > 0 and in_other_lane(cells, lanes, label, p, q):

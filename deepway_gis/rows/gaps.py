@@ -222,7 +222,21 @@ def _is_tip(occ: np.ndarray, at: np.ndarray, cy: np.ndarray, cx: np.ndarray, u: 
     """Whether the row pixels (cy, cx) (a place, mean ``at``, x y px) are a row's tip with the row
     beyond them along u (unit, x y): within ``reach`` px, the row's part connected to them (in
     a band of TIP_BAND_SPACINGS of a spacing across u, so a neighbour the row touches is left
-    out) lies behind the place by more than 1.5 px for at most MAX_BEHIND_SHARE of it."""
+    out) lies behind the place by more than 1.5 px for at most MAX_BEHIND_SHARE of it.
+
+    Compiled (``_tip_kernel``: a flood fill from the place over the row px in the disc, 8-
+    connected, as OpenCV's labels of them; satellite img26 asks 5,089 of these tests, 0.4-0.8 s
+    in numpy); ``_is_tip_numpy`` is the same test, for a place outside the disc's window."""
+    from .gaps_kernels import tip_kernel
+
+    found = tip_kernel(occ, float(at[0]), float(at[1]), cy.astype(np.int64, copy=False), cx.astype(np.int64, copy=False),
+                       float(u[0]), float(u[1]), TIP_BAND_SPACINGS * reach, MAX_BEHIND_SHARE, disc)
+    return _is_tip_numpy(occ, at, cy, cx, u, reach, disc) if found < 0 else bool(found)
+
+
+def _is_tip_numpy(occ: np.ndarray, at: np.ndarray, cy: np.ndarray, cx: np.ndarray, u: np.ndarray, reach: float,
+                  disc: np.ndarray) -> bool:
+    """``_is_tip`` in numpy and OpenCV (the reference the kernel is tested against)."""
     h, w = occ.shape
     r = (disc.shape[0] - 1) // 2
     iy, ix = int(at[1]), int(at[0])

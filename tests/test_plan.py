@@ -333,3 +333,27 @@ def test_a_window_cut_in_two_is_refused_without_a_search():
         assert grid.segment(p, q, 1.2, whole_grid=False, parts=parts) is None
         assert (grid.budget < before) == spends
         assert grid.segment(p, q, 1.2, whole_grid=True, parts=parts) is not None  # round the wall
+
+
+def test_a_failed_search_is_not_repeated_in_the_same_box(monkeypatch):
+    """``Grid.segment`` tries its window, then the whole grid: where the window is the whole
+    grid and its cap no smaller, the second search would fail the same way and is not run
+    (the vehicle planner's sub-cell searches of a lane's box asked it for every closed lane)."""
+    import deepway_gis.plan.astar as astar
+
+    calls = []
+    kernel = astar._astar
+
+    def counted(*args):
+        calls.append(args[10])  # its expansion cap
+        return kernel(*args)
+
+    monkeypatch.setattr(astar, "_astar", counted)
+    monkeypatch.setattr(astar, "MAX_EXPAND", 10)
+    monkeypatch.setattr(astar, "WINDOW_EXPAND_MIN", 10)
+    grid = Grid(np.zeros((40, 40), bool), 0.0, DEFAULT.centre_cost, 10.0)
+    assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is None  # capped
+    assert calls == [10]
+    monkeypatch.setattr(astar, "MAX_EXPAND", 100_000)
+    calls.clear()
+    assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is not None

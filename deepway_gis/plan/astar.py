@@ -316,10 +316,14 @@ class Grid:
         """Cells (K, 2) [row, col] of a path from point p to point q (x, y px), or None.
 
         Tries the window at the requested clearance, then (with ``whole_grid``) the whole grid.
-        parts: the window's search checks its free parts first (``_search``).
+        parts: the window's search checks its free parts first (``_search``). A search that
+        failed is not made again with no larger a cap in the same box (a window that covers
+        the whole grid, as the vehicle planner's sub-cell searches of a lane's box: A* is
+        deterministic, so it fails again; the sample field at R = 0 asked 11 such).
         """
+        failed: dict = {}  # (obstacles, start, goal, box) -> the largest cap that found nothing
         for whole in (False, True) if whole_grid else (False,):
-            for blocked in self._obstacles():
+            for k, blocked in enumerate(self._obstacles()):
                 s, g = self._ends(p, q, blocked)
                 if s is None or g is None:
                     continue
@@ -332,7 +336,11 @@ class Grid:
                     hi = np.minimum(np.maximum(s, g) + margin + 1, self.shape)
                     box = (lo[0], lo[1], hi[0], hi[1])
                     cap = int(min(MAX_EXPAND, max(WINDOW_EXPAND_MIN, WINDOW_EXPAND_PER_PX * dist)))
+                key = (k, *s.tolist(), *g.tolist(), *(int(b) for b in box))
+                if failed.get(key, -1) >= cap:
+                    continue
                 cells = self._search(s, g, blocked, box, weight, max_expand=cap, parts=parts)
+                failed[key] = max(cap, failed.get(key, -1))
                 if cells is not None:
                     return cells
         return None

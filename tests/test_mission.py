@@ -91,6 +91,12 @@ def test_wpl_format(simple, tmp_path):
     np.testing.assert_allclose([float(home[9]), float(home[8])], simple[0], atol=1e-9)
 
 
+def test_the_autopilot_and_vehicle_codes_are_mavlinks():
+    common = pytest.importorskip("pymavlink.dialects.v20.common")
+    assert mission.MAV_AUTOPILOT_ARDUPILOTMEGA == common.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert mission.MAV_TYPE == {"rover": common.MAV_TYPE_GROUND_ROVER, "copter": common.MAV_TYPE_QUADROTOR}
+
+
 def test_pymavlink_loads_the_wpl(simple, tmp_path):
     mavwp = pytest.importorskip("pymavlink.mavwp")
     target = tmp_path / "m.waypoints"
@@ -110,7 +116,9 @@ def test_qgc_plan_structure(simple, tmp_path):
     doc = json.loads(target.read_text())
     assert (doc["fileType"], doc["version"], doc["groundStation"]) == ("Plan", 1, "QGroundControl")
     m = doc["mission"]
-    assert m["version"] == 2 and m["firmwareType"] == 12 and m["vehicleType"] == 10
+    # MAV_AUTOPILOT_ARDUPILOTMEGA (12, PX4, was written before: QGroundControl opened the
+    # plans as PX4 missions)
+    assert m["version"] == 2 and m["firmwareType"] == 3 and m["vehicleType"] == 10
     assert m["cruiseSpeed"] == 1.2 and m["hoverSpeed"] == 1.2
     np.testing.assert_allclose(m["plannedHomePosition"], [simple[0][1], simple[0][0], 0])
     assert doc["geoFence"] == {"version": 2, "circles": [], "polygons": []}

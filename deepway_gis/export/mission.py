@@ -11,7 +11,7 @@ Formats (all written atomically, see ``atomic``):
 - ROS 2 Nav2 GPS waypoints YAML (``waypoints:`` list of latitude, longitude, yaw), as read
   by the ``nav2_gps_waypoint_follower_demo`` for ``FollowGPSWaypoints``.
 
-Missions are made for ArduPilot (MAV_AUTOPILOT_ARDUPILOTMEGA = 12), whose Rover and Copter
+Missions are made for ArduPilot (MAV_AUTOPILOT_ARDUPILOTMEGA = 3), whose Rover and Copter
 both read these files; the WPL home row is ArduPilot's convention. Waypoints are
 MAV_CMD_NAV_WAYPOINT in MAV_FRAME_GLOBAL_RELATIVE_ALT at ``altitude`` metres above home;
 their acceptance radius (param 2) is 0, i.e. the vehicle's own setting (WP_RADIUS).
@@ -43,7 +43,7 @@ MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_DO_SET_RELAY = 181  # param1 relay instance, param2 1 = on / 0 = off
 MAV_CMD_DO_SET_SERVO = 183  # param1 servo channel, param2 PWM (us)
 MAV_CMD_DO_SET_REVERSE = 194  # ArduPilot Rover: param1 1 = reverse, 0 = forward
-MAV_AUTOPILOT_ARDUPILOTMEGA = 12
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3  # (12 is MAV_AUTOPILOT_PX4: QGroundControl would open the plan as a PX4 mission)
 MAV_TYPE = {"rover": 10, "copter": 2}  # MAV_TYPE_GROUND_ROVER, MAV_TYPE_QUADROTOR
 SPEED_TYPE_GROUND = 1  # DO_CHANGE_SPEED param 1
 QGC_ALTITUDE_MODE_RELATIVE = 1  # QGroundControl AltMode: AltitudeModeRelative (frame 3)

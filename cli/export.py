@@ -2,7 +2,7 @@
 
 PATH_FILE is a path written by `deepway plan` (.geojson, .kml, .shp or .gpkg, any CRS). The guidance outputs need its rows and lanes layers: a .gpkg or .kml written by `deepway plan`.
 
-The path is simplified to --simplify metres, keeping every lane end: the waypoints in PATH_FILE (a .gpkg or .kml holds them) or in --waypoints.
+The path's vertices are the missions' items, as `deepway plan` wrote them (its path keeps the clearance between every two of them). --simplify S simplifies it to S metres, keeping every lane end (the waypoints in PATH_FILE, a .gpkg or .kml holds them, or in --waypoints): fewer items, but the mission may then pass up to S m closer to the rows than the planned clearance (a warning says so).
 
 With several fields in PATH_FILE, each gets its own missions, the field_id added before the extension: --qgc m.plan gives m_<field_id>.plan.
 """
@@ -13,8 +13,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-
-from deepway_gis.config import DEFAULT
 
 from .common import Overwrite, Verbose, run
 
@@ -41,8 +39,10 @@ def export(
     nav2_rows: Annotated[Path | None, typer.Option("--nav2-rows", help="Nav2 row coverage field (.gml: "
                                                    "boundary polygon and row lines).")] = None,
     simplify: Annotated[
-        float, typer.Option("--simplify", help="Simplification tolerance in metres.")
-    ] = DEFAULT.mission_simplify_m,
+        float, typer.Option("--simplify", help="Simplification tolerance in metres (default 0: the planned "
+                            "path's vertices, which keep its clearance; S > 0 may come up to S m closer "
+                            "to the rows).")
+    ] = 0.0,
     vehicle: Annotated[str, typer.Option("--vehicle", help="rover or copter.")] = "rover",
     overwrite: Overwrite = False,
     verbose: Verbose = False,
@@ -73,5 +73,8 @@ def export(
             return
         for m in export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite):
             typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
+        if simplify > 0:
+            typer.echo(f"warning: simplified to {simplify:g} m: the missions may pass up to {simplify:g} m closer "
+                       "to the rows than the planned path's clearance", err=True)
 
     run(body, verbose)

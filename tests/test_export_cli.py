@@ -127,3 +127,19 @@ def test_mission_names():
     from deepway_gis import options
 
     assert options.VEHICLES == mission.VEHICLES  # the CLI checks the vehicle before any work
+
+
+def test_export_keeps_the_planned_vertices_unless_told_and_then_warns(plans, tmp_path):
+    """The planned path keeps its clearance between its vertices; simplifying it again moved
+    it up to 0.1 m nearer the rows by default (a QA review measured 0.24 m from the rows for
+    a 0.3 m clearance). By default every vertex is a mission item; --simplify S warns."""
+    export.write_plans(plans[:1], tmp_path / "p.gpkg")
+    r = _run(tmp_path / "p.gpkg", "--qgc", tmp_path / "m.plan")
+    assert r.exit_code == 0, r.output
+    got = _qgc_lonlat(tmp_path / "m.plan")
+    assert len(got) == len(plans[0].path_lonlat)
+    np.testing.assert_allclose(got, plans[0].path_lonlat, atol=1e-9)
+    assert "warning" not in r.output
+    r = _run(tmp_path / "p.gpkg", "--qgc", tmp_path / "s.plan", "--simplify", "0.1")
+    assert r.exit_code == 0, r.output
+    assert "may pass up to 0.1 m closer to the rows" in r.output

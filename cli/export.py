@@ -55,7 +55,7 @@ def export(
                                  "--guidance, --nav2-rows", param_hint="outputs")
 
     def body():
-        from deepway_gis.options import check_mission, check_output_names
+        from deepway_gis.options import check_mission, check_output_names, check_output_suffixes
 
         # before any work: the mission options, and no output naming the path file, the
         # waypoints file or another output (with --overwrite too)
@@ -63,6 +63,7 @@ def export(
             check_mission(vehicle, altitude, speed, simplify)
         check_output_names({f"--{k.replace('_', '-')}": p for k, p in {**outputs, **lines_out}.items()},
                            [p for p in (path_file, waypoints) if p is not None])
+        check_output_suffixes({f"--{k}": p for k, p in outputs.items()})
         from deepway_gis.export.guidance import export_guidance
         from deepway_gis.export.mission import export_missions
 

@@ -647,7 +647,7 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     from .atomic import check_folder, check_writable
     from .detect.onnx import model_file
     from .export.formats import VECTOR_FORMATS
-    from .options import check_output_names
+    from .options import check_output_names, check_output_suffixes
     from .pipeline import check_outputs, run_field
 
     t0 = time.perf_counter()
@@ -659,6 +659,7 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
                         "--nav2": n.nav2, "--preview": n.preview, "--rows": n.rows, "--lanes": n.lanes,
                         "--report": req.report},
                        [*req.fields, *([req.parcels] if req.parcels is not None else []), model, *req.reads], not single)
+    check_output_suffixes({"--preview": n.preview, "--qgc": n.qgc, "--mavlink": n.mavlink, "--nav2": n.nav2}, req.fmt)
     if req.report:
         if req.report.is_file() and not s.overwrite:  # a rerun of a batch (which skips the fields done)
             raise OutputError(f"--report {req.report} exists (an earlier run's report?); name another report "
@@ -693,6 +694,10 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
             raise OutputError(f"--format must be one of {', '.join(VECTOR_FORMATS)}, got {req.fmt}")
         if req.out.exists() and not req.out.is_dir():
             raise OutputError(f"with several fields, -o must name a folder; {req.out} is a file")
+        if not req.out.exists() and req.out.suffix.lower() in {f.extension for f in VECTOR_FORMATS.values()}:
+            # (a folder named one.geojson holding .gpkg files was made for -o one.geojson)
+            raise OutputError(f"with several rasters, -o must name a folder (each raster gets its own file "
+                              f"in it, --format {req.fmt}); {req.out} names a {req.out.suffix} file")
         stems = [safe_name(Path(f).stem) for f in req.fields]  # the names of their files
         twice = sorted({stem for stem in stems if stems.count(stem) > 1})
         if twice:

@@ -154,3 +154,25 @@ def check_output_names(named: dict[str, Path | None], inputs: Sequence[Path], fo
             if other is not None and other != option and not {other, option} <= shared:
                 raise InputError(f"{other} and {option} both name {path}; give each output its own file")
             seen[key] = option
+
+
+# What each file output must be called (its format follows from the option, not the name: a
+# PNG written as ``y.jpg`` or QGroundControl's JSON as ``z.waypoints`` opens as neither)
+OUTPUT_SUFFIXES = {"--preview": (".png",), "--qgc": (".plan",), "--mavlink": (".waypoints", ".txt"),
+                   "--nav2": (".yaml", ".yml")}
+
+
+def check_output_suffixes(named: dict[str, Path | None], fmt: str | None = None) -> None:
+    """Before any work: each output of ``OUTPUT_SUFFIXES`` named with its format's extension,
+    and ``--format`` one of the vector formats (also when a single raster does not use it)."""
+    from .export.formats import VECTOR_FORMATS
+
+    for option, path in named.items():
+        allowed = OUTPUT_SUFFIXES.get(option)
+        if path is None or allowed is None or Path(path).suffix.lower() in allowed:
+            continue
+        if Path(path).exists() and not Path(path).is_file():
+            continue  # a folder or a device: refused as such (``atomic.check_writable``)
+        raise InputError(f"{option} {path}: the file must end in {' or '.join(allowed)}")
+    if fmt is not None and fmt not in VECTOR_FORMATS:
+        raise InputError(f"--format must be one of {', '.join(VECTOR_FORMATS)}, got {fmt}")

@@ -239,3 +239,23 @@ def test_an_output_that_is_a_pipe_is_not_replaced(tmp_path, model, option):
     res = deepway("plan", field, "--model", model, *[str(x) for kv in args.items() for x in kv], "--overwrite")
     one_line(res, 2, str(pipe), "not a regular file")
     assert not pipe.is_file() and pipe.exists() and not (tmp_path / "p.gpkg").exists()
+
+
+@pytest.mark.parametrize("option, name, ext", [("--preview", "p.jpg", ".png"), ("--qgc", "m.waypoints", ".plan"),
+                                               ("--mavlink", "m.plan", ".waypoints"), ("--nav2", "m.json", ".yaml")])
+def test_an_output_named_for_another_format_is_refused_before_planning(tmp_path, model, option, name, ext):
+    """A PNG written as p.jpg, or QGroundControl's JSON as m.waypoints, opens as neither
+    (a QA review); so is a --format no vector format has, with one raster too."""
+    field = small_field(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, option, tmp_path / name)
+    one_line(res, 2, option, name, ext)
+    assert files(tmp_path) == ["vineyard.tif"]
+
+
+def test_an_unknown_format_and_a_vector_file_for_several_rasters_are_refused(tmp_path, model):
+    field = small_field(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, "--format", "xyz")
+    one_line(res, 2, "--format", "xyz")
+    res = deepway("plan", field, field, "-o", tmp_path / "one.geojson", "--model", model)
+    one_line(res, 2, "-o must name a folder", "one.geojson")
+    assert files(tmp_path) == ["vineyard.tif"]

@@ -17,9 +17,11 @@ EXIT_HELP = (
     "143 terminated (SIGTERM)."
 )
 
-from .options import Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers, check_numbers
+from .options import (Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, RowsValue, Threshold, Verbose,
+                      Workers, check_numbers)
 
-__all__ = ["Clearance", "ConfThreshold", "Model", "Overwrite", "Quiet", "RowSpacing", "Verbose", "Workers",
+__all__ = ["Clearance", "ConfThreshold", "Model", "Overwrite", "Quiet", "RowSpacing", "RowsValue", "Threshold",
+           "Verbose", "Workers",
            "check_numbers", "error_line", "run", "warn", "EXIT_HELP"]
 
 

@@ -10,17 +10,27 @@ from typing import Annotated
 
 import typer
 
-from .common import Verbose, error_line, run, warn
+from .common import RowsValue, Threshold, Verbose, check_numbers, error_line, run, warn
 
 
-def _describe(path: Path, invert: bool) -> dict:
+def _occupied_means(info) -> str:
+    """What counts as a row px, as the field's value rule reads it (``FieldInfo``)."""
+    if info.rows_value is not None:
+        return f"value {info.rows_value:g}"
+    if info.threshold is not None:
+        return f"values {'<' if info.invert else '>='} {info.threshold:g}"
+    return "zero" if info.invert else "non-zero"
+
+
+def _describe(path: Path, invert: bool, threshold: float | None = None, rows_value: float | None = None) -> dict:
     import math
 
     from deepway_gis.field import raster as field
     from deepway_gis.rows import spacing as scale
     from deepway_gis.rows.rowmap import describe_rows
 
-    info = field.open_field(path, invert=invert)
+    check_numbers(threshold=threshold, rows_value=rows_value)
+    info = field.open_field(path, invert=invert, threshold=threshold, rows_value=rows_value)
     occ = field.check_occupancy(info)
     rs = scale.estimate_field_row_spacing(info)
     stats = describe_rows(info, rs.spacing_px)
@@ -44,7 +54,7 @@ def _describe(path: Path, invert: bool) -> dict:
         "valid_fraction": occ.valid_fraction,
         "occupied_fraction": occ.occupied_fraction,
         "fractions_sampled": occ.sampled,
-        "occupied_means": "zero" if invert else "non-zero",
+        "occupied_means": _occupied_means(info),
         "row_spacing_px": rs.spacing_px,
         "row_spacing_px_square_grid": info.raster_shape is not None,  # px of the virtual grid
         "row_spacing_m": scale.row_spacing_m(info, rs),
@@ -98,6 +108,8 @@ def _print(d: dict) -> None:
 def info(
     fields: Annotated[list[Path], typer.Argument(help="GeoTIFF occupancy masks.")],
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
+    threshold: Threshold = None,
+    rows_value: RowsValue = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list instead of text.")] = False,
     verbose: Verbose = False,
 ) -> None:
@@ -106,7 +118,7 @@ def info(
     results, failed = [], 0
     for path in fields:
         try:
-            d = run(partial(_describe, path, invert), verbose)
+            d = run(partial(_describe, path, invert, threshold, rows_value), verbose)
         except typer.Exit as exc:
             if len(fields) == 1:
                 raise

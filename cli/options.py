@@ -31,3 +31,9 @@ def check_numbers(**values) -> None:
 
     for name, value in values.items():
         check(f"--{name.replace('_', '-')}", value, RANGES[name])
+
+Threshold = Annotated[float | None, typer.Option("--threshold", help="Soft mask (probabilities, grey levels): rows "
+                                                "are the values >= T (default: half way between the smallest "
+                                                "and largest value).")]
+RowsValue = Annotated[float | None, typer.Option("--rows-value", help="Classed mask (e.g. 0/1/2): rows are the "
+                                                 "pixels of this value.")]

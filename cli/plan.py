@@ -11,7 +11,8 @@ import typer
 
 from deepway_gis.export.formats import VECTOR_FORMATS
 
-from .common import (EXIT_HELP, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, Verbose, Workers,
+from .common import (EXIT_HELP, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, RowsValue, Threshold, Verbose,
+                     Workers,
                      check_numbers, error_line, run, warn)
 
 FORMATS = tuple(VECTOR_FORMATS)
@@ -72,11 +73,8 @@ def plan(
     conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,
-    threshold: Annotated[float | None, typer.Option("--threshold", help="Soft mask (probabilities, grey "
-                                                    "levels): rows are the values >= T (default: half way "
-                                                    "between the smallest and largest value).")] = None,
-    rows_value: Annotated[float | None, typer.Option("--rows-value", help="Classed mask (e.g. 0/1/2): "
-                                                     "rows are the pixels of this value.")] = None,
+    threshold: Threshold = None,
+    rows_value: RowsValue = None,
     max_gap: Annotated[float | None, typer.Option("--max-gap", help="Gaps along a row shorter than this many "
                                                   "metres (missing plants) are not row ends (default: 1.5 row "
                                                   "spacings); 0: every gap is a row end.")] = None,

@@ -69,3 +69,34 @@ def test_cli_says_so_soft_note_three_values_error_and_inverted_warning_with_quie
     assert "soft mask" in " ".join(res.stderr.split()) and "Traceback" not in res.output
     res = deepway("plan", "--model", model, write_tif(tmp_path / "i.tif", 1 - m), "-o", tmp_path / "i.geojson", "-q")
     assert "deepway: warning:" in res.stderr and "looks inverted" in res.stderr
+
+
+@pytest.mark.parametrize("low, high, dtype", [(20, 220, np.uint8), (0.1, 0.9, np.float32)])
+def test_two_values_neither_zero_are_read_as_rows_and_background(tmp_path, low, high, dtype):
+    """A mask of two values neither of which is zero: non-zero was every px ("every valid
+    pixel is occupied", and --invert then "no occupied pixels"); the larger is the rows, half
+    way, with a note (found by a QA review), the smaller with --invert."""
+    m = rows()
+    info = field.open_field(write_tif(tmp_path / "two.tif", np.where(m > 0, high, low).astype(dtype)))
+    assert info.threshold == pytest.approx((low + high) / 2) and "neither zero" in info.values_note
+    np.testing.assert_array_equal(field.read_mask(info)[0], m > 0)
+    inverted = field.open_field(tmp_path / "two.tif", invert=True)
+    np.testing.assert_array_equal(field.read_mask(inverted)[0], m == 0)
+
+
+def test_info_takes_the_value_options_its_messages_name(tmp_path):
+    """`deepway info` told the user to pass --rows-value V or --threshold T and then refused
+    both; it takes them, and says what counts as a row."""
+    from test_plan_cli import deepway
+
+    m = rows(200, 240, spacing=12).astype(np.uint8)
+    classes = m.copy()
+    classes[:5] = 2
+    path = write_tif(tmp_path / "c.tif", classes)
+    res = deepway("info", path)
+    assert res.exit_code == 2 and "--rows-value" in res.output
+    res = deepway("info", path, "--rows-value", "1")
+    assert res.exit_code == 0, res.output
+    assert "value 1 = occupied" in res.stdout
+    res = deepway("info", write_tif(tmp_path / "p.tif", _soft(m)), "--threshold", "0.7")
+    assert res.exit_code == 0 and "values >= 0.7 = occupied" in res.stdout

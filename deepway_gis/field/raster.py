@@ -345,7 +345,9 @@ def mask_values(path: Path, ds, threshold: float | None, rows_value: float | Non
     fields of its FieldInfo, from the distinct valid values of a decimated read (at most
     VALUES_SAMPLE_SIDE px a side, nearest neighbour).
 
-    Binary (two values at most, e.g. 0 / 1 or 0 / 255): occupied = non-zero, as always. Soft
+    Binary (two values at most, e.g. 0 / 1 or 0 / 255): occupied = non-zero, as always; two
+    values neither of which is zero (20 / 220, 0.1 / 0.9): the larger, half way between
+    them, with a note (non-zero was every px: "every valid pixel is occupied"). Soft
     (float values between the integers, or more than MAX_CLASSES distinct values: a
     probability map, a JPEG-compressed mask with grey edges): occupied = values >= the
     threshold, by default half way between the smallest and largest value, with a note.
@@ -371,6 +373,13 @@ def mask_values(path: Path, ds, threshold: float | None, rows_value: float | Non
     if threshold is not None:
         return {"threshold": float(threshold), "values_note": f"rows = values {'<' if invert else '>='} "
                 f"{threshold:g} (--threshold)"}
+    if len(values) == 2 and values[0] != 0 and values[1] != 0:
+        # two values and neither is zero (20 / 220, a float 0.1 / 0.9): non-zero would be every
+        # px; the rows are the larger value, half way as for a soft mask (--invert: the smaller)
+        t = float(values[0] + values[1]) / 2
+        return {"threshold": t, "values_note": f"two values, {values[0]:g} and {values[1]:g}, neither zero: rows = "
+                f"the {'smaller' if invert else 'larger'} (values {'<' if invert else '>='} {t:g}; set --threshold T "
+                "or --rows-value V)"}
     if len(values) <= 2:
         return {}
     fractional = np.issubdtype(values.dtype, np.floating) and np.any(values != np.round(values))

@@ -142,7 +142,9 @@ def plan(
         status = exit_status(reports)
         if status:
             bad = [r for r in reports if r.status in ("failed", "incomplete")]
-            error_line(f"{len(bad)} of {len(reports)} fields failed or are incomplete (see the table)")
+            where = "without -q the table lists them" if quiet else "see the table"
+            error_line(f"{len(bad)} of {len(reports)} fields failed or are incomplete ({where}"
+                       f"{'' if report else '; --report FILE keeps every reason'})")
             raise typer.Exit(status)
 
     run(body, verbose)
@@ -213,9 +215,12 @@ def _print_reports(reports, quiet: bool, verbose: bool = False) -> None:
     one line each, as the report has them)."""
     from deepway_gis.pipeline import listing
 
+    shown = set()
     for r in reports:
         for w in r.warnings:
-            warn(w)  # names the raster already
+            if w not in shown:  # (the blocks of one raster share its warnings: once each)
+                warn(w)  # names the raster already
+                shown.add(w)
     if quiet:
         return
     from rich.console import Console

@@ -227,3 +227,14 @@ def test_synth_into_a_folder_that_cannot_be_created_is_exit_2(tmp_path):
     (tmp_path / "file").write_text("not a folder")
     res = deepway("synth", tmp_path / "file" / "set", "--n", "2", "-q")
     one_line(res, 2, str(tmp_path / "file" / "set"), "cannot create")
+
+
+def test_a_row_spacing_beyond_the_resampling_is_refused_once_for_the_raster(tmp_path):
+    """--row-spacing 0.3 on a field of several blocks gave one error a block (23 on the sample
+    field) and exit 1 (a QA review): it is one error for the raster, exit 2, before any block."""
+    from hostile import deepway, one_line
+
+    field = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+    res = deepway("plan", field, "-o", tmp_path / "o.geojson", "--row-spacing", "0.3")
+    one_line(res, 2, "--row-spacing 0.3", "refusing to upsample")
+    assert not (tmp_path / "o.geojson").exists()

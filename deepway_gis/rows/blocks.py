@@ -43,8 +43,11 @@ def split_field(path, config: Config = DEFAULT, invert: bool = False,
     its blocks (``find_blocks``)."""
     from ..field.raster import check_occupancy, open_field
 
+    from .scale import check_given_spacing
+
     info = open_field(path, invert=invert, threshold=config.mask_threshold, rows_value=config.rows_value)
     check_occupancy(info, config)
+    check_given_spacing(info, config)
     if parcels is not None:
         return info, parcel_parts(info, parcels, config)
     return info, find_blocks(info, config)

@@ -102,6 +102,29 @@ def field_spacing(info: FieldInfo, config: Config,
             f"row spacing {spacing_m:.2f} m (--row-spacing; estimated {row_spacing_m(info, estimated):.2f} m)")
 
 
+def check_given_spacing(info: FieldInfo, config: Config) -> None:
+    """Before a raster is split into its blocks: a ``--row-spacing`` (config.row_spacing_m)
+    that puts the rows beyond the resampling's limits (``choose_scale``) is refused once, for
+    the raster, not once per block (a 0.3 m spacing on the sample field gave 23 errors, one a
+    block, exit 1), with ``config.target_spacing_px`` as the target."""
+    if config.row_spacing_m is None:
+        return
+    # refused only when beyond the limits whichever way across the rows they run (the most px
+    # they can be apart for the upsampling, the fewest for the downsampling)
+    spacing_px = config.row_spacing_m / min(info.gsd_x, info.gsd_y)
+    factor = resample_factor(spacing_px, config.target_spacing_px)
+    if factor > MAX_UPSCALE:
+        raise InputError(f"{info.path}: rows are {spacing_px:.1f} px apart, much finer than the network's "
+                         f"{config.target_spacing_px:.0f} px; refusing to upsample {factor:.0f}x (--row-spacing "
+                         f"{config.row_spacing_m:g}: is it in metres?)")
+    spacing_px = config.row_spacing_m / max(info.gsd_x, info.gsd_y)
+    factor = resample_factor(spacing_px, config.target_spacing_px)
+    if factor < MIN_DOWNSCALE:
+        raise InputError(f"{info.path}: rows are {spacing_px:.0f} px apart, much coarser than the network's "
+                         f"{config.target_spacing_px:.0f} px; refusing to downsample {1 / factor:.0f}x (--row-spacing "
+                         f"{config.row_spacing_m:g}: is it in metres?)")
+
+
 def target_spacing_px(detector, config: Config = DEFAULT) -> float:
     """The row spacing (net px) every field is brought to: the model's own
     (``deepway.target_spacing_px`` in its ONNX metadata), else ``config.target_spacing_px``."""
@@ -132,7 +155,8 @@ def choose_scale(info: FieldInfo, detector, config: Config,
     lo_m, hi_m = config.row_spacing_warn_m
     if not lo_m <= spacing_m <= hi_m:
         notes.append(f"{WARNING}{info.name}: rows {spacing_m:.2f} m apart, outside the {lo_m:g}-{hi_m:g} m of "
-                     "vineyards and orchards: is the georeference right? (--row-spacing M sets it)")
+                     "vineyards and orchards: " + ("is --row-spacing right?" if config.row_spacing_m is not None
+                                                   else "is the georeference right? (--row-spacing M sets it)"))
     target_px = target_spacing_px(detector, config)
     factor = scale_rule(spacing.spacing_px, detector, config)
     if factor > MAX_UPSCALE:

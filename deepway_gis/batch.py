@@ -358,11 +358,22 @@ def manifest_path(job: RasterJob) -> Path | None:
     return vectors[0].with_name(f".{vectors[0].name}.deepway.json") if vectors else None
 
 
-def _write_manifest(job: RasterJob, reports: list[FieldReport]) -> None:
+def settings_key(settings: Settings, job: RasterJob) -> str:
+    """A digest of what a raster's plans were made with: the planning and mission settings,
+    the mask's reading, the model and the outputs asked for. A rerun whose key differs is not
+    taken for a resumption (``earlier_reports``)."""
+    import hashlib
+
+    what = repr((settings.config, settings.missions, settings.invert, settings.model_path, job.names,
+                 str(job.path), str(job.waypoints)))
+    return hashlib.sha1(what.encode()).hexdigest()[:16]
+
+
+def _write_manifest(job: RasterJob, reports: list[FieldReport], key: str | None = None) -> None:
     from .atomic import write_text
 
     files = sorted({f for r in reports for f in r.written})
-    doc = {"input": job.input, "files": files, "fields": [r.summary() for r in reports]}
+    doc = {"input": job.input, "files": files, "fields": [r.summary() for r in reports], "settings": key}
     write_text(manifest_path(job), json.dumps(doc, indent=1) + "\n", overwrite=True)
 
 
@@ -375,10 +386,13 @@ def _read_manifest(job: RasterJob) -> dict | None:
     return doc if isinstance(doc, dict) and {"files", "fields"} <= set(doc) else None
 
 
-def earlier_reports(job: RasterJob) -> list[FieldReport] | None:
+def earlier_reports(job: RasterJob, key: str | None = None) -> list[FieldReport] | None:
     """The reports of the run that completed this raster (``skipped`` set), or None when it is
     not done: a vector file is missing, or a file its manifest lists. Rasters completed by a
-    deepway without manifests get one "skipped" report."""
+    deepway without manifests get one "skipped" report. key: this run's ``settings_key``; a
+    raster completed with other settings (options or outputs) is an OutputError: a rerun
+    with another clearance kept the old plans, "ok (earlier run)", and wrote none of the
+    outputs newly asked for."""
     vectors = job.vector_outputs()
     if not vectors or not all(p.exists() for p in vectors):
         return None
@@ -388,6 +402,9 @@ def earlier_reports(job: RasterJob) -> list[FieldReport] | None:
                             "it again", written=tuple(str(p) for p in vectors), skipped=True)]
     if not all(Path(f).exists() for f in doc["files"]):
         return None
+    if key is not None and doc.get("settings") not in (None, key):
+        raise OutputError(f"{vectors[0]} was planned by an earlier run with other options or outputs; "
+                          "--overwrite plans it again with these, or name another -o folder")
     tuples = ("notes", "written", "warnings", "left_out", "ignored")
     return [replace(FieldReport(**{k: tuple(v) if k in tuples else v for k, v in f.items()
                                    if k in FieldReport.__dataclass_fields__}), skipped=True)
@@ -416,7 +433,7 @@ class _SignalsDeferred:
         signal.pthread_sigmask(signal.SIG_SETMASK, self.old)
 
 
-def _write_raster(job: RasterJob, done: list[Done], overwrite: bool) -> list[FieldReport]:
+def _write_raster(job: RasterJob, done: list[Done], overwrite: bool, key: str | None = None) -> list[FieldReport]:
     """Put one raster's files into place: its vector files from its fields' plans (parts'
     order), the manifest, then its fields' own files (staged by the workers) and the vector
     files, renamed together. Returns the reports of its fields, with the vector files added
@@ -447,7 +464,7 @@ def _write_raster(job: RasterJob, done: list[Done], overwrite: bool) -> list[Fie
     reports = [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
     try:
         with _SignalsDeferred():
-            _write_manifest(job, reports)
+            _write_manifest(job, reports, key)
             commit(field_files + vectors)  # the vector files last: they mark the raster done
     except DeepwayError as exc:
         discard(vectors)
@@ -476,7 +493,7 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
     finished: dict[int, list[FieldReport]] = {}
     todo = []
     for j, job in enumerate(jobs):
-        earlier = None if settings.overwrite else earlier_reports(job)
+        earlier = None if settings.overwrite else earlier_reports(job, settings_key(settings, job))
         if earlier is not None:
             finished[j] = earlier
             for report in earlier:
@@ -537,7 +554,8 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
             if on_field:
                 on_field(res.report)
             if len(results[res.job_id]) == expected[res.job_id]:
-                finished[res.job_id] = _write_raster(jobs[res.job_id], results[res.job_id], settings.overwrite)
+                finished[res.job_id] = _write_raster(jobs[res.job_id], results[res.job_id], settings.overwrite,
+                                                     settings_key(settings, jobs[res.job_id]))
     except BaseException:  # Ctrl-C, SIGTERM (the CLI raises errors.Terminated), or a bug here
         executor.abort()
         discard_unfinished(results, finished)
@@ -709,6 +727,9 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
             raise OutputError(f"cannot create the output folder {req.out}: {exc.strerror}") from None
         check_folder(req.out)
         jobs = [folder_job(f, req.out, req.fmt, req.waypoints, n, layer) for f in req.fields]
+    if not s.overwrite:  # a folder planned with other settings: refused before the progress starts
+        for job in jobs:
+            earlier_reports(job, settings_key(s, job))
     progress.batch(len(jobs))
     reports = run_batch(jobs, s, req.workers, req.dask, progress.field, progress.total, progress.tile)
     if req.report:

@@ -52,6 +52,22 @@ def test_a_rerun_keeps_the_first_runs_status_and_exit(tmp_path, model):
     one_line(res, 2, f"--report {rep} exists", "name another report file", "plans every field again")
 
 
+def test_a_rerun_with_other_options_or_outputs_is_refused_not_skipped(tmp_path, model):
+    """A rerun into the same folder with another clearance (or another mission asked for)
+    reported every field "ok (earlier run)" and kept the old plans (a QA review): it is
+    refused, naming --overwrite; the same command again still resumes."""
+    a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
+    out = tmp_path / "out"
+    first = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    same = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1")
+    assert same.exit_code == first.exit_code and "earlier run" in same.output
+    for extra in (["--clearance", "0.4"], ["--mavlink", "m.waypoints"]):
+        res = deepway("plan", a, b, "-o", out, "--model", model, "--workers", "1", *extra)
+        one_line(res, 2, "planned by an earlier run with other options or outputs", "--overwrite")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 @pytest.mark.slow
 def test_block_names_and_an_input_of_the_same_name_write_different_files(tmp_path, model):
     """x.tif splits into blocks x-1, x-2, x-3; an input x-1.tif is one field x-1."""

@@ -497,9 +497,13 @@ def write_missions(
         count = 1 + len(mission_items(simple, altitude, speed, vehicle, after))
         if count > max_items:
             if not split:
+                # every vertex forced (the grid planner's path: each keeps the clearance to the
+                # next), so no tolerance drops one: the advice names what can
+                fewer = ("drive smooth lanes with --planner vehicle (a straight lane is 2 items)"
+                         if len(np.unique(forced)) >= len(lonlat) else "raise the tolerance")
                 raise OutputError(f"the mission has {count} items, more than --max-items {max_items} (MAVLink "
-                                  f"counts at most 65535; small autopilots store a few hundred): raise the "
-                                  f"tolerance, plan fewer lanes per mission, or --split it into several")
+                                  f"counts at most 65535; small autopilots store a few hundred): {fewer}, plan "
+                                  f"fewer lanes per mission, or --split it into several")
             pos = {int(v): k for k, v in enumerate(kept)}
             if drive is not None and len(drive.lanes):
                 bounds = [pos[int(v)] for v in np.asarray(drive.lanes, int).reshape(-1, 2)[:, 1]]

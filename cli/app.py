@@ -23,15 +23,22 @@ for _mod in (info, plan, export, synth, evaluate, train):
 app.add_typer(qgis.app, name="qgis")
 
 
-@app.callback()
-def _root(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit."),
-) -> None:
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         from deepway_gis import __version__
 
         typer.echo(f"deepway {__version__}")
         raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    # eager: handled while the options are parsed, before a command is required (a plain
+    # option gave "Missing command", exit 2)
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", callback=_print_version,
+                                 is_eager=True),
+) -> None:
+    pass
 
 
 def main() -> None:

@@ -208,6 +208,16 @@ def run_task(task: Task, progress: Callable | None = None) -> Done | Split:
         return _failed(task, field_id, t0, f"internal error: {type(exc).__name__}: {exc}")
 
 
+def _import_answers_modules() -> None:
+    """Import here, in the main thread, what the workers' answers hold (a raster's blocks:
+    shapely polygons). They are unpickled in the pool's (or Dask client's) own thread, which
+    imported shapely there when this process had not; the main thread importing it at the
+    same time (to write a raster's files) then found it "partially initialized": an internal
+    error, exit 3, in about one in four runs of tests/test_reliability_signals.py's batch."""
+    import shapely  # noqa: F401
+    import shapely.geometry  # noqa: F401
+
+
 class _InProcess:
     """Runs tasks one after the other in this process, with tile progress."""
 
@@ -265,6 +275,7 @@ class _Pool:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        _import_answers_modules()
         self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=_worker_init, initargs=(os.getpid(),))
         self.futures: dict = {}
@@ -305,6 +316,7 @@ class _Dask:
     """An existing Dask distributed cluster; results in completion order (as_completed)."""
 
     def __init__(self, address: str):
+        _import_answers_modules()
         try:
             from distributed import Client, as_completed
         except ImportError:

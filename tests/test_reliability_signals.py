@@ -128,3 +128,27 @@ def test_the_single_field_path_still_completes(tmp_path, fields):
               env=child_env())
     assert res.returncode in (0, 1), res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.waypoints", "p.gpkg"]
+
+
+def test_ctrl_c_while_the_command_starts_is_one_line_not_a_traceback(monkeypatch, capsys):
+    """A Ctrl-C while ``deepway`` imports typer and its commands (before a command's body runs)
+    was a KeyboardInterrupt traceback (a QA review): the console script's entry point catches
+    it, one line, exit 130. (The interrupt arrives here as the app's import raising it.)"""
+    import sys
+    import types
+
+    from deepway_gis.cli import entry
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setitem(sys.modules, "deepway_gis.cli.app", types.SimpleNamespace(main=interrupted))
+    with pytest.raises(SystemExit) as exit_:
+        entry.main()
+    assert exit_.value.code == 130
+    assert capsys.readouterr().err == "deepway: error: interrupted\n"
+
+
+def test_version_prints_without_a_command():
+    res = subprocess.run([deepway_exe(), "--version"], capture_output=True, text=True, env=child_env(), timeout=60)
+    assert res.returncode == 0 and res.stdout.startswith("deepway "), (res.returncode, res.stdout, res.stderr)

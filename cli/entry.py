@@ -1,0 +1,25 @@
+"""The ``deepway`` console script's entry point: nothing imported before the interrupt guard,
+so a Ctrl-C while the command starts (importing typer and the subcommands, about 0.2 s) is
+one line and exit 130, not a KeyboardInterrupt traceback (found by a QA review)."""
+
+from __future__ import annotations
+
+import sys
+
+EXIT_INTERRUPTED = 130  # (errors.EXIT_INTERRUPTED; not imported: the guard imports nothing first)
+
+
+def main() -> None:
+    try:
+        from .app import main as app_main
+
+        app_main()
+    except KeyboardInterrupt as exc:
+        # an interrupt outside a command's body (``common.run`` says what it left otherwise):
+        # while starting, parsing, or after the outputs were written; SIGTERM raises
+        # ``errors.Terminated``, a KeyboardInterrupt, once the command installed its handler
+        from deepway_gis.errors import EXIT_TERMINATED, Terminated
+
+        terminated = isinstance(exc, Terminated)
+        print(f"deepway: error: {'terminated (SIGTERM)' if terminated else 'interrupted'}", file=sys.stderr, flush=True)
+        raise SystemExit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None

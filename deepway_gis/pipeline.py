@@ -376,7 +376,8 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
         [f"ignored {len(planned.waypoints.ignored) - MAX_LISTED} more detection(s) (--report or --verbose "
          "lists them all)"] if len(planned.waypoints.ignored) > MAX_LISTED else [])
     # what the user must see even with -q: the occupancy's warnings, the scale's (notes marked WARNING)
-    warnings = (list(occupancy.warnings) + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
+    warnings = (list(occupancy.warnings) + list(part.warnings if part is not None else ())
+                + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
                 + ([f"{info.name}: {too_many}"] if too_many else []))
     notes = [n for n in notes if not n.startswith(WARNING)]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,

@@ -116,6 +116,9 @@ def test_parcels_in_wgs84_over_a_utm_raster(tmp_path):
     layer = read_parcels(_parcels_geojson(tmp_path, info, boxes, props))
     parts = parcel_parts(info, layer)
     assert [p.field_id for p in parts] == ["P7", "P9"]  # the third is outside the raster
+    # ... and said so, with the first parcel's report (it was dropped without a word)
+    assert parts[0].warnings == ("farm: 1 parcel(s) of the layer do not overlap the raster and are not planned: far",)
+    assert parts[1].warnings == ()
     assert parts[0].attrs == {"id": "P7", "name": "north"}
     covers = _cover(parts, mask.shape)
     for cover, (r, c) in zip(covers, (CORNERS[0], CORNERS[1])):

@@ -31,7 +31,9 @@ class FieldPart:
     window: src px (col_off, row_off, width, height) that holds the part (with a margin).
     polygon: shapely geometry in src px; pixels whose centre is outside it are background.
     None: the whole window is the field. attrs: attributes carried into the outputs.
-    spacing: the part's row spacing (src px) when already measured, else None.
+    spacing: the part's row spacing (src px) when already measured, else None. warnings:
+    what the user must hear about the raster's split, given with this part's report (the
+    first parcel's: the parcels that do not overlap the raster).
     """
 
     field_id: str
@@ -39,6 +41,7 @@ class FieldPart:
     polygon: object | None = None
     attrs: dict = field(default_factory=dict)
     spacing: RowSpacing | None = None
+    warnings: tuple[str, ...] = ()
 
     def rio_window(self) -> Window:
         return Window(*self.window)

@@ -184,10 +184,12 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
     records = local[columns].to_dict("records")
     spacing = None
     parts = []
+    outside = []
     for i, geom in enumerate(local.geometry):
         src = shapely.transform(geom, lambda xy: georef.crs_to_src(xy, info.transform))
         src = src.buffer(0).intersection(extent)
         if src.is_empty or src.area <= 0:
+            outside.append(_parcel_id(parcel_attrs(records[i], columns), f"row {i + 1}"))
             continue
         if spacing is None:
             from .scale import field_spacing
@@ -202,6 +204,10 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
                          f"the parcels are in {parcels.crs.to_string()}, the raster in {info.crs_name})")
     ids = unique_ids([p.field_id for p in parts])
     parts = [replace(p, field_id=f) for p, f in zip(parts, ids)]
+    if outside:  # (a parcel of the layer left out without a word was a field silently not planned)
+        shown = ", ".join(outside[:5]) + (f" and {len(outside) - 5} more" if len(outside) > 5 else "")
+        parts[0] = replace(parts[0], warnings=(f"{info.name}: {len(outside)} parcel(s) of the layer do not overlap "
+                                               f"the raster and are not planned: {shown}",))
     return parts
 
 

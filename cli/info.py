@@ -29,7 +29,10 @@ def _describe(path: Path, invert: bool, threshold: float | None = None, rows_val
     from deepway_gis.rows import spacing as scale
     from deepway_gis.rows.rowmap import describe_rows
 
+    from deepway_gis.options import check_value_options
+
     check_numbers(threshold=threshold, rows_value=rows_value)
+    check_value_options(threshold, rows_value, invert)
     info = field.open_field(path, invert=invert, threshold=threshold, rows_value=rows_value)
     occ = field.check_occupancy(info)
     rs = scale.estimate_field_row_spacing(info)

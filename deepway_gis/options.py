@@ -176,3 +176,13 @@ def check_output_suffixes(named: dict[str, Path | None], fmt: str | None = None)
         raise InputError(f"{option} {path}: the file must end in {' or '.join(allowed)}")
     if fmt is not None and fmt not in VECTOR_FORMATS:
         raise InputError(f"--format must be one of {', '.join(VECTOR_FORMATS)}, got {fmt}")
+
+
+def check_value_options(threshold: float | None, rows_value: float | None, invert: bool) -> None:
+    """How a mask's values say "row": ``--rows-value`` names the rows' value exactly, so it
+    takes neither ``--threshold`` nor ``--invert`` (both were accepted, and ignored)."""
+    if rows_value is None:
+        return
+    other = [name for name, given in (("--threshold", threshold is not None), ("--invert", invert)) if given]
+    if other:
+        raise InputError(f"--rows-value {rows_value:g} names the rows' pixel value; it takes no {' or '.join(other)}")

@@ -100,3 +100,16 @@ def test_info_takes_the_value_options_its_messages_name(tmp_path):
     assert "value 1 = occupied" in res.stdout
     res = deepway("info", write_tif(tmp_path / "p.tif", _soft(m)), "--threshold", "0.7")
     assert res.exit_code == 0 and "values >= 0.7 = occupied" in res.stdout
+
+
+@pytest.mark.parametrize("extra", [["--invert"], ["--threshold", "0.5"]])
+def test_rows_value_takes_no_threshold_or_invert(tmp_path, extra):
+    """--rows-value names the rows' value exactly: --invert and --threshold beside it were
+    accepted and ignored (a QA review); they are refused, for plan and info alike."""
+    from test_plan_cli import _one_line, deepway
+
+    m = rows(200, 240, spacing=12).astype(np.uint8)
+    m[:5] = 2
+    path = write_tif(tmp_path / "c.tif", m)
+    _one_line(deepway("plan", path, "-o", tmp_path / "o.geojson", "--rows-value", "1", *extra), 2, "--rows-value 1")
+    _one_line(deepway("info", path, "--rows-value", "1", *extra), 2, extra[0])

@@ -277,3 +277,23 @@ def test_row_cut_rate_is_an_option_and_is_checked(tmp_path):
         generate_field(31, 0, row_cut_rate=1.5)
     with pytest.raises(OutputError):
         write_dataset(tmp_path / "d", 1, 0, SynthOptions(row_cut_rate=-0.1), workers=1)
+
+
+def test_an_interrupted_dataset_leaves_no_folder_and_a_complete_one_appears_whole(tmp_path):
+    """Ctrl-C in `deepway synth` left 61 images and no waypoints.csv, and said "no partial
+    outputs were left" (a QA review): a new dataset is written beside its folder and renamed
+    to it when complete; an interrupted one is removed."""
+    from deepway_gis.learn.synth_files import write_dataset
+
+    def interrupt(done):
+        if done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(tmp_path / "ds", 5, 1, workers=1, progress=interrupt)
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "empty").mkdir()
+    write_dataset(tmp_path / "empty", 3, 1, workers=1)
+    assert sorted(p.name for p in (tmp_path / "empty").iterdir()) == [
+        "img0.png", "img1.png", "img2.png", "synth.json", "waypoints.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]

@@ -160,34 +160,64 @@ def write_dataset(
         raise OutputError(f"{out} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise OutputError(f"{out} is not empty; pass --overwrite to write the dataset into it")
+    # A new dataset is written into a hidden folder beside ``out`` and renamed to it when
+    # complete: an interrupted or failed run leaves no half dataset (Ctrl-C left 61 images and
+    # no waypoints.csv, and said "no partial outputs were left"). --overwrite into a folder
+    # that holds files writes in place, as before.
+    in_place = out.is_dir() and any(out.iterdir())
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        if in_place:
+            work = out
+        else:
+            import tempfile
+
+            out.parent.mkdir(parents=True, exist_ok=True)
+            work = Path(tempfile.mkdtemp(prefix=f".{out.name}.deepway-synth-", dir=out.parent))
         if options.preview:
-            (out / "preview").mkdir(exist_ok=True)
+            (work / "preview").mkdir(exist_ok=True)
     except OSError as exc:  # a read-only or full folder: the user's environment (was exit 3)
         raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
-    if overwrite:
+    if overwrite and in_place:
         _remove_stale(out, n)
 
     start = time.perf_counter()
-    jobs = [(out, seed, i, options, overwrite) for i in range(n)]
-    records = []
-    if workers <= 1:
-        results = map(_write_one, jobs)
-        for done, rec in enumerate(results, 1):
-            records.append(rec)
-            if progress:
-                progress(done)
-    else:
-        with get_context("spawn").Pool(workers) as pool:
-            for done, rec in enumerate(pool.imap(_write_one, jobs, chunksize=8), 1):
+    try:
+        jobs = [(work, seed, i, options, overwrite) for i in range(n)]
+        records = []
+        if workers <= 1:
+            results = map(_write_one, jobs)
+            for done, rec in enumerate(results, 1):
                 records.append(rec)
                 if progress:
                     progress(done)
-    write_waypoints_csv(out / "waypoints.csv", records, overwrite=overwrite)
-    meta = {"generator": "deepway synth", "n": n, "seed": seed, **asdict(options)}
-    write_text(out / "synth.json", json.dumps(meta, indent=1) + "\n", overwrite=overwrite)
+        else:
+            # the workers leave a Ctrl-C to this process, which ends them (each printed a
+            # KeyboardInterrupt traceback)
+            with get_context("spawn").Pool(workers, initializer=_ignore_sigint) as pool:
+                for done, rec in enumerate(pool.imap(_write_one, jobs, chunksize=8), 1):
+                    records.append(rec)
+                    if progress:
+                        progress(done)
+        write_waypoints_csv(work / "waypoints.csv", records, overwrite=overwrite)
+        meta = {"generator": "deepway synth", "n": n, "seed": seed, **asdict(options)}
+        write_text(work / "synth.json", json.dumps(meta, indent=1) + "\n", overwrite=overwrite)
+        if work is not out:
+            if out.is_dir():
+                out.rmdir()  # (empty: checked above)
+            work.rename(out)
+    except BaseException:
+        if work is not out:
+            import shutil
+
+            shutil.rmtree(work, ignore_errors=True)
+        raise
     return time.perf_counter() - start
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _write_one(job):

@@ -72,10 +72,15 @@ def export(
                 typer.echo(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: {', '.join(str(p) for p in g.files)}")
         if not outputs:
             return
-        for m in export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite):
+        done = export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite)
+        for m in done:
             typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
         if simplify > 0:
             typer.echo(f"warning: simplified to {simplify:g} m: the missions may pass up to {simplify:g} m closer "
                        "to the rows than the planned path's clearance", err=True)
+            unknown = [m.field_id for m in done if not m.lane_ends_known]
+            if unknown:  # (a GeoJSON path holds no waypoints: lane ends were simplified away unannounced)
+                typer.echo(f"warning: {path_file} holds no waypoints for {', '.join(unknown)}: lane ends may have "
+                           "been simplified away (give --waypoints FILE from deepway plan)", err=True)
 
     run(body, verbose)

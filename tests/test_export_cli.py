@@ -143,3 +143,14 @@ def test_export_keeps_the_planned_vertices_unless_told_and_then_warns(plans, tmp
     r = _run(tmp_path / "p.gpkg", "--qgc", tmp_path / "s.plan", "--simplify", "0.1")
     assert r.exit_code == 0, r.output
     assert "may pass up to 0.1 m closer to the rows" in r.output
+
+
+def test_simplifying_without_the_lane_ends_says_so(plans, tmp_path):
+    """A GeoJSON path holds no waypoints: simplified, its lane ends could vanish unannounced
+    (a QA review); the warning names the missing waypoints and --waypoints."""
+    export.write_plans(plans[:1], tmp_path / "p.geojson")
+    r = _run(tmp_path / "p.geojson", "--qgc", tmp_path / "m.plan", "--simplify", "0.5")
+    assert r.exit_code == 0, r.output
+    assert "holds no waypoints for f1" in r.output and "--waypoints" in r.output
+    r = _run(tmp_path / "p.geojson", "--qgc", tmp_path / "n.plan")
+    assert r.exit_code == 0 and "warning" not in r.output

@@ -535,6 +535,7 @@ class ExportedMission:
     points_in: int
     points_out: int
     files: tuple[Path, ...]
+    lane_ends_known: bool = True  # False: no waypoints for this path (a simplification may drop lane ends)
 
 
 def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[str, Path]]:
@@ -551,10 +552,11 @@ def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[s
 
 
 def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: Path | str | None = None,
-                    altitude: float = 0.0, speed: float | None = None, simplify_m: float = DEFAULT.mission_simplify_m,
+                    altitude: float = 0.0, speed: float | None = None, simplify_m: float = 0.0,
                     vehicle: str = "rover", overwrite: bool = False) -> list[ExportedMission]:
     """``deepway export``: the missions (``outputs``: mavlink / qgc / nav2 -> file) of every path
     of a planned path file, keeping the lane ends (its waypoints, or those of ``waypoints``).
+    simplify_m 0 (the default): the path's own vertices, which keep its clearance.
     Every output is checked before any is written, and a path that fails leaves no mission of
     the others."""
     from .vector import read_paths, read_waypoints
@@ -576,5 +578,6 @@ def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: 
             keep = vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
             simple = write_missions(lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify_m,
                                     vehicle=vehicle, overwrite=overwrite, **out).simple
-            done.append(ExportedMission(fid or Path(path_file).stem, len(lonlat), len(simple), tuple(out.values())))
+            done.append(ExportedMission(fid or Path(path_file).stem, len(lonlat), len(simple), tuple(out.values()),
+                                        lane_ends is not None))
     return done

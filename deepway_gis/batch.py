@@ -720,8 +720,6 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
         if n.rows or n.lanes:
             raise OutputError("--rows and --lanes take one field; with several, use --format gpkg or kml "
                               "(their files hold the rows and lanes)")
-        if req.fmt not in VECTOR_FORMATS:
-            raise OutputError(f"--format must be one of {', '.join(VECTOR_FORMATS)}, got {req.fmt}")
         if req.out.exists() and not req.out.is_dir():
             raise OutputError(f"with several fields, -o must name a folder; {req.out} is a file")
         if not req.out.exists() and req.out.suffix.lower() in {f.extension for f in VECTOR_FORMATS.values()}:

@@ -224,7 +224,7 @@ def _is_tip(occ: np.ndarray, at: np.ndarray, cy: np.ndarray, cx: np.ndarray, u: 
     a band of TIP_BAND_SPACINGS of a spacing across u, so a neighbour the row touches is left
     out) lies behind the place by more than 1.5 px for at most MAX_BEHIND_SHARE of it.
 
-    Compiled (``_tip_kernel``: a flood fill from the place over the row px in the disc, 8-
+    Compiled (``gaps_kernels.tip_kernel``: a flood fill from the place over the row px in the disc, 8-
     connected, as OpenCV's labels of them; satellite img26 asks 5,089 of these tests, 0.4-0.8 s
     in numpy); ``_is_tip_numpy`` is the same test, for a place outside the disc's window."""
     from .gaps_kernels import tip_kernel

@@ -102,6 +102,20 @@ def field_spacing(info: FieldInfo, config: Config,
             f"row spacing {spacing_m:.2f} m (--row-spacing; estimated {row_spacing_m(info, estimated):.2f} m)")
 
 
+def _refuse_resampling(info: FieldInfo, spacing_px: float, target_px: float, finer: str | None = None,
+                       coarser: str | None = None) -> None:
+    """InputError when rows ``spacing_px`` src px apart need more upsampling than MAX_UPSCALE
+    (checked when ``finer``, the hint the message ends with, is given) or more downsampling
+    than MIN_DOWNSCALE (when ``coarser`` is)."""
+    factor = resample_factor(spacing_px, target_px)
+    if finer is not None and factor > MAX_UPSCALE:
+        raise InputError(f"{info.path}: rows are {spacing_px:.1f} px apart, much finer than the network's "
+                         f"{target_px:.0f} px; refusing to upsample {factor:.0f}x ({finer})")
+    if coarser is not None and factor < MIN_DOWNSCALE:
+        raise InputError(f"{info.path}: rows are {spacing_px:.0f} px apart, much coarser than the network's "
+                         f"{target_px:.0f} px; refusing to downsample {1 / factor:.0f}x ({coarser})")
+
+
 def check_given_spacing(info: FieldInfo, config: Config) -> None:
     """Before a raster is split into its blocks: a ``--row-spacing`` (config.row_spacing_m)
     that puts the rows beyond the resampling's limits (``choose_scale``) is refused once, for
@@ -111,18 +125,11 @@ def check_given_spacing(info: FieldInfo, config: Config) -> None:
         return
     # refused only when beyond the limits whichever way across the rows they run (the most px
     # they can be apart for the upsampling, the fewest for the downsampling)
-    spacing_px = config.row_spacing_m / min(info.gsd_x, info.gsd_y)
-    factor = resample_factor(spacing_px, config.target_spacing_px)
-    if factor > MAX_UPSCALE:
-        raise InputError(f"{info.path}: rows are {spacing_px:.1f} px apart, much finer than the network's "
-                         f"{config.target_spacing_px:.0f} px; refusing to upsample {factor:.0f}x (--row-spacing "
-                         f"{config.row_spacing_m:g}: is it in metres?)")
-    spacing_px = config.row_spacing_m / max(info.gsd_x, info.gsd_y)
-    factor = resample_factor(spacing_px, config.target_spacing_px)
-    if factor < MIN_DOWNSCALE:
-        raise InputError(f"{info.path}: rows are {spacing_px:.0f} px apart, much coarser than the network's "
-                         f"{config.target_spacing_px:.0f} px; refusing to downsample {1 / factor:.0f}x (--row-spacing "
-                         f"{config.row_spacing_m:g}: is it in metres?)")
+    hint = f"--row-spacing {config.row_spacing_m:g}: is it in metres?"
+    _refuse_resampling(info, config.row_spacing_m / min(info.gsd_x, info.gsd_y), config.target_spacing_px,
+                       finer=hint)
+    _refuse_resampling(info, config.row_spacing_m / max(info.gsd_x, info.gsd_y), config.target_spacing_px,
+                       coarser=hint)
 
 
 def target_spacing_px(detector, config: Config = DEFAULT) -> float:
@@ -159,13 +166,8 @@ def choose_scale(info: FieldInfo, detector, config: Config,
                                                    else "is the georeference right? (--row-spacing M sets it)"))
     target_px = target_spacing_px(detector, config)
     factor = scale_rule(spacing.spacing_px, detector, config)
-    if factor > MAX_UPSCALE:
-        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.1f} px apart, much finer than the network's "
-                         f"{target_px:.0f} px; refusing to upsample {factor:.0f}x (is --row-spacing right, or "
-                         "is this a mask of rows?)")
-    if factor < MIN_DOWNSCALE:
-        raise InputError(f"{info.path}: rows are {spacing.spacing_px:.0f} px apart, much coarser than the network's "
-                         f"{target_px:.0f} px; refusing to downsample {1 / factor:.0f}x (use --row-spacing)")
+    _refuse_resampling(info, spacing.spacing_px, target_px, finer="is --row-spacing right, or is this a mask of rows?",
+                       coarser="use --row-spacing")
     height, width = shape or (info.height, info.width)
     net_pixels = width * height * factor * factor
     if net_pixels > MAX_NET_PIXELS:

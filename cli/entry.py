@@ -13,7 +13,12 @@ def main() -> None:
     try:
         from .app import main as app_main
 
-        app_main()
+        try:
+            app_main()
+        finally:
+            # the command is over (its outputs written or not, its message said): a Ctrl-C
+            # while Python shuts down exited 130 without a word after a complete run
+            _ignore_signals()
     except KeyboardInterrupt as exc:
         # an interrupt outside a command's body (``common.run`` says what it left otherwise):
         # while starting, parsing, or after the outputs were written; SIGTERM raises
@@ -23,3 +28,13 @@ def main() -> None:
         terminated = isinstance(exc, Terminated)
         print(f"deepway: error: {'terminated (SIGTERM)' if terminated else 'interrupted'}", file=sys.stderr, flush=True)
         raise SystemExit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None
+
+
+def _ignore_signals() -> None:
+    import signal
+
+    for name in ("SIGINT", "SIGTERM"):
+        try:
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
+        except (ValueError, OSError, AttributeError):  # (not the main thread, or no such signal)
+            pass

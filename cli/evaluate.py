@@ -72,11 +72,14 @@ def evaluate(
         from deepway_gis.atomic import check_writable, write_text
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError
-        from deepway_gis.learn.evaluate import count_images, evaluate_dataset, model_detector, pipeline_planner
+        from deepway_gis.learn.evaluate import (check_not_in_dataset, count_images, evaluate_dataset,
+                                                model_detector, pipeline_planner)
 
         if json_out is not None:
+            check_not_in_dataset(json_out, dataset_dir)
             check_writable([json_out], overwrite)
-        check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px)
+        check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px,
+                      target_spacing=target_spacing, max_gap_spacings=max_gap)
         if planner_name not in ("grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner_name}")
         robot = replace(DEFAULT.robot, clearance_m=clearance) if clearance is not None else None

@@ -64,15 +64,33 @@ def export(
         check_output_names({f"--{k.replace('_', '-')}": p for k, p in {**outputs, **lines_out}.items()},
                            [p for p in (path_file, waypoints) if p is not None])
         check_output_suffixes({f"--{k}": p for k, p in outputs.items()})
+        from deepway_gis.atomic import all_or_nothing
         from deepway_gis.export.guidance import export_guidance
         from deepway_gis.export.mission import export_missions
 
-        if lines_out:
-            for g in export_guidance(path_file, lines_out, overwrite):
-                typer.echo(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: {', '.join(str(p) for p in g.files)}")
+        # every output of the run appears together, or none (Ctrl-C, a full disk): the guidance
+        # files were written as each was done, and stayed when the missions after them failed;
+        # an output folder this run created is removed again when it stays empty
+        fresh = [Path(p) for p in lines_out.values() if p is not None and not Path(p).exists()]
+        said, done = [], []
+        try:
+            with all_or_nothing():
+                if lines_out:
+                    for g in export_guidance(path_file, lines_out, overwrite):
+                        said.append(f"{g.field_id}: {g.lanes} lanes, {g.rows} rows: "
+                                    f"{', '.join(str(p) for p in g.files)}")
+                if outputs:
+                    done = export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle,
+                                           overwrite)
+        except BaseException:
+            for d in fresh:
+                if d.is_dir() and not any(d.iterdir()):
+                    d.rmdir()
+            raise
+        for line in said:
+            typer.echo(line)
         if not outputs:
             return
-        done = export_missions(path_file, outputs, waypoints, altitude, speed, simplify, vehicle, overwrite)
         for m in done:
             typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
         if simplify > 0:

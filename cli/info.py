@@ -36,7 +36,11 @@ def _describe(path: Path, invert: bool, threshold: float | None = None, rows_val
     info = field.open_field(path, invert=invert, threshold=threshold, rows_value=rows_value)
     occ = field.check_occupancy(info)
     rs = scale.estimate_field_row_spacing(info)
-    stats = describe_rows(info, rs.spacing_px)
+    from deepway_gis.rows.blocks import find_blocks
+
+    # each block of rows in its own window, as deepway plan reads it (a large raster read whole
+    # was read too coarse for its rows)
+    stats = describe_rows(info, rs.spacing_px, windows=[p.window for p in find_blocks(info, spacing=rs)])
     return {
         "file": str(path),
         # the raster's own size and pixels (``FieldInfo.stretch``: pixels not square on the ground

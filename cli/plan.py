@@ -236,10 +236,21 @@ def _print_reports(reports, quiet: bool, verbose: bool = False) -> None:
     table = Table(title="deepway plan")
     for col in ("field", "status", "lanes", "length (m)", "time (s)", "note"):
         table.add_column(col)
+    rows = []
     for r in reports:
         message = listing(r.left_out, 1) if r.left_out else r.message
         note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([message] if message else [])])
         status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
-        table.add_row(r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
-                      f"{r.seconds:.2f}", note)
+        rows.append([r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
+                     f"{r.seconds:.2f}", note])
+    # one line per field: a long note is cut to the width the other columns leave, ending in
+    # an ellipsis (the warnings and the error line around the table, the report and --verbose
+    # give it whole)
+    heads = ("field", "status", "lanes", "length (m)", "time (s)")
+    used = sum(max(len(h), *(len(row[i]) for row in rows)) + 3 for i, h in enumerate(heads)) + 4
+    room = max(len("note"), console.width - used)
+    for row in rows:
+        if len(row[-1]) > room:
+            row[-1] = row[-1][:room - 1].rstrip() + "…"
+        table.add_row(*row)
     console.print(table)

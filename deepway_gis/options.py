@@ -76,6 +76,12 @@ MAX_GAP_M = Range(0.0, 100.0)
 # Headland band (issue 17): ground within M m of the rows driven although unmapped; 100 m is
 # far beyond any headland (a tractor with implement turns in under 20 m) and bounds the padding.
 HEADLAND_M = Range(0.0, 100.0)
+# deepway evaluate --target-spacing (px): the network's training spacings are 8-40 px; 2 px rows
+# are no rows, and at 100 px an 800 px mask becomes 8,000 px a side (issue 15's 8x).
+TARGET_SPACING_PX = Range(2.0, 100.0)
+# deepway evaluate --max-gap-spacings: 0 bridges none; 20 spacings (about 100 m in a vineyard)
+# is MAX_GAP_M's bound.
+MAX_GAP_SPACINGS = Range(0.0, 20.0)
 # Soft-mask threshold and the rows' value of a classed mask: any finite pixel value.
 PIXEL_VALUE = Range(-math.inf, math.inf)
 
@@ -85,6 +91,7 @@ RANGES = {
     "conf_threshold": CONF_THRESHOLD, "simplify": SIMPLIFY_M, "altitude": ALTITUDE_M, "speed": SPEED_MS,
     "workers": WORKERS, "m_per_px": M_PER_PX, "tolerance": TOLERANCE_M, "max_items": MAX_ITEMS,
     "max_gap": MAX_GAP_M, "headland": HEADLAND_M, "threshold": PIXEL_VALUE, "rows_value": PIXEL_VALUE,
+    "target_spacing": TARGET_SPACING_PX, "max_gap_spacings": MAX_GAP_SPACINGS,
 }
 
 
@@ -127,6 +134,37 @@ def _file_key(path: Path) -> tuple:
         return ("path", os.path.realpath(path))
 
 
+def read_files(path) -> list[Path]:
+    """The files on disk that reading the input ``path`` reads: the archive of a GDAL
+    virtual file system name (/vsizip/fields.zip/a.tif, /vsigzip/f.tif.gz, /vsitar/...), the
+    sources of a VRT (and the VRT), else the path itself. An output may name none of them:
+    ``--report fields.zip --overwrite`` replaced the archive a /vsizip/ input was read from."""
+    import re
+
+    text = str(path)
+    if text.startswith("/vsi"):
+        rest = re.sub(r"^(/vsi[a-z0-9_]+/)+", "", text)
+        if rest.startswith("{") and "}" in rest:
+            rest = rest[1:rest.index("}")]
+        parts = rest.split("/")
+        for k in range(1, len(parts) + 1):  # the archive: the shortest leading part that is a file
+            head = "/".join(parts[:k]) or "/"
+            if os.path.isfile(head):
+                return [Path(head)]
+        return []  # (a network name, /vsicurl/...: nothing on this disk)
+    files = [Path(text)]
+    if Path(text).suffix.lower() == ".vrt" and Path(text).is_file():
+        try:
+            import rasterio
+
+            with rasterio.open(text) as src:
+                files += [Path(f) for f in src.files if not str(f).startswith("/vsi")]
+                files += [g for f in src.files if str(f).startswith("/vsi") for g in read_files(f)]
+        except Exception:  # noqa: BLE001 (an unreadable VRT is refused when it is read)
+            pass
+    return files
+
+
 def check_output_names(named: dict[str, Path | None], inputs: Sequence[Path], folder: bool = False) -> None:
     """Before any work: no output names an input, and no two options name one file (a
     Shapefile counts with its sidecar files), so nothing is written twice or over an input,
@@ -142,7 +180,7 @@ def check_output_names(named: dict[str, Path | None], inputs: Sequence[Path], fo
 
     given = {k: Path(v) for k, v in named.items() if v is not None and not (folder and k == "-o")}
     shared = {k for k in ("-o", "--waypoints") if k in given and given[k].suffix.lower() in multi_layer}
-    ins = {_file_key(Path(p)): Path(p) for p in inputs}
+    ins = {_file_key(f): Path(p) for p in inputs for f in read_files(p)}
     seen: dict[tuple, str] = {}
     for option, path in given.items():
         by_name = folder and option != "--report"

@@ -26,7 +26,8 @@ from .jit import in_background
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
-from .types import WARNING, Detections, FieldInfo, FieldLine, FieldPlan, OrderedWaypoints, PlannedPath, RowSpacing
+from .types import (WARNING, Detections, FieldInfo, FieldLine, FieldPlan, OrderedWaypoints, PlannedPath, RowSpacing,
+                    net_position)
 from .export.mission import Implement
 from .vehicle.coverage import VehiclePath
 
@@ -330,8 +331,11 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
                  if config.planner == "vehicle" else None)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear, prepared)
     prepared = None  # its result holds the search grid: freed now, before the row map (memory)
-    planned = vehicle.planned()
+    planned = explain_closed(vehicle.planned(), bridged if clear is None else clear, scale, config.robot.clearance,
+                             spacing_net)
+    planned = locate_left_out(planned, spacing_net)
     planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],
+                      missed=tuple((lane, ends, place_positions(why, info, grid)) for lane, ends, why in planned.missed),
                       waypoints=replace(planned.waypoints,
                                         ignored=[place_positions(n, info, grid) for n in planned.waypoints.ignored]))
     seconds["plan"] += time.perf_counter() - t0
@@ -382,6 +386,75 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     notes = [n for n in notes if not n.startswith(WARNING)]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
                        vehicle)
+
+
+CLOSED_REASONS = ("closed", "no centre line keeps the clearance")  # a lane closed at the clearance
+
+
+def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: float, spacing_px: float) -> PlannedPath:
+    """``planned`` with the reason of each lane closed at the clearance (``CLOSED_REASONS``)
+    told in metres: how wide the lane is, or where it narrows, against the width the vehicle
+    needs (twice the clearance). rows: the ``plan.smooth.SourceRows`` the clearance is kept
+    from, or the net px mask (bool)."""
+    from .plan.smooth import SourceRows, net_rows
+    from .plan.widths import lane_widths
+
+    closed = [(lane, ends, reason) for lane, ends, reason in planned.missed if reason.startswith(CLOSED_REASONS)]
+    if not closed or not clearance_m > 0:
+        return planned
+    rows = rows if isinstance(rows, SourceRows) else net_rows(rows)
+    need = 2.0 * clearance_m
+    told = {}
+    for lane, ends, reason in closed:
+        known = planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None
+        line = corridor_between(ends[[0, -1]], known, spacing_px)
+        widths = lane_widths(rows, line, spacing_px, scale.px(need))
+        if widths is None:
+            continue
+        typical, narrowest, where = scale.metres(widths[0]), scale.metres(widths[1]), widths[2]
+        if len(line) <= 2:  # no corridor traced: a curved lane may leave the chord between its ends
+            narrowest, where = typical, None
+        if typical < need:
+            told[lane] = f"{reason}: about {typical:.2f} m wide, narrower than the {need:.2f} m the vehicle needs"
+        elif narrowest < need:
+            told[lane] = (f"{reason}: it narrows to {narrowest:.2f} m"
+                          + (f" at {net_position(where)}" if where is not None else "")
+                          + f", under the {need:.2f} m the vehicle needs")
+    if not told:
+        return planned
+    tail = " (twice --clearance)"
+    told = {lane: text + tail for lane, text in told.items()}
+    left_out = [f"lane {_lane_of(n)}: {told[_lane_of(n)]}" if _lane_of(n) in told else n for n in planned.left_out]
+    missed = tuple((lane, ends, told.get(lane, reason)) for lane, ends, reason in planned.missed)
+    return replace(planned, left_out=left_out, missed=missed)
+
+
+def locate_left_out(planned: PlannedPath, spacing_px: float) -> PlannedPath:
+    """``planned`` with each lane left out placed in its note: "lane 2 at [net X Y]: ..."
+    (the middle of its corridor between its ends; ``place_positions`` gives it in the CRS and
+    lon/lat). The ``left_out`` layer's reasons stay as they are (the layer has the lines)."""
+    where = {}
+    for lane, ends, _ in planned.missed:
+        known = planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None
+        line = corridor_between(np.asarray(ends)[[0, -1]], known, spacing_px)
+        at = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+        half = 0.5 * at[-1]
+        where[lane] = np.array([np.interp(half, at, line[:, 0]), np.interp(half, at, line[:, 1])])
+    if not where:
+        return planned
+    left_out = []
+    for n in planned.left_out:
+        lane = _lane_of(n)
+        left_out.append(f"lane {lane} at {net_position(where[lane])}: {n.partition(': ')[2]}" if lane in where else n)
+    return replace(planned, left_out=left_out)
+
+
+def _lane_of(note: str) -> int | None:
+    """The lane id of a note "lane N: ...", else None."""
+    head, sep, _ = note.partition(": ")
+    if sep and head.startswith("lane ") and head[5:].isdigit():
+        return int(head[5:])
+    return None
 
 
 def place_positions(text: str, info: FieldInfo, grid: georef.NetGrid) -> str:
@@ -521,18 +594,26 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
     check_writable(outputs.files(), overwrite)
 
 
-def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings, overwrite: bool) -> list[Path]:
-    """Write the vector files, missions and preview of one planned field (each atomically)."""
+def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings,
+                  overwrite: bool) -> tuple[list[Path], list[str]]:
+    """Write the vector files, missions and preview of one planned field (each atomically).
+    Returns the files written and the warnings for the user: a plan with no path (no lane
+    planned) writes no mission, and says so, naming a file of an earlier run left in place."""
     from .export.vector import write_plans
     from .export.mission import Drive, write_missions
 
-    written = []
+    written, warnings = [], []
     plan = result.plan
+    mission_files = [p for p in (outputs.mavlink, outputs.qgc, outputs.nav2) if p]
+    if mission_files and len(plan.path_lonlat) <= 1:
+        stale = [str(p) for p in mission_files if Path(p).exists()]
+        warnings.append(f"no mission written ({', '.join(str(p) for p in mission_files)}): no lane was planned"
+                        + (f"; {', '.join(stale)} is from an earlier run" if stale else ""))
     if outputs.path or outputs.waypoints:
         written += write_plans([plan], outputs.path or outputs.waypoints,
                                outputs.waypoints if outputs.path else None, overwrite=overwrite,
                                rows_out=outputs.rows, lanes_out=outputs.lanes)  # fmt: skip
-    if (outputs.mavlink or outputs.qgc or outputs.nav2) and len(plan.path_lonlat) > 1:
+    if mission_files and len(plan.path_lonlat) > 1:
         vehicle = result.vehicle
         drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)
         done = write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc,
@@ -548,7 +629,7 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
                                np.arange(len(wp)), left_out=[ends for _, ends, _ in result.planned.missed])
         save_png(outputs.preview, image, overwrite=overwrite)
         written.append(outputs.preview)
-    return written
+    return written, warnings
 
 
 @dataclass(frozen=True)
@@ -594,8 +675,8 @@ def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: Missio
     result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
                         info=info, lines=lines)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
-        written = write_outputs(result, outputs, missions, overwrite)
-    return field_report(path, result, written, time.perf_counter() - t0)
+        written, warnings = write_outputs(result, outputs, missions, overwrite)
+    return field_report(path, result, written, time.perf_counter() - t0, warnings)
 
 
 def corridor_between(ends: np.ndarray, corridor, reach: float) -> np.ndarray:
@@ -625,7 +706,7 @@ def needs_lines(path, rows=None, lanes=None) -> bool:
     return bool(fmt is not None and fmt.multi_layer)
 
 
-def field_report(path, result: FieldResult, written, seconds: float) -> FieldReport:
+def field_report(path, result: FieldResult, written, seconds: float, warnings=()) -> FieldReport:
     """The report of one planned field: "ok", or "incomplete" when lanes were left out."""
     planned = result.planned
     status = "ok" if planned.complete and planned.lanes_planned > 0 else "incomplete"
@@ -634,11 +715,15 @@ def field_report(path, result: FieldResult, written, seconds: float) -> FieldRep
         message = "no lane could be planned"
     return FieldReport(str(path), result.plan.field_id, status, planned.lanes_total, planned.lanes_planned,
                        result.plan.length_m, seconds, message, tuple(result.notes),
-                       tuple(str(p) for p in written), tuple(result.warnings), tuple(planned.left_out),
+                       tuple(str(p) for p in written), tuple(result.warnings) + tuple(warnings),
+                       tuple(planned.left_out),
                        tuple(planned.waypoints.ignored), plan=result.plan)
 
 
 def raise_if_incomplete(report: FieldReport) -> None:
+    if report.status == "incomplete" and report.lanes_total == 0:
+        ignored = f" ({len(report.ignored)} detections ignored)" if report.ignored else ""
+        raise PlanIncomplete(f"{report.input}: no lanes found: {report.message}{ignored}; the rest was written")
     if report.status == "incomplete":
         raise PlanIncomplete(f"{report.input}: planning incomplete ({report.lanes_planned} of "
                              f"{report.lanes_total} lanes): {report.message}; the rest was written")

@@ -100,6 +100,8 @@ def load_robot(path: Path | str) -> Robot:
         raise InputError(f"{path}: cannot read the vehicle file ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not a TOML vehicle file ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a TOML vehicle file (not UTF-8 text)") from None
     known = [f.name for f in fields(Robot)]
     for key, value in data.items():
         if key not in known:

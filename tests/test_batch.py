@@ -83,7 +83,7 @@ def test_a_raster_that_is_one_block_keeps_its_name(tmp_path, model):
     field = write_tif(tmp_path / "vineyard.tif", rows(200, 240, spacing=12))
     rep = tmp_path / "r.json"
     res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, "--report", rep)
-    assert res.exit_code == 1 and "planning incomplete (0 of 0 lanes)" in res.stderr
+    assert res.exit_code == 1 and "no lanes found" in res.stderr
     assert list(_report(rep)) == ["vineyard"]
 
 

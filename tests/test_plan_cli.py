@@ -137,7 +137,7 @@ def test_incomplete_plan_writes_its_outputs_and_exits_1(tmp_path, model):
     assert res.exit_code == 1, res.output
     assert "Traceback" not in res.output
     last = res.stderr.strip().splitlines()[-1]
-    assert last.startswith("deepway: error: ") and "planning incomplete (0 of 0 lanes)" in last
+    assert last.startswith("deepway: error: ") and "no lanes found" in last
     assert "the rest was written" in last
     assert out.exists() and preview.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]

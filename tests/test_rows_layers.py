@@ -6,6 +6,7 @@ from __future__ import annotations
 from rowfields import SAMPLE_LEFT_OUT, SAMPLE_PLANNED
 
 import csv
+import re
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -38,7 +39,7 @@ def planned(tmp_path_factory):
     # rows' pixel edges on both sides): closed there, left out and reported (exit 1), the rest
     # written (the vehicle planner, exact on 0.03 m sub-cells, leaves out as many)
     assert res.exit_code == 1 and f"{SAMPLE_PLANNED} of 35 lanes" in res.output, res.output
-    assert "lane 5: closed; its only collision-free path runs along another lane" in res.output
+    assert re.search(r"lane 5 at \([^)]*\): closed; its only collision-free path runs along another lane", res.output)
     return out
 
 
@@ -48,7 +49,10 @@ def test_sample_field_rows_and_lanes_layers(planned):
     layers = sorted(str(n) for n, g in pyogrio.list_layers(planned / "p.gpkg") if g is not None)
     assert layers == ["lanes", "left_out", "path", "rows", "waypoints"]
     left = pyogrio.read_dataframe(planned / "p.gpkg", layer="left_out")  # the grid planner's lanes left out
-    assert list(left["reason"]) == ["closed; its only collision-free path runs along another lane"] * SAMPLE_LEFT_OUT
+    # (where a lane narrows under the vehicle's width, the reason says where, in the CRS and lon/lat)
+    assert all(why.startswith("closed; its only collision-free path runs along another lane") for why in left["reason"])
+    assert len(left) == SAMPLE_LEFT_OUT and all("net" not in why for why in left["reason"])
+    assert any("it narrows to 0.5" in why and "EPSG:32632; lon " in why for why in left["reason"])
     rows = pyogrio.read_dataframe(planned / "p.gpkg", layer="rows")
     lanes = pyogrio.read_dataframe(planned / "p.gpkg", layer="lanes")
     report = json.loads((planned / "report.json").read_text())

@@ -230,6 +230,10 @@ def test_cli_writes_a_dataset_and_refuses_a_non_empty_folder(tmp_path):
     res = runner.invoke(app, args[:3] + ["2"] + args[4:] + ["--overwrite"])
     assert res.exit_code == 0, res.output
     assert not (out / "img2.png").exists()
+    # a dataset without GeoTIFFs or previews over one with them: no old img0.tif beside the new img0.png
+    res = runner.invoke(app, ["synth", str(out), "--n", "2", "--size", "128", "-q", "--overwrite"])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["img0.png", "img1.png", "synth.json", "waypoints.csv"]
 
 
 def test_cli_parallel_matches_serial(tmp_path):

@@ -68,11 +68,22 @@ def test_clearance_too_large_leaves_every_lane_out(tmp_path):
     assert "0 of 35 lanes" in r.output and "keeps the clearance" in r.output
     # every lane in the left_out layer, from one end to the other, with its reason, and in the report
     left = _left_out(tmp_path / "p.gpkg")
-    assert len(left) == 35 and set(left.values()) == {"no centre line keeps the clearance"}
+    assert len(left) == 35
+    # each reason says how wide the lane is against the 4 m the clearance needs (lanes of 2.9 m
+    # spacing, 0.75-2.25 m wide)
+    for why in left.values():
+        head, _, width = why.partition(": about ")
+        assert head == "no centre line keeps the clearance", why
+        assert 0.5 < float(width.split(" m wide")[0]) < 2.5 and "than the 4.00 m the vehicle needs" in why
     import json
 
     report = json.loads((tmp_path / "r.json").read_text())["fields"][0]["left_out"]
-    assert sorted(report) == sorted(f"lane {lane}: {why}" for lane, why in left.items())
+    # (the report's notes place each lane: "lane 3 at (E, N EPSG:32632; lon, lat): ...")
+    import re
+
+    assert all(re.match(r"lane \d+ at \([0-9.]+, [0-9.]+ EPSG:32632; lon [0-9.]+, lat [0-9.]+\): ", r) for r in report)
+    unplaced = [re.sub(r"^lane (\d+) at \([^)]*\): ", r"lane \1: ", r) for r in report]
+    assert sorted(unplaced) == sorted(f"lane {lane}: {why}" for lane, why in left.items())
 
 
 def _left_out(path: Path) -> dict[int, str]:
@@ -155,3 +166,35 @@ def test_headland_off_the_raster(tmp_path):
     x = georef.lonlat_to_src(lonlat, info.transform, info.crs)[:, 0]  # src px
     assert x.min() < 0 and x.max() > 400  # turned off the raster, on both sides
     assert x.min() > -3 / 0.25 - 1 and x.max() < 400 + 3 / 0.25 + 1  # within the band
+
+
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_lanes_narrower_than_the_robot(tmp_path):
+    """12 rows 1.7 m thick with 0.3 m between them, for a 0.6 m robot: every lane is left out
+    with its width in metres against the 0.6 m needed, and the missions asked for are not
+    written, which a warning says, naming a mission file an earlier run left there."""
+    import json
+
+    import rasterio
+    from rasterio.transform import from_origin
+
+    mask = np.zeros((400, 400), np.uint8)
+    for i in range(12):
+        mask[60 + 20 * i:77 + 20 * i, 40:360] = 1
+    tif = tmp_path / "tight.tif"
+    with rasterio.open(tif, "w", driver="GTiff", width=400, height=400, count=1, dtype="uint8",
+                       crs="EPSG:32632", transform=from_origin(500000, 5000000, 0.1, 0.1)) as dst:
+        dst.write(mask, 1)
+    old = tmp_path / "m.waypoints"
+    old.write_text("an earlier mission\n")
+    r = CliRunner().invoke(app, ["plan", str(tif), "-o", str(tmp_path / "p.gpkg"), "--mavlink", str(old),
+                                 "--qgc", str(tmp_path / "m.plan"), "--report", str(tmp_path / "r.json"), "-q",
+                                 "--overwrite"])
+    assert r.exit_code == 1, r.output
+    report = json.loads((tmp_path / "r.json").read_text())["fields"][0]
+    assert report["lanes_planned"] == 0 and report["lanes_total"] >= 8
+    for why in report["left_out"]:
+        assert "about 0.3" in why and "m wide, narrower than the 0.60 m the vehicle needs" in why, why
+    assert any("no mission written" in w and "m.waypoints is from an earlier run" in w for w in report["warnings"])
+    assert "no mission written" in r.output
+    assert old.read_text() == "an earlier mission\n" and not (tmp_path / "m.plan").exists()

@@ -501,7 +501,8 @@ def write_missions(
                 # next), so no tolerance drops one: the advice names what can
                 fewer = ("drive smooth lanes with --planner vehicle (a straight lane is 2 items)"
                          if len(np.unique(forced)) >= len(lonlat) else "raise the tolerance")
-                raise OutputError(f"the mission has {count} items, more than --max-items {max_items} (MAVLink "
+                names = ", ".join(str(p) for p in (mavlink, qgc) if p is not None)
+                raise OutputError(f"{names}: the mission has {count} items, more than --max-items {max_items} (MAVLink "
                                   f"counts at most 65535; small autopilots store a few hundred): {fewer}, plan "
                                   f"fewer lanes per mission, or --split it into several")
             pos = {int(v): k for k, v in enumerate(kept)}

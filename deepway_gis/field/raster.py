@@ -689,6 +689,21 @@ def sample_shape(info: FieldInfo, max_side: int | None = None) -> tuple[int, int
     return max(1, round(info.height / f)), max(1, round(info.width / f))
 
 
+def _value_rule(info: FieldInfo) -> tuple[str, str, str]:
+    """(free, occupied, advice): what a free and an occupied pixel's value is under the way
+    the mask is read (non-zero, ``--threshold``, ``--rows-value``), and what to try when it
+    looks inverted (``--rows-value`` takes no ``--invert``; a threshold may be wrong)."""
+    if info.rows_value is not None:
+        return (f"not {info.rows_value:g}", f"{info.rows_value:g}",
+                "another --rows-value (the value of the rows' pixels)")
+    if info.threshold is not None:
+        below, above = f"below {info.threshold:g}", f"{info.threshold:g} or more"
+        free, occupied = (above, below) if info.invert else (below, above)
+        return free, occupied, "another --threshold, or " + ("no --invert" if info.invert else "--invert")
+    free, occupied = ("non-zero", "zero") if info.invert else ("zero", "non-zero")
+    return free, occupied, "without --invert" if info.invert else "with --invert"
+
+
 def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
     """Occupied and valid fractions of the whole field, and warnings.
 
@@ -726,18 +741,16 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
         raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
     if n_valid == 0:
         raise _fail(path, "has no valid pixels (every pixel is nodata or NaN)")
-    zero, nonzero = ("non-zero", "zero") if info.invert else ("zero", "non-zero")
+    free, occupied, flip = _value_rule(info)
     if n_occ == 0:
-        hint = "" if info.invert else "; if rows are 0 and background non-zero, use --invert"
-        raise _fail(path, f"has no occupied pixels (every valid pixel is {zero}){hint}")
+        hint = "; if rows are 0 and background non-zero, use --invert" if flip == "with --invert" else ""
+        raise _fail(path, f"has no occupied pixels (every valid pixel is {free}){hint}")
     if n_occ == n_valid:
-        flip = "without --invert" if info.invert else "with --invert"
-        raise _fail(path, f"every valid pixel is occupied ({nonzero}); an occupancy mask needs "
+        raise _fail(path, f"every valid pixel is occupied ({occupied}); an occupancy mask needs "
                     f"rows and free space between them (inverted? try {flip})")
     frac = n_occ / n_valid
     warns = []
     if frac > config.inverted_warn_fraction:
-        flip = "without --invert" if info.invert else "with --invert"
         warns.append(f"{info.name}: {frac:.0%} of the valid pixels are occupied; the mask looks "
                      f"inverted (rows should be the minority): try {flip}")
     return Occupancy(occupied_fraction=frac, valid_fraction=n_valid / total, sampled=sampled, warnings=warns)

@@ -172,6 +172,21 @@ def _key(r: float) -> str:
     return str(int(r)) if float(r).is_integer() else str(r)
 
 
+def check_not_in_dataset(out: Path | str, directory: Path | str) -> None:
+    """InputError when the results file ``out`` is a file of the dataset ``directory`` that
+    is not JSON (a mask, an annotation CSV): ``--json syn/waypoints.csv --overwrite`` replaced
+    the ground truth with the results."""
+    from ..errors import InputError
+
+    out, directory = Path(out), Path(directory)
+    try:
+        inside = out.resolve().parent == directory.resolve() or directory.resolve() in out.resolve().parents
+    except OSError:
+        return
+    if inside and out.exists() and out.suffix.lower() != ".json":
+        raise InputError(f"--json {out} is a file of the dataset {directory}; name a new .json file")
+
+
 def count_images(directory: Path | str, limit: int | None = None) -> int:
     """How many images ``evaluate_dataset`` will read (for a progress bar)."""
     n = len(image_names(directory))

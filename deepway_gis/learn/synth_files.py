@@ -3,6 +3,8 @@ georeferenced GeoTIFFs, written by ``deepway synth`` (the fields come from ``syn
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +43,9 @@ def field_location(crs: str) -> tuple[float, float]:
     return (aou.west + aou.east) / 2, (aou.south + aou.north) / 2
 
 
+SCALE_TOLERANCE = 0.01  # a projection's scale at the field beyond 1 +- this is corrected for
+
+
 def geotiff_transform(crs: str, gsd_m: float, height: int, width: int, centre_lonlat=None):
     """(rasterio Affine, (lon, lat)) putting a ``height`` x ``width`` raster of ``gsd_m`` m px
     centred on ``centre_lonlat`` (WGS84; default ``field_location(crs)``) in ``crs``.
@@ -59,8 +64,19 @@ def geotiff_transform(crs: str, gsd_m: float, height: int, width: int, centre_lo
         _, north_lat, _ = geod.fwd(lon, lat, 0.0, gsd_m)
         px_x, px_y = east_lon - lon, north_lat - lat
     else:
+        from pyproj import Proj
+
         unit_m = crs_obj.axis_info[0].unit_conversion_factor
         px_x = px_y = gsd_m / unit_m
+        # a projection whose scale at the field is far from 1 (Web Mercator: 1 / cos(lat), 1.41
+        # at 45 deg) gets px of gsd_m on the ground, not in its units (it wrote 0.178 m px for
+        # --gsd 0.25); UTM and other map grids (within 0.1 %) keep gsd_m in their units
+        try:
+            k = math.sqrt(Proj(crs_obj).get_factors(lon, lat).areal_scale)
+        except Exception:  # noqa: BLE001 (a projection pyproj cannot give factors for)
+            k = 1.0
+        if math.isfinite(k) and k > 0 and abs(k - 1.0) > SCALE_TOLERANCE:
+            px_x = px_y = px_x * k
     cx, cy = Transformer.from_crs("EPSG:4326", crs_obj, always_xy=True).transform(lon, lat)
     affine = Affine(px_x, 0.0, cx - width / 2 * px_x, 0.0, -px_y, cy + height / 2 * px_y)
     return affine, (lon, lat)
@@ -117,6 +133,11 @@ class SynthOptions:
     shapes: bool = False
 
 
+# A field image's side: 64 px holds a few rows; at 30,000 px the generator used 13 GB (about
+# 15 bytes per px), so 8,192 px (about 1 GB) is the largest.
+MIN_SIZE_PX, MAX_SIZE_PX = 64, 8192
+
+
 def write_dataset(
     out_dir,
     n: int,
@@ -131,8 +152,8 @@ def write_dataset(
     Writes imgN.png (rows 0, background 255), waypoints.csv and synth.json (the arguments,
     so the set can be regenerated); with ``options.geotiff``
     imgN.tif (see ``write_geotiff``), with ``options.preview`` preview/imgN.png. Refuses a
-    non-empty folder unless ``overwrite`` (then imgN files beyond n are removed, so the folder
-    stays one consistent dataset). ``progress(done)`` is called after each field. Returns the
+    non-empty folder unless ``overwrite`` (then the earlier dataset's images this one does not
+    rewrite are removed, ``_remove_stale``, so the folder stays one consistent dataset). ``progress(done)`` is called after each field. Returns the
     seconds it took.
     """
     import json
@@ -147,8 +168,12 @@ def write_dataset(
 
     if options.placement not in PLACEMENTS:
         raise OutputError(f"placement must be one of {', '.join(PLACEMENTS)}")
-    if n < 1 or options.size < 64:
-        raise OutputError("need n >= 1 and size >= 64")
+    if n < 1:
+        raise OutputError(f"--n must be at least 1, got {n}")
+    if not MIN_SIZE_PX <= options.size <= MAX_SIZE_PX:
+        raise OutputError(f"--size must be {MIN_SIZE_PX} to {MAX_SIZE_PX} px, got {options.size}")
+    if seed < 0:
+        raise OutputError(f"--seed must be 0 or more, got {seed}")
     if not 0.0 <= options.row_cut_rate <= 1.0:
         raise OutputError("the row cut rate must lie between 0 and 1")
     if not options.gap_rate >= 0.0:
@@ -178,7 +203,7 @@ def write_dataset(
     except OSError as exc:  # a read-only or full folder: the user's environment (was exit 3)
         raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
     if overwrite and in_place:
-        _remove_stale(out, n)
+        _remove_stale(out, n, options.geotiff, options.preview)
 
     start = time.perf_counter()
     try:
@@ -238,7 +263,10 @@ def _write_one(job):
     return name, field.waypoints, field.classes
 
 
-def _remove_stale(out, n: int) -> None:
+def _remove_stale(out, n: int, geotiff: bool, preview: bool) -> None:
+    """Remove the files of an earlier dataset in ``out`` that this one (``n`` fields, GeoTIFFs
+    and previews or not) does not rewrite: images beyond n, GeoTIFFs when none are written,
+    previews when none are drawn (an old img3.tif beside a new img3.png is another field)."""
     import re
 
     pattern = re.compile(r"^img(\d+)\.(png|tif)$")
@@ -247,5 +275,11 @@ def _remove_stale(out, n: int) -> None:
             continue
         for p in folder.iterdir():
             m = pattern.match(p.name)
-            if m and int(m.group(1)) >= n:
+            if not m:
+                continue
+            stale = (int(m.group(1)) >= n or (m.group(2) == "tif" and not geotiff)
+                     or (folder != out and not preview))
+            if stale:
                 p.unlink()
+    if not preview and (out / "preview").is_dir() and not any((out / "preview").iterdir()):
+        (out / "preview").rmdir()

@@ -265,14 +265,16 @@ def order_field(
     labels = fld.lane_of(xy, inward)
     lanes, notes, ignored = _pair(fld, xy, conf, group, labels)
     if not lanes:
-        return _empty(notes + ignored + ["no lane has both ends"]), no_lanes
+        # (the detections no lane took stay "ignored", as in a plan with lanes: 47 of them on
+        # an inverted mask were listed as lanes left out, with lanes_left_out 0)
+        return _empty(notes + ["no lane has both ends"], ignored), no_lanes
     wps, lane_label = _drive(fld, lanes, chain, notes)
     return replace(wps, ignored=ignored), LaneMap(fld.lanes, fld.lane_stats[:, :4], lane_label, spacing)
 
 
-def _empty(notes: list[str]) -> OrderedWaypoints:
+def _empty(notes: list[str], ignored: list[str] | None = None) -> OrderedWaypoints:
     z = np.zeros(0, int)
-    return OrderedWaypoints(np.zeros((0, 2)), np.zeros(0), z, z.copy(), left_out=notes)
+    return OrderedWaypoints(np.zeros((0, 2)), np.zeros(0), z, z.copy(), left_out=notes, ignored=list(ignored or []))
 
 
 def _refine(fld: _Field, xy, conf, group, config: Config):

@@ -36,6 +36,13 @@ BLOCK_SAMPLE_SPACING_PX = 4.0  # rows at least this many sample px apart, so gap
 PART_SPACING_PX = 1024  # side of the full-resolution read that measures a part's row spacing
 
 
+# A raster of one block is planned whole, unless it holds over CROP_MIN_PX px and the block's
+# window (with its margin) at most CROP_MAX_SHARE of them: then in that window. (The public
+# sets' 800 x 800 masks and the samples are planned whole, as before.)
+CROP_MIN_PX = 4_000_000
+CROP_MAX_SHARE = 0.25
+
+
 def split_field(path, config: Config = DEFAULT, invert: bool = False,
                 parcels=None) -> tuple[FieldInfo, list[FieldPart]]:
     """Open and check a raster as ``pipeline.plan_field`` does (same errors, same order),
@@ -125,6 +132,16 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     (ex, ey), (nx, ny) = info.ground_jacobian
     m2_per_sample = abs(ex * ny - ey * nx) * dx * dy
     big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] * m2_per_sample >= config.block_min_area_m2]
+    if len(big) == 1 and info.width * info.height > CROP_MIN_PX:
+        # one block in a large raster: planned in its window (a small field in an 8,000 px
+        # raster was refused as a 69 M px field; the same raster with two blocks was cropped)
+        i = big[0]
+        x0, y0, w, h = (int(stats[i, j]) for j in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
+                                                   cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        bounds = (x0 * dx, y0 * dy, (x0 + w) * dx, (y0 + h) * dy)
+        window = _window_around(bounds, config.block_margin_spacings * s, info)
+        if window[2] * window[3] <= CROP_MAX_SHARE * info.width * info.height:
+            return [FieldPart(info.name, window, None, spacing=spacing)]
     if len(big) <= 1:
         return [whole_raster(info, spacing)]
     big.sort(key=lambda i: (stats[i, cv2.CC_STAT_TOP], stats[i, cv2.CC_STAT_LEFT]))

@@ -551,16 +551,33 @@ class RowStats:
     spacing_mean_m: float | None
     spacing_std_m: float | None
     block_areas_m2: list[float]
+    _spacings: tuple[float, ...] = ()  # each neighbouring pair's spacing (m), for adding windows up
 
 
-def describe_rows(info, spacing_px: float, config: Config = DEFAULT) -> RowStats:
-    """``RowStats`` of a field raster (``types.FieldInfo``; its row spacing in src px). The
-    mask is read with about RESAMPLE_SPACING_PX px per spacing (never finer than the raster)
-    and at most MAX_DESCRIBE_PX pixels, so large rasters stay quick."""
+def describe_rows(info, spacing_px: float, config: Config = DEFAULT, windows=None) -> RowStats:
+    """``RowStats`` of a field raster (``types.FieldInfo``; its row spacing in src px), or of
+    its ``windows`` (src px (col, row, width, height) each: its blocks, ``rows.blocks``), the
+    rows of all added up. Each is read with about RESAMPLE_SPACING_PX px per spacing (never
+    finer than the raster) and at most MAX_DESCRIBE_PX pixels, so large rasters stay quick
+    (a small field in a 16,000 px raster read whole at that size had 4 rows for 36)."""
+    if windows is not None and len(windows) and tuple(windows[0]) != (0, 0, info.width, info.height):
+        stats = [_describe_window(info, spacing_px, config, w) for w in windows]
+        gaps = [g for st in stats for g in st._spacings]
+        return RowStats(rows=sum(st.rows for st in stats), row_length_m=sum(st.row_length_m for st in stats),
+                        spacing_mean_m=float(np.mean(gaps)) if gaps else None,
+                        spacing_std_m=float(np.std(gaps)) if gaps else None,
+                        block_areas_m2=[a for st in stats for a in st.block_areas_m2])
+    return _describe_window(info, spacing_px, config, None)
+
+
+def _describe_window(info, spacing_px: float, config: Config, window) -> RowStats:
+    from rasterio.windows import Window
+
     from ..field.raster import read_mask
 
-    ratio = max(1.0, spacing_px / RESAMPLE_SPACING_PX, math.sqrt(info.width * info.height / MAX_DESCRIBE_PX))
-    occ, valid = read_mask(info, ratio=ratio)
+    w, h = (info.width, info.height) if window is None else (window[2], window[3])
+    ratio = max(1.0, spacing_px / RESAMPLE_SPACING_PX, math.sqrt(w * h / MAX_DESCRIBE_PX))
+    occ, valid = read_mask(info, None if window is None else Window(*window), ratio=ratio)
     mask = occ & valid
     rm = row_map(mask, OrderedWaypoints(np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), np.zeros(0, int)),
                  config, spacing_px=spacing_px / ratio)  # fmt: skip
@@ -580,4 +597,5 @@ def describe_rows(info, spacing_px: float, config: Config = DEFAULT) -> RowStats
         spacing_mean_m=float(spacings.mean()) if len(spacings) else None,
         spacing_std_m=float(spacings.std()) if len(spacings) else None,
         block_areas_m2=[float(a * px_m2) for a in rm.block_area_px[1:]],
+        _spacings=tuple(float(v) for v in spacings),
     )

@@ -1,0 +1,186 @@
+"""Findings of session 15's QA review, each the command line a user typed: outputs naming the
+file a GDAL virtual name or a VRT reads, ``evaluate --json`` naming a file of the dataset, an
+export stopped half way, a small field in a large raster (``info`` and ``plan``), a mask with
+no lanes, unreadable vehicle files and out-of-range generator and evaluation options, and the
+advice of the inverted-mask warning."""
+
+from __future__ import annotations
+
+import gzip
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from hostile import deepway, files, one_line, report, small_field
+from rasterio.transform import from_origin
+from rasterio.windows import Window
+
+from deepway_gis.detect.onnx import default_model_path
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+needs_model = pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+
+
+def _vrt(path: Path, source: Path) -> Path:
+    with rasterio.open(source) as src:
+        w, h = src.width, src.height
+    path.write_text(f"""<VRTDataset rasterXSize="{w}" rasterYSize="{h}">
+  <VRTRasterBand dataType="Byte" band="1"><SimpleSource>
+    <SourceFilename relativeToVRT="1">{source.name}</SourceFilename><SourceBand>1</SourceBand>
+  </SimpleSource></VRTRasterBand>
+</VRTDataset>
+""")
+    return path
+
+
+@pytest.mark.parametrize("kind", ["zip", "gzip", "vrt"])
+def test_no_output_names_the_file_a_virtual_input_reads(tmp_path, monkeypatch, kind):
+    """--report f.zip --overwrite replaced the archive /vsizip/f.zip/s.tif was read from."""
+    field = small_field(tmp_path, "s.tif")
+    monkeypatch.chdir(tmp_path)
+    if kind == "zip":
+        with zipfile.ZipFile("f.zip", "w") as z:
+            z.write("s.tif")
+        source, held = "/vsizip/f.zip/s.tif", "f.zip"
+    elif kind == "gzip":
+        Path("s.tif.gz").write_bytes(gzip.compress(field.read_bytes()))
+        source, held = "/vsigzip/s.tif.gz", "s.tif.gz"
+    else:
+        source, held = str(_vrt(tmp_path / "s.vrt", field)), "s.tif"
+    before = Path(held).read_bytes()
+    for option in ("--report", "--preview", "-o"):
+        args = ["-o", "p.geojson"] if option != "-o" else []
+        res = deepway("plan", source, *args, option, held, "--overwrite")
+        one_line(res, 2, f"{option} {held} is the input")
+        assert Path(held).read_bytes() == before
+
+
+def test_evaluate_json_never_names_a_file_of_the_dataset(tmp_path):
+    ds = tmp_path / "syn"
+    assert deepway("synth", ds, "--n", "1", "--size", "128", "-q").exit_code == 0
+    csv = (ds / "waypoints.csv").read_bytes()
+    for name in ("waypoints.csv", "img0.png"):
+        res = deepway("evaluate", ds, "--json", ds / name, "--overwrite", "--no-plan", "-q")
+        one_line(res, 2, "is a file of the dataset")
+    assert (ds / "waypoints.csv").read_bytes() == csv
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--scale", "network", "--target-spacing", "-5"], "--target-spacing"),
+    (["--scale", "network", "--target-spacing", "nan"], "--target-spacing"),
+    (["--scale", "network", "--target-spacing", "0"], "--target-spacing"),
+    (["--max-gap-spacings", "-1"], "--max-gap-spacings"),
+])
+def test_evaluate_options_in_range(tmp_path, args, option):
+    ds = tmp_path / "syn"
+    assert deepway("synth", ds, "--n", "1", "--size", "128", "-q").exit_code == 0
+    one_line(deepway("evaluate", ds, *args, "-q"), 2, option)
+
+
+@needs_model
+def test_an_export_of_a_plan_stopped_half_way_leaves_none_of_its_files(tmp_path, monkeypatch):
+    """The guidance files were written as each was done: a Ctrl-C (or a full disk) while the
+    missions were written left them, with "no partial outputs were left"; and an output
+    folder the run created is removed again."""
+    import deepway_gis.export.mission as mission
+
+    plan = tmp_path / "p.gpkg"
+    assert deepway("plan", SAMPLE, "-o", plan, "-q").exit_code == 1
+    out = tmp_path / "out"
+    out.mkdir()
+
+    def stop(*_args, **_kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mission, "export_missions", stop)
+    res = deepway("export", plan, "--mavlink", out / "m.waypoints", "--isoxml", out / "iso", "--agopengps",
+                  out / "aog", "--guidance", out / "g.shp.zip", "--nav2-rows", out / "f.gml")
+    one_line(res, 130, "interrupted", "no partial outputs")
+    assert files(out) == []
+
+
+def _sparse(path: Path, side: int, at: list[tuple[int, int]]) -> Path:
+    """The sample field pasted at ``at`` (col, row) into an empty ``side`` px raster."""
+    with rasterio.open(SAMPLE) as src:
+        a = src.read(1)
+    profile = {"driver": "GTiff", "width": side, "height": side, "count": 1, "dtype": "uint8", "crs": "EPSG:32632",
+               "tiled": True, "compress": "deflate", "sparse_ok": True,
+               "transform": from_origin(400000, 5000000, 0.25, 0.25)}
+    with rasterio.open(path, "w", **profile) as dst:
+        for c, r in at:
+            dst.write(a, 1, window=Window(c, r, a.shape[1], a.shape[0]))
+    return path
+
+
+def test_info_rows_of_small_fields_in_a_large_raster(tmp_path):
+    """8,000 px: 33 rows 3.14 m apart for the sample's 36 at 2.87 m (the raster read whole at
+    16 M px); two copies: 66 rows, where plan maps 36 + 36."""
+    import json
+
+    one = _sparse(tmp_path / "one.tif", 8000, [(4000, 4000)])
+    two = _sparse(tmp_path / "two.tif", 8000, [(1000, 1000), (6000, 6000)])
+    for raster, rows in ((one, 36), (two, 72)):
+        res = deepway("info", raster, "--json")
+        assert res.exit_code == 0, res.output
+        d = json.loads(res.stdout)[0]
+        assert d["rows"] == rows and abs(d["row_spacing_mean_m"] - 2.87) < 0.05, d
+
+
+@needs_model
+def test_a_small_field_in_a_large_raster_is_planned_in_its_window(tmp_path):
+    """It was refused: "at the network's scale the field is 69 M px ... 4.0 GB"."""
+    raster = _sparse(tmp_path / "one.tif", 8000, [(4000, 4000)])
+    res = deepway("plan", raster, "-o", tmp_path / "p.geojson", "--report", tmp_path / "r.json", "-q")
+    assert res.exit_code == 1, res.output  # the sample's own 33 of 35 lanes
+    field = report(tmp_path / "r.json")["one"]
+    assert field["lanes_total"] == 35 and field["lanes_planned"] >= 32
+
+
+@needs_model
+def test_an_inverted_mask_has_no_lanes_and_its_detections_are_ignored(tmp_path):
+    with rasterio.open(SAMPLE) as src:
+        a, profile = src.read(1), src.profile
+    inv = tmp_path / "inv.tif"
+    with rasterio.open(inv, "w", **profile) as dst:
+        dst.write((a == 0).astype(np.uint8), 1)
+    res = deepway("plan", inv, "-o", tmp_path / "p.geojson", "--report", tmp_path / "r.json", "-q")
+    assert res.exit_code == 1 and "no lanes found" in res.stderr and "detections ignored" in res.stderr
+    assert "try with --invert" in res.stderr  # (the warning, even with -q)
+    field = report(tmp_path / "r.json")["inv"]
+    assert field["lanes_total"] == 0 and field["ignored"] and not any("pair with" in n for n in field["left_out"])
+
+
+def test_a_vehicle_file_that_is_not_text(tmp_path):
+    robot = tmp_path / "r.toml"
+    robot.write_bytes(b"\xff\xfe")
+    one_line(deepway("plan", small_field(tmp_path), "-o", tmp_path / "p.geojson", "--robot", robot), 2,
+             "not a TOML vehicle file (not UTF-8 text)")
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--seed", "-1"], "--seed must be 0 or more"),
+    (["--n", "0"], "--n must be at least 1"),
+    (["--size", "100000"], "--size must be 64 to 8192 px"),
+    (["--size", "10"], "--size must be 64 to 8192 px"),
+])
+def test_synth_options_in_range(tmp_path, args, fragment):
+    one_line(deepway("synth", tmp_path / "syn", *args, "-q"), 2, fragment)
+    assert not (tmp_path / "syn").exists()
+
+
+def test_inverted_mask_advice_follows_how_the_values_are_read():
+    res = deepway("info", SAMPLE, "--rows-value", "0")
+    assert "try another --rows-value" in res.stderr and "--invert" not in res.stderr
+    one_line(deepway("info", SAMPLE, "--threshold", "5"), 2, "every valid pixel is below 5")
+
+
+def test_synth_gsd_is_the_ground_resolution_in_web_mercator(tmp_path):
+    """--crs EPSG:3857 --gsd 0.25 wrote px of 0.25 Mercator units, 0.178 m on the ground at 44.7 deg."""
+    import json
+
+    ds = tmp_path / "syn"
+    assert deepway("synth", ds, "--n", "1", "--size", "128", "--geotiff", "--crs", "EPSG:3857", "-q").exit_code == 0
+    d = json.loads(deepway("info", ds / "img0.tif", "--json").stdout)[0]
+    assert abs(d["gsd_x_m"] - 0.25) < 0.0025 and abs(d["gsd_y_m"] - 0.25) < 0.0025, d

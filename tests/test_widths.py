@@ -1,0 +1,46 @@
+"""``plan.widths.lane_widths``: how wide a lane is and where it narrows, told when the
+clearance closes it (in metres, by ``pipeline.explain_closed``)."""
+
+import numpy as np
+import pytest
+
+from deepway_gis.plan.smooth import SourceRows, net_rows
+from deepway_gis.plan.widths import lane_widths
+
+LINE = np.array([[0.0, 23.0], [199.0, 23.0]])
+
+
+def _lane():
+    """Two rows 10 px thick with a lane 6 px wide between them (y 20-26)."""
+    m = np.zeros((60, 200), bool)
+    m[10:20] = True
+    m[26:36] = True
+    return m
+
+
+@pytest.mark.parametrize("pinch, width", [(0, 6), (2, 4), (3, 3), (5, 1)])
+def test_typical_and_narrowest_width(pinch, width):
+    m = _lane()
+    m[20:20 + pinch, 100:104] = True  # a row's edge juts into the lane
+    typical, narrowest, where = lane_widths(net_rows(m), LINE, 16.0)
+    assert typical == pytest.approx(6.0, abs=0.01)
+    assert narrowest == pytest.approx(width, abs=0.01)
+    if pinch:
+        assert 99 <= where[0] <= 105 and 20 + pinch <= where[1] <= 26
+    else:
+        assert where is None
+
+
+def test_closed_lane_is_zero_wide():
+    m = _lane()
+    m[20:26, 150:152] = True  # the rows touch
+    assert lane_widths(net_rows(m), LINE, 16.0)[1:] == (0.0, None)
+
+
+def test_source_finer_than_the_net_grid():
+    """The same lane at 4 src px per net px (the lanes 4x wider in src px): the same net px."""
+    m = np.repeat(np.repeat(_lane(), 4, axis=0), 4, axis=1)
+    m[80:88, 400:416] = True  # a 2 net px jut
+    rows = SourceRows(m, 4.0, np.zeros((60, 200), bool))
+    typical, narrowest, _ = lane_widths(rows, LINE, 16.0)
+    assert typical == pytest.approx(6.0, abs=0.2) and narrowest == pytest.approx(4.0, abs=0.2)

@@ -712,6 +712,9 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
         if len(parts) == 1:
             reports = [run_field(req.fields[0], outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
                                  progress=progress.stage, part=parts[0], info=info)]
+            if req.dask:  # (it was ignored without a word)
+                reports = [replace(r, warnings=r.warnings + (f"--dask {req.dask} is not used: one field is planned "
+                                                             "in this process",)) for r in reports]
             if req.report:
                 write_report(req.report, reports, time.perf_counter() - t0, s.overwrite)
             return reports

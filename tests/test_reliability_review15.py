@@ -184,3 +184,14 @@ def test_synth_gsd_is_the_ground_resolution_in_web_mercator(tmp_path):
     assert deepway("synth", ds, "--n", "1", "--size", "128", "--geotiff", "--crs", "EPSG:3857", "-q").exit_code == 0
     d = json.loads(deepway("info", ds / "img0.tif", "--json").stdout)[0]
     assert abs(d["gsd_x_m"] - 0.25) < 0.0025 and abs(d["gsd_y_m"] - 0.25) < 0.0025, d
+
+
+def test_a_model_folder_is_said(tmp_path):
+    field = small_field(tmp_path)
+    one_line(deepway("plan", field, "-o", tmp_path / "p.geojson", "--model", tmp_path), 2, "is a folder")
+
+
+@needs_model
+def test_an_unused_dask_address_is_said(tmp_path):
+    res = deepway("plan", SAMPLE, "-o", tmp_path / "p.geojson", "--dask", "tcp://nowhere:1", "-q")
+    assert res.exit_code == 1 and "--dask tcp://nowhere:1 is not used" in res.stderr

@@ -34,6 +34,8 @@ def model_file(model_path=None):
     from ..errors import ModelError
 
     path = Path(model_path) if model_path else default_model_path()
+    if path.is_dir():
+        raise ModelError(f"model {path} is a folder; name the .onnx file")
     if not path.is_file():
         raise ModelError(f"model {path} not found (train one with `deepway train`, or set DEEPWAY_MODEL)")
     return path

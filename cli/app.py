@@ -45,4 +45,26 @@ def main() -> None:
     from deepway_gis.jit import use_shipped_target
 
     use_shipped_target()  # before numba is imported: the shipped compiled kernels load, none compiles
-    app()
+    import sys
+
+    try:  # (Typer 0.29 carries its own click)
+        from typer._click import exceptions as click
+    except ImportError:  # pragma: no cover
+        from click import exceptions as click
+
+    try:
+        status = app(standalone_mode=False)
+    except click.UsageError as exc:
+        # one line, as every other bad input (Typer drew a boxed panel of five lines)
+        where = exc.ctx.command_path if exc.ctx is not None else "deepway"
+        message = exc.format_message().rstrip(".")
+        if not message:  # (no arguments: the help was shown)
+            raise SystemExit(exc.exit_code) from None
+        print(f"deepway: error: {message} ({where} -h for help)", file=sys.stderr, flush=True)
+        raise SystemExit(exc.exit_code) from None
+    except click.ClickException as exc:
+        print(f"deepway: error: {exc.format_message()}", file=sys.stderr, flush=True)
+        raise SystemExit(exc.exit_code) from None
+    except click.Abort:
+        raise KeyboardInterrupt from None
+    raise SystemExit(status if isinstance(status, int) else 0)

@@ -195,3 +195,17 @@ def test_a_model_folder_is_said(tmp_path):
 def test_an_unused_dask_address_is_said(tmp_path):
     res = deepway("plan", SAMPLE, "-o", tmp_path / "p.geojson", "--dask", "tcp://nowhere:1", "-q")
     assert res.exit_code == 1 and "--dask tcp://nowhere:1 is not used" in res.stderr
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["plan", str(SAMPLE)], "Missing option '--out' / '-o' (deepway plan -h for help)"),
+    (["plan", str(SAMPLE), "-o", "x.geojson", "--robot-width", "abc"], "Invalid value for '--robot-width'"),
+    (["plann"], "No such command 'plann'"),
+])
+def test_usage_errors_are_one_line(tmp_path, args, fragment):
+    """The console script: Typer drew usage errors as a boxed panel of five lines."""
+    from hostile import cli
+
+    res = cli(*args, cwd=tmp_path)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith("deepway: error: ") and fragment in res.stderr, res.stderr

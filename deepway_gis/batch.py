@@ -600,9 +600,12 @@ def _sweep(jobs: Sequence[RasterJob]) -> None:
 
 
 def exit_status(reports: Sequence[FieldReport]) -> int:
-    """0 when every field is ok or skipped, else 1 (some failed or are incomplete)."""
-    from .errors import EXIT_INCOMPLETE, EXIT_OK
+    """0 when every field is ok or skipped; 2 when every field failed (nothing was planned:
+    bad input, as for one raster); else 1 (some failed or are incomplete)."""
+    from .errors import EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE
 
+    if reports and all(r.status == "failed" for r in reports):
+        return EXIT_USAGE
     return EXIT_INCOMPLETE if any(r.status in ("failed", "incomplete") for r in reports) else EXIT_OK
 
 

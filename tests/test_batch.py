@@ -224,6 +224,7 @@ def test_run_batch_reports_in_job_order_and_never_raises_for_a_field(tmp_path, m
     assert "no such file" in reports[0].message and len(seen) == 2
     assert exit_status(reports) == 1
     assert exit_status([FieldReport("x", "x", "ok"), FieldReport("y", "y", "skipped")]) == 0
+    assert exit_status(reports[:1]) == 2  # every field failed: nothing planned (bad input)
     doc = json.loads(report_json(reports, 2.0))
     assert doc["summary"]["failed"] == 1 and doc["fields"][1]["lanes_left_out"] == 0
 

@@ -145,7 +145,7 @@ def test_an_output_that_is_a_folder_is_refused_before_planning(tmp_path, model, 
     folder = tmp_path / "adir"
     folder.mkdir()
     res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--model", model, option, folder)
-    one_line(res, 2, str(folder), "unknown output format" if option == "--waypoints" else "is a directory")
+    one_line(res, 2, str(folder), "has no extension" if option == "--waypoints" else "is a directory")
     assert not (tmp_path / "p.gpkg").exists() and os.listdir(folder) == []
 
 

@@ -148,6 +148,8 @@ def _line_layer(plans: list[FieldPlan], name: str) -> _Layer:
 def output_format(path: Path | str) -> str:
     """The format's extension (".geojson", ...) of an output name, or OutputError."""
     ext = Path(path).suffix.lower()
+    if not ext:  # (-o newdir/ of one raster: "unknown output format '(no extension)'")
+        raise OutputError(f"{path} has no extension: name a {', '.join(FORMATS)} file")
     if ext not in FORMATS:
         raise OutputError(
             f"unknown output format {ext or '(no extension)'!r} for {path}; "

@@ -22,6 +22,18 @@ def _occupied_means(info) -> str:
     return "zero" if info.invert else "non-zero"
 
 
+def _bearing(info, angle: float) -> float:
+    """The rows' direction on the ground: degrees clockwise from north, 0-180 (a row has no
+    head), from its direction ``angle`` in src px (a rotated or mirrored raster's px frame is
+    not the ground's)."""
+    import math
+
+    (ex, ey), (nx, ny) = info.ground_jacobian
+    dx, dy = math.cos(angle), math.sin(angle)
+    east, north = ex * dx + ey * dy, nx * dx + ny * dy
+    return math.degrees(math.atan2(east, north)) % 180.0
+
+
 def _describe(path: Path, invert: bool, threshold: float | None = None, rows_value: float | None = None) -> dict:
     import math
 
@@ -66,6 +78,7 @@ def _describe(path: Path, invert: bool, threshold: float | None = None, rows_val
         "row_spacing_px_square_grid": info.raster_shape is not None,  # px of the virtual grid
         "row_spacing_m": scale.row_spacing_m(info, rs),
         "row_angle_deg": math.degrees(rs.angle),
+        "row_bearing_deg": _bearing(info, rs.angle),
         "row_spacing_quality": rs.quality,
         "rows": stats.rows,
         "row_length_m": stats.row_length_m,
@@ -99,7 +112,8 @@ def _print(d: dict) -> None:
         (
             f"  row spacing {d['row_spacing_px']:.2f} px{' (square px, as read)' if d['row_spacing_px_square_grid'] else ''}"
             f" = {d['row_spacing_m']:.3g} m, rows at "
-            f"{d['row_angle_deg']:.1f} deg from +x (clockwise), regularity {d['row_spacing_quality']:.2f}"
+            f"{d['row_angle_deg']:.1f} deg from the raster's +x (clockwise), bearing "
+            f"{d['row_bearing_deg']:.1f} deg on the ground (from north), regularity {d['row_spacing_quality']:.2f}"
         ),
     ]
     spread = ("" if d["row_spacing_mean_m"] is None else

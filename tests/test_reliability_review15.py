@@ -209,3 +209,21 @@ def test_usage_errors_are_one_line(tmp_path, args, fragment):
     res = cli(*args, cwd=tmp_path)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert res.stderr.startswith("deepway: error: ") and fragment in res.stderr, res.stderr
+
+
+def test_info_gives_the_rows_bearing_on_the_ground(tmp_path):
+    """A raster rotated by 30 deg in its geotransform had the same row angle as the original
+    (in its px frame): the bearing from north turns with the ground."""
+    import json
+
+    from affine import Affine
+
+    with rasterio.open(SAMPLE) as src:
+        a, profile = src.read(1), src.profile
+    profile["transform"] = profile["transform"] * Affine.rotation(30)
+    rot = tmp_path / "rot.tif"
+    with rasterio.open(rot, "w", **profile) as dst:
+        dst.write(a, 1)
+    plain, turned = (json.loads(deepway("info", p, "--json").stdout)[0] for p in (SAMPLE, rot))
+    assert plain["row_angle_deg"] == pytest.approx(turned["row_angle_deg"], abs=0.5)
+    assert (plain["row_bearing_deg"] - turned["row_bearing_deg"]) % 180 == pytest.approx(30, abs=0.5)

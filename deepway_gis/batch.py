@@ -703,6 +703,7 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
         from .field.parcels import read_parcels
 
         layer = read_parcels(req.parcels)
+    made = False  # whether this run made the -o folder
     if single:
         from .rows.blocks import split_field
 
@@ -737,6 +738,7 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
         if twice:
             raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {req.out} would "
                              "collide (rename them or run them separately)")
+        made = not req.out.exists()
         try:
             req.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -746,8 +748,15 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     if not s.overwrite:  # a folder planned with other settings: refused before the progress starts
         for job in jobs:
             earlier_reports(job, settings_key(s, job))
+    made = not single and made
     progress.batch(len(jobs))
-    reports = run_batch(jobs, s, req.workers, req.dask, progress.field, progress.total, progress.tile)
+    try:
+        reports = run_batch(jobs, s, req.workers, req.dask, progress.field, progress.total, progress.tile)
+    except BaseException:
+        # (an interrupted batch that had written nothing left the -o folder it made, empty)
+        if made and req.out.is_dir() and not any(req.out.iterdir()):
+            req.out.rmdir()
+        raise
     if req.report:
         write_report(req.report, reports, time.perf_counter() - t0, s.overwrite)
     return reports

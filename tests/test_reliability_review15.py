@@ -227,3 +227,17 @@ def test_info_gives_the_rows_bearing_on_the_ground(tmp_path):
     plain, turned = (json.loads(deepway("info", p, "--json").stdout)[0] for p in (SAMPLE, rot))
     assert plain["row_angle_deg"] == pytest.approx(turned["row_angle_deg"], abs=0.5)
     assert (plain["row_bearing_deg"] - turned["row_bearing_deg"]) % 180 == pytest.approx(30, abs=0.5)
+
+
+def test_an_interrupted_batch_removes_the_folder_it_made(tmp_path, monkeypatch):
+    import deepway_gis.batch as batch
+
+    a, b = small_field(tmp_path, "a.tif"), small_field(tmp_path, "b.tif")
+
+    def stop(*_args, **_kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(batch, "run_batch", stop)
+    res = deepway("plan", a, b, "-o", tmp_path / "out")
+    one_line(res, 130, "interrupted")
+    assert not (tmp_path / "out").exists()

@@ -238,6 +238,6 @@ def test_an_interrupted_batch_removes_the_folder_it_made(tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(batch, "run_batch", stop)
-    res = deepway("plan", a, b, "-o", tmp_path / "out")
+    res = deepway("plan", a, b, "-o", tmp_path / "out", "-q")
     one_line(res, 130, "interrupted")
     assert not (tmp_path / "out").exists()

@@ -404,11 +404,11 @@ def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: f
         return planned
     rows = rows if isinstance(rows, SourceRows) else net_rows(rows)
     need = 2.0 * clearance_m
-    told = {}
+    told, cache = {}, {}
     for lane, ends, reason in closed:
         known = planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None
         line = corridor_between(ends[[0, -1]], known, spacing_px)
-        widths = lane_widths(rows, line, spacing_px, scale.px(need))
+        widths = lane_widths(rows, line, spacing_px, scale.px(need), cache)
         if widths is None:
             continue
         typical, narrowest, where = scale.metres(widths[0]), scale.metres(widths[1]), widths[2]

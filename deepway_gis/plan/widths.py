@@ -16,7 +16,8 @@ STEPS = 12  # bisection steps of the narrowest passage at most (to 1/4096 of the
 TOLERANCE_PX = 0.01  # src px: the bisection stops when the narrowest passage is known to this
 
 
-def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float | None = None):
+def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float | None = None,
+                cache: dict | None = None):
     """(typical, narrowest, where): the free width (net px) of the lane along ``line`` (K >= 2, 2) net px,
     its corridor's centre line from end to end, between rows ``spacing`` net px apart:
     - typical: the median, over points every 1/4 spacing along its inside (10-90 % of its
@@ -28,7 +29,8 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
     at it): a lane typically narrower is not searched (narrowest = typical), and one whose
     passage is wider is told as ``below`` (to a few hundredths of a px).
     Distances are to the source rows' pixel squares and the ``extra`` pixels (the gaps
-    bridged, nodata). None when the lane's window holds over MAX_WINDOW_PX src px."""
+    bridged, nodata). None when the lane's window holds over MAX_WINDOW_PX src px. cache: a
+    dict kept across the lanes of one field (their distance maps)."""
     import cv2
 
     line = np.asarray(line, float).reshape(-1, 2)
@@ -42,18 +44,15 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
     x1, y1 = (min(n, int(math.ceil((line.max(axis=0)[i] + margin) * r))) for i, n in ((0, w), (1, h)))
     if x1 <= x0 or y1 <= y0 or (x1 - x0) * (y1 - y0) > MAX_WINDOW_PX:
         return None
-    occupied = rows.src[y0:y1, x0:x1].copy()
-    if rows.extra.any():
-        ys = np.minimum(((np.arange(y0, y1) + 0.5) / r).astype(int), rows.extra.shape[0] - 1)
-        xs = np.minimum(((np.arange(x0, x1) + 0.5) / r).astype(int), rows.extra.shape[1] - 1)
-        occupied |= rows.extra[np.ix_(ys, xs)]
-    # on sub-px of 1/UPSAMPLE src px (a passage an even number of px wide has its centre line
-    # between px centres: measured at px centres it was 1 px narrower), from each free sub-px's
-    # centre to the nearest row sub-px's centre, less half a sub-px: to the row px's square
-    f = UPSAMPLE if occupied.size * UPSAMPLE**2 <= MAX_WINDOW_PX else 1
-    occupied = np.repeat(np.repeat(occupied, f, axis=0), f, axis=1)
-    dist = (cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, 5) - 0.5) / f  # src px
-    dist[occupied] = -1.0
+    f = UPSAMPLE if (x1 - x0) * (y1 - y0) * UPSAMPLE**2 <= MAX_WINDOW_PX else 1
+    whole = None if cache is None else cache.get(f)
+    if whole is None and cache is not None and f == UPSAMPLE and h * w * f * f <= MAX_WINDOW_PX:
+        # the field's closed lanes share one distance map (one per lane cost 0.1 s on satellite img92)
+        whole = cache[f] = _distances(rows, 0, 0, w, h, f)
+    if whole is not None:
+        dist = whole[y0 * f:y1 * f, x0 * f:x1 * f]
+    else:
+        dist = _distances(rows, x0, y0, x1, y1, f)
     r *= f  # sub-px per net px
     local = (line * r - (x0 * f, y0 * f)).astype(np.float32)
 
@@ -68,8 +67,13 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
 
     k = max(1, int(round(0.2 * spacing * r)))
     u = np.linspace(0.1 * at[-1], 0.9 * at[-1], max(2, int(0.8 * at[-1] / (0.25 * spacing)) + 1))
-    inside = np.column_stack([np.interp(u, at, local[:, 0]), np.interp(u, at, local[:, 1])])
-    typical = float(np.median([largest_near(p, k)[0] for p in inside]))
+    inside = np.column_stack([np.interp(u, at, local[:, 0]), np.interp(u, at, local[:, 1])]).astype(int)
+    inside = inside[(inside[:, 0] >= 0) & (inside[:, 1] >= 0) & (inside[:, 0] < dist.shape[1])
+                    & (inside[:, 1] < dist.shape[0])]
+    if not len(inside):
+        return None
+    near = cv2.dilate(dist, np.ones((2 * k + 1, 2 * k + 1), np.uint8))  # the largest within k (a square)
+    typical = float(np.median(near[inside[:, 1], inside[:, 0]]))
 
     corridor = np.zeros(dist.shape, np.uint8)
     cv2.polylines(corridor, [np.round(local).astype(np.int32)], False, 1, max(1, int(round(spacing * r))))
@@ -87,7 +91,10 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
     lo, hi = 0.0, min(da, db)  # clearances (src px) at which the ends join / may not
     if below is not None:
         hi = min(hi, 0.5 * below * r / f + 1.0 / f)
-    if hi <= 0 or corridor[a] == 0 or corridor[b] == 0 or parts(0.0)[a] != parts(0.0)[b]:
+    if hi <= 0 or corridor[a] == 0 or corridor[b] == 0:
+        return typical_px, 0.0, None
+    free = parts(0.0)
+    if free[a] != free[b]:
         return typical_px, 0.0, None
     labels = parts(hi)
     if labels[a] == labels[b]:
@@ -112,3 +119,23 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
         i = int(np.argmin(to_b[ys, xs]))
         where = ((xs[i] + 0.5 + x0 * f) / r, (ys[i] + 0.5 + y0 * f) / r)
     return typical_px, (2.0 * lo + short) * f / r, where
+
+
+def _distances(rows: SourceRows, x0: int, y0: int, x1: int, y1: int, f: int) -> np.ndarray:
+    """The distance (src px) from each free sub-px of the src px window [x0, x1) x [y0, y1),
+    on sub-px of 1/f src px, to the nearest row pixel's square (and the ``extra`` pixels'); -1
+    on them. (A passage an even number of px wide has its centre line between px centres:
+    measured at px centres it was 1 px narrower.)"""
+    import cv2
+
+    r = float(rows.ratio)
+    occupied = rows.src[y0:y1, x0:x1].copy()
+    if rows.extra.any():
+        ys = np.minimum(((np.arange(y0, y1) + 0.5) / r).astype(int), rows.extra.shape[0] - 1)
+        xs = np.minimum(((np.arange(x0, x1) + 0.5) / r).astype(int), rows.extra.shape[1] - 1)
+        occupied |= rows.extra[np.ix_(ys, xs)]
+    occupied = np.repeat(np.repeat(occupied, f, axis=0), f, axis=1)
+    # from each free sub-px's centre to the nearest row sub-px's centre, less half a sub-px
+    dist = (cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, 5) - 0.5) / f
+    dist[occupied] = -1.0
+    return dist

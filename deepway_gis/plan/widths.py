@@ -135,7 +135,9 @@ def _distances(rows: SourceRows, x0: int, y0: int, x1: int, y1: int, f: int) -> 
         xs = np.minimum(((np.arange(x0, x1) + 0.5) / r).astype(int), rows.extra.shape[1] - 1)
         occupied |= rows.extra[np.ix_(ys, xs)]
     occupied = np.repeat(np.repeat(occupied, f, axis=0), f, axis=1)
-    # from each free sub-px's centre to the nearest row sub-px's centre, less half a sub-px
-    dist = (cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, 5) - 0.5) / f
+    # from each free sub-px's centre to the nearest row sub-px's centre (exact), less half a
+    # sub-px: to the row px's square edge (exact across a row drawn along the grid; up to 0.21
+    # sub-px more than it towards a corner)
+    dist = (cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) - 0.5) / f
     dist[occupied] = -1.0
     return dist

@@ -198,3 +198,24 @@ def test_lanes_narrower_than_the_robot(tmp_path):
     assert any("no mission written" in w and "m.waypoints is from an earlier run" in w for w in report["warnings"])
     assert "no mission written" in r.output
     assert old.read_text() == "an earlier mission\n" and not (tmp_path / "m.plan").exists()
+
+
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+def test_a_lane_a_little_wider_than_the_robot_is_driven(tmp_path):
+    """The sample's lane 2 is 0.70 m wide at its narrowest: for a 0.5 m robot the grid
+    planner's corridor search refused every move through it (each cell's one vertex lay on
+    either edge of the strip that keeps 0.25 m), and the lane was left out. Its points are
+    now chosen anew there (``plan.astar._rescue``); the path keeps the clearance exactly."""
+    import json
+
+    out = tmp_path / "p.geojson"
+    r = _plan("-o", out, "--planner", "grid", "--robot-width", "0.5", "--report", tmp_path / "r.json")
+    assert r.exit_code == 1, r.output
+    field = json.loads((tmp_path / "r.json").read_text())["fields"][0]
+    assert field["lanes_planned"] == 34 and [n.split(" at ")[0] for n in field["left_out"]] == ["lane 5"]
+    lonlat = np.array(json.loads(out.read_text())["features"][0]["geometry"]["coordinates"])
+    info = open_field(SAMPLE)
+    occ, _ = read_mask(info)
+    xy = georef.lonlat_to_src(lonlat, info.transform, info.crs)  # src px: 0.25 m
+    legs = np.vstack([np.linspace(a, b, max(2, int(np.hypot(*(b - a)) * 4))) for a, b in zip(xy[:-1], xy[1:])])
+    assert row_edge_distance(legs, occ).min() >= 0.25 / 0.25 - 1e-3

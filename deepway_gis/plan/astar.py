@@ -267,7 +267,7 @@ class Grid:
         return None
 
     def _search(self, s, g, blocked, box, weight, allowed=None, max_expand=MAX_EXPAND,
-                parts: bool = False) -> np.ndarray | None:
+                parts: bool = False, moves_checked: bool = True) -> np.ndarray | None:
         """A* between cells s and g inside box (y0, x0, y1, x1); allowed: (y1-y0, x1-x0) bool
         or None (all). Returns the cells (K, 2) [row, col] or None. parts: first label the
         window's free 4-connected parts (as ``part``, a C pass over the window) and refuse s
@@ -293,8 +293,9 @@ class Grid:
             if label[s[0] - y0, s[1] - x0] != label[g[0] - y0, g[1] - x0]:
                 return None
         self._token += 1
+        forbid = self.forbid if moves_checked else np.zeros_like(self.forbid)
         cells = _astar(
-            self.cost, win, self.forbid, y0, x0, s[0], s[1], g[0], g[1], float(weight), min(max_expand, self.budget),
+            self.cost, win, forbid, y0, x0, s[0], s[1], g[0], g[1], float(weight), min(max_expand, self.budget),
             self._g, self._parent, self._seen, self._done, self._token, self._used,
         )
         self.budget -= int(self._used[0])
@@ -345,7 +346,8 @@ class Grid:
                     return cells
         return None
 
-    def lane(self, p, q, lanes: LaneMap, label: int, weight: float) -> np.ndarray | None:
+    def lane(self, p, q, lanes: LaneMap, label: int, weight: float, moves_checked: bool = True,
+             band: bool = True) -> np.ndarray | None:
         """Cells of a path from p to q along one lane, or None.
 
         First inside the corridor of lane ``label`` (when > 0), then inside a band of
@@ -367,12 +369,13 @@ class Grid:
         def corridor() -> np.ndarray:
             return lanes.labels[lo[0] : hi[0], lo[1] : hi[1]] == label
 
-        def band() -> np.ndarray:
+        def strip() -> np.ndarray:
             yy, xx = np.ogrid[lo[0] : hi[0], lo[1] : hi[1]]
             d = (ends[1] - ends[0]) / max(float(np.hypot(*(ends[1] - ends[0]))), 1e-9)
             return np.abs((yy - ends[0][0]) * d[1] - (xx - ends[0][1]) * d[0]) <= BAND_SPACINGS * lanes.spacing
 
-        for region in (corridor, band) if label > 0 else (band,):
+        regions = ((corridor, strip) if band else (corridor,)) if label > 0 else (strip,)
+        for region in regions:
             allowed = region()
             for ey, ex in ends - lo:  # discs where the lane meets the headland
                 ya, yb = max(ey - r, 0), min(ey + r + 1, allowed.shape[0])
@@ -383,7 +386,7 @@ class Grid:
                 s, g = self._ends(p, q, blocked)
                 if s is None or g is None:
                     continue
-                cells = self._search(s, g, blocked, box, weight, allowed)
+                cells = self._search(s, g, blocked, box, weight, allowed, moves_checked=moves_checked)
                 if cells is not None:
                     return cells
         return None
@@ -466,6 +469,8 @@ def _lane_path(grid: Grid, p: np.ndarray, q: np.ndarray, lanes: LaneMap | None, 
     corridor, ``lane_share``; the whole grid only detours round its rows); without a
     corridor over the whole grid."""
     cells = grid.lane(p, q, lanes, label, weight) if lanes is not None else None
+    if cells is None and lanes is not None and label > 0:
+        cells = _rescue(grid, p, q, lanes, label, weight)
     free_search = cells is None  # a search outside the lane's corridor and band
     if cells is None:
         cells = grid.segment(p, q, weight, whole_grid=label <= 0, parts=lanes is not None)
@@ -476,6 +481,82 @@ def _lane_path(grid: Grid, p: np.ndarray, q: np.ndarray, lanes: LaneMap | None, 
     if label > 0 and free_search and lane_share(cells, lanes, label, p, q) < OWN_LANE_SHARE:
         return None, "detour"
     return cells, "ok"
+
+
+class Rescued(np.ndarray):
+    """A lane's cells whose path vertices are not the cells' own (``Grid.vertex``): ``xy``
+    (K, 2) net px, one per cell, chosen by ``_rescue``."""
+
+    xy: np.ndarray
+
+
+RESCUE_REACH = 2  # cells either side of a move the exact checks refused whose points are chosen anew
+
+
+def _rescue(grid: Grid, p, q, lanes: LaneMap, label: int, weight: float) -> Rescued | None:
+    """A lane's own path through its corridor where the search found none only because of
+    its moves' exact checks (``Grid.forbid``): each cell has one vertex, and in a lane a
+    little wider than twice the clearance consecutive cells' vertices lay on either edge of
+    the strip that keeps it, so every move between them grazed a row (satellite lanes 0.68 m
+    wide at their narrowest were closed to a 0.6 m robot; the sample's lane 2, 0.70 m, even to
+    a 0.5 m one). The path is searched without those checks; near each move they refuse, the
+    cells' points (centre + OFFSETS) are chosen anew by dynamic programming, the shortest
+    sequence whose every point and segment keeps the clearance exactly. None when there is
+    no such sequence (the lane is closed)."""
+    from .smooth import OFFSETS, SourceRows
+
+    if not isinstance(grid.clear, SourceRows) or grid.clearance <= 0:
+        return None
+    cells = grid.lane(p, q, lanes, label, weight, moves_checked=False, band=False)
+    if cells is None or len(cells) < 2:
+        return None
+    d = np.diff(cells, axis=0)
+    move = np.array([int(np.flatnonzero((_DY == dy) & (_DX == dx))[0]) for dy, dx in d])
+    refused = (grid.forbid[cells[:-1, 0], cells[:-1, 1]] >> move.astype(np.uint8)) & 1
+    bad = np.flatnonzero(refused)
+    if not len(bad):
+        return None  # (not the moves' checks: the caller's searches follow)
+    own = grid.clear.vertices(cells, grid.vertex)
+    free = np.zeros(len(cells), bool)
+    for k in bad:
+        free[max(1, k - RESCUE_REACH + 1):min(len(cells) - 1, k + RESCUE_REACH + 1)] = True
+    # candidates of each cell: its own vertex where it is not free, else every point keeping C
+    cand = []
+    for i, (row, col) in enumerate(cells):
+        if not free[i]:
+            cand.append(own[i:i + 1])
+            continue
+        pts = np.array([col + 0.5, row + 0.5]) + OFFSETS
+        keep = grid.clear.points_clear(pts, grid.clearance)
+        if not keep.any():
+            return None
+        cand.append(pts[keep])
+    cost = [np.zeros(1)]
+    back = [np.zeros(1, int)]
+    for i in range(1, len(cells)):
+        a, b = cand[i - 1], cand[i]
+        fixed = not (free[i - 1] or free[i])
+        here = np.full(len(b), np.inf)
+        came = np.zeros(len(b), int)
+        for jb, pb in enumerate(b):
+            for ja, pa in enumerate(a):
+                if not np.isfinite(cost[-1][ja]):
+                    continue
+                c = cost[-1][ja] + float(np.hypot(*(pb - pa)))
+                if c < here[jb] and (fixed and not refused[i - 1] or grid.clear.segment_clear(pa, pb, grid.clearance)):
+                    here[jb], came[jb] = c, ja
+        if not np.isfinite(here).any():
+            return None
+        cost.append(here)
+        back.append(came)
+    xy = np.empty((len(cells), 2))
+    j = int(np.argmin(cost[-1]))
+    for i in range(len(cells) - 1, -1, -1):
+        xy[i] = cand[i][j]
+        j = int(back[i][j])
+    out = cells.view(Rescued)
+    out.xy = xy
+    return out
 
 
 def _enclosed(grid: Grid, p: np.ndarray) -> bool:
@@ -605,6 +686,7 @@ def plan_ordered(
                     clear, budget=True)
     xy = waypoints.xy
     pieces = []
+    given = []  # each piece's vertices where they are not its cells' own (``Rescued``), else None
     at = 0  # index of the waypoint the path has reached
     last = None  # the last cell of the path so far
     driven, failed, through, detour, closed = set(), set(), set(), set(), set()
@@ -663,7 +745,9 @@ def plan_ordered(
                 failed.add(lane)
                 continue
             pieces.append(bridge[1:])
-        pieces.append(cells if not pieces else cells[1:])
+            given.append(None)
+        given.append(None if not isinstance(cells, Rescued) else (cells.xy if not pieces else cells.xy[1:]))
+        pieces.append(np.asarray(cells) if not pieces else np.asarray(cells)[1:])
         last = cells[-1]
         if inside:
             driven.add(lane)
@@ -703,7 +787,8 @@ def plan_ordered(
     if not pieces:
         return PlannedPath(np.zeros((0, 2)), waypoints, lanes_total, 0, notes, missed=missed, corridors=corridors)
     ends = np.cumsum([len(piece) for piece in pieces]) - 1
-    vertices = grid.clear.vertices(np.concatenate(pieces), grid.vertex)
+    vertices = np.concatenate([grid.clear.vertices(piece, grid.vertex) if xy is None else xy
+                               for piece, xy in zip(pieces, given)])
     path, at_ends = _compress(vertices, np.concatenate([[0], ends]))
     # the staircase straightened where the clearance allows (each waypoint stays a vertex);
     # below half a px (the paper's protocol, a path through free pixels) it stays as searched

@@ -149,7 +149,7 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
     """The rows the vehicle planner's clearance is measured against (``turns.FineRows``): the
     source raster's row pixels covered by the drivable area's sub-cells (``ratio``: src px
     per net px; ``part``: a ``blocks.FieldPart`` or None), with the gaps ``bridge_gaps``
-    closed (``bridged & ~mask``, net px) added, cut to the part's polygon like the mask."""
+    closed (``bridged & ~mask``, net px) added; the rows outside the part's polygon too."""
     from .field.raster import read_mask_cover
     from .vehicle.turns import fine_factor
 
@@ -157,10 +157,8 @@ def vehicle_fine_rows(info: FieldInfo, part, ratio: float, mask: np.ndarray, bri
     shape = (mask.shape[0] * f, mask.shape[1] * f)
     window = None if part is None else part.rio_window()
     rows, valid = read_mask_cover(info, window, shape, ratio / f)
-    if part is not None and part.polygon is not None:
-        from .field.parcels import polygon_mask
-
-        rows &= polygon_mask(part.polygon, part.window, shape, ratio / f)
+    # (not cut to the part's polygon: the rows outside it, a neighbouring parcel's, are kept
+    # clear of too; the path crossed them)
     return _fine_rows(rows, valid, f, mask, bridged, whole=window is None)
 
 

@@ -241,3 +241,46 @@ def test_an_interrupted_batch_removes_the_folder_it_made(tmp_path, monkeypatch):
     res = deepway("plan", a, b, "-o", tmp_path / "out", "-q")
     one_line(res, 130, "interrupted")
     assert not (tmp_path / "out").exists()
+
+
+def _ns_rows(path: Path) -> Path:
+    """14 north-south rows 0.5 m wide, 2 m apart, 50 m long, at 0.1 m/px in UTM 32N."""
+    a = np.zeros((600, 320), np.uint8)
+    for i in range(14):
+        a[50:550, 20 + 20 * i:25 + 20 * i] = 1
+    with rasterio.open(path, "w", driver="GTiff", height=600, width=320, count=1, dtype="uint8", crs="EPSG:32632",
+                       transform=from_origin(500000, 5000000, 0.1, 0.1)) as dst:
+        dst.write(a, 1)
+    return path
+
+
+@needs_model
+@pytest.mark.parametrize("planner", ["grid", "vehicle"])
+def test_parcels_that_split_a_block_never_drive_over_each_others_rows(tmp_path, planner):
+    """Two parcels, the north and the south half of one block: each field's headland turns
+    crossed the other's rows for about 4 m (the rows outside a parcel were read as free
+    ground), both "ok"."""
+    import geopandas as gpd
+    from kinematic import row_edge_distance
+    from shapely.geometry import box
+
+    from deepway_gis import georef
+    from deepway_gis.field.raster import open_field, read_mask
+
+    raster = _ns_rows(tmp_path / "block.tif")
+    parcels = tmp_path / "p.gpkg"
+    gpd.GeoDataFrame({"name": ["north", "south"]}, geometry=[box(500000.5, 4999970, 500031.5, 4999998),
+                     box(500000.5, 4999942, 500031.5, 4999970)], crs="EPSG:32632").to_file(parcels)
+    out = tmp_path / "plan.gpkg"
+    res = deepway("plan", raster, "--fields", parcels, "-o", out, "--planner", planner, "-q")
+    assert res.exit_code in (0, 1), res.output
+    info = open_field(raster)
+    occ, _ = read_mask(info)
+    paths = gpd.read_file(out, layer="path")
+    assert len(paths) == 2
+    for geom in paths.geometry:
+        xy = georef.lonlat_to_src(np.asarray(geom.coords)[:, :2], info.transform, info.crs)
+        legs = np.vstack([np.linspace(a, b, max(2, int(np.hypot(*(b - a)) * 2))) for a, b in zip(xy[:-1], xy[1:])])
+        # 0.3 m from every row's pixel edges, the other parcel's rows included (tolerance: a
+        # grid vertex on the net px grid and the vehicle planner's mission tolerance)
+        assert row_edge_distance(legs, occ).min() >= 0.3 / 0.1 - 0.6

@@ -77,13 +77,20 @@ def read_part(info: FieldInfo, part: FieldPart, out_shape: tuple[int, int], rati
 
 def read_part_valid(info: FieldInfo, part: FieldPart, out_shape: tuple[int, int],
                     ratio: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``read_part`` and the part's mapped pixels (not nodata), both (rows, cols) bool."""
+    """``read_part`` and the part's drivable pixels (mapped, not nodata, and not a row outside
+    the part's polygon), both (rows, cols) bool."""
     from .raster import read_mask
 
     occ, valid = read_mask(info, window=part.rio_window(), out_shape=None if ratio else out_shape, ratio=ratio)
     mask = occ & valid
     if part.polygon is not None:
-        mask &= polygon_mask(part.polygon, part.window, mask.shape, ratio)
+        inside = polygon_mask(part.polygon, part.window, mask.shape, ratio)
+        # the rows outside the polygon (a neighbouring parcel's or block's) are no lanes of this
+        # field, but they are still rows: not drivable, kept clear of like nodata (they were
+        # free ground, and the headland turns of two parcels splitting one block crossed each
+        # other's rows for about 4 m; found by a QA review)
+        valid = valid & ~(mask & ~inside)
+        mask &= inside
     return mask, valid
 
 

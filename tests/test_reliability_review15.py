@@ -284,3 +284,17 @@ def test_parcels_that_split_a_block_never_drive_over_each_others_rows(tmp_path, 
         # 0.3 m from every row's pixel edges, the other parcel's rows included (tolerance: a
         # grid vertex on the net px grid and the vehicle planner's mission tolerance)
         assert row_edge_distance(legs, occ).min() >= 0.3 / 0.1 - 0.6
+
+
+def test_a_parcel_file_with_projected_coordinates_and_no_crs(tmp_path):
+    """A GeoJSON without a "crs" member is read as WGS84: latitude 4999942 was an internal error."""
+    import json
+
+    field = small_field(tmp_path)
+    parcels = tmp_path / "p.geojson"
+    ring = [[500000.5, 4999942.0], [500031.5, 4999942.0], [500031.5, 4999998.0], [500000.5, 4999998.0],
+            [500000.5, 4999942.0]]
+    parcels.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"id": 1}, "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
+    one_line(deepway("plan", field, "--fields", parcels, "-o", tmp_path / "p.gpkg"), 2,
+             "coordinates out of range for EPSG:4326", "without its CRS")

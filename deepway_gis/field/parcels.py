@@ -126,6 +126,13 @@ def read_parcels(path) -> object:
         raise InputError(f"{path}: has no CRS (a Shapefile without its .prj?); deepway needs one to "
                          "place the parcels on the raster")
     gdf = gdf[keep].reset_index(drop=True)
+    if gdf.crs.is_geographic:
+        x0, y0, x1, y1 = gdf.total_bounds
+        if not (-360.0 <= x0 and x1 <= 360.0 and -90.0 <= y0 and y1 <= 90.0):
+            # (a GeoJSON without a "crs" member is read as WGS84; geopandas writes projected
+            # coordinates that way when the data has no CRS: latitude 4999942 was an internal error)
+            raise InputError(f"{path}: coordinates out of range for {gdf.crs.to_string()} (x {x0:.6g} to {x1:.6g}, "
+                             f"y {y0:.6g} to {y1:.6g}): a projected file without its CRS? Write it with its CRS")
     gdf.attrs["source"] = str(path)
     return gdf
 

@@ -412,10 +412,14 @@ def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: f
         typical, narrowest, where = scale.metres(widths[0]), scale.metres(widths[1]), widths[2]
         if len(line) <= 2:  # no corridor traced: a curved lane may leave the chord between its ends
             narrowest, where = typical, None
-        # widths rounded down and the need up, to the cm: "narrows to 1.00 m ..., under the
-        # 1.00 m the vehicle needs" read as if the lane fitted (0.996 m; a QA review)
-        wide, narrow, needed = (f"{math.floor(typical * 100) / 100:.2f}", f"{math.floor(narrowest * 100) / 100:.2f}",
-                                f"{math.ceil(need * 100 - 1e-9) / 100:.2f}")
+        # to the cm, the need rounded up and a width that would round to it down: "narrows to
+        # 1.00 m ..., under the 1.00 m the vehicle needs" read as if the lane fitted (0.996 m)
+        up = math.ceil(need * 100 - 1e-9) / 100
+
+        def shown(v: float) -> str:
+            return f"{round(v, 2) if round(v, 2) < up else math.floor(v * 100) / 100:.2f}"
+
+        wide, narrow, needed = shown(typical), shown(narrowest), f"{up:.2f}"
         if typical < need:
             told[lane] = f"{reason}: about {wide} m wide, narrower than the {needed} m the vehicle needs"
         elif narrowest < need:

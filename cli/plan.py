@@ -69,7 +69,10 @@ def plan(
     planner: Annotated[str | None, typer.Option("--planner", help="grid: the A* path on the rows grown by "
                                                 "the clearance, straightened (the default); vehicle: the drivable "
                                                 "path of the vehicle (smooth lanes, turns of its radius), the "
-                                                "default whenever a vehicle option above is given.")] = None,
+                                                "default whenever --robot, --robot-width, --margin, --clearance, "
+                                                "--turning-radius, --reverse or --headland is given (the mission "
+                                                "options do not switch it; --tolerance shapes the vehicle "
+                                                "planner's lanes only).")] = None,
     conf_threshold: ConfThreshold = None,
     astar_weight: Annotated[float | None, typer.Option("--astar-weight", help="A* heuristic weight w.")] = None,
     invert: Annotated[bool, typer.Option("--invert", help="Occupied = zero pixels.")] = False,

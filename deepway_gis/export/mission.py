@@ -430,9 +430,13 @@ def mission_parts(n: int, after: dict[int, list[MissionItem]], boundaries: Seque
         if not fits:
             hi = int(ahead[0]) if len(ahead) else n - 1
             nth = int(np.searchsorted(cuts, hi)) + 1  # the lane driven nth ends at hi
+            th = "th" if 10 <= nth % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(nth % 10, "th")
+            # (by its place in the route: "lane 31 in driving order" was read as lane id 31; the
+            # tolerance advice did nothing for the grid planner's path)
             raise OutputError(f"the mission cannot be split into missions of at most --max-items {max_items} "
-                              f"items: lane {nth} in driving order, with the turn into it, alone needs "
-                              f"{count(lo, hi)}; raise --max-items or the tolerance")
+                              f"items: the {nth}{th} lane driven (its order in the lanes layer: {nth - 1}), with "
+                              f"the turn into it, alone needs {count(lo, hi)}; raise --max-items, or plan "
+                              "smooth lanes (--planner vehicle; a larger --tolerance)")
         hi = fits[-1]
         parts.append((lo, hi))
         lo = hi

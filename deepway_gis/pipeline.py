@@ -372,7 +372,11 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    plan = georeference(info, grid, planned, part.field_id if part else None, part.attrs if part else None, rm)
+    attrs = dict(part.attrs) if part else {}
+    back = np.asarray(vehicle.reverse, bool) if vehicle.reverse is not None else np.zeros(0, bool)
+    if back.any():  # how many legs run in reverse: deepway export refuses such a path (its file cannot tell which)
+        attrs["reverse_legs"] = int(np.count_nonzero(back[1:] & ~back[:-1]) + int(back[0]))
+    plan = georeference(info, grid, planned, part.field_id if part else None, attrs or None, rm)
     seconds["georef"] = time.perf_counter() - t0
     notes = notes + [f"ignored {s}" for s in planned.waypoints.ignored[:MAX_LISTED]] + (
         [f"ignored {len(planned.waypoints.ignored) - MAX_LISTED} more detection(s) (--report or --verbose "

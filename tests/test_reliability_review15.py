@@ -298,3 +298,28 @@ def test_a_parcel_file_with_projected_coordinates_and_no_crs(tmp_path):
         {"type": "Feature", "properties": {"id": 1}, "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
     one_line(deepway("plan", field, "--fields", parcels, "-o", tmp_path / "p.gpkg"), 2,
              "coordinates out of range for EPSG:4326", "without its CRS")
+
+
+def test_nav2_yaw_faces_back_along_a_reverse_leg():
+    import yaml
+
+    from deepway_gis.export.mission import nav2_yaml_text
+
+    lonlat = np.array([[9.0, 45.0], [9.0001, 45.0], [9.0002, 45.0], [9.0003, 45.0]])  # due east
+    reverse = np.array([False, False, True, False])  # the leg 1 -> 2 is driven in reverse
+    yaw = [p["yaw"] for p in yaml.safe_load(nav2_yaml_text(lonlat, reverse))["waypoints"]]
+    assert yaw[0] == pytest.approx(0, abs=1e-6) and yaw[2] == pytest.approx(0, abs=1e-6)
+    assert abs(abs(yaw[1]) - np.pi) < 1e-6  # it faces west while it backs east
+
+
+@needs_model
+def test_export_refuses_a_path_planned_with_reverse(tmp_path):
+    plan = tmp_path / "r.gpkg"
+    res = deepway("plan", SAMPLE, "-o", plan, "--turning-radius", "2.5", "--reverse", "-q")
+    assert res.exit_code == 1, res.output
+    import geopandas as gpd
+
+    assert int(gpd.read_file(plan, layer="path")["reverse_legs"][0]) > 0
+    one_line(deepway("export", plan, "--mavlink", tmp_path / "m.waypoints"), 2, "legs in reverse",
+             "use the missions deepway plan wrote")
+    assert not (tmp_path / "m.waypoints").exists()

@@ -291,19 +291,28 @@ def write_qgc_plan(
     atomic.write_text(path, text + "\n", overwrite)
 
 
-def nav2_yaml_text(lonlat: np.ndarray) -> str:
-    """Nav2 GPS waypoints YAML: ``waypoints:`` list of latitude, longitude (deg), yaw (rad)."""
+def nav2_yaml_text(lonlat: np.ndarray, reverse: np.ndarray | None = None) -> str:
+    """Nav2 GPS waypoints YAML: ``waypoints:`` list of latitude, longitude (deg), yaw (rad):
+    where the vehicle faces on the leg to the next point; reverse (N,) bool: point i is
+    reached in reverse (from i - 1), so on the leg to it the vehicle faces back along it (the
+    yaw was the direction of travel, and each cusp of a three-point turn asked for a turn of
+    about 160 degrees on the spot; a QA review)."""
     lonlat = _check_path(lonlat)
     yaw = headings(lonlat)
+    if reverse is not None and len(yaw) > 1:
+        back = np.asarray(reverse, bool).reshape(-1)[1:]
+        yaw[:-1] = np.where(back, np.angle(np.exp(1j * (yaw[:-1] + np.pi))), yaw[:-1])
+        yaw[-1] = yaw[-2]
     lines = ["waypoints:"]
     for (lon, lat), y in zip(lonlat, yaw):
         lines += [f"  - latitude: {lat:.9f}", f"    longitude: {lon:.9f}", f"    yaw: {y:.6f}"]
     return "\n".join(lines) + "\n"
 
 
-def write_nav2_yaml(path: Path | str, lonlat: np.ndarray, overwrite: bool = False) -> None:
+def write_nav2_yaml(path: Path | str, lonlat: np.ndarray, overwrite: bool = False,
+                    reverse: np.ndarray | None = None) -> None:
     """Write Nav2 GPS waypoints (see ``nav2_yaml_text``) for the path lonlat (M, 2)."""
-    atomic.write_text(path, nav2_yaml_text(lonlat), overwrite)
+    atomic.write_text(path, nav2_yaml_text(lonlat, reverse), overwrite)
 
 
 @dataclass(frozen=True)
@@ -527,7 +536,8 @@ def write_missions(
             if qgc is not None:
                 write_qgc_plan(names["qgc"][k], sub, altitude, speed, vehicle, overwrite, sub_after)
         if nav2 is not None:
-            write_nav2_yaml(nav2, simple, overwrite)
+            back = None if drive is None or drive.reverse is None else np.asarray(drive.reverse, bool)[kept]
+            write_nav2_yaml(nav2, simple, overwrite, back)
     return Missions(simple, tuple(files), tuple(parts))
 
 
@@ -575,6 +585,14 @@ def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: 
     names = mission_names(outputs, field_ids)
     atomic.check_writable([p for n in names for p in n.values()], overwrite)
     done = []
+    for (_, attrs), fid in zip(paths, field_ids):
+        legs = attrs.get("reverse_legs")
+        if legs is not None and legs == legs and int(legs) > 0:
+            # (the path file holds no record of which legs are driven in reverse: the mission
+            # written from it drove a three-point turn's reverse legs forward; a QA review)
+            raise OutputError(f"{path_file}: {fid or 'the path'} drives {int(legs)} legs in reverse (planned with "
+                              "--reverse), which a mission from the path file cannot tell: use the missions deepway "
+                              "plan wrote (--mavlink, --qgc, --nav2)")
     with atomic.all_or_nothing():
         for (lonlat, _), fid, out in zip(paths, field_ids, names):
             lane_ends = wps.get(fid)

@@ -323,3 +323,22 @@ def test_export_refuses_a_path_planned_with_reverse(tmp_path):
     one_line(deepway("export", plan, "--mavlink", tmp_path / "m.waypoints"), 2, "legs in reverse",
              "use the missions deepway plan wrote")
     assert not (tmp_path / "m.waypoints").exists()
+
+
+def test_overlapping_parcels_are_named_in_a_warning(tmp_path):
+    import geopandas as gpd
+    from shapely.geometry import box
+
+    from deepway_gis.field.raster import open_field
+    from deepway_gis.rows.blocks import parcel_parts
+
+    raster = _ns_rows(tmp_path / "block.tif")
+    info = open_field(raster)
+
+    def parts(boxes):
+        return parcel_parts(info, gpd.GeoDataFrame({"name": ["A", "B"]}, geometry=boxes, crs="EPSG:32632"))
+
+    over = parts([box(500000.5, 4999942, 500020, 4999998), box(500010, 4999942, 500031.5, 4999998)])
+    assert any("parcels overlap" in w and "A and B" in w for w in over[0].warnings), over[0].warnings
+    touch = parts([box(500000.5, 4999942, 500014, 4999998), box(500014, 4999942, 500031.5, 4999998)])
+    assert not touch[0].warnings

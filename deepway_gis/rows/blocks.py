@@ -183,6 +183,9 @@ def part_row_spacing(info: FieldInfo, part: FieldPart) -> RowSpacing | None:
         return None
 
 
+OVERLAP_WARN_M2 = 1.0  # parcels sharing this much ground or more are named in a warning
+
+
 def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[FieldPart]:
     """One part per parcel that overlaps the raster, in the layer's order. field_id: the
     parcel's id (else name, else ``<raster>-<row number>``), made unique with ``-2``, ``-3`` (``unique_ids``).
@@ -221,10 +224,25 @@ def parcel_parts(info: FieldInfo, parcels, config: Config = DEFAULT) -> list[Fie
                          f"the parcels are in {parcels.crs.to_string()}, the raster in {info.crs_name})")
     ids = unique_ids([p.field_id for p in parts])
     parts = [replace(p, field_id=f) for p, f in zip(parts, ids)]
+    warnings = []
     if outside:  # (a parcel of the layer left out without a word was a field silently not planned)
         shown = ", ".join(outside[:5]) + (f" and {len(outside) - 5} more" if len(outside) > 5 else "")
-        parts[0] = replace(parts[0], warnings=(f"{info.name}: {len(outside)} parcel(s) of the layer do not overlap "
-                                               f"the raster and are not planned: {shown}",))
+        warnings.append(f"{info.name}: {len(outside)} parcel(s) of the layer do not overlap "
+                        f"the raster and are not planned: {shown}")
+    # parcels that overlap: the lanes they share are planned, and driven, in both fields
+    (ex, ey), (nx, ny) = info.ground_jacobian
+    m2_per_px = abs(ex * ny - ey * nx)
+    shared = []
+    for a in range(len(parts)):
+        for b in range(a + 1, len(parts)):
+            both = parts[a].polygon.intersection(parts[b].polygon).area * m2_per_px
+            if both >= OVERLAP_WARN_M2:
+                shared.append(f"{parts[a].field_id} and {parts[b].field_id} ({both:.0f} m2)")
+    if shared:
+        shown = ", ".join(shared[:5]) + (f" and {len(shared) - 5} more" if len(shared) > 5 else "")
+        warnings.append(f"{info.name}: parcels overlap, and the lanes they share are planned in each: {shown}")
+    if warnings:
+        parts[0] = replace(parts[0], warnings=tuple(warnings))
     return parts
 
 

@@ -68,8 +68,9 @@ GSD_M = M_PER_PX
 # SIMPLIFY_M's 10 m (it is the missions' simplification tolerance; a larger one was refused
 # only when the missions were written, after the planning, as "simplify").
 TOLERANCE_M = Range(0.0, 10.0, open_low=True)
-# Mission items: at least one (MAVLink's own limit, 65,535, is the option's default).
-MAX_ITEMS = Range(1, math.inf)
+# Mission items: at least one, at most MAVLink's own limit, 65,535 (its mission count is a
+# uint16), which is the option's default (70,000 was accepted).
+MAX_ITEMS = Range(1, 65535)
 # Gaps along a row bridged (issue 15): 0 bridges none; 100 m of missing plants is far beyond any
 # gap in a row (a longer one is a track or a headland) and bounds the bridging's line kernels.
 MAX_GAP_M = Range(0.0, 100.0)

@@ -342,3 +342,25 @@ def test_overlapping_parcels_are_named_in_a_warning(tmp_path):
     assert any("parcels overlap" in w and "A and B" in w for w in over[0].warnings), over[0].warnings
     touch = parts([box(500000.5, 4999942, 500014, 4999998), box(500014, 4999942, 500031.5, 4999998)])
     assert not touch[0].warnings
+
+
+def test_mission_option_messages(tmp_path):
+    field = small_field(tmp_path)
+    out = tmp_path / "p.geojson"
+    one_line(deepway("plan", field, "-o", out, "--max-items", "70000"), 2, "--max-items must be", "at most 65535")
+    one_line(deepway("plan", field, "-o", out, "--implement", "servo:0:1:2"), 2, "channel 1 or more", "PWM 0-65535")
+
+
+@needs_model
+def test_guidance_from_a_plan_with_no_lane(tmp_path):
+    """It said "has no lanes layer: write the plan as .gpkg" of a .gpkg whose layer was empty."""
+    a = np.zeros((400, 400), np.uint8)
+    for i in range(12):
+        a[60 + 20 * i:77 + 20 * i, 40:360] = 1  # lanes 0.3 m wide for a 0.6 m robot
+    tif = tmp_path / "tight.tif"
+    with rasterio.open(tif, "w", driver="GTiff", width=400, height=400, count=1, dtype="uint8", crs="EPSG:32632",
+                       transform=from_origin(500000, 5000000, 0.1, 0.1)) as dst:
+        dst.write(a, 1)
+    plan = tmp_path / "t.gpkg"
+    assert deepway("plan", tif, "-o", plan, "-q").exit_code == 1
+    one_line(deepway("export", plan, "--isoxml", tmp_path / "iso"), 2, "no lane was planned")

@@ -408,6 +408,8 @@ def export_guidance(path_file: Path | str, outputs: dict[str, Path], overwrite: 
     tol = DEFAULT.guidance_straight_tolerance_m if straight_tolerance_m is None else straight_tolerance_m
     rows, lanes = vector.read_lines(path_file, vector.ROW_LAYER), vector.read_lines(path_file, vector.LANE_LAYER)
     if not lanes:
+        if vector.has_layer(path_file, vector.LANE_LAYER):  # (it said "no lanes layer" of an empty one)
+            raise InputError(f"{path_file}: no lane was planned (its lanes layer is empty)")
         raise InputError(f"{path_file} has no lanes layer: write the plan as .gpkg or .kml (deepway plan -o)")
     if "nav2_rows" in outputs and not rows:
         raise InputError(f"{path_file} has no rows layer for --nav2-rows")

@@ -344,7 +344,8 @@ def parse_implement(text: str) -> Implement:
             return Implement("relay", int(parts[1]))
     except ValueError:
         pass
-    raise InputError(f"--implement must be servo:CH:PWM_ON:PWM_OFF or relay:N (whole numbers), got {text!r}")
+    raise InputError(f"--implement must be servo:CH:PWM_ON:PWM_OFF (channel 1 or more, PWM 0-65535) or relay:N "
+                     f"(N 0 or more), whole numbers, got {text!r}")
 
 
 @dataclass(frozen=True)

@@ -448,6 +448,11 @@ def read_paths(file: Path | str) -> list[tuple[np.ndarray, dict]]:
     return out
 
 
+def has_layer(file: Path | str, layer: str) -> bool:
+    """Whether the vector file holds a layer (or a KML folder) named ``layer``, empty or not."""
+    return any(name == layer for name, _ in _read_layers(Path(file)))
+
+
 def read_lines(file: Path | str, layer: str) -> dict[str, list[FieldLine]]:
     """The ``rows`` or ``lanes`` layer of a vector file as FieldLines by field_id, in row_id
     / route order; {} when the file has no such layer (only .gpkg and .kml hold them)."""

@@ -33,8 +33,8 @@ def plan(
                                               ".gpkg/.kml path output holds them already).")] = None,
     lanes: Annotated[Path | None, typer.Option("--lanes", help="Lane centre lines in route order (.geojson "
                                                ".kml .shp .gpkg; a .gpkg/.kml path output holds them).")] = None,
-    fmt: Annotated[str, typer.Option("--format", help="Vector format of each field's files when -o is a "
-                                     f"folder: {', '.join(FORMATS)}.")] = "gpkg",
+    fmt: Annotated[str | None, typer.Option("--format", help="Vector format of each field's files when -o is a "
+                                     f"folder: {', '.join(FORMATS)} (default gpkg).")] = None,
     row_spacing: RowSpacing = None,
     robot_width: Annotated[float | None, typer.Option("--robot-width", help="Vehicle width, m (default 0.6).")] = None,
     margin: Annotated[float | None, typer.Option("--margin", help="Added to half the width for the default "
@@ -133,9 +133,12 @@ def plan(
         missions = MissionSettings(altitude, speed, config.mission_tolerance_m, vehicle,
                                    implement_switch, turn_speed,
                                    config.mission_max_items, split)
+        if fmt in VECTOR_FORMATS and len(fields) == 1 and out.suffix and not out.is_dir():
+            # (it was ignored without a word: -o's extension gives one raster's format)
+            warn(f"--format {fmt} is not used: -o {out} names one file, whose extension gives its format")
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),
-                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt,
+                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt or "gpkg",
                               parcels, workers,
                               dask, report, (robot,) if robot is not None else ())
         with _Progress(quiet) as progress:
@@ -242,7 +245,8 @@ def _print_reports(reports, quiet: bool, verbose: bool = False) -> None:
     rows = []
     for r in reports:
         message = listing(r.left_out, 1) if r.left_out else r.message
-        note = "; ".join([*(f"warning: {w}" for w in r.warnings), *([message] if message else [])])
+        # (the field's own outcome first: a parcel warning of the raster hid why lanes were left out)
+        note = "; ".join([*([message] if message else []), *(f"warning: {w}" for w in r.warnings)])
         status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status
         rows.append([r.field_id, status, f"{r.lanes_planned}/{r.lanes_total}", f"{r.length_m:.1f}",
                      f"{r.seconds:.2f}", note])

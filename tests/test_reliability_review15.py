@@ -364,3 +364,10 @@ def test_guidance_from_a_plan_with_no_lane(tmp_path):
     plan = tmp_path / "t.gpkg"
     assert deepway("plan", tif, "-o", plan, "-q").exit_code == 1
     one_line(deepway("export", plan, "--isoxml", tmp_path / "iso"), 2, "no lane was planned")
+
+
+def test_format_with_one_output_file_is_a_warning(tmp_path):
+    """--format kml with -o p.geojson was ignored without a word."""
+    field = small_field(tmp_path)
+    res = deepway("plan", field, "-o", tmp_path / "p.geojson", "--format", "kml", "-q")
+    assert "--format kml is not used" in res.stderr

@@ -202,7 +202,7 @@ def test_lanes_narrower_than_the_robot(tmp_path):
 
 @pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 def test_a_lane_a_little_wider_than_the_robot_is_driven(tmp_path):
-    """The sample's lane 2 is 0.70 m wide at its narrowest: for a 0.5 m robot the grid
+    """The sample's lane 2 is 0.58 m wide at its narrowest: for a 0.5 m robot the grid
     planner's corridor search refused every move through it (each cell's one vertex lay on
     either edge of the strip that keeps 0.25 m), and the lane was left out. Its points are
     now chosen anew there (``plan.astar._rescue``); the path keeps the clearance exactly."""

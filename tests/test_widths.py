@@ -20,11 +20,13 @@ def _lane():
 
 @pytest.mark.parametrize("pinch, width", [(0, 6), (2, 4), (3, 3), (5, 1)])
 def test_typical_and_narrowest_width(pinch, width):
+    """Across a gap drawn along the grid the narrowest width reads half a px short (on half-px
+    sub-cells), never more than the lane's; the typical width is right."""
     m = _lane()
     m[20:20 + pinch, 100:104] = True  # a row's edge juts into the lane
     typical, narrowest, where = lane_widths(net_rows(m), LINE, 16.0)
     assert typical == pytest.approx(6.0, abs=0.01)
-    assert narrowest == pytest.approx(width, abs=0.01)
+    assert narrowest == pytest.approx(width - 0.5, abs=0.01)
     if pinch:
         assert 99 <= where[0] <= 105 and 20 + pinch <= where[1] <= 26
     else:
@@ -44,3 +46,12 @@ def test_source_finer_than_the_net_grid():
     rows = SourceRows(m, 4.0, np.zeros((60, 200), bool))
     typical, narrowest, _ = lane_widths(rows, LINE, 16.0)
     assert typical == pytest.approx(6.0, abs=0.2) and narrowest == pytest.approx(4.0, abs=0.2)
+
+
+def test_a_pinch_between_corners_is_not_read_wider():
+    """Two rows' corners 2 px apart diagonally-free: the width is at most the true gap."""
+    m = _lane()
+    m[20:23, 90:100] = True  # the upper row's corner at (100, 23)
+    m[23:26, 101:112] = True  # the lower row's corner at (101, 23): 1 px apart across x
+    narrowest = lane_widths(net_rows(m), LINE, 16.0)[1]
+    assert narrowest <= 1.0 + 1e-6

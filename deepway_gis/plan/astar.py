@@ -497,9 +497,8 @@ def _rescue(grid: Grid, p, q, lanes: LaneMap, label: int, weight: float) -> Resc
     """A lane's own path through its corridor where the search found none only because of
     its moves' exact checks (``Grid.forbid``): each cell has one vertex, and in a lane a
     little wider than twice the clearance consecutive cells' vertices lay on either edge of
-    the strip that keeps it, so every move between them grazed a row (satellite lanes 0.68 m
-    wide at their narrowest were closed to a 0.6 m robot; the sample's lane 2, 0.70 m, even to
-    a 0.5 m one). The path is searched without those checks; near each move they refuse, the
+    the strip that keeps it, so every move between them grazed a row (the sample's lane 2,
+    0.58 m wide at its narrowest, was closed to a 0.5 m robot). The path is searched without those checks; near each move they refuse, the
     cells' points (centre + OFFSETS) are chosen anew by dynamic programming, the shortest
     sequence whose every point and segment keeps the clearance exactly. None when there is
     no such sequence (the lane is closed)."""

@@ -77,11 +77,13 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
 
     corridor = np.zeros(dist.shape, np.uint8)
     cv2.polylines(corridor, [np.round(local).astype(np.int32)], False, 1, max(1, int(round(spacing * r))))
-    # a free width of n px holds no sub-px centre on its middle line (n * f is even): the best is
-    # half a sub-px off it, so twice its distance is one sub-px short (f = 1: half a px, on average)
-    short = 1.0 / f if f > 1 else 0.5
+    # across a gap drawn along the grid, n px wide, the best sub-px centre lies half a sub-px
+    # off its middle, so twice its distance reads 1 / f px short: the typical width (a lane's
+    # run between its rows) gets that sub-px back; the narrowest does not: at a pinch between
+    # two corners the distance is right, and adding it made a 0.58 m pinch read 0.70 m (a
+    # narrowest width told is never more than the lane's)
     (da, a), (db, b) = largest_near(local[0], k), largest_near(local[-1], k)
-    typical_px = (2.0 * typical + short) * f / r
+    typical_px = (2.0 * typical + 1.0 / f) * f / r
 
     def parts(c: float) -> np.ndarray:
         return cv2.connectedComponents(((dist >= c) & (corridor > 0)).astype(np.uint8), connectivity=8)[1]
@@ -98,7 +100,7 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
         return typical_px, 0.0, None
     labels = parts(hi)
     if labels[a] == labels[b]:
-        return typical_px, (2.0 * hi + short) * f / r, None
+        return typical_px, 2.0 * hi * f / r, None
     for _ in range(STEPS):
         if hi - lo < TOLERANCE_PX:
             break
@@ -118,7 +120,7 @@ def lane_widths(rows: SourceRows, line: np.ndarray, spacing: float, below: float
         ys, xs = np.nonzero(joining)
         i = int(np.argmin(to_b[ys, xs]))
         where = ((xs[i] + 0.5 + x0 * f) / r, (ys[i] + 0.5 + y0 * f) / r)
-    return typical_px, (2.0 * lo + short) * f / r, where
+    return typical_px, 2.0 * lo * f / r, where
 
 
 def _distances(rows: SourceRows, x0: int, y0: int, x1: int, y1: int, f: int) -> np.ndarray:

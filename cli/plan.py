@@ -220,6 +220,8 @@ def _print_reports(reports, quiet: bool, verbose: bool = False) -> None:
     fields an earlier run planned; notes and the table unless ``quiet``: one row per field,
     naming its first lane left out (``verbose``: every lane left out and detection ignored,
     one line each, as the report has them)."""
+    import re
+
     from deepway_gis.pipeline import listing
 
     shown = set()
@@ -244,7 +246,10 @@ def _print_reports(reports, quiet: bool, verbose: bool = False) -> None:
         table.add_column(col)
     rows = []
     for r in reports:
-        message = listing(r.left_out, 1) if r.left_out else r.message
+        # (the lane's position is in the error line and the report: the table's narrow note
+        # showed "lane 2 at (4…" and nothing of why)
+        message = listing([re.sub(r"^lane (\d+) at \([^)]*\): ", r"lane \1: ", n) for n in r.left_out], 1) \
+            if r.left_out else r.message
         # (the field's own outcome first: a parcel warning of the raster hid why lanes were left out)
         note = "; ".join([*([message] if message else []), *(f"warning: {w}" for w in r.warnings)])
         status = f"{r.status} (earlier run)" if r.skipped and r.status != "skipped" else r.status

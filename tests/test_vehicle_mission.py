@@ -175,3 +175,6 @@ def test_split_names():
 
     assert mission.split_names(Path("a/m.plan"), 1) == [Path("a/m.plan")]
     assert mission.split_names(Path("a/m.plan"), 2) == [Path("a/m_1.plan"), Path("a/m_2.plan")]
+    # 10 parts or more: numbered to the same width, so that they sort in order
+    twelve = [p.name for p in mission.split_names(Path("a/m.plan"), 12)]
+    assert twelve[0] == "m_01.plan" and twelve[-1] == "m_12.plan" and sorted(twelve) == twelve

@@ -389,11 +389,13 @@ def drive_commands(kept: np.ndarray, drive: Drive, speed: float | None) -> dict[
 
 def split_names(path: Path | str, parts: int) -> list[Path]:
     """The files of a mission split into ``parts`` (``--split``): ``m.waypoints`` gives
-    ``m_1.waypoints`` .. ``m_<parts>.waypoints``; one part keeps the name as given."""
+    ``m_1.waypoints`` .. ``m_<parts>.waypoints``, numbered to the width of ``parts`` (``m_01``
+    .. ``m_12``: a file picker sorted m_10 before m_2); one part keeps the name as given."""
     path = Path(path)
     if parts <= 1:
         return [path]
-    return [path.with_name(f"{path.stem}_{k}{path.suffix}") for k in range(1, parts + 1)]
+    width = len(str(parts))
+    return [path.with_name(f"{path.stem}_{k:0{width}d}{path.suffix}") for k in range(1, parts + 1)]
 
 
 def _leading_items(speed: float | None, vehicle: str) -> int:

@@ -329,9 +329,13 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
                  if config.planner == "vehicle" else None)
     vehicle = plan_vehicle(bridged, det, config, scale, spacing_net, valid, fine_rows, clear, prepared)
     prepared = None  # its result holds the search grid: freed now, before the row map (memory)
-    planned = explain_closed(vehicle.planned(), bridged if clear is None else clear, scale, config.robot.clearance,
-                             spacing_net)
-    planned = locate_left_out(planned, spacing_net)
+    planned = vehicle.planned()
+    # each lane left out along the corridor the ordering traced, from one end to the other:
+    # measured, placed, and (with no row map) drawn along it
+    missed_lines = left_out_lines(planned, spacing_net)
+    planned = explain_closed(planned, bridged if clear is None else clear, scale, config.robot.clearance,
+                             spacing_net, missed_lines)
+    planned = locate_left_out(planned, missed_lines)
     planned = replace(planned, left_out=[place_positions(n, info, grid) for n in planned.left_out],
                       missed=tuple((lane, ends, place_positions(why, info, grid)) for lane, ends, why in planned.missed),
                       waypoints=replace(planned.waypoints,
@@ -365,10 +369,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     elif planned.missed:
         # no row map: each lane left out along the corridor the ordering traced (the preview and
         # ``--left-out`` draw these), not straight across the field between its ends
-        reach = spacing.spacing_px * grid.scale
-        planned = replace(planned, missed=tuple(
-            (lane, corridor_between(ends, planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None,
-                                    reach), reason) for lane, ends, reason in planned.missed))
+        planned = replace(planned, missed=tuple((lane, missed_lines[lane], reason) for lane, _, reason in planned.missed))
     seconds["rowmap"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -393,11 +394,22 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 CLOSED_REASONS = ("closed", "no centre line keeps the clearance")  # a lane closed at the clearance
 
 
-def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: float, spacing_px: float) -> PlannedPath:
+def left_out_lines(planned: PlannedPath, reach: float) -> dict[int, np.ndarray]:
+    """Lane id -> the polyline (K >= 2, 2) px of each lane of ``planned.missed`` along its
+    corridor's centre line (``corridor_between``, within ``reach`` px of its two ends), else
+    through its ends."""
+    def known(lane: int):
+        return planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None
+
+    return {lane: corridor_between(ends, known(lane), reach) for lane, ends, _ in planned.missed}
+
+
+def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: float, spacing_px: float,
+                   lines: dict[int, np.ndarray]) -> PlannedPath:
     """``planned`` with the reason of each lane closed at the clearance (``CLOSED_REASONS``)
     told in metres: how wide the lane is, or where it narrows, against the width the vehicle
     needs (twice the clearance). rows: the ``plan.smooth.SourceRows`` the clearance is kept
-    from, or the net px mask (bool)."""
+    from, or the net px mask (bool); lines: ``left_out_lines``."""
     from .plan.smooth import SourceRows, net_rows
     from .plan.widths import lane_widths
 
@@ -406,23 +418,22 @@ def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: f
         return planned
     rows = rows if isinstance(rows, SourceRows) else net_rows(rows)
     need = 2.0 * clearance_m
+    # to the cm, the need rounded up and a width that would round to it down: "narrows to
+    # 1.00 m ..., under the 1.00 m the vehicle needs" read as if the lane fitted (0.996 m)
+    up = math.ceil(need * 100 - 1e-9) / 100
+
+    def shown(v: float) -> str:
+        return f"{round(v, 2) if round(v, 2) < up else math.floor(v * 100) / 100:.2f}"
+
     told, cache = {}, {}
-    for lane, ends, reason in closed:
-        known = planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None
-        line = corridor_between(ends[[0, -1]], known, spacing_px)
+    for lane, _, reason in closed:
+        line = lines[lane]
         widths = lane_widths(rows, line, spacing_px, scale.px(need), cache)
         if widths is None:
             continue
         typical, narrowest, where = scale.metres(widths[0]), scale.metres(widths[1]), widths[2]
         if len(line) <= 2:  # no corridor traced: a curved lane may leave the chord between its ends
             narrowest, where = typical, None
-        # to the cm, the need rounded up and a width that would round to it down: "narrows to
-        # 1.00 m ..., under the 1.00 m the vehicle needs" read as if the lane fitted (0.996 m)
-        up = math.ceil(need * 100 - 1e-9) / 100
-
-        def shown(v: float) -> str:
-            return f"{round(v, 2) if round(v, 2) < up else math.floor(v * 100) / 100:.2f}"
-
         wide, narrow, needed = shown(typical), shown(narrowest), f"{up:.2f}"
         if typical < need:
             told[lane] = f"{reason}: about {wide} m wide, narrower than the {needed} m the vehicle needs"
@@ -439,14 +450,12 @@ def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: f
     return replace(planned, left_out=left_out, missed=missed)
 
 
-def locate_left_out(planned: PlannedPath, spacing_px: float) -> PlannedPath:
+def locate_left_out(planned: PlannedPath, lines: dict[int, np.ndarray]) -> PlannedPath:
     """``planned`` with each lane left out placed in its note: "lane 2 at [net X Y]: ..."
-    (the middle of its corridor between its ends; ``place_positions`` gives it in the CRS and
+    (the middle of its line, ``left_out_lines``; ``place_positions`` gives it in the CRS and
     lon/lat). The ``left_out`` layer's reasons stay as they are (the layer has the lines)."""
     where = {}
-    for lane, ends, _ in planned.missed:
-        known = planned.corridors[lane] if 0 <= lane < len(planned.corridors) else None
-        line = corridor_between(np.asarray(ends)[[0, -1]], known, spacing_px)
+    for lane, line in lines.items():
         at = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
         half = 0.5 * at[-1]
         where[lane] = np.array([np.interp(half, at, line[:, 0]), np.interp(half, at, line[:, 1])])

@@ -132,12 +132,15 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     (ex, ey), (nx, ny) = info.ground_jacobian
     m2_per_sample = abs(ex * ny - ey * nx) * dx * dy
     big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] * m2_per_sample >= config.block_min_area_m2]
+
+    def box(i: int) -> tuple[int, ...]:
+        """Component i's bounding box (x, y, width, height) in samples."""
+        return tuple(int(stats[i, j]) for j in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                cv2.CC_STAT_HEIGHT))
     if len(big) == 1 and info.width * info.height > CROP_MIN_PX:
         # one block in a large raster: planned in its window (a small field in an 8,000 px
         # raster was refused as a 69 M px field; the same raster with two blocks was cropped)
-        i = big[0]
-        x0, y0, w, h = (int(stats[i, j]) for j in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
-                                                   cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        x0, y0, w, h = box(big[0])
         bounds = (x0 * dx, y0 * dy, (x0 + w) * dx, (y0 + h) * dy)
         window = _window_around(bounds, config.block_margin_spacings * s, info)
         if window[2] * window[3] <= CROP_MAX_SHARE * info.width * info.height:
@@ -147,8 +150,7 @@ def find_blocks(info: FieldInfo, config: Config = DEFAULT, spacing: RowSpacing |
     big.sort(key=lambda i: (stats[i, cv2.CC_STAT_TOP], stats[i, cv2.CC_STAT_LEFT]))
     parts = []
     for k, i in enumerate(big):
-        x0, y0, w, h = (int(stats[i, j]) for j in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
-                                                   cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        x0, y0, w, h = box(i)
         crop = (labels[y0 : y0 + h, x0 : x0 + w] == i).astype(np.uint8)
         poly = _component_polygon(crop, x0, y0, dx, dy)
         window = _window_around(poly.bounds, config.block_margin_spacings * s, info)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from ..jit import njit, when_asked
+from ..rows.geometry import close_along
 
 
 @dataclass(frozen=True)
@@ -186,8 +187,6 @@ def _directions(rows: np.ndarray, sigma: float) -> np.ndarray:
     return cv2.resize(angle, (w, h), interpolation=cv2.INTER_NEAREST)
 
 
-N_ORIENTATIONS = 8  # orientations of the line closing, 22.5 degrees apart: over a gap of 0.6 spacings the
-# element strays at most 0.06 spacings from the row's axis
 # The first look at the free width ignores ground farther than this share of the image
 # side from every row (open ground; the widest lanes of the public sets are 1/16 of it).
 FIRST_MAX_HALF_FRACTION = 1 / 16
@@ -195,24 +194,11 @@ MIN_REACH_PX = 2  # centre-line pixels this close are always neighbours (a one-p
 
 
 def _close_along(rows: np.ndarray, length: int, sigma: float) -> np.ndarray:
-    """Rows with holes shorter than ``length`` px closed along the local row direction: a
-    closing with a line element per orientation, each kept where the local direction is
-    nearest to it (so a row is never joined to its neighbour across the lane)."""
+    """Rows with holes shorter than ``length`` px closed along the local row direction
+    (``rows.geometry.close_along`` on the structure tensor smoothed by ``sigma`` px)."""
     if length < 3:
         return rows
-    angle = _directions(rows, sigma)
-    bins = np.rint(angle / (np.pi / N_ORIENTATIONS)).astype(int) % N_ORIENTATIONS
-    src = rows.astype(np.uint8)
-    out = rows.copy()
-    c = length // 2
-    for k in range(N_ORIENTATIONS):
-        t = k * np.pi / N_ORIENTATIONS
-        kernel = np.zeros((2 * c + 1, 2 * c + 1), np.uint8)
-        d = c * np.array([np.cos(t), np.sin(t)])
-        cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
-        closed = cv2.morphologyEx(src, cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        out |= (closed > 0) & (bins == k)
-    return out
+    return close_along(rows, _directions(rows, sigma), length)
 
 
 # --------------------------------------------------------------------- centre-line tracing

@@ -161,6 +161,15 @@ class RowDirections:
         col, row = _cells(self.comps[0].shape, small)
         return _tensor_angle(*(c[row, col] for c in self.comps))
 
+    def image(self, shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) float32 row direction (radians, modulo pi) of every pixel of the mask's
+        frame (its nearest pixel of the kept tensor, as ``angles`` reads it)."""
+        h, w = shape
+        small = _tensor_angle(*self.comps).astype(np.float32)
+        rr = np.minimum((np.arange(h) + 0.5) * self.scale[1], small.shape[0] - 1).astype(int)
+        cc = np.minimum((np.arange(w) + 0.5) * self.scale[0], small.shape[1] - 1).astype(int)
+        return small[rr[:, None], cc[None, :]]
+
 
 def _cells(shape: tuple[int, int], xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(col, row) integer indices of the pixels containing xy, clipped into the image."""

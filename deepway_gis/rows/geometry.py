@@ -130,15 +130,58 @@ def oriented_between(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(keep, s, line[:, 0]), np.interp(keep, s, line[:, 1])], axis=1)
 
 
+def _line_kernel(c: int, angle: float) -> np.ndarray:
+    """A (2c + 1, 2c + 1) structuring element: a line through its centre at ``angle``."""
+    kernel = np.zeros((2 * c + 1, 2 * c + 1), np.uint8)
+    d = c * np.array([np.cos(angle), np.sin(angle)])
+    cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
+    return kernel
+
+
 def close_gaps(mask: np.ndarray, angle: float, spacing: float) -> np.ndarray:
     """Rows with their holes closed along the row direction (a line structuring element
     0.8 row spacings long), so a hole in a row does not join two lanes."""
     length = max(3, int(round(0.8 * spacing)) | 1)
-    kernel = np.zeros((length, length), np.uint8)
-    c = length // 2
-    d = np.array([np.cos(angle), np.sin(angle)]) * c
-    cv2.line(kernel, (int(round(c - d[0])), int(round(c - d[1]))), (int(round(c + d[0])), int(round(c + d[1]))), 1, 1)
-    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, _line_kernel(length // 2, angle)).astype(bool)
+
+
+N_ORIENTATIONS = 8  # orientations of ``close_along``, 22.5 degrees apart: over a gap of 0.6 spacings the
+# element strays at most 0.06 spacings from the row's axis
+
+
+def _along(mask: np.ndarray, angles: np.ndarray, length: int, base: float, op: int) -> np.ndarray:
+    """``op`` (a closing or an opening) with a line ``length`` px long per orientation (``base``
+    + k pi / N_ORIENTATIONS), each kept where the local direction ``angles`` is nearest to it."""
+    bins = np.rint((angles - base) / (np.pi / N_ORIENTATIONS)).astype(int) % N_ORIENTATIONS
+    src = mask.astype(np.uint8)
+    out = np.zeros(mask.shape, bool)
+    for k in np.unique(bins):
+        done = cv2.morphologyEx(src, op, _line_kernel(length // 2, base + k * np.pi / N_ORIENTATIONS),
+                                borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        out |= (done > 0) & (bins == k)
+    return out
+
+
+def close_along(mask: np.ndarray, angles: np.ndarray, length: int, base: float = 0.0) -> np.ndarray:
+    """``mask`` with holes shorter than ``length`` px closed along the local row direction
+    (``angles``, (H, W) radians modulo pi): a closing with a line element per orientation
+    (``base`` + k pi / N_ORIENTATIONS), each kept where the local direction is nearest to it,
+    so that where rows bend a row is not joined to its neighbour across the lane (one line
+    along the field's mean direction does that on a curved field)."""
+    mask = np.asarray(mask, bool)
+    if length < 3:
+        return mask.copy()
+    return mask | _along(mask, angles, length, base, cv2.MORPH_CLOSE)
+
+
+def open_along(mask: np.ndarray, angles: np.ndarray, length: int, base: float = 0.0) -> np.ndarray:
+    """The pixels of ``mask`` on a line ``length`` px long along the local row direction that
+    lies in the mask (an opening, oriented as ``close_along``): where two rows touch across
+    their lane for less than ``length``, the touching pixels are not kept."""
+    mask = np.asarray(mask, bool)
+    if length < 3:
+        return mask.copy()
+    return mask & _along(mask, angles, length, base, cv2.MORPH_OPEN)
 
 
 def field_region(rows: np.ndarray, spacing: float) -> np.ndarray:

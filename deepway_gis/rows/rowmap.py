@@ -3,8 +3,10 @@
 Frames: every point array here is in the pixel frame of the mask (``net px`` when called by
 the pipeline): x = column, y = row, continuous, the centre of pixel index i at i + 0.5.
 
-- A **row** is a connected component of the mask after its holes are closed along the row
-  direction (``geometry.close_gaps``, 0.8 row spacings: what the ordering calls a row too). Its
+- A **row** is a connected component of the mask after its holes are closed along the local
+  row direction (``geometry.close_along``, 0.8 row spacings, as the ordering's corridors close
+  them), and parted where it holds rows that touch side by side across their lane
+  (``_split_touching``: an opening along the rows leaves the touching pixels out). Its
   centre line is the mean of its pixels in slices across its own principal axis,
   ``rowmap_step_spacings`` apart, extended to its tips along the local row direction: exact
   for straight rows, and for arcs bending less than about 150 degrees (the public curved
@@ -39,7 +41,7 @@ import shapely
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
 from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle
-from .geometry import close_gaps, field_region, nearest_on_polyline, oriented_between, sample_at
+from .geometry import close_along, field_region, open_along, nearest_on_polyline, oriented_between, sample_at
 
 # deepway info reads the mask at about this many px per row spacing (the network's scale, see
 # the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
@@ -141,14 +143,89 @@ def _extend(line: np.ndarray, s: np.ndarray, s_lo: float, s_hi: float, axis: np.
     return np.concatenate(out)
 
 
+def _close_rows(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections,
+                angles: np.ndarray | None = None) -> np.ndarray:
+    """The rows with their holes closed along the local row direction (a line 0.8 row spacings
+    long, ``geometry.close_along``; its orientations from the field's mean direction ``angle``,
+    so that straight rows are closed along it exactly). One line along ``angle`` joined
+    neighbouring rows across their lanes where the rows bend: 14 of the 20 satellite_curved_dev
+    fields had half their rows or fewer in the rows layer (img105: 3 for 20 lanes)."""
+    length = max(3, int(round(0.8 * spacing)) | 1)
+    return close_along(mask, angles if angles is not None else dirs.image(mask.shape), length, base=angle) | mask
+
+
+def _axis_extents(labels: np.ndarray, n: int) -> np.ndarray:
+    """(n,) the extent (px) of each label's pixels along its own principal axis (0 for none)."""
+    lab, xy = _pixel_centres(labels)
+    cnt = np.maximum(np.bincount(lab, minlength=n), 1).astype(float)
+    c = np.stack([np.bincount(lab, xy[:, 0], n), np.bincount(lab, xy[:, 1], n)], axis=1) / cnt[:, None]
+    d = xy - c[lab]
+    sxx, sxy, syy = (np.bincount(lab, v, n) for v in (d[:, 0] ** 2, d[:, 0] * d[:, 1], d[:, 1] ** 2))
+    s = np.einsum("ij,ij->i", d, _unit(0.5 * np.arctan2(2 * sxy, sxx - syy))[lab])
+    lo, hi = np.full(n, np.inf), np.full(n, -np.inf)
+    np.minimum.at(lo, lab, s - 0.5)
+    np.maximum.at(hi, lab, s + 0.5)
+    return np.where(hi >= lo, hi - lo, 0.0)
+
+
+# Rows touching side by side (canopies that meet across a lane) are parted where the pieces
+# of their component left by an opening along the rows (``_split_touching``) span at least
+# this many times the component's own extent: pieces of one row, end to end, span about its
+# extent (``_join_pieces`` chains them again), two rows side by side twice it
+SIDE_BY_SIDE_EXTENT = 1.4
+# The opening's line, in row spacings (``_split_touching``)
+OPEN_SPACINGS = 0.8
+
+
+def _split_touching(rows: np.ndarray, comp: np.ndarray, n_comp: int, angles: np.ndarray, angle: float,
+                    spacing: float, min_length: float) -> tuple[int, np.ndarray]:
+    """(n, labels): ``comp`` (the connected components of ``rows``) with each component that
+    holds rows touching side by side parted into them. An opening along the local row
+    direction (a line 0.8 row spacings long, ``geometry.open_along``) leaves the touching
+    pixels out; a component whose pieces at least ``min_length`` long span SIDE_BY_SIDE_EXTENT
+    times its extent gets each of its pixels labelled as the nearest such piece."""
+    length = max(3, int(round(OPEN_SPACINGS * spacing)) | 1)
+    n_sub, sub = cv2.connectedComponents(open_along(rows, angles, length, base=angle).astype(np.uint8),
+                                         connectivity=8)
+    if n_sub <= 2:
+        return n_comp, comp
+    parent = np.zeros(n_sub, np.int64)
+    parent[sub[sub > 0]] = comp[sub > 0]
+    ext_sub, ext_comp = _axis_extents(sub, n_sub), _axis_extents(comp, n_comp)
+    big = (ext_sub >= min_length) & (np.arange(n_sub) > 0)
+    span = np.bincount(parent[big], ext_sub[big], n_comp)
+    count = np.bincount(parent[big], minlength=n_comp)
+    split = (count >= 2) & (span >= SIDE_BY_SIDE_EXTENT * ext_comp)
+    split[0] = False
+    if not split.any():
+        return n_comp, comp
+    keep = big & split[parent]
+    seeds = keep[sub]
+    # each pixel's nearest seed pixel (OpenCV labels every zero pixel of its input apart)
+    _, nearest = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 5,
+                                                 labelType=cv2.DIST_LABEL_PIXEL)
+    lut = np.zeros(int(nearest.max()) + 1, np.int64)
+    lut[nearest[seeds]] = sub[seeds]
+    new_id = np.zeros(n_sub, np.int64)
+    new_id[keep] = n_comp + np.arange(int(keep.sum()))
+    out = comp.astype(np.int64)
+    at = split[comp]
+    to = lut[nearest[at]]
+    out[at] = np.where(parent[to] == comp[at], new_id[to], comp[at])
+    return n_comp + int(keep.sum()), out.astype(np.int32)
+
+
 def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections, config: Config = DEFAULT):
     """The rows of a mask: (rows, row label image, block label image, block areas).
 
     dirs: the mask's local row directions. The row label image holds each pixel's row_id (0 =
     not a row); blocks as ``RowMap``."""
     mask = np.asarray(mask, bool)
-    rows = close_gaps(mask, angle, spacing) | mask  # OpenCV's closing with a line can shift a pixel
+    angles = dirs.image(mask.shape)
+    rows = _close_rows(mask, angle, spacing, dirs, angles)
     n_comp, comp = cv2.connectedComponents(rows.astype(np.uint8), connectivity=8)
+    n_comp, comp = _split_touching(rows, comp, n_comp, angles, angle, spacing,
+                                   config.row_min_length_spacings * spacing)
     field = field_region(rows, spacing)
     n_blocks, blocks = cv2.connectedComponents(field.astype(np.uint8), connectivity=8)
     block_area = np.bincount(blocks.ravel(), minlength=n_blocks).astype(float)
@@ -426,7 +503,7 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
 
         corridors = bridge_gaps(mask, config.max_gap_spacings * spacing, spacing)
     corridors = np.asarray(corridors, bool) | np.asarray(mask, bool)
-    closed = close_gaps(corridors, angle, spacing) | corridors
+    closed = _close_rows(corridors, angle, spacing, dirs)
     free = (field_region(closed, spacing) & ~closed).astype(np.uint8)
     _, lanes_img, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
     p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]

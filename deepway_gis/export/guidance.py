@@ -99,12 +99,20 @@ def boundary_around(lines: list[np.ndarray], margin_m: float) -> np.ndarray:
 def field_guidance(name: str, rows: list, lanes: list) -> FieldGuidance:
     """A FieldGuidance from a field's row and lane FieldLines (``types.FieldLine``, as
     ``deepway plan`` writes them): lanes named "lane N" in route order, rows "row N"; the
-    boundary around the rows (the lanes when there are none), half a lane width outside."""
+    boundary around the rows (the lanes when there are none), half a lane width outside.
+    A lane with a ``lane_id`` is named by it, as every message and layer of the plan names it,
+    with its place in the route: "lane 6 (5 of 35)" (the name is all an ISOXML or AgOpenGPS
+    terminal shows: "lane 5" by route order was another lane than the plan's closed lane 5)."""
     if not lanes and not rows:
         raise OutputError(f"field {name!r} has no rows or lanes to write guidance lines from")
     widths = [ln.attrs.get("width_m") for ln in lanes if ln.attrs.get("width_m")]
     margin = 0.5 * float(np.median(widths)) if widths else 1.25  # half a 2.5 m vineyard spacing
-    g_lanes = [GuidanceLine(f"lane {int(ln.attrs.get('order', i)) + 1}", np.asarray(ln.lonlat, float), dict(ln.attrs))
+    def lane_name(i: int, attrs: dict) -> str:
+        order = int(attrs.get("order", i)) + 1
+        lane_id = attrs.get("lane_id")
+        return f"lane {order}" if lane_id is None else f"lane {int(lane_id)} ({order} of {len(lanes)})"
+
+    g_lanes = [GuidanceLine(lane_name(i, ln.attrs), np.asarray(ln.lonlat, float), dict(ln.attrs))
                for i, ln in enumerate(lanes)]  # fmt: skip
     g_rows = [GuidanceLine(f"row {int(r.attrs.get('row_id', i + 1))}", np.asarray(r.lonlat, float), dict(r.attrs))
               for i, r in enumerate(rows)]  # fmt: skip

@@ -132,13 +132,22 @@ def vertex_indices(path_lonlat: np.ndarray, points_lonlat: np.ndarray) -> np.nda
 def headings(lonlat: np.ndarray) -> np.ndarray:
     """Yaw (N,) in radians, 0 = east, counter-clockwise (ENU, REP 103), toward the next point.
 
-    The last point keeps the previous heading; a single point gets 0.
+    The last point keeps the previous heading; a single point gets 0. A point repeated (a leg
+    of no length) keeps the heading of the leg before it, or of the first leg after it at the
+    start: arctan2(0, 0) = 0 faced it east in the middle of a lane (``deepway export`` of a
+    vehicle path, which repeats a vertex where a lane meets its turn).
     """
     lonlat = np.asarray(lonlat, float)
     if len(lonlat) < 2:
         return np.zeros(len(lonlat))
     d = np.diff(to_en(lonlat), axis=0)
     yaw = np.arctan2(d[:, 1], d[:, 0])
+    moved = np.hypot(d[:, 0], d[:, 1]) > 0
+    if moved.any() and not moved.all():
+        at = np.flatnonzero(moved)
+        # each leg takes the last moving leg at or before it, the first one before any
+        last = np.maximum.accumulate(np.where(moved, np.arange(len(yaw)), -1))
+        yaw = yaw[np.where(last >= 0, last, at[0])]
     return np.append(yaw, yaw[-1])
 
 
@@ -400,8 +409,9 @@ def split_names(path: Path | str, parts: int) -> list[Path]:
 
 def _leading_items(speed: float | None, vehicle: str) -> int:
     """Items a mission holds before its first waypoint: home, then what ``mission_items`` puts
-    first ([takeoff], [change speed])."""
-    return len(mission_items(np.zeros((1, 2)), 0.0, speed, vehicle))  # home + those + one waypoint - 1
+    first ([takeoff], [change speed]). (Counted at 1 m: at 0 m ``mission_items`` refuses a
+    copter, and every copter mission to split was refused.)"""
+    return len(mission_items(np.zeros((1, 2)), 1.0, speed, vehicle))  # home + those + one waypoint - 1
 
 
 def _part_after(after: dict[int, list[MissionItem]], lo: int, hi: int, last: bool) -> dict[int, list[MissionItem]]:
@@ -480,6 +490,7 @@ def write_missions(
     drive: Drive | None = None,
     max_items: int = DEFAULT.mission_max_items,
     split: bool = False,
+    remedy: str | None = None,
 ) -> Missions:
     """Simplify the path lonlat (M, 2) keeping the vertices ``keep`` and write the missions asked.
 
@@ -490,6 +501,8 @@ def write_missions(
     exits (``mission_parts``; files named by ``split_names``); Nav2's YAML has no item limit
     and stays one file. Every output is checked before anything is written (exists without
     ``overwrite``, folder missing or read-only) and the files appear together (atomically).
+    remedy: what the refusal advises instead of ``deepway plan``'s options (``deepway export``
+    has no --max-items, --tolerance or --split).
     """
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
@@ -518,9 +531,10 @@ def write_missions(
                 fewer = ("drive smooth lanes with --planner vehicle (a straight lane is 2 items)"
                          if len(np.unique(forced)) >= len(lonlat) else "raise the tolerance")
                 names = ", ".join(str(p) for p in (mavlink, qgc) if p is not None)
-                raise OutputError(f"{names}: the mission has {count} items, more than --max-items {max_items} (MAVLink "
-                                  f"counts at most 65535; small autopilots store a few hundred): {fewer}, plan "
-                                  f"fewer lanes per mission, or --split it into several")
+                limit = f"--max-items {max_items}" if remedy is None else str(max_items)
+                advice = remedy or f"{fewer}, plan fewer lanes per mission, or --split it into several"
+                raise OutputError(f"{names}: the mission has {count} items, more than {limit} (MAVLink "
+                                  f"counts at most 65535; small autopilots store a few hundred): {advice}")
             pos = {int(v): k for k, v in enumerate(kept)}
             if drive is not None and len(drive.lanes):
                 bounds = [pos[int(v)] for v in np.asarray(drive.lanes, int).reshape(-1, 2)[:, 1]]
@@ -569,6 +583,11 @@ def mission_names(outputs: dict[str, Path], field_ids: list[str]) -> list[dict[s
     return [{k: p.with_name(f"{p.stem}_{fid}{p.suffix}") for k, p in outputs.items()} for fid in ids]
 
 
+# ``deepway export``'s advice for a mission over MAVLink's 65,535 items
+EXPORT_REMEDY = ("simplify it (--simplify S, in m; lane ends are kept), or write the missions with deepway plan "
+                 "(--mavlink / --qgc with --max-items N --split)")
+
+
 def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: Path | str | None = None,
                     altitude: float = 0.0, speed: float | None = None, simplify_m: float = 0.0,
                     vehicle: str = "rover", overwrite: bool = False) -> list[ExportedMission]:
@@ -603,7 +622,7 @@ def export_missions(path_file: Path | str, outputs: dict[str, Path], waypoints: 
                 (lane_ends,) = wps.values()
             keep = vertex_indices(lonlat, lane_ends) if lane_ends is not None else None
             simple = write_missions(lonlat, keep, altitude=altitude, speed=speed, simplify_m=simplify_m,
-                                    vehicle=vehicle, overwrite=overwrite, **out).simple
+                                    vehicle=vehicle, overwrite=overwrite, remedy=EXPORT_REMEDY, **out).simple
             done.append(ExportedMission(fid or Path(path_file).stem, len(lonlat), len(simple), tuple(out.values()),
                                         lane_ends is not None))
     return done

@@ -48,7 +48,7 @@ LANE_LAYER = "lanes"
 LEFT_OUT_LAYER = "left_out"
 DECIMALS = 9
 GPKG_VERSION = "1.2"  # QGIS 3.22 (GDAL 3.6) warns on the 1.4 files newer GDAL writes by default
-SHP_NAMES = {"lanes_planned": "lanes_plan", "lanes_left_out": "lanes_left"}
+SHP_NAMES = {"lanes_planned": "lanes_plan", "lanes_left_out": "lanes_left", "reverse_legs": "reverse_le"}
 KML_NS = "http://www.opengis.net/kml/2.2"
 # Columns GDAL's LIBKML driver adds to every layer; not attributes of ours.
 _KML_COLUMNS = {

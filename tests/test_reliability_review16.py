@@ -1,0 +1,78 @@
+"""What session 16's QA review of the missions and exports found (each test names the fault)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hostile import deepway, one_line
+
+from deepway_gis.export.mission import EXPORT_REMEDY, headings, write_missions
+from deepway_gis.types import FieldLine
+
+
+def test_export_refuses_a_shapefile_path_planned_with_reverse(tmp_path):
+    """A Shapefile cuts ``reverse_legs`` to ``reverse_le``: export did not see it and wrote the
+    reverse legs of the turns as forward driving."""
+    import geopandas as gpd
+    from shapely.geometry import LineString
+
+    from deepway_gis.export.vector import SHP_NAMES
+
+    assert len(SHP_NAMES["reverse_legs"]) <= 10
+    path = tmp_path / "p.shp"
+    gpd.GeoDataFrame({"field_id": ["f"], SHP_NAMES["reverse_legs"]: [2]},
+                     geometry=[LineString([(9.0, 45.0), (9.0001, 45.0), (9.0001, 45.0001)])],
+                     crs="EPSG:4326").to_file(path)
+    one_line(deepway("export", path, "--mavlink", tmp_path / "m.waypoints"), 2, "legs in reverse")
+    assert not (tmp_path / "m.waypoints").exists()
+
+
+def test_a_copter_mission_is_split(tmp_path):
+    """The split counted its leading items at altitude 0, which a copter mission refuses."""
+    n = 60
+    lonlat = np.column_stack([9.0 + 1e-4 * (np.arange(n) // 2), 45.0 + 5e-4 * ((np.arange(n) + 1) // 2 % 2)])
+    out = write_missions(lonlat, np.arange(n), mavlink=tmp_path / "m.waypoints", altitude=4.0, vehicle="copter",
+                         max_items=20, split=True, simplify_m=0.0)
+    assert len(out.parts) > 1
+    for f in out.files:
+        lines = f.read_text().splitlines()[1:]
+        assert len(lines) <= 20
+        assert lines[1].split("\t")[3] == "22"  # each part takes off first
+
+
+def test_a_repeated_vertex_keeps_its_legs_heading():
+    """arctan2(0, 0) = 0 faced a Nav2 waypoint east in the middle of a northbound lane."""
+    lonlat = np.array([[9.0, 45.0], [9.0, 45.0001], [9.0, 45.0001], [9.0, 45.0002], [9.0001, 45.0002]])
+    yaw = np.degrees(headings(lonlat))
+    assert yaw == pytest.approx([90, 90, 90, 0, 0], abs=0.01)
+    start = np.degrees(headings(np.array([[9.0, 45.0], [9.0, 45.0], [9.0001, 45.0]])))
+    assert start == pytest.approx([0, 0, 0], abs=0.01)  # a repeat at the start takes the first leg's
+
+
+def test_export_over_the_item_limit_advises_its_own_options(tmp_path):
+    """export's refusal told the user to use --tolerance, --max-items and --split, which
+    export does not have."""
+    n = 65_600
+    coords = np.column_stack([np.linspace(9.0, 9.01, n), 45.0 + 1e-5 * (np.arange(n) % 2)]).tolist()
+    path = tmp_path / "big.geojson"
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {}, "geometry": {"type": "LineString", "coordinates": coords}}]}))
+    res = deepway("export", path, "--mavlink", tmp_path / "m.waypoints")
+    one_line(res, 2, "more than 65535", "--simplify")
+    assert "--max-items" not in res.stderr.split("deepway plan")[0] and "--tolerance" not in res.stderr
+    with pytest.raises(Exception, match="raise the tolerance|--split"):
+        write_missions(np.array(coords[:30]), None, mavlink=tmp_path / "x.waypoints", max_items=10, simplify_m=0.0)
+    assert "--simplify" in EXPORT_REMEDY
+
+
+def test_guidance_lanes_are_named_by_their_lane_id():
+    """Guidance named lanes by route order: "lane 5" was not the plan's (closed) lane 5."""
+    from deepway_gis.export.guidance import field_guidance
+
+    line = np.array([[9.0, 45.0], [9.0, 45.001]])
+    lanes = [FieldLine(line + [1e-4 * k, 0], {"lane_id": lid, "order": k, "width_m": 2.5})
+             for k, lid in enumerate([3, 6, 7])]
+    g = field_guidance("f", [], lanes)
+    assert [ln.name for ln in g.lanes] == ["lane 3 (1 of 3)", "lane 6 (2 of 3)", "lane 7 (3 of 3)"]

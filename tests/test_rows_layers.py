@@ -156,7 +156,8 @@ def test_export_guidance_formats_from_the_plan(planned, tmp_path):
         assert np.abs(np.asarray(a.coords) - np.asarray(b.coords)).max() < 1e-7
     assert len(ET.parse(tmp_path / "field.gml").getroot().findall("Row")) == 36
     tracks = (tmp_path / "aog" / "TrackLines.txt").read_text().splitlines()
-    assert tracks[0] == "$TrackLines" and tracks[1] == "lane 1"
+    # named by lane_id, as the plan's messages and layers name it, and its place in the route
+    assert tracks[0] == "$TrackLines" and tracks[1] == f"lane {int(lanes['lane_id'][0])} (1 of {SAMPLE_PLANNED})"
     # the boundary encloses every lane
     import shapely
 

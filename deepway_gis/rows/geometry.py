@@ -151,14 +151,28 @@ N_ORIENTATIONS = 8  # orientations of ``close_along``, 22.5 degrees apart: over 
 
 def _along(mask: np.ndarray, angles: np.ndarray, length: int, base: float, op: int) -> np.ndarray:
     """``op`` (a closing or an opening) with a line ``length`` px long per orientation (``base``
-    + k pi / N_ORIENTATIONS), each kept where the local direction ``angles`` is nearest to it."""
-    bins = np.rint((angles - base) / (np.pi / N_ORIENTATIONS)).astype(int) % N_ORIENTATIONS
+    + k pi / N_ORIENTATIONS), each kept where the local direction ``angles`` is nearest to it.
+    Only the pixels it can change are looked at (a closing fills within length / 2 of the
+    mask, an opening empties mask pixels): each orientation on the box of its own such pixels,
+    with the margin its element needs (the result there is the whole image's)."""
+    c = length // 2
     src = mask.astype(np.uint8)
+    where = mask if op == cv2.MORPH_OPEN else cv2.dilate(src, np.ones((2 * c + 1, 2 * c + 1), np.uint8)) > 0
     out = np.zeros(mask.shape, bool)
+    ys, xs = np.nonzero(where)
+    if not len(ys):
+        return out
+    bins = np.rint((angles[ys, xs] - base) / (np.pi / N_ORIENTATIONS)).astype(int) % N_ORIENTATIONS
+    h, w = mask.shape
     for k in np.unique(bins):
-        done = cv2.morphologyEx(src, op, _line_kernel(length // 2, base + k * np.pi / N_ORIENTATIONS),
+        at = bins == k
+        yk, xk = ys[at], xs[at]
+        y0, y1 = max(int(yk.min()) - 2 * c, 0), min(int(yk.max()) + 2 * c + 1, h)
+        x0, x1 = max(int(xk.min()) - 2 * c, 0), min(int(xk.max()) + 2 * c + 1, w)
+        done = cv2.morphologyEx(src[y0:y1, x0:x1], op, _line_kernel(c, base + k * np.pi / N_ORIENTATIONS),
                                 borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        out |= (done > 0) & (bins == k)
+        hit = done[yk - y0, xk - x0] > 0
+        out[yk[hit], xk[hit]] = True
     return out
 
 

@@ -121,6 +121,10 @@ def plan(
             raise InputError("--planner grid drives pivot turns on the mapped ground only: "
                              "--turning-radius, --reverse and --headland need --planner vehicle")
         implement_switch = parse_implement(implement) if implement else None
+        if vehicle == "copter" and vehicle_robot.reverse and (mavlink or qgc):
+            # (DO_SET_REVERSE is ArduPilot Rover's: a copter skips it and flies the leg nose first)
+            warn("--reverse with --vehicle copter: the missions' DO_SET_REVERSE items are Rover commands, "
+                 "which a copter ignores")
 
         from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
         from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete

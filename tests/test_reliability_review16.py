@@ -76,3 +76,11 @@ def test_guidance_lanes_are_named_by_their_lane_id():
              for k, lid in enumerate([3, 6, 7])]
     g = field_guidance("f", [], lanes)
     assert [ln.name for ln in g.lanes] == ["lane 3 (1 of 3)", "lane 6 (2 of 3)", "lane 7 (3 of 3)"]
+
+
+def test_reverse_with_a_copter_mission_is_warned_about(tmp_path):
+    """DO_SET_REVERSE is a Rover command: a copter's mission held it without a word."""
+    res = deepway("plan", tmp_path / "none.tif", "-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints",
+                  "--vehicle", "copter", "--altitude", "3", "--reverse")
+    assert res.exit_code == 2
+    assert "DO_SET_REVERSE" in res.stderr and "copter" in res.stderr

@@ -392,6 +392,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
 
 
 CLOSED_REASONS = ("closed", "no centre line keeps the clearance")  # a lane closed at the clearance
+UNREACHED = "no collision-free path reaches it"  # (``plan.astar``'s reason for a lane no path reaches)
 
 
 def left_out_lines(planned: PlannedPath, reach: float) -> dict[int, np.ndarray]:
@@ -413,7 +414,11 @@ def explain_closed(planned: PlannedPath, rows, scale: FieldScale, clearance_m: f
     from .plan.smooth import SourceRows, net_rows
     from .plan.widths import lane_widths
 
-    closed = [(lane, ends, reason) for lane, ends, reason in planned.missed if reason.startswith(CLOSED_REASONS)]
+    # a lane nothing reaches (its ends in pockets of the free space) is told its width too, or
+    # where it narrows under the vehicle (satellite_curved_dev img141's lanes 4-6: 1.2 m wide,
+    # 0.36 m at their narrowest)
+    closed = [(lane, ends, reason) for lane, ends, reason in planned.missed
+              if reason.startswith(CLOSED_REASONS) or reason == UNREACHED]
     if not closed or not clearance_m > 0:
         return planned
     rows = rows if isinstance(rows, SourceRows) else net_rows(rows)

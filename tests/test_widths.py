@@ -55,3 +55,23 @@ def test_a_pinch_between_corners_is_not_read_wider():
     m[23:26, 101:112] = True  # the lower row's corner at (101, 23): 1 px apart across x
     narrowest = lane_widths(net_rows(m), LINE, 16.0)[1]
     assert narrowest <= 1.0 + 1e-6
+
+
+@pytest.mark.parametrize("reason", ["closed; no collision-free path along it keeps the clearance",
+                                    "no collision-free path reaches it"])
+def test_a_lane_nothing_reaches_is_told_where_it_narrows(reason):
+    """A lane whose ends lie in pockets of free space ("no collision-free path reaches it")
+    is told its narrowest passage too, as a closed lane is (satellite_curved_dev img141)."""
+    from deepway_gis.pipeline import explain_closed
+    from deepway_gis.rows.scale import FieldScale
+    from deepway_gis.types import OrderedWaypoints, PlannedPath
+
+    m = _lane()
+    m[20:24, 100:104] = True  # 2 px left of a 6 px lane: 0.2 m at 0.1 m/px
+    wp = OrderedWaypoints(LINE.copy(), np.ones(2), np.array([0, 1]), np.array([0, 0]))
+    planned = PlannedPath(np.zeros((0, 2)), wp, 1, 0, [f"lane 0: {reason}"], missed=((0, LINE.copy(), reason),))
+    traced = np.array([[0.0, 23.0], [100.0, 23.0], [199.0, 23.0]])  # a corridor's line (two points: a chord)
+    told = explain_closed(planned, m, FieldScale(0.1), 0.3, 16.0, {0: traced})
+    assert told.left_out[0].startswith(f"lane 0: {reason}: it narrows to 0.15 m at [net ")
+    assert told.left_out[0].endswith("under the 0.60 m the vehicle needs (twice --clearance)")
+    assert told.missed[0][2] == told.left_out[0].partition(": ")[2]

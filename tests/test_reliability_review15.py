@@ -226,7 +226,9 @@ def test_info_gives_the_rows_bearing_on_the_ground(tmp_path):
         dst.write(a, 1)
     plain, turned = (json.loads(deepway("info", p, "--json").stdout)[0] for p in (SAMPLE, rot))
     assert plain["row_angle_deg"] == pytest.approx(turned["row_angle_deg"], abs=0.5)
-    assert (plain["row_bearing_deg"] - turned["row_bearing_deg"]) % 180 == pytest.approx(30, abs=0.5)
+    # (the affine's rotation turns the px frame's +x 30 deg clockwise on the ground: the rows'
+    # bearing grows by 30; this test read 30 deg less while both bearings were mirrored)
+    assert (turned["row_bearing_deg"] - plain["row_bearing_deg"]) % 180 == pytest.approx(30, abs=0.5)
 
 
 def test_an_interrupted_batch_removes_the_folder_it_made(tmp_path, monkeypatch):

@@ -84,3 +84,15 @@ def test_reverse_with_a_copter_mission_is_warned_about(tmp_path):
                   "--vehicle", "copter", "--altitude", "3", "--reverse")
     assert res.exit_code == 2
     assert "DO_SET_REVERSE" in res.stderr and "copter" in res.stderr
+
+
+def test_info_bearing_is_not_mirrored_in_a_projected_crs():
+    """The nominal scale's y step was read northward: the sample's rows, which run from
+    north-north-west to south-south-east (169.6 deg on the grid), were given 10.4 deg."""
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+    got = json.loads(deepway("info", sample, "--json").stdout)[0]
+    # north-up: a px direction at angle t (clockwise from +x, y down) bears 90 + t on the grid;
+    # UTM 32N's grid north is 0.67 deg east of true north at 8.05 E, 44.7 N
+    assert (got["row_bearing_deg"] - (90 + got["row_angle_deg"]) + 0.67) % 180 == pytest.approx(0, abs=0.1)

@@ -143,9 +143,10 @@ def _ground_jacobian(transform, crs, centre_src: np.ndarray) -> np.ndarray:
 
 
 def _nominal_jacobian(transform, crs) -> np.ndarray:
-    """Metres per src px step from the affine alone (projected CRSs, grid north = north)."""
+    """Metres (east, north) per src px step from the affine alone (projected CRSs, grid north
+    = north; its lengths are what is used)."""
     k = _unit_factor(crs)
-    return k * np.array([[transform.a, transform.b], [-transform.d, -transform.e]])
+    return k * np.array([[transform.a, transform.b], [transform.d, transform.e]])
 
 
 def resampled_length(n_in: int, ratio: float) -> int:
@@ -284,7 +285,10 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         g_x, g_y = np.hypot(*jac[:, 0]), np.hypot(*jac[:, 1])
         k = n_x / g_x
         if abs(k - 1.0) <= 0.01:
-            jac = nominal
+            # the nominal lengths along the geodesic directions (true north: the affine's own
+            # axes are grid north, and its y step was read northward, which mirrored the
+            # rows' bearing in deepway info: 10.4 deg for the sample's 169.6)
+            jac = jac * np.array([n_x / g_x, n_y / g_y])[None, :]
         else:
             which = "Web Mercator" if epsg in WEB_MERCATOR_EPSG else "this projection"
             note = (f"{which} exaggerates lengths by {k:.3f}x at latitude {ll[4, 1]:.2f}: nominal "

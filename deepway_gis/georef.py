@@ -115,9 +115,25 @@ def lonlat_to_src(xy_lonlat, transform: Affine, crs) -> np.ndarray:
     return crs_to_src(lonlat_to_crs(xy_lonlat, crs), transform)
 
 
+def wrap_lon(lonlat: np.ndarray) -> np.ndarray:
+    """lonlat (N, 2) with longitudes in [-180, 180) (an EPSG:4326 raster of a Pacific-centred
+    warp runs past 180, which an autopilot's range check refuses)."""
+    out = np.array(lonlat, float).reshape(-1, 2)
+    off = (out[:, 0] < -180.0) | (out[:, 0] >= 180.0)  # (the others unchanged to the last bit)
+    out[off, 0] = np.mod(out[off, 0] + 180.0, 360.0) - 180.0
+    return out
+
+
+def crosses_antimeridian(lonlat: np.ndarray) -> bool:
+    """Whether a polyline (N, 2) of wrapped longitudes jumps across 180 degrees."""
+    lon = np.asarray(lonlat, float).reshape(-1, 2)[:, 0]
+    return bool(len(lon) > 1 and np.any(np.abs(np.diff(lon)) > 180.0))
+
+
 def net_to_lonlat(xy_net, grid: NetGrid, transform: Affine, crs) -> np.ndarray:
-    """(N, 2) net px -> (N, 2) lonlat: the whole chain net -> src -> crs -> lonlat."""
-    return src_to_lonlat(net_to_src(xy_net, grid), transform, crs)
+    """(N, 2) net px -> (N, 2) lonlat: the whole chain net -> src -> crs -> lonlat, longitudes
+    in [-180, 180) (``wrap_lon``): what every output is written in."""
+    return wrap_lon(src_to_lonlat(net_to_src(xy_net, grid), transform, crs))
 
 
 def lonlat_to_net(xy_lonlat, grid: NetGrid, transform: Affine, crs) -> np.ndarray:

@@ -385,7 +385,10 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     # what the user must see even with -q: the occupancy's warnings, the scale's (notes marked WARNING)
     warnings = (list(occupancy.warnings) + list(part.warnings if part is not None else ())
                 + [n[len(WARNING):] for n in notes if n.startswith(WARNING)]
-                + ([f"{info.name}: {too_many}"] if too_many else []))
+                + ([f"{info.name}: {too_many}"] if too_many else [])
+                + ([f"{info.name}: the field crosses the antimeridian (180 deg longitude): its lines in the "
+                    "WGS84 outputs jump between +180 and -180, and guidance lines cannot be exported from them"]
+                   if georef.crosses_antimeridian(plan.path_lonlat) else []))
     notes = [n for n in notes if not n.startswith(WARNING)]
     return FieldResult(info, spacing, spacing_m, grid, mask, det, planned, plan, notes, seconds, scale, warnings,
                        vehicle)
@@ -491,7 +494,7 @@ def place_positions(text: str, info: FieldInfo, grid: georef.NetGrid) -> str:
     def one(m) -> str:
         src = georef.net_to_src(np.array([[float(m.group(1)), float(m.group(2))]]), grid)
         x, y = georef.src_to_crs(src, info.transform)[0]
-        lon, lat = georef.crs_to_lonlat(np.array([[x, y]]), info.crs)[0]
+        lon, lat = georef.wrap_lon(georef.crs_to_lonlat(np.array([[x, y]]), info.crs))[0]
         crs = info.crs.to_string() if hasattr(info.crs, "to_string") else str(info.crs)
         where = f"{x:.6f}, {y:.6f}" if getattr(info.crs, "is_geographic", False) else f"{x:.1f}, {y:.1f}"
         return f"({where} {crs}; lon {lon:.6f}, lat {lat:.6f})"

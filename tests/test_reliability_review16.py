@@ -96,3 +96,31 @@ def test_info_bearing_is_not_mirrored_in_a_projected_crs():
     # north-up: a px direction at angle t (clockwise from +x, y down) bears 90 + t on the grid;
     # UTM 32N's grid north is 0.67 deg east of true north at 8.05 E, 44.7 N
     assert (got["row_bearing_deg"] - (90 + got["row_angle_deg"]) + 0.67) % 180 == pytest.approx(0, abs=0.1)
+
+
+def test_a_field_across_the_antimeridian(tmp_path):
+    """An EPSG:4326 raster past 180 deg (a Pacific-centred warp) wrote longitudes over 180
+    into the GeoJSON and the missions (autopilots refuse them), and guidance lines from a field
+    across 180 deg put AgOpenGPS's origin 17,700 km away, with exit 0."""
+    import rasterio
+    from hostile import small_field
+    from rasterio.transform import from_origin
+
+    src = small_field(tmp_path)
+    with rasterio.open(src) as ds:
+        a, profile = ds.read(1), ds.profile
+    w = a.shape[1]
+    profile.update(crs="EPSG:4326", transform=from_origin(180.0 - 0.5 * w * 2.35e-6, -16.8, 2.35e-6, 2.26e-6))
+    field = tmp_path / "pacific.tif"
+    with rasterio.open(field, "w", **profile) as ds:
+        ds.write(a, 1)
+    res = deepway("plan", field, "-o", tmp_path / "p.gpkg", "--mavlink", tmp_path / "m.waypoints", "--rows",
+                  tmp_path / "rows.geojson", "-q")
+    assert res.exit_code in (0, 1), res.output
+    assert "crosses the antimeridian" in res.stderr
+    lons = [float(line.split("\t")[9]) for line in (tmp_path / "m.waypoints").read_text().splitlines()[1:]]
+    assert -180 <= min(lons) and max(lons) < 180 and max(lons) - min(lons) > 359  # both sides, wrapped
+    rows = json.loads((tmp_path / "rows.geojson").read_text())
+    assert all(-180 <= x < 180 for f in rows["features"] for x, _ in f["geometry"]["coordinates"])
+    one_line(deepway("export", tmp_path / "p.gpkg", "--agopengps", tmp_path / "aog"), 2, "antimeridian")
+    assert not (tmp_path / "aog").exists()

@@ -105,6 +105,10 @@ def field_guidance(name: str, rows: list, lanes: list) -> FieldGuidance:
     terminal shows: "lane 5" by route order was another lane than the plan's closed lane 5)."""
     if not lanes and not rows:
         raise OutputError(f"field {name!r} has no rows or lanes to write guidance lines from")
+    lons = np.concatenate([np.asarray(ln.lonlat, float).reshape(-1, 2)[:, 0] for ln in list(lanes) + list(rows)])
+    if np.ptp(lons) > 180.0:  # (AgOpenGPS's origin fell 17,700 km off, the boundary wrapped the globe)
+        raise OutputError(f"field {name!r} crosses the antimeridian (180 deg longitude), where the guidance "
+                          "formats' local planes are not written right: no guidance lines from it")
     widths = [ln.attrs.get("width_m") for ln in lanes if ln.attrs.get("width_m")]
     margin = 0.5 * float(np.median(widths)) if widths else 1.25  # half a 2.5 m vineyard spacing
     def lane_name(i: int, attrs: dict) -> str:

@@ -124,3 +124,25 @@ def test_a_field_across_the_antimeridian(tmp_path):
     assert all(-180 <= x < 180 for f in rows["features"] for x, _ in f["geometry"]["coordinates"])
     one_line(deepway("export", tmp_path / "p.gpkg", "--agopengps", tmp_path / "aog"), 2, "antimeridian")
     assert not (tmp_path / "aog").exists()
+
+
+def test_a_sheared_raster_is_warned_about(tmp_path):
+    """A sheared geotransform's px are parallelograms on the ground: the plan kept 0.25 m for
+    a 0.30 m clearance without a word."""
+    import math
+
+    import rasterio
+    from affine import Affine
+    from hostile import small_field
+
+    src = small_field(tmp_path)
+    with rasterio.open(src) as ds:
+        a, profile = ds.read(1), ds.profile
+    t = profile["transform"]
+    profile["transform"] = Affine(t.a, t.a * math.tan(math.radians(20)), t.c, 0.0, t.e, t.f)
+    field = tmp_path / "sheared.tif"
+    with rasterio.open(field, "w", **profile) as ds:
+        ds.write(a, 1)
+    res = deepway("plan", field, "-o", tmp_path / "p.geojson", "-q")
+    assert "pixel axes are 70.0 deg apart on the ground" in res.stderr and "% short" in res.stderr
+    assert "pixel axes" not in deepway("plan", src, "-o", tmp_path / "q.geojson", "-q").stderr

@@ -146,3 +146,21 @@ def test_a_sheared_raster_is_warned_about(tmp_path):
     res = deepway("plan", field, "-o", tmp_path / "p.geojson", "-q")
     assert "pixel axes are 70.0 deg apart on the ground" in res.stderr and "% short" in res.stderr
     assert "pixel axes" not in deepway("plan", src, "-o", tmp_path / "q.geojson", "-q").stderr
+
+
+@pytest.mark.parametrize("invert", [False, True])
+def test_a_nodata_equal_to_a_mask_value_is_named(tmp_path, invert):
+    """0 / 1 with nodata 0 (gdal_translate -a_nodata 0): "use --invert" and "try without
+    --invert" sent the user back and forth without naming the nodata."""
+    import rasterio
+    from hostile import small_field
+
+    src = small_field(tmp_path)
+    with rasterio.open(src) as ds:
+        a, profile = ds.read(1), ds.profile
+    profile["nodata"] = 0
+    field = tmp_path / "nodata0.tif"
+    with rasterio.open(field, "w", **profile) as ds:
+        ds.write(a, 1)
+    res = deepway("plan", field, "-o", tmp_path / "p.geojson", *(["--invert"] if invert else []))
+    one_line(res, 2, "declares nodata 0", "gdal_edit.py -unsetnodata")

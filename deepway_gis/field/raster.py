@@ -746,12 +746,18 @@ def check_occupancy(info: FieldInfo, config: Config = DEFAULT) -> Occupancy:
     if n_valid == 0:
         raise _fail(path, "has no valid pixels (every pixel is nodata or NaN)")
     free, occupied, flip = _value_rule(info)
+    # one value valid and a nodata declared: the other value may be the nodata (0 / 1 with
+    # nodata 0, from gdal_translate -a_nodata 0); --invert then only moves the error, and the
+    # two messages sent the user back and forth (a QA review)
+    nodata = (f"; the raster declares nodata {info.nodata:g}, which may be the value of the "
+              f"{'rows' if n_occ == 0 else 'ground'}: unset it (gdal_edit.py -unsetnodata {path.name})"
+              if info.nodata is not None and np.isfinite(info.nodata) else None)
     if n_occ == 0:
-        hint = "; if rows are 0 and background non-zero, use --invert" if flip == "with --invert" else ""
+        hint = nodata or ("; if rows are 0 and background non-zero, use --invert" if flip == "with --invert" else "")
         raise _fail(path, f"has no occupied pixels (every valid pixel is {free}){hint}")
     if n_occ == n_valid:
         raise _fail(path, f"every valid pixel is occupied ({occupied}); an occupancy mask needs "
-                    f"rows and free space between them (inverted? try {flip})")
+                    f"rows and free space between them" + (nodata or f" (inverted? try {flip})"))
     frac = n_occ / n_valid
     warns = []
     if frac > config.inverted_warn_fraction:

@@ -164,3 +164,28 @@ def test_a_nodata_equal_to_a_mask_value_is_named(tmp_path, invert):
         ds.write(a, 1)
     res = deepway("plan", field, "-o", tmp_path / "p.geojson", *(["--invert"] if invert else []))
     one_line(res, 2, "declares nodata 0", "gdal_edit.py -unsetnodata")
+
+
+def test_a_raster_georeferenced_by_control_points_is_told_to_be_warped(tmp_path):
+    """It was told it "has no georeference", with gdal_edit.py -a_ullr, which drops the GCPs."""
+    import warnings
+
+    import rasterio
+    from hostile import small_field
+    from rasterio.control import GroundControlPoint
+    from rasterio.crs import CRS
+
+    src = small_field(tmp_path)
+    with rasterio.open(src) as ds:
+        a, profile = ds.read(1), ds.profile
+    profile.pop("transform")
+    profile.pop("crs")
+    field = tmp_path / "gcps.tif"
+    h, w = a.shape
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with rasterio.open(field, "w", **profile) as ds:
+            ds.write(a, 1)
+            ds.gcps = ([GroundControlPoint(0, 0, 500000, 5000000), GroundControlPoint(0, w, 500060, 5000000),
+                        GroundControlPoint(h, 0, 500000, 4999950)], CRS.from_epsg(32632))
+    one_line(deepway("plan", field, "-o", tmp_path / "p.geojson"), 2, "3 ground control points", "gdalwarp")

@@ -239,6 +239,11 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
             raise _fail(path, f"deepway needs a single-band occupancy mask; {path.name} has "
                         f"{count} bands{hint}")
         crs, transform = ds.crs, ds.transform
+        if transform.is_identity and ds.gcps[0]:
+            # (gdal_edit.py -a_ullr, the advice below, throws the control points away)
+            raise _fail(path, f"is georeferenced by {len(ds.gcps[0])} ground control points, not a "
+                        f"geotransform: warp it first (gdalwarp -t_srs EPSG:326NN {path.name} warped.tif, "
+                        "the UTM zone of the field)")
         if crs is None:
             what = "has no georeference" if transform.is_identity else "has no CRS"
             raise _fail(path, f"{what}; deepway needs a GeoTIFF with a CRS and a geotransform "

@@ -490,14 +490,17 @@ def place_positions(text: str, info: FieldInfo, grid: georef.NetGrid) -> str:
     raster's CRS and in lon/lat (issue 16: never in net px)."""
     import re
 
+    from .field.raster import crs_decimals, crs_label
     from .types import NET_POSITION
+
+    decimals = crs_decimals(info)
 
     def one(m) -> str:
         src = georef.net_to_src(np.array([[float(m.group(1)), float(m.group(2))]]), grid)
         x, y = georef.src_to_crs(src, info.transform)[0]
         lon, lat = georef.wrap_lon(georef.crs_to_lonlat(np.array([[x, y]]), info.crs))[0]
-        crs = info.crs.to_string() if hasattr(info.crs, "to_string") else str(info.crs)
-        where = f"{x:.6f}, {y:.6f}" if getattr(info.crs, "is_geographic", False) else f"{x:.1f}, {y:.1f}"
+        crs = crs_label(info)
+        where = f"{x:.{decimals}f}, {y:.{decimals}f}"
         return f"({where} {crs}; lon {lon:.6f}, lat {lat:.6f})"
 
     return re.sub(NET_POSITION, one, text)

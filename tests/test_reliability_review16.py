@@ -189,3 +189,25 @@ def test_a_raster_georeferenced_by_control_points_is_told_to_be_warped(tmp_path)
             ds.gcps = ([GroundControlPoint(0, 0, 500000, 5000000), GroundControlPoint(0, w, 500060, 5000000),
                         GroundControlPoint(h, 0, 500000, 4999950)], CRS.from_epsg(32632))
     one_line(deepway("plan", field, "-o", tmp_path / "p.geojson"), 2, "3 ground control points", "gdalwarp")
+
+
+def test_positions_in_a_crs_without_an_epsg_code_are_short_and_precise(tmp_path):
+    """A CRS without an EPSG code was named by its whole WKT in each position (a 3,900
+    character line), and positions in km were given to 100 m."""
+    import rasterio
+    from hostile import small_field
+
+    from deepway_gis.field.raster import crs_decimals, crs_label, open_field
+
+    src = small_field(tmp_path)
+    with rasterio.open(src) as ds:
+        a, profile = ds.read(1), ds.profile
+    t = profile["transform"]
+    profile.update(crs="+proj=utm +zone=32 +datum=WGS84 +units=km +no_defs",
+                   transform=rasterio.Affine(t.a / 1000, 0, t.c / 1000, 0, t.e / 1000, t.f / 1000))
+    field = tmp_path / "km.tif"
+    with rasterio.open(field, "w", **profile) as ds:
+        ds.write(a, 1)
+    info = open_field(field)
+    assert len(crs_label(info)) <= 120 and "PROJCS" not in crs_label(info)
+    assert crs_decimals(info) == 4 and crs_decimals(open_field(src)) == 1

@@ -258,8 +258,8 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         nodata = ds.nodata
         dtype = ds.dtypes[0]
         rule = mask_values(path, ds, threshold, rows_value, invert)
-        crs_name = crs.to_string() if crs.to_epsg() is None else _crs_name(crs)
         epsg = crs.to_epsg()
+        crs_name = _crs_name(crs)
 
     corners = np.array([[0, 0], [width, 0], [0, height], [width, height], [width / 2, height / 2]], float)
     try:
@@ -401,9 +401,38 @@ def mask_values(path: Path, ds, threshold: float | None, rows_value: float | Non
 
 
 def _crs_name(crs) -> str:
+    """The CRS's name ("WGS 84 / UTM zone 32N"), or for an unnamed one its PROJ string: a
+    CRS without an EPSG code was given as its whole WKT, a 3,900-character "one line" in
+    messages (a compound CRS, custom units; a QA review)."""
     from pyproj import CRS
 
-    return CRS.from_user_input(crs).name
+    import warnings
+
+    c = CRS.from_user_input(crs)
+    if c.name and c.name.lower() != "unknown":
+        return c.name
+    with warnings.catch_warnings():  # (pyproj: "you will likely lose important projection information")
+        warnings.simplefilter("ignore")
+        text = c.to_proj4() or c.to_string()
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def crs_label(info) -> str:
+    """How messages name a field's CRS: "EPSG:32632", or its name when it has no EPSG code."""
+    epsg = getattr(info, "epsg", None) or info.crs.to_epsg()
+    return f"EPSG:{epsg}" if epsg else (getattr(info, "crs_name", None) or _crs_name(info.crs))
+
+
+def crs_decimals(info) -> int:
+    """Decimals of a position in the field's CRS in messages: 6 in degrees, else to 0.1 m (4
+    in km: "424.8, 4950.1" was 100 m)."""
+    if getattr(info.crs, "is_geographic", False):
+        return 6
+    try:
+        k = _unit_factor(info.crs)
+    except Exception:  # noqa: BLE001 - a unit we cannot read: metres
+        k = 1.0
+    return max(1, 1 + round(math.log10(k))) if k > 0 else 1
 
 
 def _classify_values(ds, data: np.ndarray, info: FieldInfo) -> tuple[np.ndarray, np.ndarray]:

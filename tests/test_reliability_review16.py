@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -89,8 +90,6 @@ def test_reverse_with_a_copter_mission_is_warned_about(tmp_path):
 def test_info_bearing_is_not_mirrored_in_a_projected_crs():
     """The nominal scale's y step was read northward: the sample's rows, which run from
     north-north-west to south-south-east (169.6 deg on the grid), were given 10.4 deg."""
-    from pathlib import Path
-
     sample = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
     got = json.loads(deepway("info", sample, "--json").stdout)[0]
     # north-up: a px direction at angle t (clockwise from +x, y down) bears 90 + t on the grid;
@@ -211,3 +210,23 @@ def test_positions_in_a_crs_without_an_epsg_code_are_short_and_precise(tmp_path)
     info = open_field(field)
     assert len(crs_label(info)) <= 120 and "PROJCS" not in crs_label(info)
     assert crs_decimals(info) == 4 and crs_decimals(open_field(src)) == 1
+
+
+def test_a_raster_too_coarse_for_its_rows_is_warned_about(tmp_path):
+    """The sample at 1 m/px (rows 2.9 px apart) was planned as 185 "lanes" for its 35 without a word."""
+    import cv2
+    import rasterio
+
+    sample = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+    with rasterio.open(sample) as ds:
+        a, profile = ds.read(1), ds.profile
+    small = (cv2.resize(a.astype(np.float32), (176, 176), interpolation=cv2.INTER_AREA) >= 0.5).astype(np.uint8)
+    t = profile["transform"]
+    profile.update(width=176, height=176, transform=rasterio.Affine(1.0, 0, t.c, 0, -1.0, t.f), blockxsize=16,
+                   blockysize=16)
+    field = tmp_path / "coarse.tif"
+    with rasterio.open(field, "w", **profile) as ds:
+        ds.write(small, 1)
+    res = deepway("plan", field, "-o", tmp_path / "p.geojson", "-q")
+    assert "px apart in the raster" in res.stderr and "too coarse" in res.stderr, res.stderr
+    assert "too coarse" not in deepway("plan", sample, "-o", tmp_path / "q.geojson", "-q").stderr

@@ -146,6 +146,12 @@ def scale_rule(spacing_px: float, detector, config: Config = DEFAULT) -> float:
     return resample_factor(spacing_px, target_spacing_px(detector, config))
 
 
+# Rows closer than this in the raster (src px) are warned about: the sample field shrunk to 1 m/px
+# (rows 2.9 px apart, broken into dashes) was planned as 185 "lanes" for its 35 without a word
+# (a QA review); the public sets' masks are 9-12 px apart, at F = 0.5 about 5.5
+COARSE_SPACING_PX = 5.0
+
+
 def choose_scale(info: FieldInfo, detector, config: Config,
                  estimated: RowSpacing | None = None,
                  shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
@@ -164,6 +170,11 @@ def choose_scale(info: FieldInfo, detector, config: Config,
         notes.append(f"{WARNING}{info.name}: rows {spacing_m:.2f} m apart, outside the {lo_m:g}-{hi_m:g} m of "
                      "vineyards and orchards: " + ("is --row-spacing right?" if config.row_spacing_m is not None
                                                    else "is the georeference right? (--row-spacing M sets it)"))
+    if spacing.spacing_px < COARSE_SPACING_PX:
+        notes.append(f"{WARNING}{info.name}: rows only {spacing.spacing_px:.1f} px apart in the raster "
+                     f"({spacing_m:.2f} m at {spacing_m / spacing.spacing_px:.2f} m/px): too coarse to tell rows "
+                     f"from lanes reliably, the plan may hold lanes that are not there; a raster of "
+                     f"{spacing_m / COARSE_SPACING_PX:.2f} m/px or finer resolves them")
     target_px = target_spacing_px(detector, config)
     factor = scale_rule(spacing.spacing_px, detector, config)
     _refuse_resampling(info, spacing.spacing_px, target_px, finer="is --row-spacing right, or is this a mask of rows?",

@@ -80,3 +80,21 @@ def test_a_row_opened_along_itself_keeps_its_pixels_and_closing_fills_its_holes(
     n_holed = cv2.connectedComponents(holed.astype(np.uint8), connectivity=8)[0] - 1
     n_closed = cv2.connectedComponents(closed.astype(np.uint8), connectivity=8)[0] - 1
     assert n_holed == 16 and n_closed == 8
+
+
+def test_a_row_through_a_hairpin_keeps_its_centre_line_on_the_row():
+    """Slices across a U-shaped row's principal axis cut both its arms: the centre line ran
+    between them, across the corner (satellite_curved_dev img105's top rows)."""
+    t = np.linspace(np.pi, 0, 40)
+    centre = np.concatenate([np.stack([np.full(30, 60.0), np.linspace(200, 80, 30)], 1),
+                             np.stack([80 + 20 * np.cos(t), 80 - 20 * np.sin(t)], 1),
+                             np.stack([np.full(30, 100.0), np.linspace(80, 200, 30)], 1)])
+    mask = np.zeros((240, 200), np.uint8)
+    cv2.polylines(mask, [np.round(centre - 0.5).astype(np.int32)], False, 1, 5)
+    rm = row_map(mask.astype(bool), NO_LANES, spacing_px=12.0)
+    assert len(rm.rows) == 1
+    (row,) = rm.rows
+    drawn = 2 * 120 + np.pi * 20
+    assert row.length_px == pytest.approx(drawn, rel=0.06)
+    d = np.min(np.hypot(*(row.xy[:, None, :] - centre[None, :, :]).transpose(2, 0, 1)), axis=1)
+    assert np.median(d) < 1.0 and d[1:-1].max() < 2.5  # (the ends run out to the tips, past the drawn line)

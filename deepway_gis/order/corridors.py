@@ -39,6 +39,7 @@ import cv2
 import numpy as np
 from ..jit import njit, when_asked
 from ..rows.geometry import close_along
+from ..rows.trace import trace_pieces
 
 
 @dataclass(frozen=True)
@@ -205,58 +206,6 @@ def _close_along(rows: np.ndarray, length: int, sigma: float) -> np.ndarray:
 
 
 @njit
-def _trace(ids, reach):  # pragma: no cover - compiled
-    """Pieces of pixels sharing an id (> 0), pixels up to ``reach`` px apart (Chebyshev)
-    being neighbours, and each pixel's hop count from one end of its piece (breadth-first
-    twice: the pixel farthest from a seed is an end; a hop spans up to ``reach`` px).
-
-    Returns (piece (H, W) int32, 0 = none; hops (H, W) int32)."""
-    h, w = ids.shape
-    piece = np.zeros((h, w), np.int32)
-    hops = np.full((h, w), -1, np.int32)
-    queue = np.empty(h * w, np.int64)
-    mark = np.zeros((h, w), np.int32)  # BFS generation that last visited a pixel
-    gen = 0
-    n_piece = 0
-    for sy in range(h):
-        for sx in range(w):
-            if ids[sy, sx] == 0 or piece[sy, sx] != 0:
-                continue
-            n_piece += 1
-            target = ids[sy, sx]
-            start = sy * w + sx
-            for rnd in range(2):
-                gen += 1
-                head, tail = 0, 1
-                queue[0] = start
-                mark[start // w, start % w] = gen
-                if rnd == 1:
-                    hops[start // w, start % w] = 0
-                last = start
-                while head < tail:
-                    cur = queue[head]
-                    head += 1
-                    last = cur
-                    cy, cx = cur // w, cur % w
-                    if rnd == 0:
-                        piece[cy, cx] = n_piece
-                    for dy in range(-reach, reach + 1):
-                        for dx in range(-reach, reach + 1):
-                            ny, nx = cy + dy, cx + dx
-                            if ny < 0 or ny >= h or nx < 0 or nx >= w:
-                                continue
-                            if ids[ny, nx] != target or mark[ny, nx] == gen:
-                                continue
-                            mark[ny, nx] = gen
-                            if rnd == 1:
-                                hops[ny, nx] = hops[cy, cx] + 1
-                            queue[tail] = ny * w + nx
-                            tail += 1
-                start = last
-    return piece, hops
-
-
-@njit
 def _medial_kernel(rows_lab, dist, lab, row_pix, opposite_cos, min_half, max_half):  # pragma: no cover - compiled
     """The centre-line test on every pair of 4-neighbouring free pixels (see ``_medial``);
     pixels farther than ``max_half`` from every row are skipped.
@@ -375,7 +324,7 @@ def _find_in(mask: np.ndarray, config: CorridorConfig) -> Corridors:
     # breaks of a few px in a centre line (ragged rows make the angle test flicker) are
     # bridged: pixels of one pair of rows this close are neighbours
     reach = max(MIN_REACH_PX, int(round(config.bridge_half_widths * h0)))
-    piece, hops = _trace(ids, reach)
+    piece, hops = trace_pieces(ids, reach)
     step = max(1, int(round(config.vertex_step_px / reach)))  # hops per polyline vertex
     corridors = _polylines(piece.ravel(), hops.ravel(), ids.ravel(), halfimg, ukeys, int(rows_lab.max()) + 1, w, spacing, step, reach, config)
     corridors = _drop_continuations(corridors, rows_lab, spacing, config)

@@ -197,6 +197,8 @@ def _split_touching(rows: np.ndarray, comp: np.ndarray, n_comp: int, angles: np.
     count = np.bincount(parent[big], minlength=n_comp)
     split = (count >= 2) & (span >= SIDE_BY_SIDE_EXTENT * ext_comp)
     split[0] = False
+    for c in np.flatnonzero(split):  # (a few components a field)
+        split[c] = _touches_side_by_side(comp, sub, c, np.flatnonzero(big & (parent == c)), spacing)
     if not split.any():
         return n_comp, comp
     keep = big & split[parent]
@@ -213,6 +215,111 @@ def _split_touching(rows: np.ndarray, comp: np.ndarray, n_comp: int, angles: np.
     to = lut[nearest[at]]
     out[at] = np.where(parent[to] == comp[at], new_id[to], comp[at])
     return n_comp + int(keep.sum()), out.astype(np.int32)
+
+
+# Where the pieces of a component meet within this many row spacings of a piece's end, they
+# join end to end (a row that turns through a hairpin, which the opening parts at its bend),
+# not side by side
+END_SPACINGS = 0.75
+
+
+def _touches_side_by_side(comp: np.ndarray, sub: np.ndarray, c: int, pieces: np.ndarray, spacing: float) -> bool:
+    """Whether component ``c``'s ``pieces`` (labels of ``sub``, the opening's components) touch
+    side by side: some group of the pixels the opening left out joins two pieces away from the
+    end of one of them. A U-shaped row's arms meet at both their ends (its bend), two rows
+    whose canopies touch meet along their length."""
+    rr, cc = np.nonzero(comp == c)
+    y0, y1, x0, x1 = rr.min(), rr.max() + 1, cc.min(), cc.max() + 1
+    own = comp[y0:y1, x0:x1] == c
+    lab = sub[y0:y1, x0:x1]
+    is_piece = np.isin(lab, pieces)
+    n_gap, gaps = cv2.connectedComponents((own & ~is_piece).astype(np.uint8), connectivity=8)
+    if n_gap <= 1:
+        return True
+    near = cv2.dilate(gaps.astype(np.float32), np.ones((3, 3), np.uint8))  # each gap grown by a px
+    ends = {}
+    for t in pieces:  # each piece's extent along its own axis
+        py, px = np.nonzero(lab == t)
+        xy = np.stack([px, py], 1).astype(float)
+        centre = xy.mean(0)
+        w, v = np.linalg.eigh(np.cov((xy - centre).T) if len(xy) > 1 else np.eye(2))
+        u = v[:, -1]
+        along = (xy - centre) @ u
+        ends[int(t)] = (centre, u, along.min(), along.max())
+    reach = END_SPACINGS * spacing
+    for g in range(1, n_gap):
+        gy, gx = np.nonzero(gaps == g)
+        touched = np.unique(lab[(near.astype(np.int64) == g) & is_piece])
+        if len(touched) < 2:
+            continue
+        at = np.array([gx.mean(), gy.mean()])
+        for t in touched:
+            centre, u, lo, hi = ends[int(t)]
+            a = float((at - centre) @ u)
+            if min(a - lo, hi - a) > reach:
+                return True  # it meets this piece along its length
+    return False
+
+
+# A slice across a row's axis whose pixels are parted by more than this share of a row spacing
+# (at least BENT_GAP_PX) holds two arms of the row: a row that turns through a corner
+BENT_GAP_SPACINGS = 0.25
+BENT_GAP_PX = 3.0
+
+
+def _bent_rows(lab: np.ndarray, d: np.ndarray, axis: np.ndarray, s: np.ndarray, n: int, step: float,
+               spacing: float) -> np.ndarray:
+    """(n,) bool: the rows (labels of ``lab``, pixels at ``d`` from their centroid, ``s`` along
+    their ``axis`` from its start) some slice of which, ``step`` px along the axis, holds
+    pixels parted across the axis by more than BENT_GAP_SPACINGS row spacings: slices across
+    its axis cut both arms of a row that turns through a corner (img105's hairpins; the mean
+    of such a slice lies between the arms, and the centre line cut across the corner)."""
+    out = np.zeros(n, bool)
+    if not len(lab):
+        return out
+    across = d[:, 0] * -axis[lab, 1] + d[:, 1] * axis[lab, 0]
+    key = lab.astype(np.int64) * (int(np.max(s) // step) + 2) + (s // step).astype(np.int64)
+    order = np.lexsort((across, key))
+    k, v = key[order], across[order]
+    parted = (k[1:] == k[:-1]) & (np.diff(v) > max(BENT_GAP_PX, BENT_GAP_SPACINGS * spacing))
+    out[lab[order][1:][parted]] = True
+    out[0] = False
+    return out
+
+
+# A row's slices along it (``_hop_line``) are kept when this share of them is compact, their
+# pixels within HOP_RMS_SPACINGS row spacings (root mean square) of their mean: slices of one
+# row are (a band across it), those of rows merged side by side where they touch are not (a
+# breadth-first front past the touch runs along both rows)
+HOP_COMPACT_SHARE = 0.9
+HOP_RMS_SPACINGS = 0.35
+
+
+def _hop_line(xy: np.ndarray, hops: np.ndarray, step: float, dirs: RowDirections, spacing: float,
+              fallback: np.ndarray) -> np.ndarray:
+    """A row's centre line along the row itself: the mean of its pixels ``xy`` in slices of
+    ``step`` breadth-first hops from one of its ends (``trace.trace_pieces``), extended to its
+    two tips along the local row direction; ``fallback`` when fewer than two slices remain or
+    the slices are not compact (HOP_COMPACT_SHARE, HOP_RMS_SPACINGS)."""
+    ok = hops >= 0
+    xy, hops = xy[ok], hops[ok].astype(float)
+    if not len(hops):
+        return fallback
+    key = np.floor(hops / step).astype(np.int64)
+    keys, means, mh, cnt = _slice_means(key, xy, hops)
+    at = np.searchsorted(keys, key)
+    rms = np.sqrt(np.bincount(at, np.sum((xy - means[at]) ** 2, axis=1), len(keys)) / cnt)
+    if np.mean(rms <= HOP_RMS_SPACINGS * spacing) < HOP_COMPACT_SHARE:
+        return fallback
+    full = cnt >= 0.5 * cnt.mean()
+    means, mh = means[full], mh[full]
+    if len(means) < 2:
+        return fallback
+    d_start, d_end = _end_directions(means, dirs)
+    # a hop spans one px along an axis, sqrt(2) along a diagonal: px = hops / max(|dx|, |dy|)
+    to_start = mh[0] / max(np.abs(d_start).max(), 1e-9)
+    to_end = (hops.max() - mh[-1]) / max(np.abs(d_end).max(), 1e-9)
+    return np.concatenate([[means[0] + d_start * to_start], means, [means[-1] + d_end * to_end]])
 
 
 def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections, config: Config = DEFAULT):
@@ -271,6 +378,17 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     keep = keep[keep > 0]
     pieces = [_extend(means[starts[k] : starts[k + 1]], ms[starts[k] : starts[k + 1]], s_lo[k], s_hi[k], axis[k], dirs)
               for k in keep]  # fmt: skip
+    # a row whose slices across its axis hold two arms (a hairpin or L corner): along it instead
+    bent = _bent_rows(lab, d, axis, s - s_lo[lab], n_comp, step, spacing)
+    if bent[keep].any():
+        from .trace import trace_pieces
+
+        _, hops = trace_pieces(np.where(rows, comp, 0).astype(np.int32), 1)
+        px_hops = hops[(xy[:, 1] - 0.5).astype(int), (xy[:, 0] - 0.5).astype(int)]
+        for i, k in enumerate(keep):
+            if bent[k]:
+                at = lab == k
+                pieces[i] = _hop_line(xy[at], px_hops[at], step, dirs, spacing, pieces[i])
     chains = _join_pieces(pieces, dirs, spacing, config.block_gap_along_spacings * spacing)
     block_px = xy[first_px[keep]]
     block_of = blocks[block_px[:, 1].astype(int), block_px[:, 0].astype(int)]

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Verbose, run
+from .common import Overwrite, Verbose, run
 
 
 def train(
@@ -30,6 +30,7 @@ def train(
                                              "run (fine-tuning on new data).")] = None,
     export_only: Annotated[bool, typer.Option("--export-only", help="Only export the run's best checkpoint "
                                               "so far to --out (the run may still be going).")] = False,
+    overwrite: Overwrite = False,
     verbose: Verbose = False,
 ) -> None:
     def body():
@@ -43,6 +44,8 @@ def train(
         from deepway_gis.learn.train import TrainSettings, export_run
         from deepway_gis.learn.train import train as run_training
 
+        _check_train(data_dirs, out, epochs, full_epochs, crop, batch, lr, samples_per_epoch, threads, run_name,
+                     resume, init, export_only, overwrite)
         if export_only:
             meta = export_run(run_name, out)
             typer.echo(f"wrote {out}: validation AP {meta['deepway.val_ap']} (epoch {meta['deepway.epoch']})")
@@ -61,6 +64,46 @@ def train(
         typer.echo(f"wrote {out}: validation AP {meta['deepway.val_ap']} (epoch {meta['deepway.epoch']})")
 
     run(body, verbose)
+
+
+def _check_train(data_dirs, out: Path, epochs: int, full_epochs: int, crop: int, batch: int, lr: float,
+                 samples_per_epoch: int, threads: int, run_name: str, resume: bool, init: str | None,
+                 export_only: bool, overwrite: bool) -> None:
+    """Every option and the output, before any work (a QA review: ``--out`` replaced the shipped
+    model, or a dataset's waypoints.csv, without a word, and a missing folder failed only after
+    the whole run; --batch 0, --lr nan, --threads 0, a missing --init were tracebacks)."""
+    import math
+
+    from deepway_gis.atomic import check_writable
+    from deepway_gis.errors import InputError
+    from deepway_gis.learn.train import CACHE, _is_onnx
+
+    for name, value, low in (("--epochs", epochs, 0 if export_only else 1), ("--full-epochs", full_epochs, 0),
+                             ("--crop", crop, 0), ("--batch", batch, 1), ("--samples-per-epoch", samples_per_epoch, 0),
+                             ("--threads", threads, 1)):
+        if value < low:
+            raise InputError(f"{name} must be at least {low}, got {value}")
+    if not (math.isfinite(lr) and lr > 0):
+        raise InputError(f"--lr must be a positive number, got {lr}")
+    if not run_name or Path(run_name).name != run_name or run_name in (".", ".."):
+        raise InputError(f"--run must be a plain name (a folder under {CACHE}), got {run_name!r}")
+    if out.suffix.lower() != ".onnx":
+        raise InputError(f"--out must name an .onnx file, got {out}")
+    check_writable([out], overwrite)
+    target = out.resolve()
+    for d in data_dirs:
+        if Path(d).resolve() in target.parents:
+            raise InputError(f"--out {out} lies in the training data folder {d}; name a file outside it")
+    if init and _is_onnx(init):
+        if not Path(init).is_file():
+            raise InputError(f"--init {init}: no such model file")
+        if Path(init).resolve() == target:
+            raise InputError(f"--out {out} is the --init model; name another file")
+    elif init and not (CACHE / init / "best.pt").is_file():
+        raise InputError(f"--init {init}: neither an .onnx file nor a run with a best checkpoint in {CACHE}")
+    if not export_only and not resume and (CACHE / run_name / "last.pt").is_file() and not overwrite:
+        raise InputError(f"run {run_name!r} has checkpoints in {CACHE / run_name}: --resume to continue it, another "
+                         "--run to start a new one, or --overwrite to start it again")
 
 
 def _progress():

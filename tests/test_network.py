@@ -87,3 +87,35 @@ def test_a_fine_tuned_model_inherits_its_thresholds_and_target_spacing(tmp_path)
     got = _inherited(str(default_model_path()))
     assert got["deepway.conf_threshold"] and got["deepway.target_spacing_px"]
     assert _inherited(None) == {} and _inherited("run6") == {} and _inherited(str(tmp_path / "no.onnx")) == {}
+
+
+def test_train_checks_its_options_and_output_before_any_work(tmp_path, monkeypatch):
+    """--out replaced an existing model (the shipped one from the repository root) without a
+    word, a missing folder failed after the whole run, and bad numbers were tracebacks."""
+    from typer.testing import CliRunner
+
+    import deepway_gis.learn.train as train_mod
+    from deepway_gis.cli.app import app
+
+    monkeypatch.setattr(train_mod, "CACHE", tmp_path / "cache")
+    data = tmp_path / "data"
+    data.mkdir()
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"a model")
+
+    def run(*args):
+        res = CliRunner().invoke(app, ["train", str(data), *map(str, args)])
+        assert res.exit_code == 2, res.output
+        assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+        return res.stderr
+
+    assert "exists; pass --overwrite" in run("--out", model)
+    assert "does not exist" in run("--out", tmp_path / "nodir" / "m.onnx")
+    assert "training data folder" in run("--out", data / "m.onnx")
+    assert "--batch must be at least 1" in run("--out", tmp_path / "n.onnx", "--batch", "0")
+    assert "--lr must be a positive number" in run("--out", tmp_path / "n.onnx", "--lr", "nan")
+    assert "no such model file" in run("--out", tmp_path / "n.onnx", "--init", tmp_path / "none.onnx")
+    (tmp_path / "cache" / "r").mkdir(parents=True)
+    (tmp_path / "cache" / "r" / "last.pt").write_bytes(b"")
+    assert "--resume to continue it" in run("--out", tmp_path / "n.onnx", "--run", "r")
+    assert model.read_bytes() == b"a model"

@@ -77,6 +77,10 @@ def evaluate(
 
         if json_out is not None:
             check_not_in_dataset(json_out, dataset_dir)
+            for what, given in (("--annotation", annotation), ("--model", model)):
+                # (both may lie outside the dataset: --overwrite replaced them with the results)
+                if given is not None and Path(given).exists() and Path(given).resolve() == Path(json_out).resolve():
+                    raise InputError(f"--json {json_out} is the {what} file; name another file")
             check_writable([json_out], overwrite)
         check_numbers(conf_threshold=conf_threshold, clearance=clearance, m_per_px=m_per_px,
                       target_spacing=target_spacing, max_gap_spacings=max_gap)

@@ -230,3 +230,66 @@ def test_a_raster_too_coarse_for_its_rows_is_warned_about(tmp_path):
     res = deepway("plan", field, "-o", tmp_path / "p.geojson", "-q")
     assert "px apart in the raster" in res.stderr and "too coarse" in res.stderr, res.stderr
     assert "too coarse" not in deepway("plan", sample, "-o", tmp_path / "q.geojson", "-q").stderr
+
+
+def _dataset(folder: Path, names=("img0", "img1")) -> Path:
+    """A two-image dataset in the public format (rows dark)."""
+    import cv2
+
+    folder.mkdir()
+    lines = ["N_img,x_wp,y_wp,class"]
+    for name in names:
+        img = np.full((64, 64), 255, np.uint8)
+        img[10:54:8, 8:56] = 0
+        cv2.imwrite(str(folder / f"{name}.png"), img)
+        lines += [f"{name},6,14,0", f"{name},58,14,1"]
+    (folder / "waypoints.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_evaluate_json_never_names_the_annotation_or_the_model(tmp_path):
+    """Outside the dataset, --annotation and --model were replaced by the results with --overwrite."""
+    data = _dataset(tmp_path / "d")
+    ann = tmp_path / "ann.csv"
+    ann.write_text((data / "waypoints.csv").read_text())
+    one_line(deepway("evaluate", data, "--annotation", ann, "--json", ann, "--overwrite", "--no-plan", "-q"), 2,
+             "is the --annotation file")
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"x")
+    one_line(deepway("evaluate", data, "--model", model, "--json", model, "--overwrite", "--no-plan", "-q"), 2,
+             "is the --model file")
+    one_line(deepway("evaluate", data, "--json", data / "img9.png", "--no-plan", "-q"), 2, "name a .json file")
+    assert model.read_bytes() == b"x" and ann.read_text() == (data / "waypoints.csv").read_text()
+
+
+@pytest.mark.parametrize("row, fragment", [("img0,nan,14,0", "must be finite"), ("img0,inf,14,0", "must be finite"),
+                                           ("img0,6,14,7", "class must be 0 or 1")])
+def test_annotation_values_are_checked(tmp_path, row, fragment):
+    data = _dataset(tmp_path / "d")
+    lines = (data / "waypoints.csv").read_text().splitlines()
+    lines[2] = row
+    (data / "waypoints.csv").write_text("\n".join(lines) + "\n")
+    one_line(deepway("evaluate", data, "--no-plan", "-q"), 2, "line 3", fragment)
+
+
+def test_an_annotation_naming_none_of_the_images_is_refused(tmp_path):
+    """It scored AP 0 with CS 1.0 and exit 0."""
+    data = _dataset(tmp_path / "d")
+    (data / "waypoints.csv").write_text((data / "waypoints.csv").read_text().replace("\nimg", "\nIMG"))
+    one_line(deepway("evaluate", data, "--no-plan", "-q"), 2, "names none of the images")
+
+
+def test_a_model_file_replaced_is_loaded_again(tmp_path):
+    """The session cache was keyed by the path string: a file replaced by another model (or a
+    relative path from another folder) was served the first model's session."""
+    import os
+    import shutil
+
+    from deepway_gis.detect.onnx import default_model_path, get_detector
+
+    model = tmp_path / "m.onnx"
+    shutil.copy(default_model_path(), model)
+    first = get_detector(model)
+    assert get_detector(model) is first
+    os.utime(model, ns=(1, 1))  # the same path, another file as far as anyone can tell
+    assert get_detector(model) is not first

@@ -6,6 +6,8 @@ px coordinates (x = column, y = row; the centre of pixel (i, j) is at (i + 0.5, 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..config import Config, resolve_thresholds
@@ -146,7 +148,12 @@ _DETECTORS: dict = {}
 def get_detector(model_path=None, threads: int | None = None):
     """One loaded ONNX session per model file and process (batch workers reuse it).
     threads: its intra-op threads when it is loaded (default: ``Detector``'s)."""
-    key = str(model_path or default_model_path())
+    path = Path(model_path or default_model_path())
+    try:  # the file itself, as it is now: a path replaced by another model, or relative to another folder,
+        st = path.stat()  # was served the session of the first (a QA review)
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = (str(path), None, None)  # Detector says what is wrong with it
     if key not in _DETECTORS:
         _DETECTORS[key] = Detector(model_path, threads)
     return _DETECTORS[key]

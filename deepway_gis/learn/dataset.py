@@ -75,6 +75,11 @@ def read_waypoints_csv(path: Path | str) -> tuple[dict[str, np.ndarray], dict[st
             values.append([float(row[1]), float(row[2]), float(row[3]) if has_class else 0.0])
         except (ValueError, IndexError):
             raise InputError(f"{path}, line {line_no}: not N_img,x_wp,y_wp[,class]: {','.join(row)}") from None
+        # (nan, inf and class 7 were read as waypoints; training then learned from a NaN target)
+        if not all(np.isfinite(values[-1][:2])):
+            raise InputError(f"{path}, line {line_no}: waypoint coordinates must be finite: {','.join(row)}")
+        if has_class and values[-1][2] not in (0.0, 1.0):
+            raise InputError(f"{path}, line {line_no}: class must be 0 or 1: {','.join(row)}")
     arr = np.asarray(values, float).reshape(-1, 3)
     names_arr = np.asarray(names)
     xy_by, cls_by = {}, {}
@@ -111,6 +116,11 @@ def read_dataset(
     if not csv_path.is_file():
         raise InputError(f"{directory} is not a dataset: no annotation {csv_path.name}")
     xy_by, cls_by = read_waypoints_csv(csv_path)
+    if not any(name in xy_by for name in names):
+        # (scored AP 0 with CS 1.0 and exit 0: another set's CSV, or names spelled otherwise)
+        shown = ", ".join(list(xy_by)[:3]) or "none"
+        raise InputError(f"{csv_path} names none of the images of {directory} ({names[0]}, ...; the CSV names "
+                         f"{shown})")
     for name in names[:limit]:
         xy = xy_by.get(name, np.zeros((0, 2), float))
         classes = None if cls_by is None else cls_by.get(name, np.zeros(0, int))

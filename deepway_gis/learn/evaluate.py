@@ -183,8 +183,10 @@ def check_not_in_dataset(out: Path | str, directory: Path | str) -> None:
         inside = out.resolve().parent == directory.resolve() or directory.resolve() in out.resolve().parents
     except OSError:
         return
-    if inside and out.exists() and out.suffix.lower() != ".json":
-        raise InputError(f"--json {out} is a file of the dataset {directory}; name a new .json file")
+    if inside and out.suffix.lower() != ".json":
+        # (a new name in it too: --json syn/img99.png was then read as a mask by later runs)
+        raise InputError(f"--json {out} is {'a file' if out.exists() else 'a new file'} of the dataset {directory}; "
+                         "name a .json file")
 
 
 def count_images(directory: Path | str, limit: int | None = None) -> int:

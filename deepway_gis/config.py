@@ -19,6 +19,10 @@ PAPER_SUPPRESSION_PX = 8.0  # paper, "Waypoint estimation": d_c = 8 px (net px)
 PUBLIC_SET_M_PER_PX = 0.243
 
 
+PLANNERS = ("grid", "vehicle")
+ORDERINGS = ("corridors", "clusters")
+
+
 @dataclass(frozen=True)
 class Config:
     # --- detect (paper, "Waypoint estimation" and "Path Generation Evaluation") ---
@@ -135,6 +139,15 @@ class Config:
     # guidance lines: a lane whose centre line stays this close to its chord is written as an AB
     # line (two points), else as a curve; issue 19 asks centre lines to 0.1 m
     guidance_straight_tolerance_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        # the names the stages branch on (a library caller's "bogus" planner ran the grid
+        # planner without a word; a QA review); the numbers are checked where given (the CLI)
+        for name, allowed in (("planner", PLANNERS), ("ordering", ORDERINGS)):
+            if getattr(self, name) not in allowed:
+                from .errors import InputError
+
+                raise InputError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
 
     def with_(self, **changes) -> "Config":
         """A copy with some values changed (None values are ignored)."""

@@ -293,3 +293,15 @@ def test_a_model_file_replaced_is_loaded_again(tmp_path):
     assert get_detector(model) is first
     os.utime(model, ns=(1, 1))  # the same path, another file as far as anyone can tell
     assert get_detector(model) is not first
+
+
+def test_a_config_with_an_unknown_planner_or_ordering_is_refused():
+    """A library caller's planner="bogus" ran the grid planner, ordering="bogus" the clusters."""
+    from deepway_gis.config import DEFAULT
+    from deepway_gis.errors import InputError
+
+    with pytest.raises(InputError, match="planner must be one of grid, vehicle"):
+        DEFAULT.with_(planner="bogus")
+    with pytest.raises(InputError, match="ordering must be one of corridors, clusters"):
+        DEFAULT.with_(ordering="bogus")
+    assert DEFAULT.with_(planner="vehicle", ordering="clusters").planner == "vehicle"

@@ -45,6 +45,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 from .config import DEFAULT, Config
@@ -654,6 +655,17 @@ class PlanRequest:
     dask: str | None = None
     report: Path | None = None
     reads: tuple[Path, ...] = ()  # other files the run reads (the --robot file): no output may name one
+
+    def __post_init__(self) -> None:
+        # paths given as str by a library caller ("'str' object has no attribute 'exists'")
+        object.__setattr__(self, "fields", tuple(Path(f) for f in self.fields))
+        object.__setattr__(self, "out", Path(self.out))
+        object.__setattr__(self, "reads", tuple(Path(f) for f in self.reads))
+        for name in ("waypoints", "parcels", "report"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, Path(getattr(self, name)))
+        given = {f.name: Path(v) for f in dataclass_fields(self.names) if (v := getattr(self.names, f.name)) is not None}
+        object.__setattr__(self, "names", replace(self.names, **given))
 
 
 class PlanProgress:

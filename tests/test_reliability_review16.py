@@ -305,3 +305,26 @@ def test_a_config_with_an_unknown_planner_or_ordering_is_refused():
     with pytest.raises(InputError, match="ordering must be one of corridors, clusters"):
         DEFAULT.with_(ordering="bogus")
     assert DEFAULT.with_(planner="vehicle", ordering="clusters").planner == "vehicle"
+
+
+def test_plan_rasters_takes_str_paths(tmp_path):
+    """A library caller's PlanRequest(fields=("a.tif",), out="o/c.gpkg") failed with
+    "'str' object has no attribute 'exists'"."""
+    from hostile import small_field
+
+    from deepway_gis.batch import PlanRequest
+    from deepway_gis.pipeline import Outputs
+
+    req = PlanRequest(fields=(str(small_field(tmp_path)),), out=str(tmp_path / "c.gpkg"),
+                      names=Outputs(mavlink=str(tmp_path / "m.waypoints")), report=str(tmp_path / "r.json"))
+    assert isinstance(req.fields[0], Path) and isinstance(req.out, Path) and isinstance(req.report, Path)
+    assert isinstance(req.names.mavlink, Path) and req.names.qgc is None
+
+
+def test_a_rover_plan_file_cruises_at_a_rovers_speed():
+    """QGroundControl's own 15 m/s cruise speed showed a 4 km vineyard done in 4.5 minutes."""
+    from deepway_gis.export.mission import qgc_plan
+
+    lonlat = np.array([[9.0, 45.0], [9.0001, 45.0]])
+    assert qgc_plan(lonlat)["mission"]["cruiseSpeed"] == 2.0
+    assert qgc_plan(lonlat, speed=1.2)["mission"]["cruiseSpeed"] == 1.2

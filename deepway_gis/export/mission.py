@@ -51,6 +51,9 @@ QGC_ALTITUDE_MODE_RELATIVE = 1  # QGroundControl AltMode: AltitudeModeRelative (
 # time estimates and are used when no --speed is given.
 QGC_DEFAULT_CRUISE_SPEED = 15.0
 QGC_DEFAULT_HOVER_SPEED = 5.0
+# a rover's instead: ArduPilot Rover's default CRUISE_SPEED (a rover plan at QGC's 15 m/s
+# showed a 4 km vineyard done in 4.5 minutes; a QA review)
+ROVER_DEFAULT_CRUISE_SPEED = 2.0
 VEHICLES = tuple(MAV_TYPE)  # options.VEHICLES, checked before any work
 
 
@@ -275,7 +278,8 @@ def qgc_plan(
             "version": 2,
             "firmwareType": MAV_AUTOPILOT_ARDUPILOTMEGA,
             "vehicleType": MAV_TYPE[vehicle],
-            "cruiseSpeed": float(speed) if speed is not None else QGC_DEFAULT_CRUISE_SPEED,
+            "cruiseSpeed": float(speed) if speed is not None else (
+                ROVER_DEFAULT_CRUISE_SPEED if vehicle == "rover" else QGC_DEFAULT_CRUISE_SPEED),
             "hoverSpeed": float(speed) if speed is not None else QGC_DEFAULT_HOVER_SPEED,
             "globalPlanAltitudeMode": QGC_ALTITUDE_MODE_RELATIVE,
             "plannedHomePosition": [float(lat0), float(lon0), 0],

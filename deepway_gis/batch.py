@@ -304,12 +304,25 @@ class _Pool:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
     def abort(self) -> None:
-        """Stop now (interrupted): kill the workers rather than wait for their fields."""
-        procs = list((getattr(self.pool, "_processes", None) or {}).values())
-        for proc in procs:
-            proc.kill()
+        """Stop now (interrupted): kill the workers rather than wait for their fields. Every
+        child process is killed, the pool's and any it was starting when the signal came (a
+        worker started but not yet registered outlived the batch and left its temporary
+        folder, once in a clean CI run), before and after the pool is shut down."""
+        import multiprocessing
+
+        procs: dict = {}
+
+        def kill_all() -> None:
+            alive = list((getattr(self.pool, "_processes", None) or {}).values()) + multiprocessing.active_children()
+            for proc in alive:
+                if proc.pid is not None and proc.pid not in procs:
+                    procs[proc.pid] = proc
+                    proc.kill()
+
+        kill_all()
         self.pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
+        kill_all()
+        for proc in procs.values():
             proc.join(5)
 
 

@@ -41,7 +41,7 @@ import shapely
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
 from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle
-from .geometry import close_along, field_region, open_along, nearest_on_polyline, oriented_between, sample_at
+from .geometry import close_along, field_region, nearest_on_polyline, open_along, oriented_between, sample_at
 
 # deepway info reads the mask at about this many px per row spacing (the network's scale, see
 # the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
@@ -154,17 +154,28 @@ def _close_rows(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirecti
     return close_along(mask, angles if angles is not None else dirs.image(mask.shape), length, base=angle) | mask
 
 
-def _axis_extents(labels: np.ndarray, n: int) -> np.ndarray:
-    """(n,) the extent (px) of each label's pixels along its own principal axis (0 for none)."""
-    lab, xy = _pixel_centres(labels)
+def _principal_axes(lab: np.ndarray, xy: np.ndarray, n: int, towards: float | None = None):
+    """Of each label (0..n-1) of the pixels ``xy`` (labels ``lab``): (centroid (n, 2), each
+    pixel's offset from its centroid (P, 2), unit principal axis (n, 2), each pixel's position
+    along its label's axis (P,), that axis's first and last pixel edges (n,): inf / -inf for a
+    label without pixels). towards: an angle the axes are turned to point along, or None."""
     cnt = np.maximum(np.bincount(lab, minlength=n), 1).astype(float)
     c = np.stack([np.bincount(lab, xy[:, 0], n), np.bincount(lab, xy[:, 1], n)], axis=1) / cnt[:, None]
     d = xy - c[lab]
     sxx, sxy, syy = (np.bincount(lab, v, n) for v in (d[:, 0] ** 2, d[:, 0] * d[:, 1], d[:, 1] ** 2))
-    s = np.einsum("ij,ij->i", d, _unit(0.5 * np.arctan2(2 * sxy, sxx - syy))[lab])
+    axis = _unit(0.5 * np.arctan2(2 * sxy, sxx - syy))
+    if towards is not None:
+        axis = np.where((axis @ _unit(towards) < 0)[:, None], -axis, axis)
+    s = np.einsum("ij,ij->i", d, axis[lab])
     lo, hi = np.full(n, np.inf), np.full(n, -np.inf)
     np.minimum.at(lo, lab, s - 0.5)
     np.maximum.at(hi, lab, s + 0.5)
+    return c, d, axis, s, lo, hi
+
+
+def _axis_extents(labels: np.ndarray, n: int) -> np.ndarray:
+    """(n,) the extent (px) of each label's pixels along its own principal axis (0 for none)."""
+    *_, lo, hi = _principal_axes(*_pixel_centres(labels), n)
     return np.where(hi >= lo, hi - lo, 0.0)
 
 
@@ -347,19 +358,8 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     gaps = np.maximum(np.bincount(first[1:], minlength=n_comp) - 1, 0)
 
     lab, xy = _pixel_centres(np.where(mask, comp, 0))  # the closing's pixels are not the row's
-    cnt = np.maximum(np.bincount(lab, minlength=n_comp), 1).astype(float)  # 0: closing pixels only
-    c = np.stack([np.bincount(lab, xy[:, 0], n_comp), np.bincount(lab, xy[:, 1], n_comp)], axis=1) / cnt[:, None]
-    d = xy - c[lab]
-    sxx = np.bincount(lab, d[:, 0] ** 2, n_comp)
-    sxy = np.bincount(lab, d[:, 0] * d[:, 1], n_comp)
-    syy = np.bincount(lab, d[:, 1] ** 2, n_comp)
-    axis = _unit(0.5 * np.arctan2(2 * sxy, sxx - syy))
-    axis = np.where((axis @ _unit(angle) < 0)[:, None], -axis, axis)  # along the field's direction
-    s = np.einsum("ij,ij->i", d, axis[lab])
-    s_lo = np.full(n_comp, np.inf)
-    s_hi = np.full(n_comp, -np.inf)
-    np.minimum.at(s_lo, lab, s - 0.5)
-    np.maximum.at(s_hi, lab, s + 0.5)
+    # (a component of closing pixels only has none); axes along the field's direction
+    c, d, axis, s, s_lo, s_hi = _principal_axes(lab, xy, n_comp, towards=angle)
 
     step = max(1.0, config.rowmap_step_spacings * spacing)
     nbin = int(np.ceil(np.max(s_hi[1:] - s_lo[1:]) / step)) + 1

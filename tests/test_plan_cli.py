@@ -231,6 +231,7 @@ def test_positions_in_messages_are_in_the_rasters_crs_and_lonlat():
         import rasterio.crs
 
         crs = rasterio.crs.CRS.from_epsg(32632)
+        epsg, crs_name = 32632, "WGS 84 / UTM zone 32N"
 
     text = f"2 lane(s) between {net_position((10.0, 20.0))} and {net_position((30.0, 20.0))} have no waypoints"
     out = place_positions(text, Info, NetGrid(scale=0.5))  # net = src * 0.5: net (10, 20) is src (20, 40)

@@ -419,8 +419,7 @@ def _crs_name(crs) -> str:
 
 def crs_label(info) -> str:
     """How messages name a field's CRS: "EPSG:32632", or its name when it has no EPSG code."""
-    epsg = getattr(info, "epsg", None) or info.crs.to_epsg()
-    return f"EPSG:{epsg}" if epsg else (getattr(info, "crs_name", None) or _crs_name(info.crs))
+    return f"EPSG:{info.epsg}" if info.epsg else info.crs_name
 
 
 def crs_decimals(info) -> int:

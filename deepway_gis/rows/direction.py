@@ -164,11 +164,16 @@ class RowDirections:
     def image(self, shape: tuple[int, int]) -> np.ndarray:
         """(H, W) float32 row direction (radians, modulo pi) of every pixel of the mask's
         frame (its nearest pixel of the kept tensor, as ``angles`` reads it)."""
+        cached = getattr(self, "_image", None)  # (the rows' closing and the lanes' both read it)
+        if cached is not None and cached.shape == tuple(shape):
+            return cached
         h, w = shape
         small = _tensor_angle(*self.comps).astype(np.float32)
         rr = np.minimum((np.arange(h) + 0.5) * self.scale[1], small.shape[0] - 1).astype(int)
         cc = np.minimum((np.arange(w) + 0.5) * self.scale[0], small.shape[1] - 1).astype(int)
-        return small[rr[:, None], cc[None, :]]
+        self._image = small[rr[:, None], cc[None, :]]
+        self._image.flags.writeable = False
+        return self._image
 
 
 def _cells(shape: tuple[int, int], xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -143,15 +143,14 @@ def _extend(line: np.ndarray, s: np.ndarray, s_lo: float, s_hi: float, axis: np.
     return np.concatenate(out)
 
 
-def _close_rows(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections,
-                angles: np.ndarray | None = None) -> np.ndarray:
+def _close_rows(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections) -> np.ndarray:
     """The rows with their holes closed along the local row direction (a line 0.8 row spacings
     long, ``geometry.close_along``; its orientations from the field's mean direction ``angle``,
     so that straight rows are closed along it exactly). One line along ``angle`` joined
     neighbouring rows across their lanes where the rows bend: 14 of the 20 satellite_curved_dev
     fields had half their rows or fewer in the rows layer (img105: 3 for 20 lanes)."""
     length = max(3, int(round(0.8 * spacing)) | 1)
-    return close_along(mask, angles if angles is not None else dirs.image(mask.shape), length, base=angle) | mask
+    return close_along(mask, dirs.image(mask.shape), length, base=angle) | mask
 
 
 def _principal_axes(lab: np.ndarray, xy: np.ndarray, n: int, towards: float | None = None):
@@ -340,7 +339,7 @@ def row_lines(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirection
     not a row); blocks as ``RowMap``."""
     mask = np.asarray(mask, bool)
     angles = dirs.image(mask.shape)
-    rows = _close_rows(mask, angle, spacing, dirs, angles)
+    rows = _close_rows(mask, angle, spacing, dirs)
     n_comp, comp = cv2.connectedComponents(rows.astype(np.uint8), connectivity=8)
     n_comp, comp = _split_touching(rows, comp, n_comp, angles, angle, spacing,
                                    config.row_min_length_spacings * spacing)

@@ -112,6 +112,59 @@ def nearest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarra
     return xy, at
 
 
+def nearest_on_polylines(points: np.ndarray, owner: np.ndarray, polys: list) -> np.ndarray:
+    """``nearest_on_polyline(points[i], polys[owner[i]])[0]`` of every point (P, 2) at once:
+    (P, 2). Each point is measured against its own polyline's segments only, all pairs in
+    one pass (chunks of about NEAREST_CHUNK pairs); the same arithmetic, so the same points."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    owner = np.asarray(owner, np.int64).reshape(-1)
+    out = np.empty((len(points), 2))
+    if not len(points):
+        return out
+    used = np.unique(owner)
+    polys = {int(r): np.asarray(polys[r], float).reshape(-1, 2) for r in used}
+    single = np.array([len(polys[int(r)]) == 1 for r in used])
+    for r in used[single]:  # a one-vertex "line": its vertex
+        out[owner == r] = polys[int(r)][0]
+    multi = used[~single]
+    if not len(multi):
+        return out
+    a = np.concatenate([polys[int(r)][:-1] for r in multi])
+    d = np.concatenate([np.diff(polys[int(r)], axis=0) for r in multi])
+    n_seg = np.array([len(polys[int(r)]) - 1 for r in multi])
+    first = np.concatenate([[0], np.cumsum(n_seg)[:-1]])
+    slot = np.full(int(used.max()) + 1, -1)
+    slot[multi] = np.arange(len(multi))
+    pts = np.flatnonzero(slot[owner] >= 0)
+    seg_len2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+    inv = 1.0 / np.maximum(seg_len2, 1e-12)
+    per = n_seg[slot[owner[pts]]]  # segments each point is measured against
+    bounds = np.concatenate([[0], np.cumsum(per)])
+    i0 = 0
+    while i0 < len(pts):
+        i1 = max(i0 + 1, int(np.searchsorted(bounds, bounds[i0] + NEAREST_CHUNK, side="right")) - 1)
+        i1 = min(i1, len(pts))
+        chunk, cnt = pts[i0:i1], per[i0:i1]
+        pt = np.repeat(np.arange(len(chunk)), cnt)
+        start = np.repeat(bounds[i0:i1] - bounds[i0], cnt)
+        seg = np.repeat(first[slot[owner[chunk]]], cnt) + (np.arange(len(pt)) - start)
+        ax, ay, bx, by = a[seg, 0], a[seg, 1], d[seg, 0], d[seg, 1]
+        dx = points[chunk[pt], 0] - ax
+        dy = points[chunk[pt], 1] - ay
+        t = (dx * bx + dy * by) * inv[seg]
+        np.clip(t, 0.0, 1.0, out=t)
+        dx -= t * bx
+        dy -= t * by
+        d2 = dx * dx + dy * dy
+        lo = bounds[i0:i1] - bounds[i0]
+        is_min = d2 == np.minimum.reduceat(d2, lo)[pt]
+        best = np.flatnonzero(is_min)[np.unique(pt[is_min], return_index=True)[1]]  # first minimum
+        out[chunk, 0] = ax[best] + t[best] * bx[best]
+        out[chunk, 1] = ay[best] + t[best] * by[best]
+        i0 = i1
+    return out
+
+
 def oriented_between(line, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The polyline (K, 2) from the lane end p to q: reversed when its ends lie the other way
     round, and cut where p and q project onto it (a waypoint can lie inside the corridor's

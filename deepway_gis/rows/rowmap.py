@@ -41,7 +41,7 @@ import shapely
 from ..config import DEFAULT, Config
 from ..types import GROUP_A, OrderedWaypoints
 from .direction import DEFAULT_SPACING_PX, RowDirections, row_angle
-from .geometry import close_along, field_region, nearest_on_polyline, open_along, oriented_between, sample_at
+from .geometry import close_along, field_region, nearest_on_polylines, open_along, oriented_between, sample_at
 
 # deepway info reads the mask at about this many px per row spacing (the network's scale, see
 # the model card) and at most this many pixels (a 20,000 px raster is described in seconds)
@@ -569,13 +569,7 @@ def _mid_way(guide: np.ndarray, row_ids: np.ndarray, lines: list[np.ndarray], di
     width = np.full(len(guide), np.nan)
     if both.any():
         pts = guide[both]
-        ends = []
-        for ids in (left[both], right[both]):
-            end = np.empty_like(pts)
-            for r in np.unique(ids):
-                at = ids == r
-                end[at] = nearest_on_polyline(pts[at], lines[r - 1])[0]
-            ends.append(end)
+        ends = [nearest_on_polylines(pts, ids - 1, lines) for ids in (left[both], right[both])]
         out[both] = 0.5 * (ends[0] + ends[1])
         width[both] = np.linalg.norm(ends[0] - ends[1], axis=1)
     return out, width
@@ -602,19 +596,11 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
 MAX_MOVE_SPACINGS = 0.25
 
 
-def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
-               dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
-               config: Config = DEFAULT, corridors: np.ndarray | None = None,
-               given: list | None = None) -> list[LaneLine]:
-    """The centre line of each planned lane (see the module docstring). corridors: the mask
-    the path was planned on (see ``row_map``). given: per lane (consecutive pair), its
-    corridor's centre line (K >= 2, 2) as the ordering traced it, or None: a given line is
-    the lane's, prolonged to its ends, instead of slices across the chord (which cut across
-    the rows of a lane that bends far from its chord: an L, a hairpin)."""
-    wp_xy = np.asarray(waypoints.xy, float).reshape(-1, 2)
-    n_pairs = len(wp_xy) // 2
-    if n_pairs == 0:
-        return []
+def lane_corridors(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections,
+                   config: Config = DEFAULT, corridors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The free corridors ``lane_lines`` traces lanes along: (labels (H, W) int32, 4-connected
+    parts of the field's free space between the rows closed along their direction; their
+    boxes (N, 4) x, y, w, h)."""
     if corridors is None:
         from .gaps import bridge_gaps
 
@@ -623,6 +609,24 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
     closed = _close_rows(corridors, angle, spacing, dirs)
     free = (field_region(closed, spacing) & ~closed).astype(np.uint8)
     _, lanes_img, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
+    return lanes_img, stats
+
+
+def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spacing: float,
+               dirs: RowDirections, rows: list[RowLine], row_ids: np.ndarray, blocks: np.ndarray,
+               config: Config = DEFAULT, corridors: np.ndarray | None = None,
+               given: list | None = None, labelled: tuple | None = None) -> list[LaneLine]:
+    """The centre line of each planned lane (see the module docstring). corridors: the mask
+    the path was planned on (see ``row_map``). given: per lane (consecutive pair), its
+    corridor's centre line (K >= 2, 2) as the ordering traced it, or None: a given line is
+    the lane's, prolonged to its ends, instead of slices across the chord (which cut across
+    the rows of a lane that bends far from its chord: an L, a hairpin). labelled:
+    ``lane_corridors`` of the same arguments, when already computed."""
+    wp_xy = np.asarray(waypoints.xy, float).reshape(-1, 2)
+    n_pairs = len(wp_xy) // 2
+    if n_pairs == 0:
+        return []
+    lanes_img, stats = labelled or lane_corridors(mask, angle, spacing, dirs, config, corridors)
     p, q = wp_xy[0 : 2 * n_pairs : 2], wp_xy[1 : 2 * n_pairs : 2]
     u = _unit(dirs.angles(p))
     u = np.where((np.einsum("ij,ij->i", q - p, u) < 0)[:, None], -u, u)
@@ -704,14 +708,16 @@ def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFA
     if mapped is None:
         return RowMap([], [], float(spacing_px or DEFAULT_SPACING_PX), 0.0, np.zeros(1))
     angle, spacing, dirs, rows, row_ids, blocks, block_area = mapped
-    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors, given)
+    labelled = lane_corridors(mask, angle, spacing, dirs, config, corridors)  # traced once for both calls
+    lanes = lane_lines(mask, waypoints, angle, spacing, dirs, rows, row_ids, blocks, config, corridors, given,
+                       labelled)
     out_lines = []
     if left_out:
         ends = np.concatenate([np.asarray(e, float).reshape(2, 2) for e in left_out])
         n = len(left_out)
         pairs = OrderedWaypoints(ends, np.ones(2 * n), np.tile([GROUP_A, 1 - GROUP_A], n), np.repeat(np.arange(n), 2))
         for k, lane in enumerate(lane_lines(mask, pairs, angle, spacing, dirs, rows, row_ids, blocks, config,
-                                            corridors, left_out_given)):
+                                            corridors, left_out_given, labelled)):
             a, b = ends[2 * k], ends[2 * k + 1]
             xy = np.asarray(lane.xy, float)
             ok = (len(xy) >= 2 and np.isfinite(xy).all()

@@ -243,3 +243,23 @@ def test_nearest_on_polyline_matches_geos(monkeypatch):
         np.testing.assert_allclose(got_at, at, atol=1e-9)
     one_xy, one_at = nearest_on_polyline(pts[:3], poly[:1])
     assert (one_xy == poly[0]).all() and (one_at == 0).all()
+
+
+def test_nearest_on_polylines_matches_one_line_at_a_time(monkeypatch):
+    """``rows.geometry.nearest_on_polylines`` (each point against its own row's line, all in
+    one pass) gives exactly ``nearest_on_polyline`` of each point and its line, in any chunking,
+    with one-vertex lines and lines no point uses."""
+    from deepway_gis.rows import geometry
+    from deepway_gis.rows.geometry import nearest_on_polyline, nearest_on_polylines
+
+    rng = np.random.default_rng(5)
+    polys = [np.cumsum(rng.normal(size=(int(rng.integers(1, 40)), 2)), axis=0) for _ in range(30)]
+    polys.append(np.array([[1.0, 1.0], [1.0, 1.0], [2.0, 3.0]]))  # a repeated vertex
+    pts = rng.uniform(-20, 20, size=(800, 2))
+    owner = rng.integers(0, len(polys) - 5, size=len(pts))  # the last five unused
+    owner[:3] = len(polys) - 6
+    want = np.array([nearest_on_polyline(p[None], polys[o])[0][0] for p, o in zip(pts, owner)])
+    for chunk in (geometry.NEAREST_CHUNK, 64, 1):
+        monkeypatch.setattr(geometry, "NEAREST_CHUNK", chunk)
+        assert np.array_equal(nearest_on_polylines(pts, owner, polys), want)
+    assert nearest_on_polylines(np.zeros((0, 2)), np.zeros(0, int), polys).shape == (0, 2)

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Clearance, ConfThreshold, Model, Overwrite, Quiet, Verbose, check_numbers, run
+from .common import Clearance, ConfThreshold, Model, Overwrite, Quiet, Verbose, check_numbers, run, warn
 
 
 def evaluate(
@@ -109,16 +109,40 @@ def evaluate(
                 max_gap_spacings=DEFAULT.max_gap_spacings if max_gap is None else max_gap,
                 m_per_px=m_per_px,
             )
+        if res.inverted:  # shown with -q too, as deepway plan's
+            names = ", ".join(res.inverted[:5]) + (f" and {len(res.inverted) - 5} more" if len(res.inverted) > 5 else "")
+            warn(f"{len(res.inverted)} of {res.n_images} masks look inverted (rows cover more than "
+                 f"{DEFAULT.inverted_warn_fraction:.0%} of the image; the public format draws rows black on "
+                 f"white): {names}")
         if not quiet:
             _print_table(res, scale_used)
         if json_out is not None:
             import json
 
+            from deepway_gis import __version__
+
+            # what was measured with what: a results file read months later says so itself
             doc = dict(res.to_json(), scale=scale_used, m_per_px=m_per_px, clearance_m=config.robot.clearance,
-                       planner=config.planner)
+                       planner=config.planner, dataset=str(Path(dataset_dir).resolve()),
+                       model=None if model_det is None else model_det.path,
+                       model_sha256=None if model_det is None else _sha256(model_det.path),
+                       max_gap_spacings=DEFAULT.max_gap_spacings if max_gap is None else max_gap,
+                       deepway_version=__version__)
             write_text(json_out, json.dumps(doc, indent=2) + "\n", overwrite)
 
     run(body, verbose)
+
+
+def _sha256(path: str | None) -> str | None:
+    import hashlib
+
+    if path is None:
+        return None
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 @contextmanager

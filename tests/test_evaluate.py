@@ -172,6 +172,32 @@ def test_cli_gt_as_prediction_writes_the_json(dataset, tmp_path):
     assert res.exit_code == 0 and json.loads(out.read_text())["n_images"] == 1
 
 
+def test_cli_json_says_what_was_measured_and_warns_of_inverted_masks(dataset, tmp_path):
+    """The JSON names the dataset, the model (path and SHA-256), the gap bridging and
+    deepway's version; a dataset whose masks are drawn rows white gets a warning, with -q."""
+    import hashlib
+
+    from deepway_gis import __version__
+    from deepway_gis.detect.onnx import default_model_path
+
+    out = tmp_path / "ev.json"
+    res = runner.invoke(app, ["evaluate", str(dataset), "--no-plan", "--json", str(out), "-q", "--limit", "1"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(out.read_text())
+    model = default_model_path()
+    assert data["dataset"] == str(dataset.resolve()) and data["model"] == str(model.resolve())
+    assert data["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert data["deepway_version"] == __version__ and data["max_gap_spacings"] > 0
+    assert data["masks_look_inverted"] == [] and "inverted" not in res.output
+    inv = tmp_path / "inv"
+    inv.mkdir()
+    mask, xy, cls = _field(5)
+    write_field_png(inv / "img0.png", ~mask)
+    write_waypoints_csv(inv / "waypoints.csv", [("img0", xy, cls)])
+    res = runner.invoke(app, ["evaluate", str(inv), "--gt-as-prediction", "--no-plan", "-q"])
+    assert res.exit_code == 0 and "1 of 1 masks look inverted" in res.output and "img0" in res.output
+
+
 def test_cli_errors_are_one_line(dataset, tmp_path):
     for args in (
         ["evaluate", str(tmp_path / "nowhere"), "--gt-as-prediction", "--no-plan"],

@@ -127,6 +127,7 @@ class EvalResult:
     resample: float = 1.0
     spacing_px: dict[str, float | None] = field(default_factory=dict)
     factor: dict[str, float] = field(default_factory=dict)
+    inverted: list[str] = field(default_factory=list)  # masks whose rows cover most of the image
 
     def to_json(self) -> dict:
         """The issue's summary keys (n_images, ap, coverage, seconds_per_image) plus details."""
@@ -165,6 +166,7 @@ class EvalResult:
             "spacing_dataset_px_per_image": {k: None if v is None else v / self.resample
                                              for k, v in self.spacing_px.items()},
             "net_factor_per_image": self.factor,
+            "masks_look_inverted": self.inverted,
         }
 
 
@@ -250,7 +252,7 @@ def evaluate_dataset(
     stages: dict[str, list[float]] = {k: [] for k in ("read", "resample", "spacing", "to_net", "bridge", "detect",
                                                       "placement", "plan", "metrics")}
     cs, cs_lenient, failures, incomplete = {}, {}, {}, {}
-    spacing_px, factors = {}, {}
+    spacing_px, factors, inverted = {}, {}, []
     cpu: dict[str, list[float]] = {k: [] for k in stages}
     n = 0
     t = (time.perf_counter(), time.process_time())
@@ -258,6 +260,8 @@ def evaluate_dataset(
         for times in (*stages.values(), *cpu.values()):
             times.append(0.0)
         t = _lap(stages, cpu, "read", t)
+        if rec.mask.size and np.count_nonzero(rec.mask) > config.inverted_warn_fraction * rec.mask.size:
+            inverted.append(rec.name)  # (the public format draws rows black on white)
         source, fxy = resample_dataset_mask(rec.mask, resample)
         t = _lap(stages, cpu, "resample", t)
         spacing = _spacing_px(source)
@@ -330,6 +334,7 @@ def evaluate_dataset(
         resample=float(resample),
         spacing_px=spacing_px,
         factor=factors,
+        inverted=inverted,
     )
 
 
@@ -410,6 +415,7 @@ class ModelDetector:
     scaler: Scaler | None
     placement: str
     thresholds: tuple[float | None, float | None]
+    path: str | None = None  # the ONNX file (resolved)
 
 
 SCALES = ("auto", "native", "network")
@@ -437,7 +443,8 @@ def model_detector(model_path=None, scale: str = "auto", target_spacing: float |
         scaler = lambda spacing: target / spacing  # noqa: E731
     elif scale == "auto":
         scaler = lambda spacing: scale_rule(spacing, det)  # noqa: E731
-    return ModelDetector(detect, scaler, det.placement, (det.conf_threshold, det.suppression_px))
+    return ModelDetector(detect, scaler, det.placement, (det.conf_threshold, det.suppression_px),
+                         None if getattr(det, "path", None) is None else str(Path(det.path).resolve()))
 
 
 def pipeline_planner(config: Config = DEFAULT) -> Planner:

@@ -96,6 +96,32 @@ RANGES = {
 }
 
 
+# Config field -> its range: a library caller's Config is checked as the CLI's options are
+# (``check_config``; a QA review: Config(astar_weight=-1) searched without a word)
+CONFIG_RANGES = {
+    "conf_threshold": CONF_THRESHOLD, "row_spacing_m": ROW_SPACING_M, "astar_weight": ASTAR_WEIGHT,
+    "max_gap_m": MAX_GAP_M, "max_gap_spacings": MAX_GAP_SPACINGS, "headland_m": HEADLAND_M,
+    "mission_simplify_m": SIMPLIFY_M, "mission_tolerance_m": TOLERANCE_M, "mission_max_items": MAX_ITEMS,
+    "mask_threshold": PIXEL_VALUE, "rows_value": PIXEL_VALUE, "target_spacing_px": TARGET_SPACING_PX,
+    "suppression_px": Range(0.0, math.inf), "centre_cost": Range(0.0, 1000.0),
+    "tile_px": Range(64, 16384), "tile_overlap_px": Range(0, 4096),
+}
+
+
+def check_config(config) -> None:
+    """InputError naming the field (``Config.astar_weight must be ...``) when a number of a
+    ``config.Config`` is not finite or outside its option's range; the tiles' overlap must
+    be less than half a tile. ``pipeline.plan_field`` and ``deepway evaluate``'s library call
+    check their config with it before any work."""
+    for name, limits in CONFIG_RANGES.items():
+        value = getattr(config, name, None)
+        if value is not None and not (isinstance(value, (int, float)) and limits.holds(float(value))):
+            raise InputError(f"Config.{name} must be {limits.describe()}, got {value!r}")
+    if 2 * config.tile_overlap_px >= config.tile_px:
+        raise InputError(f"Config.tile_overlap_px must be less than half Config.tile_px ({config.tile_px}), "
+                         f"got {config.tile_overlap_px}")
+
+
 def check(option: str, value: float | None, limits: Range) -> None:
     """InputError unless ``value`` (None: not given) is finite and inside ``limits``."""
     if value is None:

@@ -23,6 +23,7 @@ from .atomic import all_or_nothing
 from .config import DEFAULT, Config
 from .errors import InputError, PlanIncomplete
 from .jit import in_background
+from .options import check_config
 from .detect.onnx import get_detector
 from .detect.tiles import detect_tiled
 from .rows.scale import FieldScale, choose_scale
@@ -272,6 +273,7 @@ def plan_field(path, config: Config = DEFAULT, invert: bool = False, model_path=
     from .plan.astar import BACKGROUND_MAX_PX
     from .rows.rowmap import map_rows, row_map
 
+    check_config(config)  # a library caller's numbers, checked as the CLI's options are
     seconds = {}
     t0 = time.perf_counter()
     if info is None:

@@ -237,6 +237,9 @@ def evaluate_dataset(
     m_per_px: ground metres per dataset px (the public sets have no georeference); the planner
     gets each net mask's own metres per px and row spacing, as ``deepway plan`` plans.
     """
+    from ..options import check_config
+
+    check_config(config)
     config = resolve_thresholds(config, *model_thresholds)
     ann_placement = placement or annotation_placement(annotation)
     if ann_placement not in PLACEMENTS:

@@ -301,3 +301,60 @@ def test_an_interrupted_dataset_leaves_no_folder_and_a_complete_one_appears_whol
     assert sorted(p.name for p in (tmp_path / "empty").iterdir()) == [
         "img0.png", "img1.png", "img2.png", "synth.json", "waypoints.csv"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]
+
+
+def test_an_interrupted_overwrite_leaves_the_old_dataset_whole(tmp_path):
+    """`deepway synth ow --overwrite` interrupted wrote new images beside the old labels and
+    said "no partial outputs were left" (a QA review): the new dataset is made beside the
+    folder and moved in only when complete; the folder keeps its permissions."""
+    import os
+
+    from deepway_gis.learn.synth_files import write_dataset
+
+    ds = tmp_path / "ds"
+    write_dataset(ds, 4, 1, workers=1)
+    before = {p.name: p.read_bytes() for p in ds.iterdir()}
+    os.chmod(ds, 0o750)
+
+    def interrupt(done):
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(ds, 3, 2, overwrite=True, workers=1, progress=interrupt)
+    assert {p.name: p.read_bytes() for p in ds.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no temporary folder left
+    write_dataset(ds, 2, 2, overwrite=True, workers=1)  # complete: the new one, the stale image gone
+    assert sorted(p.name for p in ds.iterdir()) == ["img0.png", "img1.png", "synth.json", "waypoints.csv"]
+    assert '"seed": 2' in (ds / "synth.json").read_text()
+    assert (ds.stat().st_mode & 0o777) == 0o750
+
+
+def test_a_new_dataset_folder_follows_the_umask_and_dot_is_the_current_folder(tmp_path, monkeypatch):
+    """A new dataset folder was made private (0700: a temporary folder renamed), and
+    `deepway synth .` was an internal error (a QA review)."""
+    import os
+
+    old = os.umask(0o022)
+    try:
+        res = runner.invoke(app, ["synth", str(tmp_path / "new"), "--n", "1", "--size", "128", "-q"])
+        assert res.exit_code == 0, res.output
+        assert ((tmp_path / "new").stat().st_mode & 0o777) == 0o755
+        here = tmp_path / "here"
+        here.mkdir()
+        monkeypatch.chdir(here)
+        res = runner.invoke(app, ["synth", ".", "--n", "1", "--size", "128", "-q"])
+        assert res.exit_code == 0, res.output
+        assert sorted(p.name for p in here.iterdir()) == ["img0.png", "synth.json", "waypoints.csv"]
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["here", "new"]
+    finally:
+        os.umask(old)
+
+
+@pytest.mark.parametrize("rate", ["inf", "1e12", "1.5", "-0.1", "nan"])
+def test_gap_rate_out_of_range_is_one_line(tmp_path, rate):
+    res = runner.invoke(app, ["synth", str(tmp_path / "g"), "--n", "1", "--size", "128", "--gap-rate", rate, "-q"])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "--gap-rate" in lines[0], res.output
+    assert not (tmp_path / "g").exists()

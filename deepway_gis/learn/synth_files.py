@@ -174,41 +174,44 @@ def write_dataset(
         raise OutputError(f"--size must be {MIN_SIZE_PX} to {MAX_SIZE_PX} px, got {options.size}")
     if seed < 0:
         raise OutputError(f"--seed must be 0 or more, got {seed}")
+    import os
+
     if not 0.0 <= options.row_cut_rate <= 1.0:
-        raise OutputError("the row cut rate must lie between 0 and 1")
-    if not options.gap_rate >= 0.0:
-        raise OutputError("the gap rate must not be negative")
+        raise OutputError(f"--row-cut-rate must be at least 0 and at most 1, got {options.row_cut_rate}")
+    if not (math.isfinite(options.gap_rate) and 0.0 <= options.gap_rate <= MAX_GAP_RATE):
+        # (inf and 1e12 were internal errors, 1e5 ran 27 s a field: a QA review)
+        raise OutputError(f"--gap-rate must be at least 0 and at most {MAX_GAP_RATE:g} (gaps per row spacing "
+                          f"of row), got {options.gap_rate}")
     if options.geotiff:
         _parse_crs(options.crs, __import__("pyproj").CRS)
-    out = Path(out_dir)
+    out = Path(os.path.abspath(out_dir))  # "." has a name and a parent (it was an internal error)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
+    existing = out.is_dir()
+    if existing and any(out.iterdir()) and not overwrite:
         raise OutputError(f"{out} is not empty; pass --overwrite to write the dataset into it")
-    # A new dataset is written into a hidden folder beside ``out`` and renamed to it when
-    # complete: an interrupted or failed run leaves no half dataset (Ctrl-C left 61 images and
-    # no waypoints.csv, and said "no partial outputs were left"). --overwrite into a folder
-    # that holds files writes in place, as before.
-    in_place = out.is_dir() and any(out.iterdir())
+    # The dataset is written into a hidden folder beside ``out`` and moved into place when
+    # complete, so an interrupted or failed run leaves no half dataset (Ctrl-C left 61 images
+    # and no waypoints.csv). Into an existing folder (empty, or with --overwrite) its files are
+    # moved in with Ctrl-C and SIGTERM held, and the earlier dataset's files it does not
+    # replace are then removed: the folder keeps its permissions and is never half one
+    # dataset and half another (--overwrite used to write in place: interrupted, it left new
+    # images beside the old labels; a QA review).
     try:
-        if in_place:
-            work = out
-        else:
-            import tempfile
+        import tempfile
 
-            out.parent.mkdir(parents=True, exist_ok=True)
-            work = Path(tempfile.mkdtemp(prefix=f".{out.name}.deepway-synth-", dir=out.parent))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.deepway-synth-", dir=out.parent))
         if options.preview:
             (work / "preview").mkdir(exist_ok=True)
     except OSError as exc:  # a read-only or full folder: the user's environment (was exit 3)
         raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
-    if overwrite and in_place:
-        _remove_stale(out, n, options.geotiff, options.preview)
 
     start = time.perf_counter()
     try:
-        jobs = [(work, seed, i, options, overwrite) for i in range(n)]
+        jobs = [(work, seed, i, options, False) for i in range(n)]
         records = []
+        workers = min(workers, n)  # (each worker costs a second to start, however few the fields)
         if workers <= 1:
             results = map(_write_one, jobs)
             for done, rec in enumerate(results, 1):
@@ -223,20 +226,47 @@ def write_dataset(
                     records.append(rec)
                     if progress:
                         progress(done)
-        write_waypoints_csv(work / "waypoints.csv", records, overwrite=overwrite)
+        write_waypoints_csv(work / "waypoints.csv", records)
         meta = {"generator": "deepway synth", "n": n, "seed": seed, **asdict(options)}
-        write_text(work / "synth.json", json.dumps(meta, indent=1) + "\n", overwrite=overwrite)
-        if work is not out:
-            if out.is_dir():
-                out.rmdir()  # (empty: checked above)
-            work.rename(out)
-    except BaseException:
-        if work is not out:
-            import shutil
+        write_text(work / "synth.json", json.dumps(meta, indent=1) + "\n")
+        _move_into_place(work, out, existing, n, options)
+    except OSError as exc:
+        raise OutputError(f"cannot write the dataset {out}: {exc.strerror or exc}") from None
+    finally:
+        import shutil
 
-            shutil.rmtree(work, ignore_errors=True)
-        raise
+        shutil.rmtree(work, ignore_errors=True)
     return time.perf_counter() - start
+
+
+def _move_into_place(work, out, existing: bool, n: int, options) -> None:
+    """Put the complete dataset in ``work`` at ``out``: a new folder is renamed (with the
+    umask's permissions: a temporary folder is private); into an existing one each file is
+    moved, then the earlier dataset's files not replaced are removed, Ctrl-C and SIGTERM
+    held throughout."""
+    import os
+
+    from ..atomic import _signals_held
+
+    with _signals_held():
+        if not existing:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(work, 0o777 & ~umask)
+            work.rename(out)
+            return
+        for sub in ("", "preview"):
+            src = work / sub
+            if not src.is_dir():
+                continue
+            (out / sub).mkdir(exist_ok=True)
+            for f in src.iterdir():
+                if f.is_file():
+                    os.replace(f, out / sub / f.name)
+        _remove_stale(out, n, options.geotiff, options.preview)
+
+
+MAX_GAP_RATE = 1.0  # gaps per row spacing of row: at 1, most of a row is gaps (0.4-1.6 spacings each)
 
 
 def _ignore_sigint() -> None:

@@ -31,12 +31,36 @@ def _bearing(info, angle: float) -> float:
     (ex, ey), (nx, ny) = info.ground_jacobian
     dx, dy = math.cos(angle), math.sin(angle)
     east, north = ex * dx + ey * dy, nx * dx + ny * dy
-    return math.degrees(math.atan2(east, north)) % 180.0
+    bearing = math.degrees(math.atan2(east, north)) % 180.0
+    return 0.0 if bearing >= 180.0 - 1e-9 else bearing + 0.0  # [0, 180), no -0.0 (atan2(-1e-17, 1) read 180.0)
+
+
+def _angle_deg(angle: float) -> float:
+    """A row direction in the raster's px frame, degrees in (-90, 90] (-90 and 90 are one
+    direction: the estimator's range is [-90, 90)), no -0.0."""
+    import math
+
+    deg = math.degrees(angle)
+    return (deg + 180.0 if deg <= -90.0 + 1e-9 else deg) + 0.0
+
+
+def _shown(deg: float, low: float) -> float:
+    """A direction rounded to 0.1 deg for the text, in (low, low + 180] for an angle
+    (low -90) or [0, 180) for a bearing (low 0): 179.97 deg is 0.0, -0.01 deg is 0.0."""
+    r = round(deg, 1)
+    if low < 0:
+        r = r + 180.0 if r <= low else r
+    elif r >= 180.0:
+        r -= 180.0
+    return 0.0 if r == 0 else r
+
+
+def _area(m2: float) -> str:
+    """A block's area: hectares, or m2 below 0.1 ha (a 30 m2 block read "0.00 ha")."""
+    return f"{m2 / 10_000:.2f} ha" if m2 >= 1000 else f"{m2:.0f} m2"
 
 
 def _describe(path: Path, invert: bool, threshold: float | None = None, rows_value: float | None = None) -> dict:
-    import math
-
     from deepway_gis.field import raster as field
     from deepway_gis.rows import spacing as scale
     from deepway_gis.rows.rowmap import describe_rows
@@ -77,7 +101,7 @@ def _describe(path: Path, invert: bool, threshold: float | None = None, rows_val
         "row_spacing_px": rs.spacing_px,
         "row_spacing_px_square_grid": info.raster_shape is not None,  # px of the virtual grid
         "row_spacing_m": scale.row_spacing_m(info, rs),
-        "row_angle_deg": math.degrees(rs.angle),
+        "row_angle_deg": _angle_deg(rs.angle),
         "row_bearing_deg": _bearing(info, rs.angle),
         "row_spacing_quality": rs.quality,
         "rows": stats.rows,
@@ -112,18 +136,33 @@ def _print(d: dict) -> None:
         (
             f"  row spacing {d['row_spacing_px']:.2f} px{' (square px, as read)' if d['row_spacing_px_square_grid'] else ''}"
             f" = {d['row_spacing_m']:.3g} m, rows at "
-            f"{d['row_angle_deg']:.1f} deg from the raster's +x (clockwise), bearing "
-            f"{d['row_bearing_deg']:.1f} deg on the ground (from north), regularity {d['row_spacing_quality']:.2f}"
+            f"{_shown(d['row_angle_deg'], -90.0):.1f} deg from the raster's +x (clockwise), bearing "
+            f"{_shown(d['row_bearing_deg'], 0.0):.1f} deg on the ground (from north), regularity {d['row_spacing_quality']:.2f}"
         ),
     ]
     spread = ("" if d["row_spacing_mean_m"] is None else
               f"; centre to centre {d['row_spacing_mean_m']:.2f} m +- {d['row_spacing_std_m']:.2f} (mean, sd)")
-    blocks = ", ".join(f"{i}: {a / 10_000:.2f} ha" for i, a in enumerate(d["block_areas_m2"], start=1))
+    blocks = ", ".join(f"{i}: {_area(a)}" for i, a in enumerate(d["block_areas_m2"], start=1))
     lines += [
         f"  rows        {d['rows']} rows, {d['row_length_m']:.0f} m in all{spread}",
         f"  blocks      {len(d['block_areas_m2'])}" + (f" ({blocks})" if blocks else ""),
     ]
     typer.echo("\n".join(lines))
+
+
+def _describe_named(path: Path, errors: list, *args) -> dict:
+    """``_describe``, its errors naming the file (a failure among several files did not say
+    which; a QA review) and kept in ``errors`` for the JSON."""
+    from deepway_gis.errors import DeepwayError
+
+    try:
+        return _describe(path, *args)
+    except DeepwayError as exc:
+        msg = str(exc)
+        if str(path) not in msg:
+            exc = type(exc)(f"{path}: {msg}")
+        errors.append(str(exc))
+        raise exc from None
 
 
 def info(
@@ -136,15 +175,18 @@ def info(
 ) -> None:
     """Describe field rasters: size, CRS, ground resolution, nodata, occupancy, row spacing, rows
     (count, total length, spacing mean and spread) and block areas."""
+    from deepway_gis.errors import EXIT_INCOMPLETE, EXIT_INTERRUPTED, EXIT_TERMINATED
+
     results, failed = [], 0
     for path in fields:
+        errors: list = []
         try:
-            d = run(partial(_describe, path, invert, threshold, rows_value), verbose)
+            d = run(partial(_describe_named, path, errors, invert, threshold, rows_value), verbose)
         except typer.Exit as exc:
-            if len(fields) == 1:
-                raise
+            if len(fields) == 1 or exc.exit_code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+                raise  # (a Ctrl-C went on to the next file)
             failed = max(failed, exc.exit_code)
-            results.append({"file": str(path), "error": True})
+            results.append({"file": str(path), "error": errors[0] if errors else True})
             continue
         results.append(d)
         if not as_json:
@@ -154,7 +196,9 @@ def info(
     if as_json:
         typer.echo(json.dumps(results, indent=2))
     if failed:
+        n_bad = sum("error" in r for r in results)
         if len(fields) > 1:
-            n_bad = sum("error" in r for r in results)
             error_line(f"{n_bad} of {len(fields)} fields could not be described")
-        raise typer.Exit(failed)
+        # as a batch of deepway plan: 1 when some fields were described, the error's own
+        # status (2 for bad input) when none was
+        raise typer.Exit(EXIT_INCOMPLETE if n_bad < len(fields) else failed)

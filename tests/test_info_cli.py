@@ -72,14 +72,24 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, maker, message):
     assert "Traceback" not in res.output
 
 
-def test_several_files_report_each_and_exit_2_if_any_failed(tmp_path):
+def test_several_files_report_each_and_exit_1_if_some_failed(tmp_path):
+    """As a batch of deepway plan (README, exit status): 1 when some files were described,
+    2 when none was; every failure's line names its file, and the JSON entry says why."""
     good = _field(tmp_path)
     res = invoke(good, tmp_path / "missing.tif", good)
-    assert res.exit_code == 2
+    assert res.exit_code == 1
     assert res.stdout.count("row spacing") == 2
     lines = res.stderr.strip().splitlines()
     assert lines == ["deepway: error: " + str(tmp_path / "missing.tif") + ": no such file",
                      "deepway: error: 1 of 3 fields could not be described"]
+    one = write_tif(tmp_path / "one.tif", rows(200, 240, spacing=200, width=2))  # a single row
+    res = invoke(one, tmp_path / "missing.tif")
+    assert res.exit_code == 2
+    assert res.stderr.splitlines()[0].startswith(f"deepway: error: {one}: cannot estimate the row spacing")
+    res = invoke(good, one, "--json")
+    assert res.exit_code == 1
+    entries = json.loads(res.stdout)
+    assert entries[1]["file"] == str(one) and "fewer than two parallel rows" in entries[1]["error"]
 
 
 def test_nodata_is_reported(tmp_path):
@@ -88,3 +98,15 @@ def test_nodata_is_reported(tmp_path):
     res = invoke(write_tif(tmp_path / "nd.tif", m, nodata=-9999.0))
     assert res.exit_code == 0
     assert "nodata      -9999; valid 91.7% of the pixels" in res.stdout
+
+
+def test_directions_and_areas_read_cleanly():
+    """Bearings in [0, 180), angles in (-90, 90], no -0.0, small blocks in m2 (a QA review:
+    north-south rows read "bearing 180.0" at the UTM central meridian and "0.0" 70 m east,
+    and a 30 m2 block "0.00 ha")."""
+    from deepway_gis.cli.info import _angle_deg, _area, _shown
+
+    assert _shown(179.97, 0.0) == 0.0 and _shown(-1e-12, 0.0) == 0.0 and _shown(90.04, 0.0) == 90.0
+    assert _shown(-90.0, -90.0) == 90.0 and _shown(-0.01, -90.0) == 0.0 and _shown(-45.0, -90.0) == -45.0
+    assert _angle_deg(-np.pi / 2) == 90.0 and f"{_shown(_angle_deg(-1e-18), -90.0):.1f}" == "0.0"
+    assert _area(30.0) == "30 m2" and _area(2362.0) == "0.24 ha"

@@ -220,8 +220,10 @@ def measure_row_spacing(mask: np.ndarray, max_px: int = 1024) -> RowSpacing:
     keep = gaps >= MIN_SPACING_PX
     gaps, mid = gaps[keep], mid[keep]
     if len(gaps) < MIN_GAPS:
-        raise InputError("cannot estimate the row spacing: the mask shows fewer than "
-                         f"{MIN_GAPS + 1} parallel rows")
+        # (MIN_GAPS lanes crossed over all scan lines: it said "fewer than 4 parallel rows",
+        # while 2 rows are measured; a QA review)
+        raise InputError("cannot estimate the row spacing: the mask shows fewer than two parallel rows "
+                         "to measure between (deepway plan takes it as --row-spacing M)")
     coarse = float(np.median(gaps))
     local = _local_normal_angle(products, CURVE_SIGMA_SPACINGS * coarse, mid)
     gaps = gaps * np.abs(np.cos(local - theta))

@@ -152,7 +152,7 @@ BAD_INPUTS = [
     ("no-crs", _no_crs, "nocrs.tif: has no CRS"),
     ("identity-transform", _identity_transform, "identity.tif: has a degenerate geotransform"),
     ("zero-pixel", _zero_pixel, "zeropx.tif: has a degenerate geotransform"),
-    ("local-crs", _local_crs, "local.tif: its coordinates cannot be converted to longitude/latitude"),
+    ("local-crs", _local_crs, "local.tif: has an engineering CRS (site grid); deepway needs a projected or geographic"),
     ("pole", _pole, "pole.tif: is near a pole (latitude 88.00 deg)"),
     ("one-px", _one_px, "onepx.tif: is only 1 x 1 px"),
     ("all-zero", _all_zero, "zeros.tif: has no occupied pixels"),

@@ -110,3 +110,17 @@ def test_directions_and_areas_read_cleanly():
     assert _shown(-90.0, -90.0) == 90.0 and _shown(-0.01, -90.0) == 0.0 and _shown(-45.0, -90.0) == -45.0
     assert _angle_deg(-np.pi / 2) == 90.0 and f"{_shown(_angle_deg(-1e-18), -90.0):.1f}" == "0.0"
     assert _area(30.0) == "30 m2" and _area(2362.0) == "0.24 ha"
+
+
+@pytest.mark.parametrize("crs, kind", [("EPSG:4978", "geocentric CRS (EPSG:4978)")])
+def test_a_raster_in_a_crs_not_of_the_ground_is_refused(tmp_path, crs, kind):
+    """A geocentric raster's X and Y were read as map coordinates and described in nonsense
+    (0.0016 m spacing, pixels 0.06 x 0.41 m; a QA review)."""
+    from rasterio.transform import from_origin as origin
+
+    path = write_tif(tmp_path / "ecef.tif", rows(200, 240, spacing=11), crs=crs,
+                     transform=origin(4_400_000.0, 700_000.0, 0.25, 0.25))
+    res = invoke(path)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == (f"deepway: error: {path}: has a {kind}; deepway needs a projected or geographic "
+                                  "CRS of the ground (assign the right one, e.g. gdal_edit.py -a_srs EPSG:32632)")

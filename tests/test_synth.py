@@ -358,3 +358,10 @@ def test_gap_rate_out_of_range_is_one_line(tmp_path, rate):
     lines = res.output.strip().splitlines()
     assert len(lines) == 1 and "--gap-rate" in lines[0], res.output
     assert not (tmp_path / "g").exists()
+
+
+@pytest.mark.parametrize("crs", ["EPSG:4978", "EPSG:5703"])
+def test_synth_refuses_a_crs_not_of_the_ground(tmp_path, crs):
+    res = runner.invoke(app, ["synth", str(tmp_path / "c"), "--n", "1", "--size", "128", "--geotiff", "--crs", crs, "-q"])
+    assert res.exit_code == 2 and "not a projected or geographic CRS" in res.output, res.output
+    assert not (tmp_path / "c").exists()

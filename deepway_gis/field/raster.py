@@ -248,6 +248,10 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
             what = "has no georeference" if transform.is_identity else "has no CRS"
             raise _fail(path, f"{what}; deepway needs a GeoTIFF with a CRS and a geotransform "
                         "(assign one, e.g. gdal_edit.py -a_srs EPSG:32632 -a_ullr ...)")
+        if (why := horizontal_crs_problem(crs)) is not None:
+            article = "an" if why[0] in "aeiou" else "a"
+            raise _fail(path, f"has {article} {why}; deepway needs a projected or geographic CRS of the ground "
+                        "(assign the right one, e.g. gdal_edit.py -a_srs EPSG:32632)")
         if transform.is_identity or not math.isfinite(transform.determinant) or abs(transform.determinant) < 1e-30:
             raise _fail(path, f"has a degenerate geotransform {tuple(transform)[:6]} (zero pixel "
                         "size or no geotransform); deepway needs a valid one")
@@ -724,6 +728,24 @@ def sample_shape(info: FieldInfo, max_side: int | None = None) -> tuple[int, int
     if f <= 1:
         return info.height, info.width
     return max(1, round(info.height / f)), max(1, round(info.width / f))
+
+
+def horizontal_crs_problem(crs) -> str | None:
+    """None for a CRS that places pixels on the ground (projected or geographic, alone or in
+    a compound CRS), else what it is ("geocentric CRS (EPSG:4978)"): a geocentric raster's X
+    and Y were read as map coordinates and described in nonsense, a vertical one could not
+    be read back (a QA review)."""
+    from pyproj import CRS
+
+    try:
+        c = CRS.from_user_input(crs)
+    except Exception:  # noqa: BLE001 (left to the conversion to lon/lat, which says why)
+        return None
+    if c.is_projected or c.is_geographic:
+        return None
+    label = f" (EPSG:{c.to_epsg()})" if c.to_epsg() else f" ({c.name})"
+    kind = "geocentric CRS" if c.is_geocentric else "vertical CRS" if c.is_vertical else c.type_name[:1].lower() + c.type_name[1:]
+    return kind + label
 
 
 def _value_rule(info: FieldInfo) -> tuple[str, str, str]:

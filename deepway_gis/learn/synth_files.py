@@ -112,9 +112,12 @@ def _parse_crs(crs: str, crs_class):
     from ..errors import InputError
 
     try:
-        return crs_class.from_user_input(crs)
+        parsed = crs_class.from_user_input(crs)
     except CRSError:
         raise InputError(f"unknown CRS {crs!r} (give e.g. EPSG:32632)") from None
+    if not (parsed.is_projected or parsed.is_geographic):  # (EPSG:4978 wrote X, Y as map coordinates)
+        raise InputError(f"--crs {crs} is a {parsed.type_name}, not a projected or geographic CRS (give e.g. EPSG:32632)")
+    return parsed
 
 
 @dataclass(frozen=True)

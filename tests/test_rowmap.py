@@ -263,3 +263,24 @@ def test_nearest_on_polylines_matches_one_line_at_a_time(monkeypatch):
         monkeypatch.setattr(geometry, "NEAREST_CHUNK", chunk)
         assert np.array_equal(nearest_on_polylines(pts, owner, polys), want)
     assert nearest_on_polylines(np.zeros((0, 2)), np.zeros(0, int), polys).shape == (0, 2)
+
+
+@pytest.mark.parametrize("width, phase", [(400, 0), (400, 1), (401, 0), (401, 1)])
+def test_rows_one_px_wide_make_one_block_at_any_phase(width, phase):
+    """``geometry.field_region`` works at half resolution: an area average rounded to 0/1
+    lost rows 1 px wide where the image's odd size or the rows' phase left them a quarter of
+    a pixel or less, and each row became a block of its own (``deepway info``: 20 blocks of
+    0.00 ha; a QA review). Any row pixel now keeps its half-resolution pixel."""
+    import cv2
+
+    from deepway_gis.rows.geometry import field_region
+    from deepway_gis.rows.rowmap import map_rows
+
+    mask = np.zeros((400, width), bool)
+    for i in range(20):
+        mask[100:300, phase + 10 + 12 * i] = True
+    region = field_region(mask, 12.0)
+    assert cv2.connectedComponents(region.astype(np.uint8))[0] - 1 == 1
+    assert region[110:290, phase + 10 : phase + 10 + 12 * 19].all()  # the lanes filled
+    _, _, _, rows, _, blocks, _ = map_rows(mask)
+    assert len(rows) == 20 and {r.block for r in rows} == {1}

@@ -255,12 +255,17 @@ def field_region(rows: np.ndarray, spacing: float) -> np.ndarray:
     """The field: the rows closed with a disc two row spacings wide, which fills the lanes and
     shuts their ends along the line of the row tips. Computed at half resolution (the
     closing's cost grows with area times disc size; half a pixel at the tips is of no
-    consequence)."""
+    consequence). A half-resolution pixel is a row where any of its 2 x 2 pixels is (a
+    maximum: an area average rounded to 0/1 lost rows 1 px wide wherever the image's odd
+    size or the rows' phase left them a quarter or less of a pixel, and each row became a
+    block of its own; a QA review)."""
     h, w = rows.shape
-    small = cv2.resize(rows.astype(np.uint8), ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA) > 0
+    even = np.zeros((h + h % 2, w + w % 2), np.uint8)
+    even[:h, :w] = rows
+    small = even.reshape(even.shape[0] // 2, 2, even.shape[1] // 2, 2).max(axis=(1, 3)) > 0
     size = int(spacing) | 1
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
     pad = size
     padded = cv2.copyMakeBorder(small.astype(np.uint8), pad, pad, pad, pad, cv2.BORDER_CONSTANT, 0)
     closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disk)[pad:-pad, pad:-pad]
-    return cv2.resize(closed, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) | rows
+    return closed.astype(bool).repeat(2, axis=0).repeat(2, axis=1)[:h, :w] | rows

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Verbose, run
+from .common import Verbose, run, warn
 
 app = typer.Typer(help=__doc__, no_args_is_help=True)
 
@@ -35,6 +35,10 @@ def install(
 
     done = run(lambda: do_install(profile, qgis_dir, str(executable) if executable else None),
                verbose)
+    if done.new_settings_dir:
+        warn(f"{qgis_dir} held no QGIS profiles (QGIS was never started with it as its settings folder, or the "
+             "name is mistyped): the plugin was installed there all the same; QGIS finds it only if that is "
+             "its settings folder (Settings > User Profiles > Open Active Profile Folder shows it)")
     typer.echo(f"installed the DeepWay plugin in {done.plugin_dir}")
     typer.echo(f"it runs {done.executable}; enabled in {done.ini}")
 

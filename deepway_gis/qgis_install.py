@@ -43,6 +43,7 @@ class PluginInstall:
     plugin_dir: Path
     ini: Path
     executable: str
+    new_settings_dir: bool = False  # a --qgis-dir that held no profiles: created
 
 
 def default_qgis_dir() -> Path:
@@ -118,6 +119,22 @@ def _remove(path: Path) -> None:
         shutil.rmtree(path)
 
 
+def _check_is_deepway(executable: str) -> None:
+    """InputError unless ``executable --version`` says "deepway ..." (any executable was
+    recorded, /bin/true included, and the plugin then failed in QGIS; a QA review)."""
+    import subprocess
+
+    try:
+        out = subprocess.run([executable, "--version"], capture_output=True, text=True, timeout=60,
+                             stdin=subprocess.DEVNULL)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise InputError(f"{executable} --version failed ({exc}); pass the deepway command as --executable") from None
+    if out.returncode != 0 or not out.stdout.strip().startswith("deepway "):
+        said = (out.stdout.strip() or out.stderr.strip() or "nothing").splitlines()[0][:80]
+        raise InputError(f"{executable} is not a deepway command (its --version said {said!r}); "
+                         "pass the deepway command as --executable")
+
+
 def install(profile: str = DEFAULT_PROFILE, qgis_dir: Path | str | None = None,
             executable: str | None = None) -> PluginInstall:
     """Copy the plugin into the profile (replacing an older copy), record the deepway command
@@ -125,6 +142,11 @@ def install(profile: str = DEFAULT_PROFILE, qgis_dir: Path | str | None = None,
     QGIS has not been started yet (QGIS then uses it)."""
     plugin_dir, ini = _locations(profile, qgis_dir)
     prof = profile_dir(profile, qgis_dir)
+    if qgis_dir is not None and Path(qgis_dir).exists() and not Path(qgis_dir).is_dir():
+        raise InputError(f"--qgis-dir {qgis_dir} is not a folder (QGIS's settings folder, e.g. {default_qgis_dir()})")
+    # a settings folder with no profiles yet: QGIS was never started there, or it is mistyped
+    # (it was created and "installed" into without a word; a QA review): the CLI warns
+    new_dir = qgis_dir is not None and not (Path(qgis_dir) / "profiles").is_dir()
     if profile != DEFAULT_PROFILE and not prof.is_dir():
         known = sorted(p.name for p in prof.parent.glob("*") if p.is_dir())
         raise InputError(f"no QGIS profile {profile!r} in {prof.parent} "
@@ -132,6 +154,7 @@ def install(profile: str = DEFAULT_PROFILE, qgis_dir: Path | str | None = None,
     executable = str(Path(executable).absolute()) if executable else current_executable()
     if not (os.path.isfile(executable) and os.access(executable, os.X_OK)):
         raise InputError(f"deepway executable {executable} does not exist or is not executable")
+    _check_is_deepway(executable)
     plugins = plugin_dir.parent
     try:
         plugins.mkdir(parents=True, exist_ok=True)
@@ -148,7 +171,7 @@ def install(profile: str = DEFAULT_PROFILE, qgis_dir: Path | str | None = None,
         _edit_ini(ini, True)
     except OSError as exc:
         raise OutputError(f"cannot install the QGIS plugin into {plugins}: {exc}") from None
-    return PluginInstall(plugin_dir, ini, executable)
+    return PluginInstall(plugin_dir, ini, executable, new_dir)
 
 
 def uninstall(profile: str = DEFAULT_PROFILE, qgis_dir: Path | str | None = None) -> PluginInstall | None:

@@ -103,7 +103,21 @@ def test_install_refuses_bad_profile_and_executable(tmp_path):
     assert missing.exit_code == 2 and "does not exist" in missing.output
     unknown = cli.invoke(app, ["qgis", "install", "--profile", "wrok", "--qgis-dir", str(tmp_path)])
     assert unknown.exit_code == 2 and "no QGIS profile 'wrok'" in unknown.output
+    # any executable was recorded, /bin/true included, and the plugin failed in QGIS (a QA review)
+    other = _script(tmp_path / "other", "print('something else 1.0')")
+    wrong = cli.invoke(app, ["qgis", "install", "--qgis-dir", str(tmp_path), "--executable", other])
+    assert wrong.exit_code == 2 and "is not a deepway command" in wrong.output, wrong.output
     assert not (tmp_path / "profiles").exists()
+
+
+def test_install_into_a_settings_folder_without_profiles_warns(tmp_path):
+    """A mistyped --qgis-dir was created and installed into without a word (a QA review)."""
+    cli = CliRunner()
+    done = cli.invoke(app, ["qgis", "install", "--qgis-dir", str(tmp_path / "QGIS4"), "--executable", DEEPWAY])
+    assert done.exit_code == 0, done.output
+    assert "held no QGIS profiles" in done.output and (tmp_path / "QGIS4" / "profiles" / "default").is_dir()
+    again = cli.invoke(app, ["qgis", "install", "--qgis-dir", str(tmp_path / "QGIS4"), "--executable", DEEPWAY])
+    assert again.exit_code == 0 and "held no QGIS profiles" not in again.output
 
 
 def test_ini_edits():
@@ -381,6 +395,9 @@ def _fake_deepway(path: Path, error: str = "", lines: bool = False) -> str:
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from test_styles import write_sample_layers
         args = sys.argv[1:]
+        if args == ["--version"]:  # what deepway qgis install asks of the command it records
+            print("deepway 0.0-fake")
+            sys.exit(0)
         Path({str(path)!r} + ".args.json").write_text(json.dumps(args))
         import time
         from rich.progress import Progress

@@ -82,9 +82,20 @@ def _stored_styles(gpkg):
     feature tables it holds (a table without a style maps to None)."""
     import sqlite3
 
-    with sqlite3.connect(gpkg) as con:
-        tables = [r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE data_type = 'features'")]
-        styles = dict(con.execute("SELECT f_table_name, styleQML FROM layer_styles WHERE useAsDefault"))
+    # (sqlite3.connect creates an empty file where there is none: a command that wrote no
+    # GeoPackage, not a deepway, or an old one, ended in a traceback; a QA review)
+    if not Path(gpkg).is_file() or Path(gpkg).stat().st_size == 0:
+        raise QgsProcessingException(f"deepway wrote no GeoPackage at {gpkg}: is the deepway executable in the "
+                                     "Processing options (Providers > DeepWay) a deepway?")
+    try:
+        with sqlite3.connect(f"file:{gpkg}?mode=ro", uri=True) as con:
+            tables = [r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE data_type = 'features'")]
+            try:
+                styles = dict(con.execute("SELECT f_table_name, styleQML FROM layer_styles WHERE useAsDefault"))
+            except sqlite3.OperationalError:  # no styles stored: QGIS styles it by default
+                styles = {}
+    except sqlite3.Error as exc:
+        raise QgsProcessingException(f"{gpkg} is not a GeoPackage deepway wrote ({exc})") from None
     return {t: styles.get(t) for t in tables}
 
 

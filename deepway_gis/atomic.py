@@ -128,6 +128,15 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
                 shutil.rmtree(tmpdir, ignore_errors=True)
 
 
+def temporary_folder(parent: Path | str, name: str) -> Path:
+    """A new hidden folder in ``parent`` named after ``name``, this host and this process, so
+    that the next run removes it when this one is killed before it removes it itself
+    (``remove_stale_temporaries``, run here first): ``deepway synth`` builds its dataset in one
+    (a SIGKILL left its folder behind for good; a QA review)."""
+    remove_stale_temporaries(parent)
+    return Path(tempfile.mkdtemp(prefix=f".{name}.{_HOST}-{os.getpid()}.", suffix=".tmp", dir=parent))
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

@@ -188,6 +188,8 @@ def write_dataset(
     if options.geotiff:
         _parse_crs(options.crs, __import__("pyproj").CRS)
     out = Path(os.path.abspath(out_dir))  # "." has a name and a parent (it was an internal error)
+    if out.is_symlink() and not out.exists():
+        raise OutputError(f"{out} is a symbolic link to {os.readlink(out)}, which does not exist")
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out} exists and is not a folder")
     existing = out.is_dir()
@@ -201,10 +203,10 @@ def write_dataset(
     # dataset and half another (--overwrite used to write in place: interrupted, it left new
     # images beside the old labels; a QA review).
     try:
-        import tempfile
+        from ..atomic import temporary_folder
 
         out.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.deepway-synth-", dir=out.parent))
+        work = temporary_folder(out.parent, out.name)
         if options.preview:
             (work / "preview").mkdir(exist_ok=True)
     except OSError as exc:  # a read-only or full folder: the user's environment (was exit 3)

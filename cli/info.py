@@ -109,8 +109,30 @@ def _describe(path: Path, invert: bool, threshold: float | None = None, rows_val
         "row_spacing_mean_m": stats.spacing_mean_m,
         "row_spacing_std_m": stats.spacing_std_m,
         "block_areas_m2": stats.block_areas_m2,
-        "warnings": occ.warnings + ([info.values_note] if info.values_note else []),
+        "warnings": occ.warnings + ([info.values_note] if info.values_note else []) + _warnings(info, rs),
     }
+
+
+def _warnings(info, rs) -> list[str]:
+    """What ``deepway plan`` warns of the raster itself, said by ``info`` too (a QA review:
+    a sheared, a too coarse and an antimeridian raster were described without a word)."""
+    import numpy as np
+
+    from deepway_gis import georef
+    from deepway_gis.pipeline import shear_warning
+    from deepway_gis.rows import spacing as scale
+    from deepway_gis.rows.scale import coarse_warning
+
+    out = [w for w in (shear_warning(info), coarse_warning(rs.spacing_px, scale.row_spacing_m(info, rs))) if w]
+    edge = np.array([[0, 0], [info.width, 0], [info.width, info.height], [0, info.height], [0, 0]], float)
+    ll = georef.wrap_lon(georef.src_to_lonlat(edge, info.transform, info.crs))
+    if georef.crosses_antimeridian(ll):
+        out.append("the field crosses the antimeridian (180 deg longitude): its plan's lines in the WGS84 outputs "
+                   "jump between +180 and -180")
+    return [f"{info.name}: {w}" for w in out]
+
+
+MAX_BLOCKS_SHOWN = 12  # block areas listed in the text
 
 
 def _print(d: dict) -> None:
@@ -142,12 +164,28 @@ def _print(d: dict) -> None:
     ]
     spread = ("" if d["row_spacing_mean_m"] is None else
               f"; centre to centre {d['row_spacing_mean_m']:.2f} m +- {d['row_spacing_std_m']:.2f} (mean, sd)")
-    blocks = ", ".join(f"{i}: {_area(a)}" for i, a in enumerate(d["block_areas_m2"], start=1))
+    areas = d["block_areas_m2"]
+    blocks = ", ".join(f"{i}: {_area(a)}" for i, a in enumerate(areas[:MAX_BLOCKS_SHOWN], start=1))
+    if len(areas) > MAX_BLOCKS_SHOWN:  # (a noisy mask printed 17,418 of them on one line; --json has all)
+        blocks += f", and {len(areas) - MAX_BLOCKS_SHOWN} more (--json lists them all)"
     lines += [
         f"  rows        {d['rows']} rows, {d['row_length_m']:.0f} m in all{spread}",
         f"  blocks      {len(d['block_areas_m2'])}" + (f" ({blocks})" if blocks else ""),
     ]
     typer.echo("\n".join(lines))
+
+
+def _json_safe(value):
+    """``value`` with every non-finite float as a string ("nan", "inf", "-inf")."""
+    import math
+
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def _describe_named(path: Path, errors: list, *args) -> dict:
@@ -193,8 +231,8 @@ def info(
             _print(d)
         for w in d["warnings"]:
             warn(w)
-    if as_json:
-        typer.echo(json.dumps(results, indent=2))
+    if as_json:  # (NaN, a float raster's nodata, is no JSON: written "nan" as gdalinfo -json does)
+        typer.echo(json.dumps(_json_safe(results), indent=2, allow_nan=False))
     if failed:
         n_bad = sum("error" in r for r in results)
         if len(fields) > 1:

@@ -124,3 +124,21 @@ def test_a_raster_in_a_crs_not_of_the_ground_is_refused(tmp_path, crs, kind):
     assert res.exit_code == 2
     assert res.stderr.strip() == (f"deepway: error: {path}: has a {kind}; deepway needs a projected or geographic "
                                   "CRS of the ground (assign the right one, e.g. gdal_edit.py -a_srs EPSG:32632)")
+
+
+def test_info_warns_of_what_plan_warns_and_writes_valid_json(tmp_path):
+    """A sheared and a too coarse raster were described without the warnings deepway plan
+    gives, and a float raster's NaN nodata made --json invalid JSON (a QA review)."""
+    from rasterio.transform import Affine
+
+    sheared = write_tif(tmp_path / "shear.tif", rows(200, 240, spacing=11),
+                        transform=Affine(0.25, 0.09, 500_000.0, 0.0, -0.25, 5_000_000.0))
+    res = invoke(sheared)
+    assert res.exit_code == 0 and "pixel axes are" in res.stderr and "deg apart on the ground" in res.stderr
+    coarse = write_tif(tmp_path / "coarse.tif", rows(200, 240, spacing=4, width=1))
+    res = invoke(coarse)
+    assert res.exit_code == 0 and "too coarse to tell rows from lanes" in res.stderr, res.output
+    m = rows(200, 240, spacing=11).astype(np.float32)
+    m[:, :10] = np.nan
+    res = invoke(write_tif(tmp_path / "nan.tif", m, nodata=float("nan")), "--json")
+    assert res.exit_code == 0 and json.loads(res.stdout)[0]["nodata"] == "nan"

@@ -152,6 +152,16 @@ def scale_rule(spacing_px: float, detector, config: Config = DEFAULT) -> float:
 COARSE_SPACING_PX = 5.0
 
 
+def coarse_warning(spacing_px: float, spacing_m: float) -> str | None:
+    """A warning for rows fewer than COARSE_SPACING_PX raster px apart (``deepway plan`` and
+    ``deepway info``), else None."""
+    if spacing_px >= COARSE_SPACING_PX:
+        return None
+    return (f"rows only {spacing_px:.1f} px apart in the raster ({spacing_m:.2f} m at {spacing_m / spacing_px:.2f} "
+            f"m/px): too coarse to tell rows from lanes reliably, the plan may hold lanes that are not there; "
+            f"a raster of {spacing_m / COARSE_SPACING_PX:.2f} m/px or finer resolves them")
+
+
 def choose_scale(info: FieldInfo, detector, config: Config,
                  estimated: RowSpacing | None = None,
                  shape: tuple[int, int] | None = None) -> tuple[RowSpacing, float, float, list[str]]:
@@ -170,11 +180,8 @@ def choose_scale(info: FieldInfo, detector, config: Config,
         notes.append(f"{WARNING}{info.name}: rows {spacing_m:.2f} m apart, outside the {lo_m:g}-{hi_m:g} m of "
                      "vineyards and orchards: " + ("is --row-spacing right?" if config.row_spacing_m is not None
                                                    else "is the georeference right? (--row-spacing M sets it)"))
-    if spacing.spacing_px < COARSE_SPACING_PX:
-        notes.append(f"{WARNING}{info.name}: rows only {spacing.spacing_px:.1f} px apart in the raster "
-                     f"({spacing_m:.2f} m at {spacing_m / spacing.spacing_px:.2f} m/px): too coarse to tell rows "
-                     f"from lanes reliably, the plan may hold lanes that are not there; a raster of "
-                     f"{spacing_m / COARSE_SPACING_PX:.2f} m/px or finer resolves them")
+    if (coarse := coarse_warning(spacing.spacing_px, spacing_m)) is not None:
+        notes.append(f"{WARNING}{info.name}: {coarse}")
     target_px = target_spacing_px(detector, config)
     factor = scale_rule(spacing.spacing_px, detector, config)
     _refuse_resampling(info, spacing.spacing_px, target_px, finer="is --row-spacing right, or is this a mask of rows?",

@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Overwrite, Verbose, run
+from .common import Overwrite, Verbose, run, warn
 
 
 def export(
@@ -94,11 +94,11 @@ def export(
         for m in done:
             typer.echo(f"{m.field_id}: {m.points_in} -> {m.points_out} points: {', '.join(str(p) for p in m.files)}")
         if simplify > 0:
-            typer.echo(f"warning: simplified to {simplify:g} m: the missions may pass up to {simplify:g} m closer "
-                       "to the rows than the planned path's clearance", err=True)
+            warn(f"simplified to {simplify:g} m: the missions may pass up to {simplify:g} m closer "
+                 "to the rows than the planned path's clearance")
             unknown = [m.field_id for m in done if not m.lane_ends_known]
             if unknown:  # (a GeoJSON path holds no waypoints: lane ends were simplified away unannounced)
-                typer.echo(f"warning: {path_file} holds no waypoints for {', '.join(unknown)}: lane ends may have "
-                           "been simplified away (give --waypoints FILE from deepway plan)", err=True)
+                warn(f"{path_file} holds no waypoints for {', '.join(unknown)}: lane ends may have "
+                     "been simplified away (give --waypoints FILE from deepway plan)")
 
     run(body, verbose)

@@ -141,7 +141,7 @@ def _print(d: dict) -> None:
     epsg = f" (EPSG:{d['epsg']})" if d["epsg"] else ""
     lines = [
         f"{d['file']}",
-        f"  size        {d['width']} x {d['height']} px, {d['bands']} band, {d['dtype']}",
+        f"  size        {d['width']} x {d['height']} px, {d['bands']} band{'s' if d['bands'] != 1 else ''}, {d['dtype']}",
         f"  crs         {d['crs']}{epsg}",
         (
             f"  resolution  {d['gsd_x_m']:.4g} x {d['gsd_y_m']:.4g} m/px (x, y) at "
@@ -169,7 +169,7 @@ def _print(d: dict) -> None:
     if len(areas) > MAX_BLOCKS_SHOWN:  # (a noisy mask printed 17,418 of them on one line; --json has all)
         blocks += f", and {len(areas) - MAX_BLOCKS_SHOWN} more (--json lists them all)"
     lines += [
-        f"  rows        {d['rows']} rows, {d['row_length_m']:.0f} m in all{spread}",
+        f"  rows        {d['rows']} row{'s' if d['rows'] != 1 else ''}, {d['row_length_m']:.0f} m in all{spread}",
         f"  blocks      {len(d['block_areas_m2'])}" + (f" ({blocks})" if blocks else ""),
     ]
     typer.echo("\n".join(lines))

@@ -33,8 +33,8 @@ def synth(
         float, typer.Option("--row-cut-rate", help="Share of row ends cut 0.7-2.7 spacings short (single short rows).")
     ] = 0.04,
     gap_rate: Annotated[
-        float, typer.Option("--gap-rate", help="Gaps of 0.4-1.6 row spacings (missing plants) per spacing of row "
-                            "length, e.g. 0.03; not row ends.")
+        float, typer.Option("--gap-rate", help="Gaps of 0.4-1.4 row spacings (missing plants) per spacing of row "
+                            "length, e.g. 0.03 (at most 1); not row ends.")
     ] = 0.0,
     shapes: Annotated[
         bool, typer.Option("--shapes", help="Rows shaped as real vineyards': L bends, S curves, fans, wavy field "

@@ -271,7 +271,7 @@ def _move_into_place(work, out, existing: bool, n: int, options) -> None:
         _remove_stale(out, n, options.geotiff, options.preview)
 
 
-MAX_GAP_RATE = 1.0  # gaps per row spacing of row: at 1, most of a row is gaps (0.4-1.6 spacings each)
+MAX_GAP_RATE = 1.0  # gaps per row spacing of row: at 1, most of a row is gaps (0.4-1.4 spacings each)
 
 
 def _ignore_sigint() -> None:

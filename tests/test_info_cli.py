@@ -142,3 +142,21 @@ def test_info_warns_of_what_plan_warns_and_writes_valid_json(tmp_path):
     m[:, :10] = np.nan
     res = invoke(write_tif(tmp_path / "nan.tif", m, nodata=float("nan")), "--json")
     assert res.exit_code == 0 and json.loads(res.stdout)[0]["nodata"] == "nan"
+
+
+def test_a_vrt_whose_source_is_gone_names_it(tmp_path):
+    """It said only "cannot be read (truncated or corrupt?): Read failed. See previous
+    exception for details" (a QA review)."""
+    src = write_tif(tmp_path / "src.tif", rows(200, 240, spacing=11))
+    vrt = tmp_path / "field.vrt"
+    vrt.write_text(f"""<VRTDataset rasterXSize="240" rasterYSize="200">
+  <SRS>EPSG:32632</SRS><GeoTransform>500000, 0.25, 0, 5000000, 0, -0.25</GeoTransform>
+  <VRTRasterBand dataType="Byte" band="1"><SimpleSource>
+    <SourceFilename relativeToVRT="1">src.tif</SourceFilename><SourceBand>1</SourceBand>
+  </SimpleSource></VRTRasterBand>
+</VRTDataset>""")
+    assert invoke(vrt).exit_code == 0
+    src.unlink()
+    res = invoke(vrt)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"deepway: error: {vrt}: reads 1 source file that does not exist: {src}"

@@ -258,6 +258,11 @@ def open_field(path, invert: bool = False, threshold: float | None = None,
         try:
             ds.read(1, window=Window(width - 1, height - 1, 1, 1))
         except RasterioError as exc:
+            missing = [f for f in list(ds.files)[1:] if not f.startswith("/vsi") and not Path(f).exists()]
+            if missing:  # (a VRT whose source is gone said only "See previous exception"; a QA review)
+                raise _fail(path, f"reads {len(missing)} source file{'s' if len(missing) > 1 else ''} that "
+                            f"{'do' if len(missing) > 1 else 'does'} not exist: {', '.join(missing[:3])}"
+                            + (" ..." if len(missing) > 3 else "")) from None
             raise _fail(path, f"cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
         nodata = ds.nodata
         dtype = ds.dtypes[0]

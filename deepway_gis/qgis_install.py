@@ -98,6 +98,12 @@ def set_ini_value(ini_text: str, section: str, key: str, value: str | None) -> s
             out += ([""] if out and out[-1].strip() else []) + [header, f"{key}={value}"]
         else:
             out.insert(at + 1, f"{key}={value}")
+    elif at is not None:  # a section left with no key is removed (uninstall left "[PythonPlugins]" alone)
+        end = next((i for i in range(at + 1, len(out)) if out[i].strip().startswith("[")), len(out))
+        if not any(line.strip() for line in out[at + 1 : end]):
+            del out[at:end]
+            while out and not out[-1].strip():
+                out.pop()
     return "\n".join(out) + "\n" if out else ""
 
 
@@ -178,6 +184,10 @@ def uninstall(profile: str = DEFAULT_PROFILE, qgis_dir: Path | str | None = None
     """Remove the plugin folder and its ``[PythonPlugins]`` entry; None if it was not installed."""
     plugin_dir, ini = _locations(profile, qgis_dir)
     if not (plugin_dir.exists() or plugin_dir.is_symlink()):
+        try:  # (its folder removed by hand: the profile still said deepway=true)
+            _edit_ini(ini, None)
+        except OSError:
+            pass
         return None
     try:
         _remove(plugin_dir)

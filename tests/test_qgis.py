@@ -82,16 +82,20 @@ def test_install_and_uninstall(tmp_path):
     assert not (plugin / "__pycache__").exists()
     assert json.loads((plugin / "config.json").read_text()) == {"executable": DEEPWAY}
     assert runner.installed_executable(plugin) == DEEPWAY
-    assert ini.read_text() == ("[General]\nlocale=it\n\n[PythonPlugins]\ndeepway=true\n"
-                               "processing=true\n\n[Processing]\n")  # the recorded command wins
+    # the recorded command wins (the [Processing] section left empty is removed)
+    assert ini.read_text() == "[General]\nlocale=it\n\n[PythonPlugins]\ndeepway=true\nprocessing=true\n"
     assert sorted(p.name for p in plugin.parent.iterdir()) == ["deepway"]  # no staging left
 
     done = cli.invoke(app, ["qgis", "uninstall", "--profile", "work", "--qgis-dir", str(qgis_dir)])
     assert done.exit_code == 0 and "removed" in done.output
     assert not plugin.exists()
-    assert ini.read_text() == "[General]\nlocale=it\n\n[PythonPlugins]\nprocessing=true\n\n[Processing]\n"
+    assert ini.read_text() == "[General]\nlocale=it\n\n[PythonPlugins]\nprocessing=true\n"
     done = cli.invoke(app, ["qgis", "uninstall", "--profile", "work", "--qgis-dir", str(qgis_dir)])
     assert done.exit_code == 0 and "not installed" in done.output
+    # the plugin folder removed by hand: uninstall still drops its key, and an empty section
+    ini.write_text("[General]\nlocale=it\n\n[PythonPlugins]\ndeepway=true\n")
+    done = cli.invoke(app, ["qgis", "uninstall", "--profile", "work", "--qgis-dir", str(qgis_dir)])
+    assert done.exit_code == 0 and ini.read_text() == "[General]\nlocale=it\n"
 
 
 def test_install_refuses_bad_profile_and_executable(tmp_path):

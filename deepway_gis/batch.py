@@ -324,6 +324,20 @@ class _Pool:
         kill_all()
         for proc in procs.values():
             proc.join(5)
+        # the pool's manager thread, once its workers are dead, closes its wake-up pipe; the
+        # interpreter's exit hook then wrote to it ("Exception ignored ... OSError: [Errno 9]
+        # Bad file descriptor", a traceback after "interrupted", once in a full test run):
+        # a manager thread that has ended is taken off that hook's list
+        manager = getattr(self.pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(5)
+            if not manager.is_alive():
+                try:
+                    from concurrent.futures import process as futures_process
+
+                    futures_process._threads_wakeups.pop(manager, None)
+                except (ImportError, AttributeError):
+                    pass
 
 
 class _Dask:

@@ -327,3 +327,39 @@ def test_every_point_keeping_the_clearance_exactly_lies_in_the_maybe_sub_cells()
         assert turns.drivable_flags(pts[keeps], maybe).all(), case
         checked += int(keeps.sum())
     assert checked > 10_000
+
+
+def test_fits_radius_is_the_exact_fillet_rule():
+    """A corner turning by d takes R tan(d / 2) of each leg; a leg holds what its two corners
+    take (``coverage.fits_radius``, with RADIUS_SLACK)."""
+    square = np.array([[0, 0], [10, 0], [10, 10]], float)  # one 90 deg corner: 4 px of each leg at R 4
+    assert coverage.fits_radius(square, 4.0 / coverage.RADIUS_SLACK)
+    assert coverage.fits_radius(square, 10.0) and not coverage.fits_radius(square, 11.0)
+    zig = np.array([[0, 0], [1, 0.3], [2, 0], [3, 0.3], [4, 0]], float)  # 33 deg every px
+    assert coverage.fits_radius(zig, 0.5) and not coverage.fits_radius(zig, 3.0)
+    assert not coverage.fits_radius(np.array([[0, 0], [5, 0], [0, 0.01]], float), 0.1)  # a reversal
+    assert coverage.fits_radius(np.array([[0, 0], [5, 0]], float), 100.0)
+
+
+def test_a_zig_zag_lane_line_is_smoothed_to_the_radius_or_left_out():
+    """The middle of a narrow lane's sub-cells, in the fewest chords, zig-zagged by 28-44 deg
+    every 0.25-1.2 m, and a car of R = 3 m could not follow it (an independent audit): a
+    lane line whose corners do not fit arcs of R is smoothed until they do, in the drivable
+    area; where no smoothing stays in it the lane gets no line."""
+    mask = np.zeros((60, 200), bool)
+    mask[5, :] = mask[55, :] = True  # rows far away: the whole band between them is drivable
+    free = turns.drivable(mask, 2.0)
+    planner = coverage.CoveragePlanner(free, 12.0, 12.0, False, 4.0, 1.2)
+    x = np.arange(20.0, 181.0, 4.0)
+    zig = np.column_stack([x, 30.0 + 1.5 * (np.arange(len(x)) % 2)])
+    assert not coverage.fits_radius(zig, 12.0)
+    line = planner._within_radius(zig)
+    assert line is not None and coverage.fits_radius(line, 12.0)
+    assert np.abs(line[:, 1] - 30.75).max() < 1.0  # still along the lane
+    tight = np.ones_like(mask)  # drivable only on the zig-zag itself
+    for p, q in zip(zig[:-1], zig[1:]):
+        for t in np.linspace(0, 1, 20):
+            r, c = np.floor(p + t * (q - p))[::-1].astype(int)
+            tight[r, c] = False
+    planner = coverage.CoveragePlanner(turns.drivable(tight, 0.0), 12.0, 12.0, False, 4.0, 1.2)
+    assert planner._within_radius(zig) is None

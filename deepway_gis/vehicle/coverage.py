@@ -42,6 +42,11 @@ from .lookup import chords_free, polyline_free, section_flags
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
 SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and turns
+# a lane line's corners may need this much more of their legs than exact arcs of R take (a
+# line resampled every px and smoothed: its discrete corners over-state the curvature a bit)
+RADIUS_SLACK = 1.05
+RADIUS_SMOOTH = (0.25, 0.5, 1.0, 2.0)  # a lane line too sharp for R: Gaussian sigmas tried, in R
+RADIUS_EXACT_TOLERANCE_PX = 0.25  # ... its chords, where they are kept exactly at the clearance
 STRAIGHT_BATCH = 16  # shifted straight lines checked at once
 STRAIGHT_PRECHECK = 8  # shifted straight lines are first checked every this many samples
 # a pivot turn searched on sub-cells (when the px cells drivable all over hold no path):
@@ -150,6 +155,24 @@ def _straight_fit(xy: np.ndarray) -> np.ndarray:
     _, _, vt = np.linalg.svd(mid - c, full_matrices=False)
     u = vt[0]
     return c + np.outer([(xy[0] - c) @ u, (xy[-1] - c) @ u], u)
+
+
+def fits_radius(line: np.ndarray, radius: float) -> bool:
+    """Whether a car of turning radius ``radius`` (px) can drive the polyline (K, 2) as
+    straight legs joined by arcs of that radius tangent to both legs at each corner: a
+    corner turning by d needs R tan(d / 2) of each of its legs, and a leg must hold what its
+    two corners need (RADIUS_SLACK of it). A corner of 170 deg or more (a reversal) never fits."""
+    v = np.diff(np.asarray(line, float).reshape(-1, 2), axis=0)
+    length = np.hypot(v[:, 0], v[:, 1])
+    v, length = v[length > 1e-9], length[length > 1e-9]
+    if len(length) < 2:
+        return True
+    heading = np.arctan2(v[:, 1], v[:, 0])
+    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    if np.any(turn >= np.radians(170.0)):
+        return False
+    need = radius * np.tan(turn / 2)
+    return bool(np.all(np.concatenate([[0.0], need]) + np.concatenate([need, [0.0]]) <= RADIUS_SLACK * length + 1e-6))
 
 
 def _dense(xy: np.ndarray) -> np.ndarray:
@@ -291,6 +314,7 @@ class CoveragePlanner:
         self.grid = Grid(~free.coarse(), 0.0, centre_cost, self.spacing)
         self._grid_args = (centre_cost, self.spacing)
         self._strict = None
+        self.lane_reason = "no centre line keeps the clearance"  # (``lane_line``)
         # the turns planned, by their two poses: the lane sequence asks for the same turn again
         # after each backtrack and in its second pass (img113 of satellite_curved_dev: 555
         # turns asked, 279 different, 2.8 of its 10.6 s in the repeats); a turn depends on the
@@ -329,7 +353,43 @@ class CoveragePlanner:
     def lane_line(self, p, q, lanes, label: int) -> np.ndarray | None:
         """A drivable centre line (K, 2) px from lane end p to lane end q, or None; None too
         for a line that runs mostly along other lanes' corridors (``plan.astar.in_other_lane``:
-        the lane is closed and the line drives a neighbour, not the lane)."""
+        the lane is closed and the line drives a neighbour, not the lane). For a vehicle
+        of turning radius R > 0 the line's corners also fit arcs of R (``fits_radius``),
+        else it is smoothed until they do (``_within_radius``); ``lane_reason`` says why a
+        lane got no line."""
+        self.lane_reason = "no centre line keeps the clearance"
+        line = self._lane_line_any(p, q, lanes, label)
+        if line is not None and self.radius > 0 and not fits_radius(line, self.radius):
+            # (the middle of a lane's drivable sub-cells, in the fewest chords, zig-zagged by
+            # 28-44 deg every 0.25-1.2 m where a lane narrows: no car of R = 3 m follows that;
+            # an independent simulator's audit)
+            line = self._within_radius(line)
+            if line is None:
+                self.lane_reason = "no centre line within the turning radius keeps the clearance"
+        return line
+
+    def _within_radius(self, line: np.ndarray) -> np.ndarray | None:
+        """``line`` smoothed (Gaussian along it, sigma R/4 to 2R) until its corners fit arcs
+        of R and it stays in the drivable area of curves (simplified to the tolerance later),
+        or None."""
+        from .simplify import simplify_indices
+
+        dense = _arc_resample(line, 1.0)
+        smoothed = [_smooth(dense, k * self.radius) for k in RADIUS_SMOOTH]
+        for smooth in smoothed:
+            if fits_radius(smooth, self.radius) and _dense_free(smooth, self.free):
+                return smooth
+        # a lane too tight for the area of curves (the clearance plus the tolerance): the
+        # smoothed line simplified here, its chords kept exactly at the clearance, every
+        # vertex a mission vertex (as the medial lines': ``exact_lines``)
+        for smooth in smoothed:
+            chords = smooth[simplify_indices(smooth, RADIUS_EXACT_TOLERANCE_PX)]
+            if fits_radius(chords, self.radius) and _dense_free(chords, self.exact):
+                self.exact_lines.add(id(chords))
+                return chords
+        return None
+
+    def _lane_line_any(self, p, q, lanes, label: int) -> np.ndarray | None:
         line = self._own_lane_line(p, q, lanes, label)
         if line is None and self.clear is not None:
             # the drivable sub-cells lose up to about two sub-cells to covering the rows and
@@ -872,7 +932,7 @@ def plan_vehicle_path(
         a, b = waypoints.xy[idx[0]], waypoints.xy[idx[1]]
         line = planner.lane_line(a, b, lanes, label)
         if line is None:
-            leave_out(lane, "no centre line keeps the clearance")
+            leave_out(lane, planner.lane_reason)
             continue
         lines[lane] = line
 

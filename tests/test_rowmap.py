@@ -284,3 +284,19 @@ def test_rows_one_px_wide_make_one_block_at_any_phase(width, phase):
     assert region[110:290, phase + 10 : phase + 10 + 12 * 19].all()  # the lanes filled
     _, _, _, rows, _, blocks, _ = map_rows(mask)
     assert len(rows) == 20 and {r.block for r in rows} == {1}
+
+
+def test_specks_of_a_noisy_mask_are_no_rows():
+    """2 % salt noise between 40 rows: the rows' closing along their direction strung the
+    specks into rows (377 rows; deepway info 556, and 48 blocks of a few m2; a QA review).
+    Parts of fewer than max(4, 0.25 spacings) px are specks (``rowmap.without_specks``)."""
+    from deepway_gis.rows.rowmap import map_rows, without_specks
+
+    rng = np.random.default_rng(0)
+    mask = np.zeros((500, 500), bool)
+    for i in range(20):
+        mask[50:450, 50 + 20 * i : 53 + 20 * i] = True
+    noisy = mask | (rng.random(mask.shape) < 0.02)
+    _, _, _, rows, _, _, _ = map_rows(noisy, spacing_px=20.0)
+    assert 20 <= len(rows) <= 22
+    assert without_specks(mask, 20.0) is mask  # nothing to remove: the mask itself

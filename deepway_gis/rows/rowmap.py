@@ -681,8 +681,26 @@ def map_rows(mask: np.ndarray, config: Config = DEFAULT, spacing_px: float | Non
 
     spacing = float(spacing_px or measured_spacing_px(mask) or DEFAULT_SPACING_PX)
     dirs = RowDirections(mask, spacing)
-    rows, row_ids, blocks, block_area = row_lines(mask, angle, spacing, dirs, config)
+    rows, row_ids, blocks, block_area = row_lines(without_specks(mask, spacing), angle, spacing, dirs, config)
     return angle, spacing, dirs, rows, row_ids, blocks, block_area
+
+
+# A part of the mask of fewer pixels than this many row spacings (and at most 3 px) is a speck,
+# not a piece of row: the rows' closing along their direction strung a noisy mask's specks
+# into rows (2 % salt noise between 40 rows: 377 rows; a QA review)
+SPECK_SPACINGS = 0.25
+
+
+def without_specks(mask: np.ndarray, spacing: float) -> np.ndarray:
+    """``mask`` without its 8-connected parts of fewer than max(4, SPECK_SPACINGS x spacing)
+    pixels (the mask itself when it has none)."""
+    limit = max(4.0, SPECK_SPACINGS * spacing)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(np.asarray(mask, np.uint8), connectivity=8)
+    small = stats[:, cv2.CC_STAT_AREA] < limit
+    small[0] = False
+    if not small.any():
+        return mask
+    return np.asarray(mask, bool) & ~small[labels]
 
 
 def row_map(mask: np.ndarray, waypoints: OrderedWaypoints, config: Config = DEFAULT,
@@ -791,11 +809,14 @@ def _describe_window(info, spacing_px: float, config: Config, window) -> RowStat
 
     across = info.metres_per_px(rm.angle + np.pi / 2) * ratio
     spacings = neighbour_spacings(rm) * across
+    with_rows = {r.block for r in rm.rows if r.block > 0}
     return RowStats(
         rows=len(rm.rows),
         row_length_m=float(sum(along_m(r) for r in rm.rows)),
         spacing_mean_m=float(spacings.mean()) if len(spacings) else None,
         spacing_std_m=float(spacings.std()) if len(spacings) else None,
-        block_areas_m2=[float(a * px_m2) for a in rm.block_area_px[1:]],
+        # the blocks that hold a row (a speck's own closing is no block: a noisy mask listed
+        # 48 blocks of 1-3 m2 beside its one; a QA review)
+        block_areas_m2=[float(a * px_m2) for b, a in enumerate(rm.block_area_px) if b in with_rows],
         _spacings=tuple(float(v) for v in spacings),
     )

@@ -209,23 +209,53 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
         # it, pushed every later waypoint's vertex past the lanes driven in between
         wp = OrderedWaypoints(wp.xy[driven], wp.conf[driven], wp.group[driven], wp.lane[driven],
                               list(wp.left_out), list(wp.ignored))
-    if len(xy) == 0 or len(wp) == 0:
-        keep = np.zeros(0, int)
-    else:  # the waypoints are vertices of the path (the planner keeps them): the nearest one, in order
-        chunk = max(1, 2_000_000 // len(xy))  # bounded memory: about 16 MB of distances at a time
-        keep = np.concatenate([np.argmin(((xy[None, :, :] - wp.xy[i:i + chunk, None, :]) ** 2).sum(axis=2), axis=1)
-                               for i in range(0, len(wp), chunk)])
-        keep = np.maximum.accumulate(keep)
+    keep = _waypoint_vertices(xy, wp.xy)
     lanes = []
     for i in range(len(keep) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)
         if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
             lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
+    # a lane the planner drove whose entry and exit are one vertex of the path (a pocket of
+    # free space a few px long, between two inferred ends) is in no lanes layer and no mission:
+    # it is left out, saying so, so that every count agrees (satellite img92 said "1 of 133
+    # lanes planned" and wrote no path; a QA review)
+    left_out, missed = list(planned.left_out), list(planned.missed)
+    in_lanes = {lane for lane, _, _ in lanes}
+    for lane in sorted(set(planned.driven) - in_lanes):
+        ends = np.asarray(planned.waypoints.xy)[np.asarray(planned.waypoints.lane) == lane]
+        reason = "too short to drive: its two ends are one point of the path (no lane between them)"
+        left_out.append(f"lane {lane}: {reason}")
+        missed.append((lane, np.asarray(ends, float).copy(), reason))
+    if len(in_lanes) < len(set(planned.driven)):
+        keep_wp = np.isin(wp.lane, list(in_lanes))
+        wp = OrderedWaypoints(wp.xy[keep_wp], wp.conf[keep_wp], wp.group[keep_wp], wp.lane[keep_wp],
+                              list(wp.left_out), list(wp.ignored))
+        # the remaining lanes' vertices: the same path, the waypoints of the lanes kept
+        keep = _waypoint_vertices(xy, wp.xy)
+        lanes = [(int(wp.lane[i]), int(keep[i]), int(keep[i + 1])) for i in range(len(keep) - 1)
+                 if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]]
     # every vertex stays in the missions: the path is straightened already as far as the
     # clearance allows (``plan.smooth.shortcut``), and simplifying it to the tolerance could cut
     # a corner by up to the tolerance, closer to a row than the clearance
     return VehiclePath(xy, np.arange(len(xy)), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
-                       planned.lanes_total, planned.lanes_planned, list(planned.left_out), planned.missed,
-                       planned.corridors)
+                       planned.lanes_total, len(lanes), left_out, tuple(missed), planned.corridors)
+
+
+def _waypoint_vertices(xy: np.ndarray, wp_xy: np.ndarray) -> np.ndarray:
+    """The path vertex (index into ``xy``) of each waypoint, in driving order: the waypoints
+    are vertices of the path (the planner keeps them), each at or after the previous one's.
+    The nearest vertex anywhere (as before) can lie on an earlier pass near the same place:
+    a lane's exit then took its entry's vertex, the lane was in no lanes layer and no
+    mission, and still counted as planned (satellite img31: 61 planned, 59 drawn; a QA review)."""
+    if len(xy) == 0 or len(wp_xy) == 0:
+        return np.zeros(0, int)
+    keep = np.zeros(len(wp_xy), int)
+    start = 0
+    for k, p in enumerate(np.asarray(wp_xy, float)):
+        d2 = ((xy[start:] - p) ** 2).sum(axis=1)
+        exact = np.flatnonzero(d2 <= 1e-12)
+        keep[k] = start + int(exact[0] if len(exact) else np.argmin(d2))
+        start = keep[k]
+    return keep
 
 
 def plan_detections(mask: np.ndarray, detections: Detections, config: Config, scale: FieldScale,

@@ -619,7 +619,7 @@ def test_processing_loads_rows_lanes_and_left_out_styled(qgis_profile, tmp_path)
         assert info["renderer"] == "singleSymbol"
     assert rows["color"].startswith("51,160,44") and rows["line_style"] == "solid" and not rows["labels"]
     assert float(rows["width"]) < float(lanes["width"])  # thin
-    assert lanes["line_style"] == "dash" and lanes["labels"] == "order"
+    assert lanes["line_style"] == "dash" and lanes["labels"] == "'lane ' || \"lane_id\""
     assert left_out["color"].startswith("227,26,28") and left_out["line_style"] == "dash"
 
 
@@ -761,5 +761,5 @@ def test_rows_and_lanes_layers_open_valid_and_styled(tmp_path):
         assert (row_info["count"], lane_info["count"]) == (2, 1)
         assert row_info["symbol_layers"] == lane_info["symbol_layers"] == ["SimpleLine"]
         assert row_info["line_style"] == "solid" and row_info["color"].startswith("51,160,44")
-        assert lane_info["line_style"] == "dash" and lane_info["labels"] == "order"
+        assert lane_info["line_style"] == "dash" and lane_info["labels"] == "'lane ' || \"lane_id\""
         assert not row_info["labels"]

@@ -138,12 +138,16 @@ def _waypoints_renderer(root: ET.Element) -> None:
         _marker(symbols, str(i), "circle", color, WAYPOINT_SIZE_MM)
 
 
-def _order_labels(root: ET.Element, along_line: bool = False) -> None:
+def _order_labels(root: ET.Element, along_line: bool = False, expression: str | None = None) -> None:
+    """Labels of the waypoints' route order, or of ``expression`` (a QGIS expression: the
+    lanes' "lane 5", their id as every message and the left_out layer name them; their route
+    order, 0-based, named a lane one corridor away from the left-out lane of that number in
+    the messages; a QA review)."""
     labeling = ET.SubElement(root, "labeling", type="simple")
     settings = ET.SubElement(labeling, "settings", calloutType="simple")
     style = ET.SubElement(settings, "text-style", {
-        "fieldName": "order",
-        "isExpression": "0",
+        "fieldName": expression or "order",
+        "isExpression": "1" if expression else "0",
         "fontSize": f"{LABEL_SIZE_PT:g}",
         "fontSizeUnit": "Point",
         "textColor": "0,0,0,255",
@@ -181,7 +185,7 @@ def qml_for(layer: LayerKind) -> str:
         _line_renderer(root, ROW_COLOR, ROW_WIDTH_MM, "solid")
     elif layer == "lanes":
         _line_renderer(root, LANE_COLOR, LANE_WIDTH_MM, "dash")
-        _order_labels(root, along_line=True)
+        _order_labels(root, along_line=True, expression="'lane ' || \"lane_id\"")
     elif layer == "left_out":
         _line_renderer(root, LEFT_OUT_COLOR, LEFT_OUT_WIDTH_MM, "dash")
     else:

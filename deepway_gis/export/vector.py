@@ -239,7 +239,9 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
                 _sub(pm, "name", f"row {row['row_id']}")
                 _sub(pm, "styleUrl", "#rows")
             elif layer.name == LANE_LAYER:
-                _sub(pm, "name", f"{row['order']}")
+                # (its id, as the messages and the left-out lanes name it: the route order named
+                # a driven lane "4" beside the left-out "lane 4"; a QA review)
+                _sub(pm, "name", f"lane {row['lane_id']}")
                 _sub(pm, "styleUrl", "#lanes")
             elif layer.name == LEFT_OUT_LAYER:
                 _sub(pm, "name", f"lane {row['lane_id']} left out")

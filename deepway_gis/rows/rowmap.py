@@ -594,6 +594,7 @@ def _to_ends(line: np.ndarray, p: np.ndarray, q: np.ndarray, dirs: RowDirections
 # A corridor's centre-line point is moved mid-way between its rows' centre lines only when
 # that is this many row spacings away or less (``lane_lines``)
 MAX_MOVE_SPACINGS = 0.25
+END_TRIM_SPACINGS = 1.0  # ... unmoved points this near an end of the line are left to ``_to_ends``
 
 
 def lane_corridors(mask: np.ndarray, angle: float, spacing: float, dirs: RowDirections,
@@ -651,8 +652,16 @@ def lane_lines(mask: np.ndarray, waypoints: OrderedWaypoints, angle: float, spac
             moved = np.isfinite(w) & (np.hypot(*(line - guides[i]).T) <= MAX_MOVE_SPACINGS * spacing)
             line = np.where(moved[:, None], line, guides[i])
             if moved.any():
+                # only the unmoved points within END_TRIM_SPACINGS of either end go: a longer
+                # unmoved run is the corridor's own line (the second leg of an L whose rows'
+                # centre lines are far off), and cutting it left _to_ends a straight line
+                # across the rows to the lane's far end (dev img104 lanes 6 and 8 ended 70-85 m
+                # from their other waypoint, across 3-4 rows; a QA review)
                 at = np.flatnonzero(moved)
-                line, w = line[at[0] : at[-1] + 1], w[at[0] : at[-1] + 1]
+                s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+                lo = at[0] if s[at[0]] <= END_TRIM_SPACINGS * spacing else 0
+                hi = at[-1] if s[-1] - s[at[-1]] <= END_TRIM_SPACINGS * spacing else len(line) - 1
+                line, w = line[lo : hi + 1], w[lo : hi + 1]
         elif np.isfinite(w).any():  # points with a row on one side only are off-centre
             line, w = line[np.isfinite(w)], w[np.isfinite(w)]
         line = _to_ends(line, p[i], q[i], dirs)

@@ -117,6 +117,7 @@ def test_path_attributes(plans, tmp_path):
         assert attrs["field"] == "vigna", ext
         assert attrs["field_id"] == "f1", ext
         assert attrs["lanes"] == 5 and attrs["lanes_planned"] == 4 and attrs["lanes_left_out"] == 1, ext
+        assert attrs["status"] == "incomplete", ext  # as the table and the report say
         assert attrs["length_m"] == pytest.approx(plans[0].length_m), ext
         assert attrs["parcel"] == "P-12", ext
 

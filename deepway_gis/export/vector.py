@@ -18,7 +18,8 @@ It also holds the ``left_out`` layer when lanes were left out (issue 17): each l
 vehicle cannot drive, from one of its ends to the other (field_id, lane_id, reason).
 A ``.kml`` or ``.gpkg`` ``path_out`` always holds the path and waypoints layers;
 ``waypoints_out`` (any format) gets the waypoints alone. Coordinates are written with 9 decimals (0.1 mm) in text formats.
-Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, then the
+Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, status
+(complete or incomplete, as the table and the report say), then the
 plan's ``attrs`` (one that repeats one of these, in any case, is carried as
 ``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
 and is left out of the path layer (its waypoints are still written).
@@ -93,6 +94,9 @@ def _path_layer(plans: list[FieldPlan]) -> _Layer:
             "lanes": int(p.lanes_total),
             "lanes_planned": int(p.lanes_planned),
             "lanes_left_out": int(p.lanes_total) - int(p.lanes_planned),
+            # (as the table and the report say it: in QGIS the incomplete fields of a batch were
+            # found only by comparing two columns; a QA review)
+            "status": "complete" if int(p.lanes_planned) == int(p.lanes_total) and not p.left_out else "incomplete",
         }
         row.update(_carried(p.attrs, row))
         rows.append(row)
@@ -282,7 +286,7 @@ def _frame(layer: _Layer, rename: dict[str, str] | None = None):
 
 
 _EMPTY_FIELDS = {
-    PATH_LAYER: ["field", "field_id", "length_m", "lanes", "lanes_planned", "lanes_left_out"],
+    PATH_LAYER: ["field", "field_id", "length_m", "lanes", "lanes_planned", "lanes_left_out", "status"],
     WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence"],
     ROW_LAYER: ["field_id", "row_id", "block", "length_m", "gaps"],
     LANE_LAYER: ["field_id", "lane_id", "order", "direction", "length_m", "width_m", "block"],

@@ -706,11 +706,17 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
                               drive=drive, max_items=missions.max_items, split=missions.split)
         written += list(done.files)
     if outputs.preview:
-        from .export.preview import render_preview, save_png
+        from .export.preview import MIN_SIDE_PX, render_preview, save_png
 
         wp = result.planned.waypoints
-        image = render_preview(result.mask, wp.xy, np.asarray(wp.group), result.planned.xy,
-                               np.arange(len(wp)), left_out=[ends for _, ends, _ in result.planned.missed])
+        p = result.planned
+        status = "complete" if p.lanes_planned == p.lanes_total and not p.left_out else "incomplete"
+        # each waypoint labelled by its lane's id (the messages' "lane 4"), not its index
+        image = render_preview(result.mask, wp.xy, np.asarray(wp.group), p.xy, np.asarray(wp.lane),
+                               left_out=[ends for _, ends, _ in p.missed],
+                               left_out_ids=[int(lane) for lane, _, _ in p.missed],
+                               title=f"{result.info.name}: {status}, {p.lanes_planned} of {p.lanes_total} lanes planned",
+                               min_side=MIN_SIDE_PX)
         save_png(outputs.preview, image, overwrite=overwrite)
         written.append(outputs.preview)
     return written, warnings

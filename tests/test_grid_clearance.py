@@ -68,6 +68,25 @@ def test_preview_draws_the_lanes_left_out():
     assert 0.3 < red[5:56, 8:13].any(axis=1).mean() < 0.8  # dashed
 
 
+def test_preview_has_a_title_a_legend_and_left_out_lane_ids():
+    """A preview said nothing of what its colours are, and its numbers were waypoint indices
+    (a QA review): a title strip with the legend, lane ids, "lane N" on the lanes left out,
+    and a small field drawn at least ``min_side`` px a side."""
+    from deepway_gis.export.preview import LEFT_OUT, render_preview
+
+    mask = np.zeros((60, 60), bool)
+    plain = render_preview(mask, left_out=[np.array([[10.0, 5.0], [10.0, 55.0]])])
+    titled = render_preview(mask, left_out=[np.array([[10.0, 5.0], [10.0, 55.0]])], left_out_ids=[4],
+                            title="f: incomplete, 0 of 1 lanes planned", min_side=300)
+    assert plain.shape == (60, 60, 3)
+    assert titled.shape[1] == 300 and titled.shape[0] > 300  # 5x, and the strip above it
+    strip = titled[: titled.shape[0] - 300]
+    assert (strip != 255).any() and np.all(strip == LEFT_OUT, axis=2).any()  # text, and the legend's colour
+    body = titled[titled.shape[0] - 300:]
+    label = np.all(body == LEFT_OUT, axis=2)[:, 60:]  # right of the dashes (x 50 at 5x): the "lane 4" text
+    assert label.any()
+
+
 def test_planner_grid_given_wins_over_the_vehicle_options(tmp_path, monkeypatch):
     """``--planner grid --clearance C`` plans with the grid planner at C (it used to switch to
     the vehicle planner whenever a vehicle option was given); what the grid planner cannot do

@@ -19,8 +19,13 @@ BORDER = (0, 150, 60)
 PATH = (255, 140, 0)
 GROUP_COLOURS = ((220, 30, 40), (30, 90, 230))  # A red, B blue (RGB)
 TEXT = (20, 20, 20)
-LEFT_OUT = (220, 0, 0)  # lanes left out, dashed (as the left_out layer in QGIS)
+# lanes left out, dashed: magenta, told apart from the A waypoints' red (they looked one colour,
+# and a field of many lanes left out was one red carpet; a QA review)
+LEFT_OUT = (200, 0, 200)
 DASH_PX = 6.0
+MIN_SIDE_PX = 800  # a smaller picture is drawn larger (whole px), so its rows and labels read
+LEGEND = (("path", PATH), ("A: lane entry", GROUP_COLOURS[0]), ("B: lane exit", GROUP_COLOURS[1]),
+          ("lane left out", LEFT_OUT))
 
 
 def render_preview(
@@ -31,17 +36,30 @@ def render_preview(
     order: np.ndarray | None = None,
     border: np.ndarray | None = None,
     left_out: list[np.ndarray] | None = None,
+    left_out_ids: list[int] | None = None,
+    title: str | None = None,
+    min_side: int = 0,
 ) -> np.ndarray:
     """(H, W, 3) uint8 RGB picture of a field.
 
     mask: (H, W) bool, True = row. waypoints: (N, 2) px; groups: (N,) int, 0 = A, 1 = B
     (None: all drawn in the A colour). path: (M, 2) px polyline. order: (N,) int printed beside
-    each waypoint. border: (K, 2) px closed polygon. left_out: the lanes left out, each a (K, 2)
-    px polyline (its ends), drawn red and dashed.
+    each waypoint (``deepway plan``: its lane id, as the messages name lanes). border: (K, 2) px
+    closed polygon. left_out: the lanes left out, each a (K, 2) px polyline (its ends), drawn
+    magenta and dashed, labelled "lane N" with ``left_out_ids``. title: a line above the
+    picture (with a legend of the colours) when given. min_side: a mask under this many px a
+    side is drawn a whole number of times larger (``deepway plan``: MIN_SIDE_PX); 0: as it is.
     """
     import cv2
 
     mask = np.asarray(mask, bool)
+    k = max(1, int(np.ceil(min_side / max(1, min(mask.shape)))))
+    if k > 1:  # every coordinate scaled alike (continuous px: x k)
+        mask = mask.repeat(k, axis=0).repeat(k, axis=1)
+        waypoints = None if waypoints is None else np.asarray(waypoints, float) * k
+        path = None if path is None else np.asarray(path, float) * k
+        border = None if border is None else np.asarray(border, float) * k
+        left_out = None if left_out is None else [np.asarray(x, float) * k for x in left_out]
     h, w = mask.shape
     img = np.empty((h, w, 3), np.uint8)
     img[:] = BACKGROUND
@@ -60,8 +78,8 @@ def render_preview(
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(lane, axis=0).T))])
         ticks = np.arange(0.0, s[-1] + DASH_PX, DASH_PX)
         pts = np.stack([np.interp(ticks, s, lane[:, 0]), np.interp(ticks, s, lane[:, 1])], axis=1)
-        for k in range(0, len(pts) - 1, 2):
-            cv2.polylines(img, [cv2_fixed_point(pts[k:k + 2])], False, LEFT_OUT, 2 * line, cv2.LINE_AA, shift=4)
+        for j in range(0, len(pts) - 1, 2):
+            cv2.polylines(img, [cv2_fixed_point(pts[j:j + 2])], False, LEFT_OUT, 2 * line, cv2.LINE_AA, shift=4)
     if waypoints is not None and len(waypoints):
         xy = np.asarray(waypoints, float).reshape(-1, 2)
         grp = np.zeros(len(xy), int) if groups is None else np.asarray(groups, int)
@@ -71,10 +89,41 @@ def render_preview(
             cv2.circle(img, (x, y), radius * 16, colour, -1, cv2.LINE_AA, shift=4)
             cv2.circle(img, (x, y), radius * 16, (255, 255, 255), 1, cv2.LINE_AA, shift=4)
         if order is not None:
-            for (x, y), k in zip(xy.tolist(), np.asarray(order).tolist()):
+            for (x, y), n in zip(xy.tolist(), np.asarray(order).tolist()):
                 org = (int(x + radius + 1), int(y - radius - 1))
-                cv2.putText(img, str(k), org, cv2.FONT_HERSHEY_SIMPLEX, 0.35 * scale, TEXT, line, cv2.LINE_AA)
+                cv2.putText(img, str(n), org, cv2.FONT_HERSHEY_SIMPLEX, 0.35 * scale, TEXT, line, cv2.LINE_AA)
+    for lane, n in zip(left_out or [], left_out_ids or []):
+        lane = np.asarray(lane, float).reshape(-1, 2)
+        if len(lane):
+            x, y = lane[len(lane) // 2]
+            cv2.putText(img, f"lane {n}", (int(x) + 3, int(y)), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * scale, LEFT_OUT,
+                        line, cv2.LINE_AA)
+    if title is not None:
+        img = _with_legend(img, title, scale, line)
     return img
+
+
+def _with_legend(img: np.ndarray, title: str, scale: float, line: int) -> np.ndarray:
+    """``img`` under a white strip holding ``title`` and the legend of the colours."""
+    import cv2
+
+    font, size = cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale
+    step = int(round(22 * scale))
+    width = img.shape[1]
+    places, x, y = [], step // 3, 2 * step  # each legend item's place, on as many lines as it takes
+    for name, colour in LEGEND:
+        item = step + step // 4 + cv2.getTextSize(name, font, 0.8 * size, line)[0][0]
+        if x > step // 3 and x + item > width:
+            x, y = step // 3, y + step
+        places.append((name, colour, x, y))
+        x += item + step
+    strip = np.empty((y + step // 2, width, 3), np.uint8)
+    strip[:] = BACKGROUND
+    cv2.putText(strip, title, (step // 3, step), font, size, TEXT, line, cv2.LINE_AA)
+    for name, colour, x, y in places:
+        cv2.line(strip, (x, y - step // 4), (x + step, y - step // 4), colour, 3 * line, cv2.LINE_AA)
+        cv2.putText(strip, name, (x + step + step // 4, y), font, 0.8 * size, TEXT, line, cv2.LINE_AA)
+    return np.vstack([strip, img])
 
 
 def save_png(path: Path | str, image: np.ndarray, overwrite: bool = False) -> None:

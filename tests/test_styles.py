@@ -122,7 +122,7 @@ def test_unknown_layer_kind():
         qml_for("parcels")  # type: ignore[arg-type]
 
 
-def test_rows_thin_green_and_lanes_dashed_with_order_labels():
+def test_rows_thin_green_and_lanes_dashed_with_lane_id_labels():
     rows = ET.fromstring(qml_for("rows").split("\n", 1)[1])
     props = {o.get("name"): o.get("value") for o in rows.iter("Option") if o.get("name")}
     assert props["line_color"].startswith("51,160,44") and float(props["line_width"]) <= 0.3
@@ -131,7 +131,8 @@ def test_rows_thin_green_and_lanes_dashed_with_order_labels():
     props = {o.get("name"): o.get("value") for o in lanes.iter("Option") if o.get("name")}
     assert props["line_style"] == "dash"
     assert lanes.get("labelsEnabled") == "1"
-    assert lanes.find("labeling/settings/text-style").get("fieldName") == "order"
+    style = lanes.find("labeling/settings/text-style")  # "lane 5": the id every message names
+    assert style.get("fieldName") == "'lane ' || \"lane_id\"" and style.get("isExpression") == "1"
     assert lanes.find("labeling/settings/placement").get("placement") == "2"  # along the line
 
 

@@ -649,7 +649,13 @@ def report_json(reports: Sequence[FieldReport], seconds: float) -> str:
         entry["notes"], entry["written"] = list(r.notes), list(r.written)
         fields.append(entry)
     summary = dict(counts, fields=len(reports), warned=sum(bool(r.warnings) for r in reports),
-                   skipped_earlier=sum(r.skipped for r in reports), seconds=round(seconds, 3),
+                   skipped_earlier=sum(r.skipped for r in reports),
+                   # the run's lanes, as the fields' entries count them (a QA review: a batch's
+                   # summary had no lane totals)
+                   lanes_total=sum(r.lanes_total for r in reports),
+                   lanes_planned=sum(r.lanes_planned for r in reports),
+                   lanes_left_out=sum(r.lanes_total - r.lanes_planned for r in reports),
+                   seconds=round(seconds, 3),
                    fields_per_second=round(planned / seconds, 3) if seconds > 0 else None)
     return json.dumps({"summary": summary, "fields": fields}, indent=1) + "\n"
 

@@ -159,6 +159,10 @@ def test_a_corrupt_input_fails_alone_and_a_rerun_resumes(tmp_path, model):
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["a.gpkg", "b.gpkg"]
     summary = json.loads(rep.read_text())["summary"]
     assert (summary["incomplete"], summary["failed"], summary["fields"]) == (4, 1, 5)
+    # the lane totals are the fields' own, added up
+    assert summary["lanes_total"] == sum(f["lanes_total"] for f in fields.values())
+    assert summary["lanes_planned"] == sum(f["lanes_planned"] for f in fields.values())
+    assert summary["lanes_left_out"] == sum(f["lanes_left_out"] for f in fields.values())
     # a rerun skips the complete rasters, keeping their first status, and tries the failed one again
     stamp = (out / "b.gpkg").stat().st_mtime_ns
     rep2 = tmp_path / "report2.json"

@@ -33,6 +33,9 @@ def plan(
                                               ".gpkg/.kml path output holds them already).")] = None,
     lanes: Annotated[Path | None, typer.Option("--lanes", help="Lane centre lines in route order (.geojson "
                                                ".kml .shp .gpkg; a .gpkg/.kml path output holds them).")] = None,
+    left_out: Annotated[Path | None, typer.Option("--left-out", help="The lanes left out, each a line along its "
+                                                  "corridor with its reason (.geojson .kml .shp .gpkg; a .gpkg/.kml "
+                                                  "path output holds them; empty when none is).")] = None,
     fmt: Annotated[str | None, typer.Option("--format", help="Vector format of each field's files when -o is a "
                                      f"folder: {', '.join(FORMATS)} (default gpkg).")] = None,
     row_spacing: RowSpacing = None,
@@ -142,7 +145,7 @@ def plan(
             warn(f"--format {fmt} is not used: -o {out} names one file, whose extension gives its format")
         request = PlanRequest(tuple(fields), out, Settings(config, missions, invert, str(model) if model else None,
                                                           overwrite),
-                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes), fmt or "gpkg",
+                              waypoints, Outputs(None, None, mavlink, qgc, nav2, preview, rows, lanes, left_out), fmt or "gpkg",
                               parcels, workers,
                               dask, report, (robot,) if robot is not None else ())
         with _Progress(quiet) as progress:

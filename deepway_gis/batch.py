@@ -734,7 +734,7 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     model = model_file(s.model_path)  # a missing model is found before any work
     # the inputs: the rasters, the parcels, the model (the shipped one too), the robot file: none is an output
     check_output_names({"-o": req.out, "--waypoints": req.waypoints, "--mavlink": n.mavlink, "--qgc": n.qgc,
-                        "--nav2": n.nav2, "--preview": n.preview, "--rows": n.rows, "--lanes": n.lanes,
+                        "--nav2": n.nav2, "--preview": n.preview, "--rows": n.rows, "--lanes": n.lanes, "--left-out": n.left_out,
                         "--report": req.report},
                        [*req.fields, *([req.parcels] if req.parcels is not None else []), model, *req.reads], not single)
     check_output_suffixes({"--preview": n.preview, "--qgc": n.qgc, "--mavlink": n.mavlink, "--nav2": n.nav2}, req.fmt)
@@ -752,12 +752,12 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     if single:
         from .rows.blocks import split_field
 
-        outputs = Outputs(req.out, req.waypoints, n.mavlink, n.qgc, n.nav2, n.preview, n.rows, n.lanes)
+        outputs = Outputs(req.out, req.waypoints, n.mavlink, n.qgc, n.nav2, n.preview, n.rows, n.lanes, n.left_out)
         check_outputs(outputs, s.overwrite)
         info, parts = split_field(req.fields[0], s.config, s.invert, layer)
-        if len(parts) > 1 and (n.rows or n.lanes):
-            raise OutputError(f"{req.fields[0]} holds {len(parts)} blocks or parcels: --rows and --lanes take one "
-                              "field; a .gpkg or .kml -o holds the rows and lanes of every block")
+        if len(parts) > 1 and (n.rows or n.lanes or n.left_out):
+            raise OutputError(f"{req.fields[0]} holds {len(parts)} blocks or parcels: --rows, --lanes and --left-out "
+                              "take one field; a .gpkg or .kml -o holds the rows, lanes and lanes left out of every block")
         if len(parts) == 1:
             reports = [run_field(req.fields[0], outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
                                  progress=progress.stage, part=parts[0], info=info)]
@@ -769,9 +769,9 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
             return reports
         jobs = [RasterJob(str(req.fields[0]), req.out, req.waypoints, n, parts=tuple(parts))]
     else:
-        if n.rows or n.lanes:
-            raise OutputError("--rows and --lanes take one field; with several, use --format gpkg or kml "
-                              "(their files hold the rows and lanes)")
+        if n.rows or n.lanes or n.left_out:
+            raise OutputError("--rows, --lanes and --left-out take one field; with several, use --format gpkg or kml "
+                              "(their files hold the rows, lanes and lanes left out)")
         if req.out.exists() and not req.out.is_dir():
             raise OutputError(f"with several fields, -o must name a folder; {req.out} is a file")
         if not req.out.exists() and req.out.suffix.lower() in {f.extension for f in VECTOR_FORMATS.values()}:

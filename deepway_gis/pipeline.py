@@ -643,10 +643,11 @@ class Outputs:
     preview: Path | None = None
     rows: Path | None = None
     lanes: Path | None = None
+    left_out: Path | None = None  # the lanes left out (issue 16's ``--left-out FILE``)
 
     def files(self) -> list[Path]:
         return [p for p in (self.path, self.waypoints, self.mavlink, self.qgc, self.nav2, self.preview,
-                            self.rows, self.lanes) if p]  # fmt: skip
+                            self.rows, self.lanes, self.left_out) if p]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -672,7 +673,7 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 
     if outputs.path:
         output_format(outputs.path)
-    for p in (outputs.waypoints, outputs.rows, outputs.lanes):
+    for p in (outputs.waypoints, outputs.rows, outputs.lanes, outputs.left_out):
         if p:
             output_format(p)
     check_writable(outputs.files(), overwrite)
@@ -696,7 +697,8 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
     if outputs.path or outputs.waypoints:
         written += write_plans([plan], outputs.path or outputs.waypoints,
                                outputs.waypoints if outputs.path else None, overwrite=overwrite,
-                               rows_out=outputs.rows, lanes_out=outputs.lanes)  # fmt: skip
+                               rows_out=outputs.rows, lanes_out=outputs.lanes,
+                               left_out_out=outputs.left_out)  # fmt: skip
     if mission_files and len(plan.path_lonlat) > 1:
         vehicle = result.vehicle
         drive = Drive(vehicle.lanes[:, 1:], vehicle.reverse, missions.implement, missions.turn_speed)

@@ -34,6 +34,7 @@ def planned(tmp_path_factory):
     out = tmp_path_factory.mktemp("rows")
     res = CliRunner().invoke(app, ["plan", str(SAMPLES / "straight_utm32n.tif"), "-o", str(out / "p.gpkg"),
                                    "--rows", str(out / "rows.geojson"), "--lanes", str(out / "lanes.shp"),
+                                   "--left-out", str(out / "left_out.geojson"),
                                    "--report", str(out / "report.json"), "-q"])  # fmt: skip
     # the narrow lanes (rowfields.SAMPLE_LEFT_OUT) narrow to under the 0.6 m robot (0.3 m from the centre line to the source
     # rows' pixel edges on both sides): closed there, left out and reported (exit 1), the rest
@@ -41,6 +42,24 @@ def planned(tmp_path_factory):
     assert res.exit_code == 1 and f"{SAMPLE_PLANNED} of 35 lanes" in res.output, res.output
     assert re.search(r"lane 5 at \([^)]*\): closed; its only collision-free path runs along another lane", res.output)
     return out
+
+
+def test_left_out_file_holds_the_left_out_layer(planned, tmp_path):
+    """``--left-out FILE`` (issue 16) writes the left_out layer in any format: the same lanes
+    and reasons as the .gpkg's; empty (no feature) for a complete plan; one field only."""
+    import pyogrio
+
+    got = pyogrio.read_dataframe(planned / "left_out.geojson")
+    want = pyogrio.read_dataframe(planned / "p.gpkg", layer="left_out")
+    assert sorted(got["lane_id"]) == sorted(want["lane_id"]) and len(got) == SAMPLE_LEFT_OUT
+    assert sorted(got["reason"]) == sorted(want["reason"])
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / "drone_utm32n.tif"), "-o", str(tmp_path / "d.geojson"),
+                                   "--left-out", str(tmp_path / "none.geojson"), "-q"])
+    assert res.exit_code == 0, res.output
+    assert len(pyogrio.read_dataframe(tmp_path / "none.geojson")) == 0
+    res = CliRunner().invoke(app, ["plan", str(SAMPLES / "drone_utm32n.tif"), str(SAMPLES / "curved_wgs84.tif"),
+                                   "-o", str(tmp_path / "out"), "--left-out", str(tmp_path / "lo.geojson")])
+    assert res.exit_code == 2 and "--left-out take one field" in res.output
 
 
 def test_sample_field_rows_and_lanes_layers(planned):

@@ -334,13 +334,15 @@ def write_plans(
     overwrite: bool = False,
     rows_out: Path | str | None = None,
     lanes_out: Path | str | None = None,
+    left_out_out: Path | str | None = None,
 ) -> list[Path]:
     """Write the paths (and waypoints) of planned fields; the format follows each extension.
 
     ``path_out`` gets one LineString feature per field (a .kml or .gpkg also gets the
     waypoints layer, and the ``rows`` and ``lanes`` layers when the plans have them);
     ``waypoints_out``, if given, the waypoints as Point features; ``rows_out`` and
-    ``lanes_out`` the row and lane centre lines (issue 19), in any format. Every
+    ``lanes_out`` the row and lane centre lines (issue 19), ``left_out_out`` the lanes left out
+    (issue 16's ``--left-out``; a file with no feature when none is), in any format. Every
     output is checked before anything is written and each is written atomically: an existing
     file is kept unless ``overwrite``; a failing write leaves neither file nor temporary.
     Returns the files written.
@@ -361,7 +363,7 @@ def write_plans(
         else:
             outputs.append(waypoints_out)
     lines = {}
-    for name, out in ((ROW_LAYER, rows_out), (LANE_LAYER, lanes_out)):
+    for name, out in ((ROW_LAYER, rows_out), (LANE_LAYER, lanes_out), (LEFT_OUT_LAYER, left_out_out)):
         if out is not None:
             out = Path(out)
             lines[name] = (out, output_format(out))
@@ -374,7 +376,7 @@ def write_plans(
     _WRITERS[ext](path_out, layers if ext in MULTI_LAYER else [paths], overwrite)
     if waypoints_out is not None:
         _WRITERS[wp_ext](waypoints_out, [wps], overwrite)
-    for layer in (rows, lanes):
+    for layer in (rows, lanes, missed):
         if layer.name in lines:
             out, fmt = lines[layer.name]
             _WRITERS[fmt](out, [layer], overwrite)

@@ -247,26 +247,21 @@ def _touches_side_by_side(comp: np.ndarray, sub: np.ndarray, c: int, pieces: np.
     if n_gap <= 1:
         return True
     near = cv2.dilate(gaps.astype(np.float32), np.ones((3, 3), np.uint8))  # each gap grown by a px
-    ends = {}
-    for t in pieces:  # each piece's extent along its own axis
-        py, px = np.nonzero(lab == t)
-        xy = np.stack([px, py], 1).astype(float)
-        centre = xy.mean(0)
-        w, v = np.linalg.eigh(np.cov((xy - centre).T) if len(xy) > 1 else np.eye(2))
-        u = v[:, -1]
-        along = (xy - centre) @ u
-        ends[int(t)] = (centre, u, along.min(), along.max())
+    # each piece's centroid, principal axis and extent along it (its pixels' centres)
+    order = np.sort(pieces)
+    piece_lab, xy = _pixel_centres(np.where(is_piece, lab, 0))
+    centre, _, axis, _, lo, hi = _principal_axes(np.searchsorted(order, piece_lab), xy, len(order))
+    lo, hi = lo + 0.5, hi - 0.5  # (the first and last pixel centres, not edges)
     reach = END_SPACINGS * spacing
     for g in range(1, n_gap):
         gy, gx = np.nonzero(gaps == g)
         touched = np.unique(lab[(near.astype(np.int64) == g) & is_piece])
         if len(touched) < 2:
             continue
-        at = np.array([gx.mean(), gy.mean()])
-        for t in touched:
-            centre, u, lo, hi = ends[int(t)]
-            a = float((at - centre) @ u)
-            if min(a - lo, hi - a) > reach:
+        at = np.array([gx.mean(), gy.mean()]) + 0.5
+        for k in np.searchsorted(order, touched):
+            a = float((at - centre[k]) @ axis[k])
+            if min(a - lo[k], hi[k] - a) > reach:
                 return True  # it meets this piece along its length
     return False
 

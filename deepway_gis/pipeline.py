@@ -202,18 +202,11 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     planned = plan_path(mask, detections, config, spacing_px=spacing_px, clear=clear, prepared=prepared,
                         **_grid_path_args(config, scale, valid))
     xy, wp = planned.xy, planned.waypoints
-    driven = np.isin(wp.lane, np.asarray(planned.driven, int))
-    if not driven.all():
-        # the waypoints of the lanes driven only (as the vehicle planner gives them): the ends
-        # of a lane left out are not on the path, and their nearest vertices, anywhere along
-        # it, pushed every later waypoint's vertex past the lanes driven in between
-        wp = OrderedWaypoints(wp.xy[driven], wp.conf[driven], wp.group[driven], wp.lane[driven],
-                              list(wp.left_out), list(wp.ignored))
-    keep = _waypoint_vertices(xy, wp.xy)
-    lanes = []
-    for i in range(len(keep) - 1):  # a lane is driven from its entry (waypoint i) to its exit (i + 1)
-        if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]:
-            lanes.append((int(wp.lane[i]), int(keep[i]), int(keep[i + 1])))
+    # the waypoints of the lanes driven only (as the vehicle planner gives them): the ends of a
+    # lane left out are not on the path, and their nearest vertices, anywhere along it, pushed
+    # every later waypoint's vertex past the lanes driven in between
+    wp = _waypoints_of(wp, set(planned.driven))
+    lanes = _lane_spans(wp, _waypoint_vertices(xy, wp.xy))
     # a lane the planner drove whose entry and exit are one vertex of the path (a pocket of
     # free space a few px long, between two inferred ends) is in no lanes layer and no mission:
     # it is left out, saying so, so that every count agrees (satellite img92 said "1 of 133
@@ -226,18 +219,30 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
         left_out.append(f"lane {lane}: {reason}")
         missed.append((lane, np.asarray(ends, float).copy(), reason))
     if len(in_lanes) < len(set(planned.driven)):
-        keep_wp = np.isin(wp.lane, list(in_lanes))
-        wp = OrderedWaypoints(wp.xy[keep_wp], wp.conf[keep_wp], wp.group[keep_wp], wp.lane[keep_wp],
-                              list(wp.left_out), list(wp.ignored))
         # the remaining lanes' vertices: the same path, the waypoints of the lanes kept
-        keep = _waypoint_vertices(xy, wp.xy)
-        lanes = [(int(wp.lane[i]), int(keep[i]), int(keep[i + 1])) for i in range(len(keep) - 1)
-                 if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]]
+        wp = _waypoints_of(wp, in_lanes)
+        lanes = _lane_spans(wp, _waypoint_vertices(xy, wp.xy))
     # every vertex stays in the missions: the path is straightened already as far as the
     # clearance allows (``plan.smooth.shortcut``), and simplifying it to the tolerance could cut
     # a corner by up to the tolerance, closer to a row than the clearance
     return VehiclePath(xy, np.arange(len(xy)), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
                        planned.lanes_total, len(lanes), left_out, tuple(missed), planned.corridors)
+
+
+def _waypoints_of(wp: OrderedWaypoints, lanes: set) -> OrderedWaypoints:
+    """``wp`` with the waypoints of ``lanes`` only (``wp`` itself when it holds no other)."""
+    kept = np.isin(wp.lane, list(lanes))
+    if kept.all():
+        return wp
+    return OrderedWaypoints(wp.xy[kept], wp.conf[kept], wp.group[kept], wp.lane[kept],
+                            list(wp.left_out), list(wp.ignored))
+
+
+def _lane_spans(wp: OrderedWaypoints, keep: np.ndarray) -> list[tuple[int, int, int]]:
+    """(lane, first vertex, last vertex) of each lane driven: from its entry (waypoint i) to
+    its exit (i + 1), their path vertices ``keep``, the exit's after the entry's."""
+    return [(int(wp.lane[i]), int(keep[i]), int(keep[i + 1])) for i in range(len(keep) - 1)
+            if wp.lane[i] == wp.lane[i + 1] and (i == 0 or wp.lane[i - 1] != wp.lane[i]) and keep[i + 1] > keep[i]]
 
 
 def _waypoint_vertices(xy: np.ndarray, wp_xy: np.ndarray) -> np.ndarray:
@@ -712,13 +717,12 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
 
         wp = result.planned.waypoints
         p = result.planned
-        status = "complete" if p.lanes_planned == p.lanes_total and not p.left_out else "incomplete"
         # each waypoint labelled by its lane's id (the messages' "lane 4"), not its index
         image = render_preview(result.mask, wp.xy, np.asarray(wp.group), p.xy, np.asarray(wp.lane),
                                left_out=[ends for _, ends, _ in p.missed],
                                left_out_ids=[int(lane) for lane, _, _ in p.missed],
-                               title=f"{result.info.name}: {status}, {p.lanes_planned} of {p.lanes_total} lanes planned",
-                               min_side=MIN_SIDE_PX)
+                               title=f"{result.info.name}: {plan.status}, {plan.lanes_planned} of "
+                                     f"{plan.lanes_total} lanes planned", min_side=MIN_SIDE_PX)
         save_png(outputs.preview, image, overwrite=overwrite)
         written.append(outputs.preview)
     return written, warnings

@@ -133,6 +133,12 @@ class FieldPlan:
     lanes: list[FieldLine] = field(default_factory=list)
     left_out_lanes: list[FieldLine] = field(default_factory=list)  # lane_id, reason (``PlannedPath.missed``)
 
+    @property
+    def status(self) -> str:
+        """"complete" (every lane planned, nothing left out) or "incomplete": the path layer's
+        ``status`` and the preview's title."""
+        return "complete" if int(self.lanes_planned) == int(self.lanes_total) and not self.left_out else "incomplete"
+
 
 @dataclass(frozen=True)
 class FieldInfo:

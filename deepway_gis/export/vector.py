@@ -96,7 +96,7 @@ def _path_layer(plans: list[FieldPlan]) -> _Layer:
             "lanes_left_out": int(p.lanes_total) - int(p.lanes_planned),
             # (as the table and the report say it: in QGIS the incomplete fields of a batch were
             # found only by comparing two columns; a QA review)
-            "status": "complete" if int(p.lanes_planned) == int(p.lanes_total) and not p.left_out else "incomplete",
+            "status": p.status,
         }
         row.update(_carried(p.attrs, row))
         rows.append(row)

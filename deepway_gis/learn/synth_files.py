@@ -160,6 +160,7 @@ def write_dataset(
     seconds it took.
     """
     import json
+    import os
     import time
     from dataclasses import asdict
     from multiprocessing import get_context
@@ -177,8 +178,6 @@ def write_dataset(
         raise OutputError(f"--size must be {MIN_SIZE_PX} to {MAX_SIZE_PX} px, got {options.size}")
     if seed < 0:
         raise OutputError(f"--seed must be 0 or more, got {seed}")
-    import os
-
     if not 0.0 <= options.row_cut_rate <= 1.0:
         raise OutputError(f"--row-cut-rate must be at least 0 and at most 1, got {options.row_cut_rate}")
     if not (math.isfinite(options.gap_rate) and 0.0 <= options.gap_rate <= MAX_GAP_RATE):
@@ -214,7 +213,7 @@ def write_dataset(
 
     start = time.perf_counter()
     try:
-        jobs = [(work, seed, i, options, False) for i in range(n)]
+        jobs = [(work, seed, i, options) for i in range(n)]
         records = []
         workers = min(workers, n)  # (each worker costs a second to start, however few the fields)
         if workers <= 1:
@@ -281,20 +280,21 @@ def _ignore_sigint() -> None:
 
 
 def _write_one(job):
-    out, seed, index, options, overwrite = job
+    """One field written into the new dataset's (empty, temporary) folder ``out``."""
+    out, seed, index, options = job
     from .dataset import write_field_png
 
     field = generate_field(seed, index, options.size, options.size, options.curved, options.placement,
                            options.row_cut_rate, options.gap_rate, options.shapes)
     name = f"img{index}"
-    write_field_png(out / f"{name}.png", field.mask, overwrite)
+    write_field_png(out / f"{name}.png", field.mask)
     if options.geotiff:
-        write_geotiff(out / f"{name}.tif", field.mask, options.crs, options.gsd_m, overwrite=overwrite)
+        write_geotiff(out / f"{name}.tif", field.mask, options.crs, options.gsd_m)
     if options.preview:
         from ..export.preview import render_preview, save_png
 
         img = render_preview(field.mask, field.waypoints, field.classes, border=field.border)
-        save_png(out / "preview" / f"{name}.png", img, overwrite)
+        save_png(out / "preview" / f"{name}.png", img)
     return name, field.waypoints, field.classes
 
 

@@ -119,7 +119,7 @@ def _warnings(info, rs) -> list[str]:
     import numpy as np
 
     from deepway_gis import georef
-    from deepway_gis.pipeline import shear_warning
+    from deepway_gis.field.raster import shear_warning
     from deepway_gis.rows import spacing as scale
     from deepway_gis.rows.scale import coarse_warning
 

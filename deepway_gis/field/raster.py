@@ -735,6 +735,27 @@ def sample_shape(info: FieldInfo, max_side: int | None = None) -> tuple[int, int
     return max(1, round(info.height / f)), max(1, round(info.width / f))
 
 
+# Pixel axes further than this from square on the ground (degrees) are warned about (3 deg: up
+# to 2.6 % short, 8 mm of a 0.3 m clearance; LAEA Europe, EPSG:3035, is 1.3 deg off at 25 E 38 N)
+SHEAR_WARN_DEG = 3.0
+
+
+def shear_warning(info: FieldInfo) -> str | None:
+    """A warning when the raster's pixel axes are not perpendicular on the ground (a sheared
+    geotransform, a rotated one in degrees, or a projection far from conformal there): the
+    planner's distances, the clearance's among them, are measured as if they were, and can be
+    short by up to 1 - sqrt(1 - sin(shear)) (a 20 deg shear: 0.25 m kept for 0.30; a QA review)."""
+    (ex, ey), (nx, ny) = info.ground_jacobian
+    cos = (ex * ey + nx * ny) / max(math.hypot(ex, nx) * math.hypot(ey, ny), 1e-300)
+    shear = math.degrees(math.asin(min(1.0, abs(cos))))
+    if shear <= SHEAR_WARN_DEG:
+        return None
+    short = 100.0 * (1.0 - math.sqrt(max(0.0, 1.0 - math.sin(math.radians(shear)))))
+    return (f"its pixel axes are {90 - shear:.1f} deg apart on the ground, not 90 (a sheared geotransform or a "
+            f"projection that is not conformal here): distances, the clearance among them, can be up to "
+            f"{short:.0f} % short; warp it first for an exact clearance (gdalwarp -t_srs to a UTM zone)")
+
+
 def horizontal_crs_problem(crs) -> str | None:
     """None for a CRS that places pixels on the ground (projected or geographic, alone or in
     a compound CRS), else what it is ("geocentric CRS (EPSG:4978)"): a geocentric raster's X

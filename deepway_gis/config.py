@@ -142,7 +142,8 @@ class Config:
 
     def __post_init__(self) -> None:
         # the names the stages branch on (a library caller's "bogus" planner ran the grid
-        # planner without a word; a QA review); the numbers are checked where given (the CLI)
+        # planner without a word; a QA review); the numbers are checked before any work, by
+        # the CLI's options and by ``options.check_config`` (``plan_field``, ``evaluate_dataset``)
         for name, allowed in (("planner", PLANNERS), ("ordering", ORDERINGS)):
             if getattr(self, name) not in allowed:
                 from .errors import InputError

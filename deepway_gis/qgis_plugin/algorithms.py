@@ -88,7 +88,7 @@ def _stored_styles(gpkg):
         raise QgsProcessingException(f"deepway wrote no GeoPackage at {gpkg}: is the deepway executable in the "
                                      "Processing options (Providers > DeepWay) a deepway?")
     try:
-        with sqlite3.connect(f"file:{gpkg}?mode=ro", uri=True) as con:
+        with sqlite3.connect(Path(gpkg).resolve().as_uri() + "?mode=ro", uri=True) as con:  # (a path with ? or #)
             tables = [r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE data_type = 'features'")]
             try:
                 styles = dict(con.execute("SELECT f_table_name, styleQML FROM layer_styles WHERE useAsDefault"))

@@ -664,10 +664,11 @@ def check_outputs(outputs: Outputs, overwrite: bool) -> None:
 
 
 def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettings,
-                  overwrite: bool) -> tuple[list[Path], list[str]]:
+                  overwrite: bool, turning_radius_m: float = 0.0) -> tuple[list[Path], list[str]]:
     """Write the vector files, missions and preview of one planned field (each atomically).
     Returns the files written and the warnings for the user: a plan with no path (no lane
-    planned) writes no mission, and says so, naming a file of an earlier run left in place."""
+    planned) writes no mission, and says so, naming a file of an earlier run left in place.
+    turning_radius_m: the vehicle's, when it drove the plan on arcs (``write_missions``)."""
     from .export.vector import write_plans
     from .export.mission import Drive, write_missions
 
@@ -689,7 +690,8 @@ def write_outputs(result: FieldResult, outputs: Outputs, missions: MissionSettin
         done = write_missions(plan.path_lonlat, vehicle.keep, mavlink=outputs.mavlink, qgc=outputs.qgc,
                               nav2=outputs.nav2, altitude=missions.altitude, speed=missions.speed,
                               simplify_m=missions.simplify_m, vehicle=missions.vehicle, overwrite=overwrite,
-                              drive=drive, max_items=missions.max_items, split=missions.split)
+                              drive=drive, max_items=missions.max_items, split=missions.split,
+                              turning_radius_m=turning_radius_m)
         written += list(done.files)
     if outputs.preview:
         from .export.preview import MIN_SIDE_PX, render_preview, save_png
@@ -750,7 +752,8 @@ def run_field(path, outputs: Outputs, config: Config = DEFAULT, missions: Missio
     result = plan_field(path, config, invert=invert, model_path=model_path, progress=progress, part=part,
                         info=info, lines=lines)
     with all_or_nothing():  # interrupted while writing: none of this field's outputs appears
-        written, warnings = write_outputs(result, outputs, missions, overwrite)
+        radius = config.robot.turning_radius_m if config.planner == "vehicle" else 0.0
+        written, warnings = write_outputs(result, outputs, missions, overwrite, radius)
     return field_report(path, result, written, time.perf_counter() - t0, warnings)
 
 

@@ -52,7 +52,10 @@ def test_sample_field_for_a_car(tmp_path):
     assert lanes >= 21 and len(relays) == 2 * lanes
     assert len(left) == 35 - lanes and all(left.values())
     assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
-    assert len(nav) <= 10 * lanes  # waypoints per lane, turns included (a straight lane has 2; 9.0 measured)
+    # waypoints per lane, turns included (a straight lane has 2; 9.0 measured with the items on the
+    # turns' arcs, 10.5 since they lie on the arcs' tangent polygon with the turns' straights and
+    # arcs kept apart, where arcs of R fit the corners)
+    assert len(nav) <= 11 * lanes
     info = open_field(SAMPLE)
     occ, _ = read_mask(info)
     xy = georef.lonlat_to_src(nav, info.transform, info.crs)  # src px: 0.25 m

@@ -107,3 +107,64 @@ def test_greedy_chords_on_arcs():
     kept = simplify_indices(circles, 0.05)
     assert time.process_time() - t0 < 5.0
     assert max_deviation(circles, kept) <= 0.05 + 1e-12
+
+
+def _dense_curve(kappa, ds=0.02):
+    """A polyline sampled every ds along a curve of curvature kappa (per sample)."""
+    h = np.concatenate([[0.0], np.cumsum(kappa) * ds])
+    return np.column_stack([np.concatenate([[0.0], np.cumsum(np.cos(h[:-1]))]) * ds,
+                            np.concatenate([[0.0], np.cumsum(np.sin(h[:-1]))]) * ds])
+
+
+def _tangent_mission(points, tol=0.05):
+    from deepway_gis.vehicle.simplify import curve_joints, simplify_indices, tangent_corners
+
+    kept = simplify_indices(points, 0.95 * tol, curve_joints(points))  # (as write_missions)
+    items, owner = tangent_corners(points, kept, tol)
+    return kept, items, owner
+
+
+def test_tangent_polygon_fits_arcs_of_the_radius():
+    """Straight, U-turn of radius 1.5, straight: on the arc's tangent polygon arcs of 1.5 tangent
+    to each two legs fit every corner; on the chords' own vertices (on the arc) they do not."""
+    import shapely
+    from deepway_gis.vehicle.simplify import leg_fit
+
+    r = 1.5
+    ds = 0.02
+    n_arc = int(np.pi * r / ds)
+    pts = _dense_curve(np.concatenate([np.zeros(250), np.full(n_arc, 1 / r), np.zeros(250)]), ds)
+    kept, items, owner = _tangent_mission(pts)
+    assert leg_fit(pts[kept], r).max() > 1.02  # inscribed: a few per cent too tight at every corner
+    assert leg_fit(items, r).max() <= 1.005  # (exact but for the sampling where the arc meets a straight)
+    assert shapely.LineString(items).hausdorff_distance(shapely.LineString(pts)) <= 1.1 * 0.05
+    assert np.array_equal(items[[0, -1]], pts[[0, -1]])  # the ends do not move
+
+
+def test_tangent_polygon_at_an_inflection_and_straight_between():
+    """An S bend (left arc, right arc) and an LSR turn: corners fit arcs of R within 1 %, and
+    the vertex at the inflection became two items standing for it."""
+    from deepway_gis.vehicle.simplify import leg_fit
+
+    r, ds = 1.5, 0.02
+    q = int(np.pi / 2 * r / ds)
+    s_bend = _dense_curve(np.concatenate([np.zeros(200), np.full(q, 1 / r), np.full(q, -1 / r), np.zeros(200)]), ds)
+    kept, items, owner = _tangent_mission(s_bend)
+    assert len(items) > len(kept) and np.all(np.diff(owner) >= 0)
+    assert leg_fit(items, r).max() <= 1.01
+    lsr = _dense_curve(np.concatenate([np.zeros(200), np.full(2 * q, 1 / r), np.zeros(60), np.full(2 * q, -1 / r),
+                                       np.zeros(100)]), ds)
+    _, items, _ = _tangent_mission(lsr)
+    assert leg_fit(items, r).max() <= 1.01
+
+
+def test_drop_tight_corners_removes_a_short_leg():
+    """Two items 4 mm apart on a bend: one goes, the polyline stays within the tolerance."""
+    from deepway_gis.vehicle.simplify import drop_tight_corners, leg_fit
+
+    pts = _dense_curve(np.concatenate([np.zeros(100), np.full(60, 1 / 1.5), np.zeros(100)]))
+    kept = np.array([0, 100, 102, 160, len(pts) - 1])
+    items = pts[kept]
+    assert leg_fit(items, 1.5).max() > 1
+    stay = drop_tight_corners(pts, items, kept, np.array([False, True, True, True, False]), 1.5, 0.05)
+    assert stay.sum() == 4 and stay[0] and stay[-1]

@@ -470,6 +470,55 @@ def mission_parts(n: int, after: dict[int, list[MissionItem]], boundaries: Seque
     return parts
 
 
+# at a turning radius > 0 the chords are chosen at this share of the tolerance: the tangent
+# polygon's corners lie outside the curve by the chord's sagitta / cos(a / 2), a few per cent more
+TANGENT_TOLERANCE_SHARE = 0.95
+TANGENT_MIN_LEG_SHARE = 2.0  # a joint closer (x the tolerance) to its neighbour item is not an item
+
+
+def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse,
+                   radius_m: float, lanes=None) -> tuple[np.ndarray, np.ndarray]:
+    """(simple lonlat (K, 2), kept (K,) the path vertex each item stands for) of a path driven
+    on arcs: the path simplified with its turns' straight / curve joints kept (``lanes``
+    (L, 2): each lane's first and last vertex; a joint strictly inside one is not), then its kept
+    vertices moved onto the tangent polygon (``vehicle.simplify.tangent_corners``; one at an
+    inflection becomes two, both standing for it), cusps (where ``reverse``, (M,) bool,
+    changes) and the ends in place; then the items between legs too short for arcs of
+    ``radius_m`` dropped where that fits better (``drop_tight_corners``)."""
+    frame = local_frame(lonlat)
+    e, n = frame.transform(lonlat[:, 0], lonlat[:, 1])
+    en = np.column_stack([e, n])
+    joints = simplify.curve_joints(en)
+    if lanes is not None and len(lanes):
+        # only the turns' (a lane line is a polyline of many small bends, not arcs and straights)
+        ends = np.asarray(lanes, int).reshape(-1, 2)
+        inside = np.zeros(len(en) + 1, int)
+        np.add.at(inside, ends[:, 0] + 1, 1)
+        np.add.at(inside, ends[:, 1], -1)
+        joints = joints[np.cumsum(inside)[joints] == 0]
+    keep = np.unique(np.concatenate([np.asarray(forced, int), joints])).astype(int)
+    kept = simplify.simplify_indices(en, TANGENT_TOLERANCE_SHARE * tolerance_m, keep)
+    # a joint beside another vertex kept (a lane's end, which is also its turn's start, or a
+    # lane line's vertex next to it) goes: no leg of a few mm, whose corners no arc fits
+    own = ~np.isin(kept, np.asarray(forced, int))
+    own[[0, -1]] = False
+    leg = np.hypot(*np.diff(en[kept], axis=0).T)
+    short = np.concatenate([[False], leg < TANGENT_MIN_LEG_SHARE * tolerance_m]) | np.concatenate(
+        [leg < TANGENT_MIN_LEG_SHARE * tolerance_m, [False]])
+    kept = kept[~(own & short)]
+    cusps = np.flatnonzero(np.diff(np.asarray(reverse, bool))) if reverse is not None else np.zeros(0, int)
+    moved, owner = simplify.tangent_corners(en, kept, tolerance_m, fixed=cusps, whole=np.asarray(forced, int))
+    kept = kept[owner]  # (a vertex at an inflection became two: its commands follow the second)
+    movable = ~np.isin(kept, np.concatenate([np.asarray(forced, int), cusps]))
+    stay = simplify.drop_tight_corners(en, moved, kept, movable, radius_m, tolerance_m)
+    moved, kept = moved[stay], kept[stay]
+    lon, lat = frame.transform(moved[:, 0], moved[:, 1], direction="INVERSE")
+    simple = np.column_stack([lon, lat])
+    same = np.all(moved == en[kept], axis=1)
+    simple[same] = lonlat[kept[same]]  # (unmoved items keep their coordinates to the last bit)
+    return simple, kept
+
+
 @dataclass(frozen=True)
 class Missions:
     """What ``write_missions`` wrote: the simplified path, lonlat (K, 2), the files, and the
@@ -495,6 +544,7 @@ def write_missions(
     max_items: int = DEFAULT.mission_max_items,
     split: bool = False,
     remedy: str | None = None,
+    turning_radius_m: float = 0.0,
 ) -> Missions:
     """Simplify the path lonlat (M, 2) keeping the vertices ``keep`` and write the missions asked.
 
@@ -507,6 +557,11 @@ def write_missions(
     ``overwrite``, folder missing or read-only) and the files appear together (atomically).
     remedy: what the refusal advises instead of ``deepway plan``'s options (``deepway export``
     has no --max-items, --tolerance or --split).
+    turning_radius_m > 0 (a vehicle that turns on arcs, ``--turning-radius``): the items lie
+    on the curves' tangent polygon (``vehicle.simplify.tangent_corners``), the path's straights
+    and curves kept apart (``curve_joints``), so that arcs of that radius tangent to each two
+    legs fit between the items (on the curves' own vertices they need arcs a few per cent
+    tighter at every corner); cusps do not move.
     """
     outputs = [p for p in (mavlink, qgc, nav2) if p is not None]
     atomic.check_writable(outputs, overwrite)
@@ -522,8 +577,13 @@ def write_missions(
         forced += list(np.asarray(drive.lanes, int).ravel())
         if drive.reverse is not None:
             forced += list(np.flatnonzero(np.diff(np.asarray(drive.reverse, bool))))
-    kept = simplify_indices(lonlat, simplify_m, np.unique(np.asarray(forced, int)) if forced else None)
-    simple = lonlat[kept]
+    if turning_radius_m > 0 and simplify_m > 0 and len(lonlat) > 2:
+        simple, kept = _tangent_items(lonlat, simplify_m, forced,
+                                      None if drive is None or drive.reverse is None else drive.reverse,
+                                      turning_radius_m, None if drive is None else drive.lanes)
+    else:
+        kept = simplify_indices(lonlat, simplify_m, np.unique(np.asarray(forced, int)) if forced else None)
+        simple = lonlat[kept]
     after = drive_commands(kept, drive, speed) if drive is not None else {}
     parts = [(0, len(simple) - 1)]
     if mavlink is not None or qgc is not None:

@@ -45,6 +45,11 @@ SAMPLE_STEP_PX = 0.25  # spacing of the collision-check samples along lanes and 
 # a lane line's corners may need this much more of their legs than exact arcs of R take (a
 # line resampled every px and smoothed: its discrete corners over-state the curvature a bit)
 RADIUS_SLACK = 1.05
+# headland turns are planned on arcs this much wider than the turning radius: the missions'
+# items lie on their tangent polygon (``export.mission.write_missions``), where arcs of the
+# radius itself then fit every corner with this margin, not exactly (a follower that checks
+# each corner's arc against its legs, in floating point, would refuse half of them)
+TURN_RADIUS_SLACK = 1.02
 RADIUS_SMOOTH = (0.25, 0.5, 1.0, 2.0)  # a lane line too sharp for R: Gaussian sigmas tried, in R
 RADIUS_EXACT_TOLERANCE_PX = 0.25  # ... its chords, where they are kept exactly at the clearance
 STRAIGHT_BATCH = 16  # shifted straight lines checked at once
@@ -830,7 +835,7 @@ class CoveragePlanner:
         combos = sorted(((e0, e1) for e0 in ext[ext <= r0] for e1 in ext[ext <= r1]), key=sum)
         for e0, e1 in combos:
             a, b = p0 + e0 * u0, p1 - e1 * u1
-            turn = turns.plan_turn((a[0], a[1], h0), (b[0], b[1], h1), self.radius, self.free,
+            turn = turns.plan_turn((a[0], a[1], h0), (b[0], b[1], h1), TURN_RADIUS_SLACK * self.radius, self.free,
                                    SAMPLE_STEP_PX, self.reverse)
             if turn is None:
                 continue

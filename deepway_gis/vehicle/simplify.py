@@ -25,6 +25,8 @@ tolerance is in the same unit.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 TIE_REL = 1e-9  # distances this close (relative) to a range's maximum count as ties
@@ -165,3 +167,236 @@ def simplify_indices(points: np.ndarray, tolerance: float, keep: np.ndarray | No
     """Indices (sorted, int) of the vertices ``greedy_mask`` keeps (``simplify_mask``'s
     without ``greedy``)."""
     return np.flatnonzero((greedy_mask if greedy else simplify_mask)(points, tolerance, keep))
+
+
+# ``tangent_corners``: consecutive chords turning by less than this are treated as one line
+# (their intersection is ill-conditioned); the vertex moves by the mean of their offsets
+PARALLEL_SIN = math.sin(math.radians(0.5))
+# a chord's dense points all lie on one side of it (a curve bending one way) when none is
+# farther than this share of the tolerance on the other side
+ONE_SIDE_SHARE = 0.02
+# a vertex moves only where its new place stays this close (x the tolerance) to the curve
+DEVIATION_SHARE = 1.1
+# nor farther from where it was than this many of its shorter chord (no item jumps along a lane)
+MAX_MOVE_CHORDS = 1.0
+ARC_OFFSET_MAX = 1.5  # the circle's offset is used only up to this many times the farthest sample's
+SPLIT_INFLECTIONS = True  # (without: the R = 3 m sample mission, 181 corners arcs of R do not fit, against 39)
+
+
+def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
+                    fixed: np.ndarray | None = None, whole: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices kept of a simplified polyline moved onto the curve's tangent polygon:
+    ((K', 2) positions, (K',) int: the place in ``kept`` each comes from), ``kept`` being
+    sorted indices into ``points`` (n, 2), the dense polyline, first and last included.
+
+    A chord between two kept vertices whose dense points between all lie on one side of it
+    (a stretch of curve bending one way) is replaced by the line parallel to it through
+    its farthest point, which touches the curve there (on an arc, at the middle of the
+    chord's arc: that line is the arc's tangent). Each kept vertex moves to where the lines
+    of its two chords meet. On an arc of radius r the result is the arc's circumscribed
+    polygon: arcs of radius r tangent to every two legs meet exactly at the tangent points,
+    so a vehicle that drives the legs and joins them by arcs of r drives the arc itself.
+    (The vertices on the arc, as the chords have them, need arcs of r / cos(a / 2) at a
+    corner of a: a few per cent tighter than the curve, for every corner.) Where the curve
+    turns by at most 1/r a unit length, arcs of r fit every corner (the tangent points lie
+    between the corners). A chord with points on both sides keeps its line. A vertex
+    between chords that bend opposite ways (an inflection) becomes two: where each chord's
+    line meets the curve's tangent at the vertex (K' > K).
+
+    Each vertex moves outwards of the curve (and along a straight where one meets a curve):
+    the polygon stays within about 1.04 x the tolerance of the curve at corners of up to 30
+    degrees. ``fixed`` (indices into ``points``) and the two ends do not move; nor does a
+    vertex whose lines meet farther than DEVIATION_SHARE x the tolerance from the curve
+    between its two neighbours, or farther from it than MAX_MOVE_CHORDS x its shorter chord, or where a leg to or from it
+    would run against its chord (the vertex
+    then stays where it is). ``whole`` (indices into ``points``: lane ends, where a mission's
+    commands go) may move but never become two."""
+    points = np.asarray(points, float)
+    kept = np.asarray(kept, int)
+    out = points[kept].copy()
+    owner = np.arange(len(kept))
+    if len(kept) < 3 or not tolerance > 0:
+        return out, owner
+    a, b = points[kept[:-1]], points[kept[1:]]
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    ok = length > 0
+    u = np.zeros_like(d)
+    u[ok] = d[ok] / length[ok, None]
+    normal = np.column_stack([-u[:, 1], u[:, 0]])
+    # signed offsets of every dense point from its chord (the chord's end points: 0)
+    inner = np.diff(kept) + 1  # points of each chord, both ends included
+    starts = np.concatenate([[0], np.cumsum(inner)[:-1]])
+    idx = np.arange(inner.sum()) - np.repeat(starts, inner) + np.repeat(kept[:-1], inner)
+    chord = np.repeat(np.arange(len(a)), inner)
+    off = np.einsum("ij,ij->i", points[idx] - a[chord], normal[chord])
+    hi, lo = np.maximum.reduceat(off, starts), np.minimum.reduceat(off, starts)
+    eps = ONE_SIDE_SHARE * tolerance
+    shift = np.where(lo >= -eps, hi, np.where(hi <= eps, lo, 0.0))
+    shift[~ok] = 0.0
+    # the farthest point is a sample, up to half a sample step from where the curve is
+    # farthest: the circle through it and the chord's ends gives the curve's own offset
+    # (exact on an arc, however coarse its samples)
+    sign = np.where(shift >= 0, 1.0, -1.0)
+    side = off * sign[chord]
+    best = np.maximum.reduceat(side, starts)
+    first = np.flatnonzero(side >= best[chord])
+    first = first[np.concatenate([[True], chord[first][1:] != chord[first][:-1]])]
+    o = np.abs(shift)
+    x = np.einsum("ij,ij->i", points[idx[first]] - 0.5 * (a + b)[chord[first]], u[chord[first]])
+    half = 0.5 * length
+    with np.errstate(divide="ignore", invalid="ignore"):
+        yc = (x * x + o * o - half * half) / (2 * o)
+        h = yc + np.sqrt(half * half + yc * yc)
+    good = (o > 0) & np.isfinite(h) & (h >= o) & (h <= ARC_OFFSET_MAX * o)
+    shift = np.where(good, sign * h, shift)
+    c = np.einsum("ij,ij->i", a, normal) + shift  # line j: normal_j . x = c_j
+    moves = np.ones(len(kept), bool)
+    moves[[0, -1]] = False
+    if fixed is not None and len(fixed):
+        moves &= ~np.isin(kept, np.asarray(fixed, int))
+    moves[1:-1] &= ok[:-1] & ok[1:]
+    split_not = np.zeros(len(kept), bool) if whole is None or not len(whole) else np.isin(kept, np.asarray(whole, int))
+
+    def meet(n0, c0, n1, c1):
+        det = n0[0] * n1[1] - n0[1] * n1[0]
+        if abs(det) < PARALLEL_SIN:
+            return None
+        return np.array([c0 * n1[1] - c1 * n0[1], n0[0] * c1 - n1[0] * c0]) / det
+
+    def near(p, k) -> bool:  # p within the tolerance's share of the curve around kept vertex k
+        if np.hypot(*(p - points[kept[k]])) > MAX_MOVE_CHORDS * min(length[k - 1], length[k]):
+            return False  # (MAX_MOVE_CHORDS)
+        seg = points[kept[k - 1] : kept[k + 1] + 1]
+        dist = _segment_distance(np.full(len(seg) - 1, p[0]), np.full(len(seg) - 1, p[1]), seg[:-1, 0],
+                                 seg[:-1, 1], seg[1:, 0], seg[1:, 1])
+        return bool(dist.min() <= DEVIATION_SHARE * tolerance)
+
+    extra: dict[int, np.ndarray] = {}  # k -> the second vertex an inflection at kept[k] becomes
+
+    def last(k: int) -> np.ndarray:  # the last item kept vertex k became
+        return extra.get(k, out[k])
+
+    def forwards(p, q, direction) -> bool:  # the leg p -> q runs along its chord, not back
+        return float((q - p) @ direction) > 0
+    for k in np.flatnonzero(moves):
+        n0, n1 = normal[k - 1], normal[k]
+        if SPLIT_INFLECTIONS and shift[k - 1] * shift[k] < 0 and not split_not[k]:  # an inflection: the curve's tangent at the vertex
+            i = int(kept[k])
+            t = points[min(i + 1, len(points) - 1)] - points[max(i - 1, 0)]
+            if np.hypot(*t) > 0:
+                t = t / np.hypot(*t)
+                nv = np.array([-t[1], t[0]])
+                cv = float(nv @ points[i])
+                pa, pb = meet(n0, c[k - 1], nv, cv), meet(nv, cv, n1, c[k])
+                if (pa is not None and pb is not None and near(pa, k) and near(pb, k)
+                        and forwards(last(k - 1), pa, u[k - 1]) and forwards(pa, pb, t)
+                        and forwards(pb, points[kept[k + 1]], u[k])):
+                    out[k] = pa
+                    extra[k] = pb
+                    continue
+        p = meet(n0, c[k - 1], n1, c[k])
+        if p is None:
+            p = out[k] + 0.5 * (shift[k - 1] * n0 + shift[k] * n1)
+        if near(p, k) and forwards(last(k - 1), p, u[k - 1]) and forwards(p, points[kept[k + 1]], u[k]):
+            out[k] = p
+    if extra:
+        at = np.array(sorted(extra)) + 1
+        out = np.insert(out, at, np.array([extra[k] for k in sorted(extra)]), axis=0)
+        owner = np.insert(owner, at, np.array(sorted(extra)))
+    return out, owner
+
+
+STRAIGHT_RAD = 1e-5  # a dense vertex turning by less is on a straight (arcs' samples turn by 1e-3 or more)
+LONG_SEGMENT_STEPS = 4.0  # a segment this many times the median one is a straight of its own
+
+
+def curve_joints(points: np.ndarray, straight_rad: float = STRAIGHT_RAD) -> np.ndarray:
+    """Indices (sorted) of the vertices of a dense polyline (n, 2) where a straight meets a
+    curve, and where a curve's bend changes side (an inflection): the vertices a
+    simplification for ``tangent_corners`` keeps, so that none of its chords holds a
+    straight and a curve (whose farthest point lies at the joint, where the curve's tangent
+    is not the chord's direction) or both sides of an inflection; and both ends of every
+    segment over LONG_SEGMENT_STEPS x the median one (a straight drawn as one segment).
+    Zero-length segments are skipped; a polyline of fewer than four distinct points has none."""
+    points = np.asarray(points, float)
+    if len(points) < 4:
+        return np.zeros(0, int)
+    step = np.diff(points, axis=0)
+    distinct = np.concatenate([[True], np.hypot(step[:, 0], step[:, 1]) > 0])
+    at = np.flatnonzero(distinct)  # the first of each run of coincident points
+    if len(at) < 4:
+        return np.zeros(0, int)
+    v = np.diff(points[at], axis=0)
+    heading = np.arctan2(v[:, 1], v[:, 0])
+    turn = (np.diff(heading) + np.pi) % (2 * np.pi) - np.pi  # at vertices at[1:-1]
+    curved = np.abs(turn) >= straight_rad
+    side = np.sign(turn)
+    inner = at[1:-1]
+    joints = []
+    # a curve's last (or first) vertex beside a straight: the straight's line runs through it
+    change = np.flatnonzero(curved[1:] != curved[:-1])
+    joints.append(inner[np.where(curved[change], change, change + 1)])
+    # a curved vertex whose next curved vertex bends the other way
+    both = curved[1:] & curved[:-1] & (side[1:] != side[:-1])
+    joints.append(inner[np.flatnonzero(both) + 1])
+    # both ends of a segment much longer than the path's usual step (a straight in one piece,
+    # as a lane line often is, between two curves' samples)
+    seg = np.hypot(v[:, 0], v[:, 1])
+    long_ = np.flatnonzero(seg > LONG_SEGMENT_STEPS * np.median(seg))
+    joints += [at[long_], at[long_ + 1]]
+    return np.unique(np.concatenate(joints)).astype(int)
+
+
+def leg_fit(items: np.ndarray, radius: float) -> np.ndarray:
+    """(K - 1,) for each leg of a polyline (K, 2): the length that arcs of ``radius`` tangent
+    to the legs at its two corners take from it, over its length (> 1: they do not fit; a
+    leg of no length: inf where a corner at it turns)."""
+    v = np.diff(np.asarray(items, float), axis=0)
+    length = np.hypot(v[:, 0], v[:, 1])
+    heading = np.arctan2(v[:, 1], v[:, 0])
+    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    need = radius * np.tan(np.minimum(turn, np.pi * 0.999) / 2)
+    need = np.concatenate([[0.0], need, [0.0]])
+    take = need[:-1] + need[1:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(length > 0, take / np.where(length > 0, length, 1.0), np.where(take > 0, np.inf, 0.0))
+
+
+MAX_TIGHT_DROPS = 1000  # ``drop_tight_corners`` removes at most this many items
+
+
+def drop_tight_corners(points: np.ndarray, items: np.ndarray, kept: np.ndarray, movable: np.ndarray,
+                       radius: float, tolerance: float) -> np.ndarray:
+    """Which items (K,) bool stay after removing, where arcs of ``radius`` do not fit a leg
+    (``leg_fit`` > 1: a short leg between two corners, as tangent polygons leave near lane
+    ends), one of its two items when that makes the fit better and the leg replacing them
+    keeps every dense point between (``points`` (n, 2), ``kept`` (K,) the index of each item's
+    vertex) within DEVIATION_SHARE x the tolerance. Only ``movable`` (K,) bool items go."""
+    items = np.asarray(items, float)
+    alive = np.ones(len(items), bool)
+    for _ in range(MAX_TIGHT_DROPS):
+        at = np.flatnonzero(alive)
+        fit = leg_fit(items[at], radius)
+        bad = np.flatnonzero(fit > 1.0)
+        best = None
+        for leg in bad:
+            for j in (leg, leg + 1):  # positions in ``at``
+                if j == 0 or j == len(at) - 1 or not movable[at[j]]:
+                    continue
+                lo, hi = at[j - 1], at[j + 1]
+                seg = points[kept[lo] : kept[hi] + 1]
+                a, b = items[lo], items[hi]
+                dist = _segment_distance(seg[:, 0].copy(), seg[:, 1].copy(), a[0], a[1], b[0], b[1])
+                if dist.max() > DEVIATION_SHARE * tolerance:
+                    continue
+                w0, w1 = max(j - 2, 0), min(j + 2, len(at) - 1)
+                before = fit[w0:w1].max()
+                window = np.delete(at[w0 : w1 + 1], j - w0)
+                after = leg_fit(items[window], radius).max()
+                if after < before and (best is None or after - before < best[0]):
+                    best = (after - before, at[j])
+        if best is None:
+            break
+        alive[best[1]] = False
+    return alive

@@ -53,9 +53,16 @@ def test_sample_field_for_a_car(tmp_path):
     assert len(left) == 35 - lanes and all(left.values())
     assert len(rows) + 1 <= 300  # mission items, home included (issue 17's acceptance)
     # waypoints per lane, turns included (a straight lane has 2; 9.0 measured with the items on the
-    # turns' arcs, 10.5 since they lie on the arcs' tangent polygon with the turns' straights and
+    # turns' arcs, 10.0 since they lie on the arcs' tangent polygon with the turns' straights and
     # arcs kept apart, where arcs of R fit the corners)
     assert len(nav) <= 11 * lanes
+    # arcs of R tangent to each two legs fit the corners (on the arcs' own points none did, by
+    # about 3 %); 6 of 238 measured do not, at kinks of the planned path itself
+    from deepway_gis.export.mission import to_en
+    from deepway_gis.vehicle.simplify import leg_fit
+
+    fit = leg_fit(to_en(nav), 1.5)
+    assert np.mean(fit > 1.01) < 0.05, np.sort(fit)[-10:]
     info = open_field(SAMPLE)
     occ, _ = read_mask(info)
     xy = georef.lonlat_to_src(nav, info.transform, info.crs)  # src px: 0.25 m

@@ -472,7 +472,7 @@ def mission_parts(n: int, after: dict[int, list[MissionItem]], boundaries: Seque
 
 # at a turning radius > 0 the chords are chosen at this share of the tolerance: the tangent
 # polygon's corners lie outside the curve by the chord's sagitta / cos(a / 2), a few per cent more
-TANGENT_TOLERANCE_SHARE = 0.95
+TANGENT_TOLERANCE_SHARE = 1.0
 TANGENT_MIN_LEG_SHARE = 2.0  # a joint closer (x the tolerance) to its neighbour item is not an item
 
 
@@ -489,25 +489,44 @@ def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse
     e, n = frame.transform(lonlat[:, 0], lonlat[:, 1])
     en = np.column_stack([e, n])
     joints = simplify.curve_joints(en)
+    in_lane = np.zeros(len(en), bool)  # vertices strictly inside a lane
     if lanes is not None and len(lanes):
         # only the turns' (a lane line is a polyline of many small bends, not arcs and straights)
         ends = np.asarray(lanes, int).reshape(-1, 2)
         inside = np.zeros(len(en) + 1, int)
         np.add.at(inside, ends[:, 0] + 1, 1)
         np.add.at(inside, ends[:, 1], -1)
-        joints = joints[np.cumsum(inside)[joints] == 0]
+        in_lane = np.cumsum(inside)[:-1] > 0
+        joints = joints[~in_lane[joints]]
     keep = np.unique(np.concatenate([np.asarray(forced, int), joints])).astype(int)
     kept = simplify.simplify_indices(en, TANGENT_TOLERANCE_SHARE * tolerance_m, keep)
     # a joint beside another vertex kept (a lane's end, which is also its turn's start, or a
     # lane line's vertex next to it) goes: no leg of a few mm, whose corners no arc fits
+    # (of the two ends of such a leg, the one neither forced nor a joint goes, else the joint;
+    # never both: a joint between two curves then vanished with its neighbour)
     own = ~np.isin(kept, np.asarray(forced, int))
     own[[0, -1]] = False
+    joint = np.isin(kept, joints)
     leg = np.hypot(*np.diff(en[kept], axis=0).T)
-    short = np.concatenate([[False], leg < TANGENT_MIN_LEG_SHARE * tolerance_m]) | np.concatenate(
-        [leg < TANGENT_MIN_LEG_SHARE * tolerance_m, [False]])
-    kept = kept[~(own & short)]
+    gone = np.zeros(len(kept), bool)
+    for i in np.flatnonzero(leg < TANGENT_MIN_LEG_SHARE * tolerance_m):
+        if gone[i] or gone[i + 1]:
+            continue
+        ends = [k for k in (i, i + 1) if own[k]]
+        if ends:
+            gone[min(ends, key=lambda k: (bool(joint[k]), -k))] = True
+    kept = kept[~gone]
     cusps = np.flatnonzero(np.diff(np.asarray(reverse, bool))) if reverse is not None else np.zeros(0, int)
-    moved, owner = simplify.tangent_corners(en, kept, tolerance_m, fixed=cusps, whole=np.asarray(forced, int))
+    lane_chord = np.zeros(len(kept) - 1, bool)
+    if lanes is not None and len(lanes):
+        # a chord in a lane: its first vertex is the lane's entry or inside it, its last the exit or inside
+        ends = np.asarray(lanes, int).reshape(-1, 2)
+        entry, exit_ = np.zeros(len(en), bool), np.zeros(len(en), bool)
+        entry[ends[:, 0]], exit_[ends[:, 1]] = True, True
+        a, b = kept[:-1], kept[1:]
+        lane_chord = (entry[a] | in_lane[a]) & (exit_[b] | in_lane[b]) & ~(exit_[a] & ~entry[a])
+    moved, owner = simplify.tangent_corners(en, kept, tolerance_m, fixed=cusps, whole=np.asarray(forced, int),
+                                            chords_as_they_are=lane_chord)
     kept = kept[owner]  # (a vertex at an inflection became two: its commands follow the second)
     movable = ~np.isin(kept, np.concatenate([np.asarray(forced, int), cusps]))
     stay = simplify.drop_tight_corners(en, moved, kept, movable, radius_m, tolerance_m)

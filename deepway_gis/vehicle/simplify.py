@@ -178,13 +178,14 @@ ONE_SIDE_SHARE = 0.02
 # a vertex moves only where its new place stays this close (x the tolerance) to the curve
 DEVIATION_SHARE = 1.1
 # nor farther from where it was than this many of its shorter chord (no item jumps along a lane)
-MAX_MOVE_CHORDS = 1.0
+MAX_MOVE_CHORDS = 0.5
 ARC_OFFSET_MAX = 1.5  # the circle's offset is used only up to this many times the farthest sample's
 SPLIT_INFLECTIONS = True  # (without: the R = 3 m sample mission, 181 corners arcs of R do not fit, against 39)
 
 
 def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
-                    fixed: np.ndarray | None = None, whole: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    fixed: np.ndarray | None = None, whole: np.ndarray | None = None,
+                    chords_as_they_are: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The vertices kept of a simplified polyline moved onto the curve's tangent polygon:
     ((K', 2) positions, (K',) int: the place in ``kept`` each comes from), ``kept`` being
     sorted indices into ``points`` (n, 2), the dense polyline, first and last included.
@@ -207,10 +208,13 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
     the polygon stays within about 1.04 x the tolerance of the curve at corners of up to 30
     degrees. ``fixed`` (indices into ``points``) and the two ends do not move; nor does a
     vertex whose lines meet farther than DEVIATION_SHARE x the tolerance from the curve
-    between its two neighbours, or farther from it than MAX_MOVE_CHORDS x its shorter chord, or where a leg to or from it
+    between its two neighbours, or farther from it than MAX_MOVE_CHORDS x its longer chord, or where a leg to or from it
     would run against its chord (the vertex
     then stays where it is). ``whole`` (indices into ``points``: lane ends, where a mission's
-    commands go) may move but never become two."""
+    commands go) may move but never become two. ``chords_as_they_are`` (K - 1,) bool: chords
+    whose line stays through their two vertices (a lane's, whose gentle bends arcs of the
+    radius fit on the chords: moved out, the first one's line runs off the lane's direction
+    at its entry, and leaves the turn into it a leg of a few cm)."""
     points = np.asarray(points, float)
     kept = np.asarray(kept, int)
     out = points[kept].copy()
@@ -250,6 +254,8 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
         h = yc + np.sqrt(half * half + yc * yc)
     good = (o > 0) & np.isfinite(h) & (h >= o) & (h <= ARC_OFFSET_MAX * o)
     shift = np.where(good, sign * h, shift)
+    if chords_as_they_are is not None:
+        shift[np.asarray(chords_as_they_are, bool)] = 0.0
     c = np.einsum("ij,ij->i", a, normal) + shift  # line j: normal_j . x = c_j
     moves = np.ones(len(kept), bool)
     moves[[0, -1]] = False
@@ -265,7 +271,7 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
         return np.array([c0 * n1[1] - c1 * n0[1], n0[0] * c1 - n1[0] * c0]) / det
 
     def near(p, k) -> bool:  # p within the tolerance's share of the curve around kept vertex k
-        if np.hypot(*(p - points[kept[k]])) > MAX_MOVE_CHORDS * min(length[k - 1], length[k]):
+        if np.hypot(*(p - points[kept[k]])) > MAX_MOVE_CHORDS * max(length[k - 1], length[k]):
             return False  # (MAX_MOVE_CHORDS)
         seg = points[kept[k - 1] : kept[k + 1] + 1]
         dist = _segment_distance(np.full(len(seg) - 1, p[0]), np.full(len(seg) - 1, p[1]), seg[:-1, 0],

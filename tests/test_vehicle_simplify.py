@@ -168,3 +168,30 @@ def test_drop_tight_corners_removes_a_short_leg():
     assert leg_fit(items, 1.5).max() > 1
     stay = drop_tight_corners(pts, items, kept, np.array([False, True, True, True, False]), 1.5, 0.05)
     assert stay.sum() == 4 and stay[0] and stay[-1]
+
+
+def test_tangent_missions_of_many_turns_fit_and_stay_fast(tmp_path):
+    """300 lanes of 50 m joined by U-turns of R = 1.5 m sampled every 6 cm (23,400 points):
+    the mission at R = 1.5 m fits arcs of R within 2 % at every corner (exact but for the
+    sampling where an arc meets a lane) and is written in seconds (removing tight corners
+    one by one, each time weighing all of them, took 16 s)."""
+    import time
+
+    from deepway_gis.export.mission import to_en, write_missions
+    from deepway_gis.vehicle.simplify import leg_fit
+
+    r, ds = 1.5, 0.06
+    parts, x = [], 0.0
+    for i in range(300):
+        y0, y1 = (0.0, 50.0) if i % 2 == 0 else (50.0, 0.0)
+        parts.append(np.column_stack([np.full(2, x), [y0, y1]]))
+        t = np.linspace(np.pi, 0, int(np.pi * r / ds)) * (1 if i % 2 == 0 else -1)
+        parts.append(np.column_stack([x + r + r * np.cos(t), y1 + r * np.sin(t)])[1:-1])
+        x += 2 * r
+    xy = np.vstack(parts)
+    lonlat = np.column_stack([8 + xy[:, 0] / (111_320 * np.cos(np.radians(45))), 45 + xy[:, 1] / 111_320])
+    t0 = time.perf_counter()
+    m = write_missions(lonlat, None, mavlink=tmp_path / "m.waypoints", simplify_m=0.05, turning_radius_m=r)
+    assert time.perf_counter() - t0 < 8.0
+    assert leg_fit(to_en(m.simple), r).max() <= 1.02
+    assert 2 * 300 <= len(m.simple) <= 10 * 300

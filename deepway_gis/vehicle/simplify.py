@@ -369,40 +369,95 @@ def leg_fit(items: np.ndarray, radius: float) -> np.ndarray:
         return np.where(length > 0, take / np.where(length > 0, length, 1.0), np.where(take > 0, np.inf, 0.0))
 
 
-MAX_TIGHT_DROPS = 1000  # ``drop_tight_corners`` removes at most this many items
+def _corner_need(p0, p1, p2, radius: float) -> float:
+    """The length an arc of ``radius`` at corner p1 (of p0 -> p1 -> p2) takes from each leg."""
+    if p0 is None or p2 is None:
+        return 0.0
+    h0 = math.atan2(p1[1] - p0[1], p1[0] - p0[0])
+    h1 = math.atan2(p2[1] - p1[1], p2[0] - p1[0])
+    turn = abs((h1 - h0 + math.pi) % (2 * math.pi) - math.pi)
+    return radius * math.tan(min(turn, math.pi * 0.999) / 2)
 
 
 def drop_tight_corners(points: np.ndarray, items: np.ndarray, kept: np.ndarray, movable: np.ndarray,
                        radius: float, tolerance: float) -> np.ndarray:
     """Which items (K,) bool stay after removing, where arcs of ``radius`` do not fit a leg
     (``leg_fit`` > 1: a short leg between two corners, as tangent polygons leave near lane
-    ends), one of its two items when that makes the fit better and the leg replacing them
-    keeps every dense point between (``points`` (n, 2), ``kept`` (K,) the index of each item's
-    vertex) within DEVIATION_SHARE x the tolerance. Only ``movable`` (K,) bool items go."""
+    ends), one of its two items when that makes the worst fit of the legs around it better
+    and the leg replacing them keeps every dense point between (``points`` (n, 2), ``kept``
+    (K,) the index of each item's vertex) within DEVIATION_SHARE x the tolerance. Only
+    ``movable`` (K,) bool items go. The removal that improves most goes first (a heap; after
+    each, only the removals around it are weighed again), so the cost is O(K log K)."""
+    import heapq
+
     items = np.asarray(items, float)
-    alive = np.ones(len(items), bool)
-    for _ in range(MAX_TIGHT_DROPS):
-        at = np.flatnonzero(alive)
-        fit = leg_fit(items[at], radius)
-        bad = np.flatnonzero(fit > 1.0)
-        best = None
-        for leg in bad:
-            for j in (leg, leg + 1):  # positions in ``at``
-                if j == 0 or j == len(at) - 1 or not movable[at[j]]:
-                    continue
-                lo, hi = at[j - 1], at[j + 1]
-                seg = points[kept[lo] : kept[hi] + 1]
-                a, b = items[lo], items[hi]
-                dist = _segment_distance(seg[:, 0].copy(), seg[:, 1].copy(), a[0], a[1], b[0], b[1])
-                if dist.max() > DEVIATION_SHARE * tolerance:
-                    continue
-                w0, w1 = max(j - 2, 0), min(j + 2, len(at) - 1)
-                before = fit[w0:w1].max()
-                window = np.delete(at[w0 : w1 + 1], j - w0)
-                after = leg_fit(items[window], radius).max()
-                if after < before and (best is None or after - before < best[0]):
-                    best = (after - before, at[j])
-        if best is None:
-            break
-        alive[best[1]] = False
+    n = len(items)
+    alive = np.ones(n, bool)
+    if n < 4:
+        return alive
+    nxt = np.arange(1, n + 1)
+    prv = np.arange(-1, n - 1)
+
+    def fit(i: int) -> float:  # of the leg from alive item i to the next alive one
+        j = nxt[i]
+        length = float(np.hypot(*(items[j] - items[i])))
+        need = _corner_need(items[prv[i]], items[i], items[j], radius) if i > 0 else 0.0
+        need += _corner_need(items[i], items[j], items[nxt[j]], radius) if j < n - 1 else 0.0
+        return need / length if length > 0 else (np.inf if need > 0 else 0.0)
+
+    def worst(legs) -> float:
+        return max((fit(k) for k in legs if 0 <= k < n - 1), default=0.0)
+
+    def gain(c: int) -> float | None:  # how much removing item c improves the legs around it
+        if c <= 0 or c >= n - 1 or not movable[c] or not alive[c]:
+            return None
+        a, b = prv[c], nxt[c]
+        before = worst((prv[a], a, c, b))
+        if before <= 1.0:
+            return None
+        seg = points[kept[a] : kept[b] + 1]
+        dist = _segment_distance(seg[:, 0].copy(), seg[:, 1].copy(), items[a][0], items[a][1], items[b][0],
+                                 items[b][1])
+        if dist.max() > DEVIATION_SHARE * tolerance:
+            return None
+        nxt[a], prv[b] = b, a
+        try:
+            after = worst((prv[a], a, b))
+        finally:
+            nxt[a], prv[b] = c, c
+        return before - after if after < before else None
+
+    bad = np.flatnonzero(leg_fit(items, radius) > 1.0)
+    heap = []
+    stamp = np.zeros(n, int)
+    for c in np.unique(np.concatenate([bad, bad + 1])):
+        g = gain(int(c))
+        if g is not None:
+            heap.append((-g, int(c), 0))
+    heapq.heapify(heap)
+    while heap:
+        g, c, st = heapq.heappop(heap)
+        if not alive[c] or st != stamp[c]:
+            continue
+        a, b = prv[c], nxt[c]
+        nxt[a], prv[b] = b, a
+        alive[c] = False
+        # the removals around it are weighed again
+        around, k = [], a
+        for _ in range(3):
+            if k <= 0:
+                break
+            around.append(k)
+            k = prv[k]
+        k = b
+        for _ in range(3):
+            if k >= n - 1:
+                break
+            around.append(k)
+            k = nxt[k]
+        for k in around:
+            stamp[k] += 1
+            g2 = gain(k)
+            if g2 is not None:
+                heapq.heappush(heap, (-g2, k, int(stamp[k])))
     return alive

@@ -57,7 +57,7 @@ def test_sample_field_for_a_car(tmp_path):
     # arcs kept apart, where arcs of R fit the corners)
     assert len(nav) <= 11 * lanes
     # arcs of R tangent to each two legs fit the corners (on the arcs' own points none did, by
-    # about 3 %); 6 of 238 measured do not, at kinks of the planned path itself
+    # about 3 %); 4 of 238 measured do not, at kinks of the planned path itself
     from deepway_gis.export.mission import to_en
     from deepway_gis.vehicle.simplify import leg_fit
 

@@ -116,12 +116,18 @@ def _dense_curve(kappa, ds=0.02):
                             np.concatenate([[0.0], np.cumsum(np.sin(h[:-1]))]) * ds])
 
 
-def _tangent_mission(points, tol=0.05):
-    from deepway_gis.vehicle.simplify import curve_joints, simplify_indices, tangent_corners
+def _tangent_mission(points, tol=0.05, radius=1.5):
+    """As ``export.mission._tangent_items`` (in the path's own metric frame): chords at the
+    tolerance, joints kept, items on the tangent polygon, tight corners' items dropped."""
+    from deepway_gis.vehicle.simplify import curve_joints, drop_tight_corners, simplify_indices, tangent_corners
 
-    kept = simplify_indices(points, 0.95 * tol, curve_joints(points))  # (as write_missions)
+    kept = simplify_indices(points, tol, curve_joints(points))
     items, owner = tangent_corners(points, kept, tol)
-    return kept, items, owner
+    kept = kept[owner]
+    movable = np.ones(len(kept), bool)
+    movable[[0, -1]] = False
+    stay = drop_tight_corners(points, items, kept, movable, radius, tol)
+    return kept[stay], items[stay], owner[stay]
 
 
 def test_tangent_polygon_fits_arcs_of_the_radius():
@@ -142,20 +148,22 @@ def test_tangent_polygon_fits_arcs_of_the_radius():
 
 
 def test_tangent_polygon_at_an_inflection_and_straight_between():
-    """An S bend (left arc, right arc) and an LSR turn: corners fit arcs of R within 1 %, and
-    the vertex at the inflection became two items standing for it."""
+    """An S bend (left arc, right arc) and an LSR turn: corners fit arcs of R within 2 % (the
+    margin headland turns are planned with, ``coverage.TURN_RADIUS_SLACK``; these arcs are of R
+    itself, and a chord's last samples before a joint err by about 1.5 %), and the vertex at
+    the inflection became two items standing for it."""
     from deepway_gis.vehicle.simplify import leg_fit
 
     r, ds = 1.5, 0.02
     q = int(np.pi / 2 * r / ds)
     s_bend = _dense_curve(np.concatenate([np.zeros(200), np.full(q, 1 / r), np.full(q, -1 / r), np.zeros(200)]), ds)
     kept, items, owner = _tangent_mission(s_bend)
-    assert len(items) > len(kept) and np.all(np.diff(owner) >= 0)
-    assert leg_fit(items, r).max() <= 1.01
+    assert len(np.unique(owner)) < len(owner) and np.all(np.diff(owner) >= 0)  # (one item became two)
+    assert leg_fit(items, r).max() <= 1.02
     lsr = _dense_curve(np.concatenate([np.zeros(200), np.full(2 * q, 1 / r), np.zeros(60), np.full(2 * q, -1 / r),
                                        np.zeros(100)]), ds)
     _, items, _ = _tangent_mission(lsr)
-    assert leg_fit(items, r).max() <= 1.01
+    assert leg_fit(items, r).max() <= 1.02
 
 
 def test_drop_tight_corners_removes_a_short_leg():

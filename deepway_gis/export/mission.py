@@ -500,21 +500,36 @@ def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse
         joints = joints[~in_lane[joints]]
     keep = np.unique(np.concatenate([np.asarray(forced, int), joints])).astype(int)
     kept = simplify.simplify_indices(en, TANGENT_TOLERANCE_SHARE * tolerance_m, keep)
-    # a joint beside another vertex kept (a lane's end, which is also its turn's start, or a
-    # lane line's vertex next to it) goes: no leg of a few mm, whose corners no arc fits
-    # (of the two ends of such a leg, the one neither forced nor a joint goes, else the joint;
-    # never both: a joint between two curves then vanished with its neighbour)
+    # of two vertices kept a few cm apart (a joint beside a lane's end, which is also its
+    # turn's start, or beside a chord's end) one goes: no leg of a few mm, whose corners no
+    # arc fits. The one neither forced nor a joint goes first, else the joint; never both (a
+    # joint between two curves vanished with its neighbour), and only where the chord that
+    # replaces it keeps the path within the tolerance
     own = ~np.isin(kept, np.asarray(forced, int))
     own[[0, -1]] = False
     joint = np.isin(kept, joints)
     leg = np.hypot(*np.diff(en[kept], axis=0).T)
     gone = np.zeros(len(kept), bool)
+
+    def within(k: int) -> bool:  # the path stays within the tolerance once kept[k] goes
+        a = k - 1
+        while gone[a]:
+            a -= 1
+        b = k + 1
+        while gone[b]:
+            b += 1
+        seg = en[kept[a] : kept[b] + 1]
+        p, q = en[kept[a]], en[kept[b]]
+        return bool(simplify._segment_distance(seg[:, 0].copy(), seg[:, 1].copy(), p[0], p[1], q[0],
+                                               q[1]).max() <= tolerance_m)
+
     for i in np.flatnonzero(leg < TANGENT_MIN_LEG_SHARE * tolerance_m):
         if gone[i] or gone[i + 1]:
             continue
-        ends = [k for k in (i, i + 1) if own[k]]
-        if ends:
-            gone[min(ends, key=lambda k: (bool(joint[k]), -k))] = True
+        for k in sorted((k for k in (i, i + 1) if own[k]), key=lambda k: (bool(joint[k]), -k)):
+            if within(k):
+                gone[k] = True
+                break
     kept = kept[~gone]
     cusps = np.flatnonzero(np.diff(np.asarray(reverse, bool))) if reverse is not None else np.zeros(0, int)
     lane_chord = np.zeros(len(kept) - 1, bool)
@@ -525,8 +540,10 @@ def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse
         entry[ends[:, 0]], exit_[ends[:, 1]] = True, True
         a, b = kept[:-1], kept[1:]
         lane_chord = (entry[a] | in_lane[a]) & (exit_[b] | in_lane[b]) & ~(exit_[a] & ~entry[a])
+    ends = np.asarray(lanes, int).reshape(-1, 2) if lanes is not None and len(lanes) else np.zeros((0, 2), int)
+    # (a lane's end items never move into the lane: the implement switches there)
     moved, owner = simplify.tangent_corners(en, kept, tolerance_m, fixed=cusps, whole=np.asarray(forced, int),
-                                            chords_as_they_are=lane_chord)
+                                            chords_as_they_are=lane_chord, not_back=ends[:, 1], not_forward=ends[:, 0])
     kept = kept[owner]  # (a vertex at an inflection became two: its commands follow the second)
     movable = ~np.isin(kept, np.concatenate([np.asarray(forced, int), cusps]))
     stay = simplify.drop_tight_corners(en, moved, kept, movable, radius_m, tolerance_m)

@@ -1221,7 +1221,13 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     # the sub-cells worth checking exactly (``CoveragePlanner.maybe``), when points are
     low = clearance * factor - MAYBE_SLACK_SUBCELLS
     anywhere = [low / factor] if clear is not None and low > 1 else []
-    free, free_curved, *maybe = turns.drivable_areas(mask, [clearance, clearance + tolerance], valid, factor,
+    # curves keep C + the items' largest offset from them: a mission at R > 0 puts its items
+    # on the curves' tangent polygon, up to DEVIATION_SHARE x the tolerance outside them
+    # (``export.mission.write_missions``); at R = 0 on chords inside them
+    from .simplify import DEVIATION_SHARE
+
+    margin = DEVIATION_SHARE * tolerance if robot.turning_radius_m > 0 else tolerance
+    free, free_curved, *maybe = turns.drivable_areas(mask, [clearance, clearance + margin], valid, factor,
                                                      fine_rows, headland, anywhere)
     path = plan_vehicle_path(free, waypoints, lanes.spacing, robot.turning_radius_m / metres_per_px,
                              robot.reverse, lanes, config.centre_cost, config.astar_weight, free_curved,

@@ -176,8 +176,8 @@ PARALLEL_SIN = math.sin(math.radians(0.5))
 # farther than this share of the tolerance on the other side
 ONE_SIDE_SHARE = 0.02
 # a vertex moves only where its new place stays this close (x the tolerance) to the curve
-DEVIATION_SHARE = 1.1
-# nor farther from where it was than this many of its shorter chord (no item jumps along a lane)
+DEVIATION_SHARE = 1.05
+# nor farther from where it was than this many of its longer chord (no item jumps along a lane)
 MAX_MOVE_CHORDS = 0.5
 ARC_OFFSET_MAX = 1.5  # the circle's offset is used only up to this many times the farthest sample's
 SPLIT_INFLECTIONS = True  # (without: the R = 3 m sample mission, 181 corners arcs of R do not fit, against 39)
@@ -185,7 +185,9 @@ SPLIT_INFLECTIONS = True  # (without: the R = 3 m sample mission, 181 corners ar
 
 def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
                     fixed: np.ndarray | None = None, whole: np.ndarray | None = None,
-                    chords_as_they_are: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    chords_as_they_are: np.ndarray | None = None,
+                    not_back: np.ndarray | None = None,
+                    not_forward: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The vertices kept of a simplified polyline moved onto the curve's tangent polygon:
     ((K', 2) positions, (K',) int: the place in ``kept`` each comes from), ``kept`` being
     sorted indices into ``points`` (n, 2), the dense polyline, first and last included.
@@ -214,7 +216,10 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
     commands go) may move but never become two. ``chords_as_they_are`` (K - 1,) bool: chords
     whose line stays through their two vertices (a lane's, whose gentle bends arcs of the
     radius fit on the chords: moved out, the first one's line runs off the lane's direction
-    at its entry, and leaves the turn into it a leg of a few cm)."""
+    at its entry, and leaves the turn into it a leg of a few cm). ``not_back`` (indices into
+    ``points``: lane exits) never move back along the chord that reaches them (the
+    implement, switched off there, would stop short of the lane's end); they stay instead.
+    ``not_forward`` (lane entries) likewise never move on along the chord that leaves them."""
     points = np.asarray(points, float)
     kept = np.asarray(kept, int)
     out = points[kept].copy()
@@ -263,6 +268,10 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
         moves &= ~np.isin(kept, np.asarray(fixed, int))
     moves[1:-1] &= ok[:-1] & ok[1:]
     split_not = np.zeros(len(kept), bool) if whole is None or not len(whole) else np.isin(kept, np.asarray(whole, int))
+    back_not = (np.zeros(len(kept), bool) if not_back is None or not len(not_back)
+                else np.isin(kept, np.asarray(not_back, int)))
+    forward_not = (np.zeros(len(kept), bool) if not_forward is None or not len(not_forward)
+                   else np.isin(kept, np.asarray(not_forward, int)))
 
     def meet(n0, c0, n1, c1):
         det = n0[0] * n1[1] - n0[1] * n1[0]
@@ -304,7 +313,9 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
         p = meet(n0, c[k - 1], n1, c[k])
         if p is None:
             p = out[k] + 0.5 * (shift[k - 1] * n0 + shift[k] * n1)
-        if near(p, k) and forwards(last(k - 1), p, u[k - 1]) and forwards(p, points[kept[k + 1]], u[k]):
+        if (near(p, k) and forwards(last(k - 1), p, u[k - 1]) and forwards(p, points[kept[k + 1]], u[k])
+                and not (back_not[k] and float((p - points[kept[k]]) @ u[k - 1]) < 0)
+                and not (forward_not[k] and float((p - points[kept[k]]) @ u[k]) > 0)):
             out[k] = p
     if extra:
         at = np.array(sorted(extra)) + 1

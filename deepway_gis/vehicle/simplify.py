@@ -193,32 +193,33 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
     sorted indices into ``points`` (n, 2), the dense polyline, first and last included.
 
     A chord between two kept vertices whose dense points between all lie on one side of it
-    (a stretch of curve bending one way) is replaced by the line parallel to it through
-    its farthest point, which touches the curve there (on an arc, at the middle of the
-    chord's arc: that line is the arc's tangent). Each kept vertex moves to where the lines
-    of its two chords meet. On an arc of radius r the result is the arc's circumscribed
-    polygon: arcs of radius r tangent to every two legs meet exactly at the tangent points,
-    so a vehicle that drives the legs and joins them by arcs of r drives the arc itself.
-    (The vertices on the arc, as the chords have them, need arcs of r / cos(a / 2) at a
-    corner of a: a few per cent tighter than the curve, for every corner.) Where the curve
-    turns by at most 1/r a unit length, arcs of r fit every corner (the tangent points lie
-    between the corners). A chord with points on both sides keeps its line. A vertex
-    between chords that bend opposite ways (an inflection) becomes two: where each chord's
-    line meets the curve's tangent at the vertex (K' > K).
+    (a stretch of curve bending one way) is replaced by the line parallel to it that touches
+    the curve: at the offset of the circle through the chord's ends and its farthest point
+    (on an arc, its tangent at the middle of the chord's arc, however coarse the samples).
+    Each kept vertex moves to where the lines of its two chords meet. On an arc of radius r
+    the result is the arc's circumscribed polygon: arcs of radius r tangent to every two
+    legs meet exactly at the tangent points, so a vehicle that drives the legs and joins
+    them by arcs of r drives the arc itself. (The vertices on the arc, as the chords have
+    them, need arcs of r / cos(a / 2) at a corner of a: a few per cent tighter than the
+    curve, for every corner.) Where the curve turns by at most 1/r a unit length, arcs of r
+    fit every corner (the tangent points lie between the corners). A chord with points on
+    both sides keeps its line. A vertex between chords that bend opposite ways (an
+    inflection) becomes two: where each chord's line meets the curve's tangent at the
+    vertex (K' > K).
 
-    Each vertex moves outwards of the curve (and along a straight where one meets a curve):
-    the polygon stays within about 1.04 x the tolerance of the curve at corners of up to 30
-    degrees. ``fixed`` (indices into ``points``) and the two ends do not move; nor does a
-    vertex whose lines meet farther than DEVIATION_SHARE x the tolerance from the curve
-    between its two neighbours, or farther from it than MAX_MOVE_CHORDS x its longer chord, or where a leg to or from it
-    would run against its chord (the vertex
-    then stays where it is). ``whole`` (indices into ``points``: lane ends, where a mission's
-    commands go) may move but never become two. ``chords_as_they_are`` (K - 1,) bool: chords
-    whose line stays through their two vertices (a lane's, whose gentle bends arcs of the
-    radius fit on the chords: moved out, the first one's line runs off the lane's direction
-    at its entry, and leaves the turn into it a leg of a few cm). ``not_back`` (indices into
-    ``points``: lane exits) never move back along the chord that reaches them (the
-    implement, switched off there, would stop short of the lane's end); they stay instead.
+    Each vertex moves outwards of the curve (and along a straight where one meets a curve),
+    by the chord's sagitta / cos(a / 2) at a corner of a. ``fixed`` (indices into
+    ``points``) and the two ends do not move; nor does a vertex whose lines meet farther
+    than DEVIATION_SHARE x the tolerance from the curve between its two neighbours, or
+    farther from it than MAX_MOVE_CHORDS x its longer chord, or where a leg to or from it
+    would run against its chord (the vertex then stays where it is). ``whole`` (indices into
+    ``points``: lane ends, where a mission's commands go) may move but never become two.
+    ``chords_as_they_are`` (K - 1,) bool: chords whose line stays through their two
+    vertices (a lane's, whose gentle bends arcs of the radius fit on the chords: moved out,
+    the first one's line runs off the lane's direction at its entry, and leaves the turn
+    into it a leg of a few cm). ``not_back`` (indices into ``points``: lane exits) never
+    move back along the chord that reaches them (the implement, switched off there, would
+    stop short of the lane's end); they stay instead.
     ``not_forward`` (lane entries) likewise never move on along the chord that leaves them."""
     points = np.asarray(points, float)
     kept = np.asarray(kept, int)

@@ -476,40 +476,41 @@ TANGENT_TOLERANCE_SHARE = 1.0
 TANGENT_MIN_LEG_SHARE = 2.0  # a joint closer (x the tolerance) to its neighbour item is not an item
 
 
-def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse,
+def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, cusps: np.ndarray,
                    radius_m: float, lanes=None) -> tuple[np.ndarray, np.ndarray]:
     """(simple lonlat (K, 2), kept (K,) the path vertex each item stands for) of a path driven
     on arcs: the path simplified with its turns' straight / curve joints kept (``lanes``
     (L, 2): each lane's first and last vertex; a joint strictly inside one is not), then its kept
     vertices moved onto the tangent polygon (``vehicle.simplify.tangent_corners``; one at an
-    inflection becomes two, both standing for it), cusps (where ``reverse``, (M,) bool,
-    changes) and the ends in place; then the items between legs too short for arcs of
-    ``radius_m`` dropped where that fits better (``drop_tight_corners``)."""
+    inflection becomes two, both standing for it), ``cusps`` (path vertex indices, which are
+    in ``forced`` too) and the ends in place; then the items between legs too short for arcs
+    of ``radius_m`` dropped where that fits better (``drop_tight_corners``)."""
     frame = local_frame(lonlat)
     e, n = frame.transform(lonlat[:, 0], lonlat[:, 1])
     en = np.column_stack([e, n])
+    forced = np.asarray(forced, int)
+    ends = np.asarray(lanes, int).reshape(-1, 2) if lanes is not None and len(lanes) else np.zeros((0, 2), int)
+    # vertices strictly inside a lane: only the turns' joints are kept (a lane line is a
+    # polyline of many small bends, not arcs and straights)
+    inside = np.zeros(len(en) + 1, int)
+    np.add.at(inside, ends[:, 0] + 1, 1)
+    np.add.at(inside, ends[:, 1], -1)
+    in_lane = np.cumsum(inside)[:-1] > 0
     joints = simplify.curve_joints(en)
-    in_lane = np.zeros(len(en), bool)  # vertices strictly inside a lane
-    if lanes is not None and len(lanes):
-        # only the turns' (a lane line is a polyline of many small bends, not arcs and straights)
-        ends = np.asarray(lanes, int).reshape(-1, 2)
-        inside = np.zeros(len(en) + 1, int)
-        np.add.at(inside, ends[:, 0] + 1, 1)
-        np.add.at(inside, ends[:, 1], -1)
-        in_lane = np.cumsum(inside)[:-1] > 0
-        joints = joints[~in_lane[joints]]
-    keep = np.unique(np.concatenate([np.asarray(forced, int), joints])).astype(int)
+    joints = joints[~in_lane[joints]]
+    keep = np.unique(np.concatenate([forced, joints])).astype(int)
     kept = simplify.simplify_indices(en, TANGENT_TOLERANCE_SHARE * tolerance_m, keep)
     # of two vertices kept a few cm apart (a joint beside a lane's end, which is also its
     # turn's start, or beside a chord's end) one goes: no leg of a few mm, whose corners no
     # arc fits. The one neither forced nor a joint goes first, else the joint; never both (a
     # joint between two curves vanished with its neighbour), and only where the chord that
     # replaces it keeps the path within the tolerance
-    own = ~np.isin(kept, np.asarray(forced, int))
+    own = ~np.isin(kept, forced)
     own[[0, -1]] = False
     joint = np.isin(kept, joints)
     leg = np.hypot(*np.diff(en[kept], axis=0).T)
     gone = np.zeros(len(kept), bool)
+    x, y = np.ascontiguousarray(en[:, 0]), np.ascontiguousarray(en[:, 1])
 
     def within(k: int) -> bool:  # the path stays within the tolerance once kept[k] goes
         a = k - 1
@@ -518,10 +519,7 @@ def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse
         b = k + 1
         while gone[b]:
             b += 1
-        seg = en[kept[a] : kept[b] + 1]
-        p, q = en[kept[a]], en[kept[b]]
-        return bool(simplify._segment_distance(seg[:, 0].copy(), seg[:, 1].copy(), p[0], p[1], q[0],
-                                               q[1]).max() <= tolerance_m)
+        return simplify._chord_ok(x, y, int(kept[a]), int(kept[b]), tolerance_m)
 
     for i in np.flatnonzero(leg < TANGENT_MIN_LEG_SHARE * tolerance_m):
         if gone[i] or gone[i + 1]:
@@ -531,22 +529,16 @@ def _tangent_items(lonlat: np.ndarray, tolerance_m: float, forced: list, reverse
                 gone[k] = True
                 break
     kept = kept[~gone]
-    cusps = np.flatnonzero(np.diff(np.asarray(reverse, bool))) if reverse is not None else np.zeros(0, int)
-    lane_chord = np.zeros(len(kept) - 1, bool)
-    if lanes is not None and len(lanes):
-        # a chord in a lane: its first vertex is the lane's entry or inside it, its last the exit or inside
-        ends = np.asarray(lanes, int).reshape(-1, 2)
-        entry, exit_ = np.zeros(len(en), bool), np.zeros(len(en), bool)
-        entry[ends[:, 0]], exit_[ends[:, 1]] = True, True
-        a, b = kept[:-1], kept[1:]
-        lane_chord = (entry[a] | in_lane[a]) & (exit_[b] | in_lane[b]) & ~(exit_[a] & ~entry[a])
-    ends = np.asarray(lanes, int).reshape(-1, 2) if lanes is not None and len(lanes) else np.zeros((0, 2), int)
+    # a chord in a lane: its first vertex is the lane's entry or inside it, its last the exit or inside
+    entry, exit_ = np.zeros(len(en), bool), np.zeros(len(en), bool)
+    entry[ends[:, 0]], exit_[ends[:, 1]] = True, True
+    a, b = kept[:-1], kept[1:]
+    lane_chord = (entry[a] | in_lane[a]) & (exit_[b] | in_lane[b]) & ~(exit_[a] & ~entry[a])
     # (a lane's end items never move into the lane: the implement switches there)
-    moved, owner = simplify.tangent_corners(en, kept, tolerance_m, fixed=cusps, whole=np.asarray(forced, int),
+    moved, owner = simplify.tangent_corners(en, kept, tolerance_m, fixed=cusps, whole=forced,
                                             chords_as_they_are=lane_chord, not_back=ends[:, 1], not_forward=ends[:, 0])
     kept = kept[owner]  # (a vertex at an inflection became two: its commands follow the second)
-    movable = ~np.isin(kept, np.concatenate([np.asarray(forced, int), cusps]))
-    stay = simplify.drop_tight_corners(en, moved, kept, movable, radius_m, tolerance_m)
+    stay = simplify.drop_tight_corners(en, moved, kept, ~np.isin(kept, forced), radius_m, tolerance_m)
     moved, kept = moved[stay], kept[stay]
     lon, lat = frame.transform(moved[:, 0], moved[:, 1], direction="INVERSE")
     simple = np.column_stack([lon, lat])
@@ -609,14 +601,15 @@ def write_missions(
     if drive is not None:
         check_turn_speed(drive.turn_speed, speed)
     forced = [] if keep is None else list(np.asarray(keep, int))
+    cusps = np.zeros(0, int)
     if drive is not None:
         forced += list(np.asarray(drive.lanes, int).ravel())
         if drive.reverse is not None:
-            forced += list(np.flatnonzero(np.diff(np.asarray(drive.reverse, bool))))
+            cusps = np.flatnonzero(np.diff(np.asarray(drive.reverse, bool)))
+            forced += list(cusps)
     if turning_radius_m > 0 and simplify_m > 0 and len(lonlat) > 2:
-        simple, kept = _tangent_items(lonlat, simplify_m, forced,
-                                      None if drive is None or drive.reverse is None else drive.reverse,
-                                      turning_radius_m, None if drive is None else drive.lanes)
+        simple, kept = _tangent_items(lonlat, simplify_m, forced, cusps, turning_radius_m,
+                                      None if drive is None else drive.lanes)
     else:
         kept = simplify_indices(lonlat, simplify_m, np.unique(np.asarray(forced, int)) if forced else None)
         simple = lonlat[kept]

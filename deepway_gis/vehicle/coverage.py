@@ -38,6 +38,7 @@ from ..rows.geometry import oriented_between
 from ..types import OrderedWaypoints, PlannedPath
 from . import turns
 from .lookup import chords_free, polyline_free, section_flags
+from .simplify import DEVIATION_SHARE, legs_and_turns, simplify_indices
 
 STRAIGHT_SHIFT_SPACINGS = 0.125  # a straight lane's centre line may shift this much across
 FIT_TRIM = 0.1  # share of a search path left out at each end when fitting a straight lane
@@ -169,11 +170,10 @@ def fits_radius(line: np.ndarray, radius: float) -> bool:
     two corners need (RADIUS_SLACK of it). A corner of 170 deg or more (a reversal) never fits."""
     v = np.diff(np.asarray(line, float).reshape(-1, 2), axis=0)
     length = np.hypot(v[:, 0], v[:, 1])
-    v, length = v[length > 1e-9], length[length > 1e-9]
-    if len(length) < 2:
+    v = v[length > 1e-9]
+    if len(v) < 2:
         return True
-    heading = np.arctan2(v[:, 1], v[:, 0])
-    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    length, turn = legs_and_turns(v)
     if np.any(turn >= np.radians(170.0)):
         return False
     need = radius * np.tan(turn / 2)
@@ -377,8 +377,6 @@ class CoveragePlanner:
         """``line`` smoothed (Gaussian along it, sigma R/4 to 2R) until its corners fit arcs
         of R and it stays in the drivable area of curves (simplified to the tolerance later),
         or None."""
-        from .simplify import simplify_indices
-
         dense = _arc_resample(line, 1.0)
         smoothed = [_smooth(dense, k * self.radius) for k in RADIUS_SMOOTH]
         for smooth in smoothed:
@@ -1224,8 +1222,6 @@ def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,
     # curves keep C + the items' largest offset from them: a mission at R > 0 puts its items
     # on the curves' tangent polygon, up to DEVIATION_SHARE x the tolerance outside them
     # (``export.mission.write_missions``); at R = 0 on chords inside them
-    from .simplify import DEVIATION_SHARE
-
     margin = DEVIATION_SHARE * tolerance if robot.turning_radius_m > 0 else tolerance
     free, free_curved, *maybe = turns.drivable_areas(mask, [clearance, clearance + margin], valid, factor,
                                                      fine_rows, headland, anywhere)

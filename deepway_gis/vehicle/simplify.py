@@ -366,14 +366,19 @@ def curve_joints(points: np.ndarray, straight_rad: float = STRAIGHT_RAD) -> np.n
     return np.unique(np.concatenate(joints)).astype(int)
 
 
+def legs_and_turns(legs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For the legs (L, 2) of a polyline (each one's vector, ``np.diff`` of its points): (L,)
+    their lengths and (L - 1,) the turn (rad, 0 to pi) at each corner between two (a leg of
+    no length heads along +x)."""
+    heading = np.arctan2(legs[:, 1], legs[:, 0])
+    return np.hypot(legs[:, 0], legs[:, 1]), np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+
+
 def leg_fit(items: np.ndarray, radius: float) -> np.ndarray:
     """(K - 1,) for each leg of a polyline (K, 2): the length that arcs of ``radius`` tangent
     to the legs at its two corners take from it, over its length (> 1: they do not fit; a
     leg of no length: inf where a corner at it turns)."""
-    v = np.diff(np.asarray(items, float), axis=0)
-    length = np.hypot(v[:, 0], v[:, 1])
-    heading = np.arctan2(v[:, 1], v[:, 0])
-    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    length, turn = legs_and_turns(np.diff(np.asarray(items, float), axis=0))
     need = radius * np.tan(np.minimum(turn, np.pi * 0.999) / 2)
     need = np.concatenate([[0.0], need, [0.0]])
     take = need[:-1] + need[1:]
@@ -382,9 +387,9 @@ def leg_fit(items: np.ndarray, radius: float) -> np.ndarray:
 
 
 def _corner_need(p0, p1, p2, radius: float) -> float:
-    """The length an arc of ``radius`` at corner p1 (of p0 -> p1 -> p2) takes from each leg."""
-    if p0 is None or p2 is None:
-        return 0.0
+    """``leg_fit``'s need at one corner p1 (of p0 -> p1 -> p2) in scalars: what an arc of
+    ``radius`` there takes from each leg. (``drop_tight_corners`` weighs one corner at a
+    time; numpy on 3-4 points made it 40 % slower on a path of 300 U-turns.)"""
     h0 = math.atan2(p1[1] - p0[1], p1[0] - p0[0])
     h1 = math.atan2(p2[1] - p1[1], p2[0] - p1[0])
     turn = abs((h1 - h0 + math.pi) % (2 * math.pi) - math.pi)
@@ -410,7 +415,7 @@ def drop_tight_corners(points: np.ndarray, items: np.ndarray, kept: np.ndarray, 
     nxt = np.arange(1, n + 1)
     prv = np.arange(-1, n - 1)
 
-    def fit(i: int) -> float:  # of the leg from alive item i to the next alive one
+    def fit(i: int) -> float:  # ``leg_fit`` of the leg from alive item i to the next alive one
         j = nxt[i]
         length = float(np.hypot(*(items[j] - items[i])))
         need = _corner_need(items[prv[i]], items[i], items[j], radius) if i > 0 else 0.0

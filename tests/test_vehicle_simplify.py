@@ -117,17 +117,16 @@ def _dense_curve(kappa, ds=0.02):
 
 
 def _tangent_mission(points, tol=0.05, radius=1.5):
-    """As ``export.mission._tangent_items`` (in the path's own metric frame): chords at the
-    tolerance, joints kept, items on the tangent polygon, tight corners' items dropped."""
-    from deepway_gis.vehicle.simplify import curve_joints, drop_tight_corners, simplify_indices, tangent_corners
+    """``export.mission._tangent_items`` of a polyline in metres (placed near 8 E 45 N), its
+    ends forced: (kept, the items and the polyline in metres of one local frame, the items
+    and the polyline as lonlat)."""
+    from deepway_gis.export.mission import _tangent_items, local_frame
 
-    kept = simplify_indices(points, tol, curve_joints(points))
-    items, owner = tangent_corners(points, kept, tol)
-    kept = kept[owner]
-    movable = np.ones(len(kept), bool)
-    movable[[0, -1]] = False
-    stay = drop_tight_corners(points, items, kept, movable, radius, tol)
-    return kept[stay], items[stay], owner[stay]
+    lonlat = np.column_stack([8 + points[:, 0] / (111_320 * np.cos(np.radians(45))), 45 + points[:, 1] / 111_320])
+    simple, kept = _tangent_items(lonlat, tol, [0, len(points) - 1], np.zeros(0, int), radius)
+    frame = local_frame(lonlat)
+    items, pts = (np.column_stack(frame.transform(ll[:, 0], ll[:, 1])) for ll in (simple, lonlat))
+    return kept, items, pts, simple, lonlat
 
 
 def test_tangent_polygon_fits_arcs_of_the_radius():
@@ -139,12 +138,12 @@ def test_tangent_polygon_fits_arcs_of_the_radius():
     r = 1.5
     ds = 0.02
     n_arc = int(np.pi * r / ds)
-    pts = _dense_curve(np.concatenate([np.zeros(250), np.full(n_arc, 1 / r), np.zeros(250)]), ds)
-    kept, items, owner = _tangent_mission(pts)
+    kept, items, pts, simple, lonlat = _tangent_mission(
+        _dense_curve(np.concatenate([np.zeros(250), np.full(n_arc, 1 / r), np.zeros(250)]), ds))
     assert leg_fit(pts[kept], r).max() > 1.02  # inscribed: a few per cent too tight at every corner
     assert leg_fit(items, r).max() <= 1.005  # (exact but for the sampling where the arc meets a straight)
     assert shapely.LineString(items).hausdorff_distance(shapely.LineString(pts)) <= 1.1 * 0.05
-    assert np.array_equal(items[[0, -1]], pts[[0, -1]])  # the ends do not move
+    assert np.array_equal(simple[[0, -1]], lonlat[[0, -1]])  # the ends do not move
 
 
 def test_tangent_polygon_at_an_inflection_and_straight_between():
@@ -157,12 +156,12 @@ def test_tangent_polygon_at_an_inflection_and_straight_between():
     r, ds = 1.5, 0.02
     q = int(np.pi / 2 * r / ds)
     s_bend = _dense_curve(np.concatenate([np.zeros(200), np.full(q, 1 / r), np.full(q, -1 / r), np.zeros(200)]), ds)
-    kept, items, owner = _tangent_mission(s_bend)
-    assert len(np.unique(owner)) < len(owner) and np.all(np.diff(owner) >= 0)  # (one item became two)
+    kept, items, *_ = _tangent_mission(s_bend)
+    assert len(np.unique(kept)) < len(kept) and np.all(np.diff(kept) >= 0)  # (one item became two)
     assert leg_fit(items, r).max() <= 1.02
     lsr = _dense_curve(np.concatenate([np.zeros(200), np.full(2 * q, 1 / r), np.zeros(60), np.full(2 * q, -1 / r),
                                        np.zeros(100)]), ds)
-    _, items, _ = _tangent_mission(lsr)
+    _, items, *_ = _tangent_mission(lsr)
     assert leg_fit(items, r).max() <= 1.02
 
 

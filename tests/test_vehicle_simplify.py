@@ -133,6 +133,7 @@ def test_tangent_polygon_fits_arcs_of_the_radius():
     """Straight, U-turn of radius 1.5, straight: on the arc's tangent polygon arcs of 1.5 tangent
     to each two legs fit every corner; on the chords' own vertices (on the arc) they do not."""
     import shapely
+
     from deepway_gis.vehicle.simplify import leg_fit
 
     r = 1.5

@@ -180,7 +180,6 @@ DEVIATION_SHARE = 1.05
 # nor farther from where it was than this many of its longer chord (no item jumps along a lane)
 MAX_MOVE_CHORDS = 0.5
 ARC_OFFSET_MAX = 1.5  # the circle's offset is used only up to this many times the farthest sample's
-SPLIT_INFLECTIONS = True  # (without: the R = 3 m sample mission, 181 corners arcs of R do not fit, against 39)
 
 
 def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
@@ -297,7 +296,9 @@ def tangent_corners(points: np.ndarray, kept: np.ndarray, tolerance: float,
         return float((q - p) @ direction) > 0
     for k in np.flatnonzero(moves):
         n0, n1 = normal[k - 1], normal[k]
-        if SPLIT_INFLECTIONS and shift[k - 1] * shift[k] < 0 and not split_not[k]:  # an inflection: the curve's tangent at the vertex
+        # an inflection: the curve's tangent at the vertex (without the split, arcs of R did not
+        # fit 181 corners of the R = 3 m sample mission, against 39)
+        if shift[k - 1] * shift[k] < 0 and not split_not[k]:
             i = int(kept[k])
             t = points[min(i + 1, len(points) - 1)] - points[max(i - 1, 0)]
             if np.hypot(*t) > 0:

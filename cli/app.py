@@ -47,10 +47,12 @@ def main() -> None:
     use_shipped_target()  # before numba is imported: the shipped compiled kernels load, none compiles
     import sys
 
-    try:  # (Typer 0.29 carries its own click)
+    try:  # (Typer 0.29 carries its own click, and keeps Abort in typer.exceptions)
         from typer._click import exceptions as click
+        from typer.exceptions import Abort
     except ImportError:  # pragma: no cover
         from click import exceptions as click
+        from click.exceptions import Abort
 
     try:
         status = app(standalone_mode=False)
@@ -65,6 +67,6 @@ def main() -> None:
     except click.ClickException as exc:
         print(f"deepway: error: {exc.format_message()}", file=sys.stderr, flush=True)
         raise SystemExit(exc.exit_code) from None
-    except click.Abort:
+    except Abort:
         raise KeyboardInterrupt from None
     raise SystemExit(status if isinstance(status, int) else 0)

@@ -238,3 +238,20 @@ def test_a_row_spacing_beyond_the_resampling_is_refused_once_for_the_raster(tmp_
     res = deepway("plan", field, "-o", tmp_path / "o.geojson", "--row-spacing", "0.3")
     one_line(res, 2, "--row-spacing 0.3", "refusing to upsample")
     assert not (tmp_path / "o.geojson").exists()
+
+
+@pytest.mark.parametrize("args", [("--help",), ("evaluate", "--help"), ("plan", "--help")])
+def test_output_into_a_closed_pipe_is_no_traceback(args):
+    """``deepway evaluate --help | head -1`` printed two tracebacks: Typer's broken-pipe exit
+    met our ``except click.Abort``, a name its own click no longer has (AttributeError)."""
+    import subprocess
+
+    from hostile import deepway_exe
+
+    proc = subprocess.Popen([deepway_exe(), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.read(1)
+    proc.stdout.close()  # the reader went away, as head does
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=60)
+    assert "Traceback" not in err and "Error" not in err, err
+    assert proc.returncode in (0, 1)

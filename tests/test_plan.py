@@ -357,3 +357,75 @@ def test_a_failed_search_is_not_repeated_in_the_same_box(monkeypatch):
     monkeypatch.setattr(astar, "MAX_EXPAND", 100_000)
     calls.clear()
     assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is not None
+
+
+def _walled_rooms(width=2.809, angle=0.939, offset=0.499, factor=1.472):
+    """Two rooms (src px, 40 x 40) parted by a wall of row pixels 4 px thick, with a passage
+    ``width`` px wide at ``angle`` through it; the net grid ``factor`` times finer (nearest),
+    as a coarse raster is planned. Found by a random search for a passage that is 4-connected
+    at the clearance, but that A* with its moves' exact checks cannot walk, and that the
+    rescue's points can pass."""
+    from deepway_gis.plan.smooth import SourceRows
+
+    yy, xx = np.mgrid[0:40, 0:40] + 0.5
+    src = np.zeros((40, 40), bool)
+    src[:, 18:22] = True
+    n = np.array([-np.sin(angle), np.cos(angle)])
+    src[np.abs((xx - 20) * n[0] + (yy - 20 - offset) * n[1]) < width / 2] = False
+    size = int(round(40 * factor))
+    net = cv2.resize(src.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
+    return src, net, SourceRows(np.ascontiguousarray(src), 40 / size, np.zeros(net.shape, bool))
+
+
+def test_a_headland_passage_only_the_rescue_passes_is_driven_keeping_the_clearance():
+    """A passage whose cells are 4-connected at the clearance but whose moves the exact checks
+    all refuse (each cell's one vertex lies off the strip that keeps the clearance) stopped the
+    path: satellite_curved_dev img113 at 0.32 m/px drove its first lane, whose exit lay past
+    such a passage, then reached none of the 39 others. The headland's path is now searched
+    without the moves' checks there and its points chosen anew (``plan.astar._rescue_segment``),
+    as a lane's are, and keeps the clearance exactly."""
+    from kinematic import row_edge_distance
+
+    from deepway_gis.plan.astar import _rescue_segment
+
+    clearance = 1.624
+    src, net, clear = _walled_rooms()
+    size = net.shape[0]
+    grid = Grid(net, clearance, 0.0, 10.0, clear=clear)
+    p, q = np.array([5.5, size / 2]), np.array([size - 5.5, size / 2])
+    assert grid.segment(p, q, 1.0) is None
+    s, g = grid._ends(p, q, grid.blocked)
+    assert grid.part[s[0], s[1]] == grid.part[g[0], g[1]] != 0
+    assert grid.walk_part[s[0], s[1]] != grid.walk_part[g[0], g[1]]
+    cells = _rescue_segment(grid, p, q, 1.0)
+    assert cells is not None
+    legs = np.vstack([np.linspace(a, b, 50) for a, b in zip(cells.xy[:-1], cells.xy[1:])])
+    assert row_edge_distance(legs * clear.ratio, src).min() >= clearance * clear.ratio - 1e-6
+
+    # in a plan: a lane in each room, the second reached through the passage
+    ends = np.array([[8.0, 10.0], [8.0, size - 10.0], [size - 8.0, size - 10.0], [size - 8.0, 10.0]])
+    waypoints = OrderedWaypoints(ends, np.ones(4), np.array([GROUP_A, GROUP_B, GROUP_B, GROUP_A]),
+                                 np.array([0, 0, 1, 1]))
+    path = plan_ordered(net, waypoints, clearance_px=clearance, clear=clear)
+    assert path.driven == (0, 1) and path.left_out == []
+    legs = np.vstack([np.linspace(a, b, 50) for a, b in zip(path.xy[:-1], path.xy[1:])])
+    assert row_edge_distance(legs * clear.ratio, src).min() >= clearance * clear.ratio - 1e-6
+
+
+def test_the_path_starts_in_the_part_of_the_free_space_with_most_lanes():
+    """A route whose first lane lies fenced in, apart from the others, drove that lane and
+    reached none of the rest: the path now starts at the first waypoint of the part of the
+    free space that holds the most lanes, and the fenced lane is left out as unreached."""
+    mask, a, b = straight_field(angle_deg=0)
+    fence = mask.copy()
+    rows = np.unique(np.nonzero(mask)[0]).reshape(-1, 3)
+    x0, x1 = int(a[0][0]) - 6, int(b[0][0]) + 6
+    # lane 0 boxed in: its rows, joined at both ends beyond its waypoints
+    cv2.rectangle(fence.view(np.uint8), (x0, int(rows[0, 0])), (x1, int(rows[1, -1])), 1, 2)
+    order = [p for k in range(len(a)) for p in ((a[k], b[k]) if k % 2 == 0 else (b[k], a[k]))]
+    waypoints = OrderedWaypoints(np.array(order), np.ones(len(order)),
+                                 np.array([GROUP_A, GROUP_B] * len(a)), np.repeat(np.arange(len(a)), 2))
+    path = plan_ordered(fence, waypoints, clearance_px=1.0)
+    assert sorted(path.driven) == list(range(1, len(a)))
+    assert path.left_out == ["lane 0: no collision-free path reaches it"]
+    assert_collision_free(fence, path.xy, 1.0)

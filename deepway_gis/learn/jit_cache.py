@@ -55,6 +55,11 @@ def build(sample_fields: Path | None = None) -> dict:
         for config in (DEFAULT, DEFAULT.with_(ordering="clusters"), DEFAULT.with_(planner="vehicle"), turning):
             plan_field(path, config)
     dbscan(np.random.default_rng(0).random((50, 2)), 0.1, 2)
+    # (the free space's parts as A* walks it: labelled only where a headland search fails for
+    # its moves' checks, which no sample field asks)
+    from ..plan.astar import Grid
+
+    _ = Grid(np.eye(8, dtype=bool), 0.0, 0.0, 4.0).walk_part
     return compiled_here()
 
 

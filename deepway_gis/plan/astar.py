@@ -68,7 +68,7 @@ from ..rows.direction import DEFAULT_SPACING_PX
 from ..order import order_detections
 from ..order.lanes import LaneMap
 from ..types import Detections, OrderedWaypoints, PlannedPath
-from .smooth import SourceRows, net_rows, shortcut
+from .smooth import OFFSETS, SourceRows, net_rows, shortcut
 
 DEFAULT_CLEARANCE_PX = 1.0  # when the caller knows no ground resolution
 MARGIN_PX = 16  # fixed part of the search window's margin around two waypoints
@@ -182,6 +182,45 @@ def _astar(cost, blocked, forbid, y0, x0, sy, sx, gy, gx, weight, max_expand, g,
     return out
 
 
+@njit
+def _move_parts(blocked, forbid, out):  # pragma: no cover
+    """Label (out, (H, W) int32, 1..n; 0 on blocked cells) the free cells by what ``_astar``
+    can walk between: its 8 moves, a diagonal only past two free orthogonal cells, no move
+    ``forbid`` refuses (moves are refused both ways: the same segment between two vertices).
+    Returns the number of labels."""
+    h, w = blocked.shape
+    stack = np.empty(h * w, np.int64)
+    n = 0
+    for start in range(h * w):
+        sy = start // w
+        sx = start - sy * w
+        if blocked[sy, sx] or out[sy, sx] != 0:
+            continue
+        n += 1
+        out[sy, sx] = n
+        top = 0
+        stack[0] = start
+        top = 1
+        while top > 0:
+            top -= 1
+            cur = stack[top]
+            cy = cur // w
+            cx = cur - cy * w
+            for k in range(8):
+                ny = cy + _DY[k]
+                nx = cx + _DX[k]
+                if ny < 0 or ny >= h or nx < 0 or nx >= w or blocked[ny, nx] or out[ny, nx] != 0:
+                    continue
+                if (forbid[cy, cx] >> k) & 1:
+                    continue
+                if _DY[k] != 0 and _DX[k] != 0 and (blocked[cy, nx] or blocked[ny, cx]):
+                    continue
+                out[ny, nx] = n
+                stack[top] = ny * w + nx
+                top += 1
+    return n
+
+
 class Grid:
     """Occupancy grid of one mask for the search: distance to rows, step cost, obstacles."""
 
@@ -229,6 +268,14 @@ class Grid:
         it was not known as the grid was built (``prepare_path``: before the ordering)."""
         self._centre = (self._centre[0], spacing)
         self.__dict__.pop("cost", None)
+
+    @cached_property
+    def walk_part(self) -> np.ndarray:
+        """(H, W) int32: the free space's parts as A* walks it (``_move_parts``: its moves,
+        the refused ones too), 0 on blocked cells."""
+        out = np.zeros(self.shape, np.int32)
+        _move_parts(np.ascontiguousarray(self.blocked, np.bool_), np.ascontiguousarray(self.forbid, np.uint8), out)
+        return out
 
     @cached_property
     def part_cells(self) -> np.ndarray:
@@ -286,6 +333,9 @@ class Grid:
             return None
         if blocked is self.blocked and self.part[s[0], s[1]] != self.part[g[0], g[1]]:
             return None  # no path anywhere, so none in the window
+        if (moves_checked and blocked is self.blocked and "walk_part" in self.__dict__
+                and self.walk_part[s[0], s[1]] != self.walk_part[g[0], g[1]]):
+            return None  # (as the parts, by A*'s own moves: once labelled for a rescue)
         if self.budget <= 0:
             return None
         if parts and win.shape != self.shape:
@@ -502,11 +552,32 @@ def _rescue(grid: Grid, p, q, lanes: LaneMap, label: int, weight: float) -> Resc
     cells' points (centre + OFFSETS) are chosen anew by dynamic programming, the shortest
     sequence whose every point and segment keeps the clearance exactly. None when there is
     no such sequence (the lane is closed)."""
-    from .smooth import OFFSETS, SourceRows
 
     if not isinstance(grid.clear, SourceRows) or grid.clearance <= 0:
         return None
-    cells = grid.lane(p, q, lanes, label, weight, moves_checked=False, band=False)
+    return _revertex(grid, grid.lane(p, q, lanes, label, weight, moves_checked=False, band=False))
+
+
+def _rescue_segment(grid: Grid, p, q, weight: float) -> Rescued | None:
+    """A headland path from p to q (x, y px) as ``_rescue`` finds a lane's: where their
+    cells lie in one part of the free space but A* with its moves' exact checks cannot walk
+    between them (``Grid.walk_part``), the path is searched without those checks and its
+    points near the refused moves chosen anew. A lane rescued so ends in a pocket of that
+    walk (satellite_curved_dev img113 at 0.32 m/px: its first lane's exit), from which
+    no plain search led on (1 of 40 lanes planned). None otherwise."""
+    if not isinstance(grid.clear, SourceRows) or grid.clearance <= 0:
+        return None
+    s, g = grid._ends(p, q, grid.blocked)
+    if s is None or g is None or grid.part[s[0], s[1]] != grid.part[g[0], g[1]]:
+        return None
+    if grid.walk_part[s[0], s[1]] == grid.walk_part[g[0], g[1]]:
+        return None  # (the plain search could walk it: not the moves' checks)
+    return _revertex(grid, grid._search(s, g, grid.blocked, (0, 0, *grid.shape), weight, moves_checked=False))
+
+
+def _revertex(grid: Grid, cells: np.ndarray | None) -> Rescued | None:
+    """``cells`` (K, 2) [row, col] found without the moves' exact checks, with their points
+    near each refused move chosen anew (``_rescue``); None when none keeps the clearance."""
     if cells is None or len(cells) < 2:
         return None
     d = np.diff(cells, axis=0)
@@ -564,6 +635,33 @@ def _enclosed(grid: Grid, p: np.ndarray) -> bool:
     where a lane from an end in the open whose own path fails is closed at the clearance."""
     s = grid.snap(np.floor(np.asarray(p, float)[::-1]).astype(int), grid.blocked)
     return s is None or grid.part_cells[grid.part[s[0], s[1]]] < POCKET_SPACINGS2 * grid._centre[1] ** 2
+
+
+def _start(grid: Grid, xy: np.ndarray, lane: np.ndarray) -> int:
+    """The waypoint (index in driving order) the path starts at: the first one in the part of
+    the free space (``Grid.part``) that holds the most lanes, both ends in it. The path never
+    leaves the part it starts in (A* moves within one), so a route whose first lanes lie
+    apart from the rest (fenced in by rows grown by the clearance) would drive those and
+    reach none of the others. Ties go to the part reached first; 0 when no lane has both
+    ends in one part."""
+    if len(xy) < 3:
+        return 0
+    part = np.zeros(len(xy), np.int64)  # 0: no free cell near (the rows' label)
+    for i, p in enumerate(xy):
+        s = grid.snap(np.floor(np.asarray(p, float)[::-1]).astype(int), grid.blocked)
+        if s is not None:
+            part[i] = grid.part[s[0], s[1]]
+    counts: dict[int, int] = {}
+    first: dict[int, int] = {}
+    for k in np.unique(lane):
+        ends = np.flatnonzero(lane == k)
+        if len(ends) == 2 and part[ends[0]] > 0 and part[ends[0]] == part[ends[1]]:
+            counts[int(part[ends[0]])] = counts.get(int(part[ends[0]]), 0) + 1
+            first[int(part[ends[0]])] = min(first.get(int(part[ends[0]]), len(xy)), int(ends[0]))
+    if not counts:
+        return 0
+    best = max(counts, key=lambda q: (counts[q], -first[q]))
+    return int(np.flatnonzero(part == best)[0])
 
 
 def _compress(cells: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -686,7 +784,7 @@ def plan_ordered(
     xy = waypoints.xy
     pieces = []
     given = []  # each piece's vertices where they are not its cells' own (``Rescued``), else None
-    at = 0  # index of the waypoint the path has reached
+    at = _start(grid, xy, np.asarray(waypoints.lane))  # index of the waypoint the path has reached
     last = None  # the last cell of the path so far
     driven, failed, through, detour, closed = set(), set(), set(), set(), set()
     tried = set()  # the lanes whose own path was searched
@@ -704,7 +802,8 @@ def plan_ordered(
         elif cells is None and grid.budget > 0 and not any(_enclosed(grid, e) for e in ends):
             closed.add(lane)
 
-    for i in range(1, len(xy)):
+    failed.update(int(lane) for lane in waypoints.lane[:at])  # in parts of the free space the path never enters
+    for i in range(at + 1, len(xy)):
         if i == skip:
             continue
         lane = int(waypoints.lane[i])
@@ -731,6 +830,8 @@ def plan_ordered(
             note(lane, cells, verdict, (xy[i],) if pieces else (xy[i], xy[at]))
         else:
             cells = grid.segment(xy[at], xy[i], config.astar_weight)
+            if cells is None:
+                cells = _rescue_segment(grid, xy[at], xy[i], config.astar_weight)
         if cells is None:
             failed.add(lane)
             if not pieces:  # nothing driven yet: the path starts at this waypoint instead (the

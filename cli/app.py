@@ -14,6 +14,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain help (click's formatter): Typer's Rich panels import rich.markdown, rich.traceback
+    # and more, 0.1 s of `deepway --help`'s 0.25-0.30 s (issue 20: under 0.3 s)
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 

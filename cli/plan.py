@@ -107,7 +107,7 @@ def plan(
         from deepway_gis.config import DEFAULT
         from deepway_gis.errors import InputError
         from deepway_gis.export.mission import parse_implement
-        from deepway_gis.options import check_mission, check_turn_speed, check_value_options
+        from deepway_gis.options import check_mission, check_raster_exists, check_turn_speed, check_value_options
 
         check_numbers(row_spacing=row_spacing, clearance=clearance, conf_threshold=conf_threshold,
                       astar_weight=astar_weight, workers=workers, tolerance=tolerance, max_items=max_items,
@@ -115,6 +115,8 @@ def plan(
         check_mission(vehicle, altitude, speed, None)
         check_turn_speed(turn_speed, speed)
         check_value_options(threshold, rows_value, invert)
+        if len(fields) == 1:  # (a batch plans the others and reports this one failed)
+            check_raster_exists(fields[0])
         vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
         if planner not in (None, "grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner}")

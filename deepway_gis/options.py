@@ -21,6 +21,20 @@ from .errors import InputError
 VEHICLES = ("rover", "copter")  # mission.MAV_TYPE's keys
 
 
+def is_gdal_virtual(path: Path | str) -> bool:
+    """A GDAL virtual file system name (/vsigzip/f.tif.gz, /vsizip/a.zip/f.tif, /vsicurl/...):
+    no local file of that name, GDAL opens it."""
+    return str(path).startswith("/vsi")
+
+
+def check_raster_exists(path: Path) -> None:
+    """A raster named on the command line that does not exist is refused before the pipeline
+    is imported (numba, rasterio, ...: about a second; ``deepway plan missing.tif`` took 0.9-1.4
+    s to say so), with the message ``field.raster`` gives it."""
+    if not is_gdal_virtual(path) and not Path(path).exists():
+        raise InputError(f"{path}: no such file")
+
+
 @dataclass(frozen=True)
 class Range:
     """low <= value <= high (``open_low``: low < value; ``open_high``: value < high)."""

@@ -172,8 +172,9 @@ print(res.exit_code, heavy)
 @pytest.mark.parametrize("args", [["plan", str(SAMPLE), "-o", "p.gpkg", "--speed", "nan"],
                                   ["plan", str(SAMPLE), "-o", "p.gpkg", "--robot-width", "-1"],
                                   ["plan", str(SAMPLE), "-o", "p.gpkg", "--turn-speed", "1"],
-                                  ["export", "p.geojson", "--mavlink", "m.waypoints", "--simplify", "nan"]],
-                         ids=["plan-speed", "plan-robot-width", "plan-turn-speed", "export-simplify"])
+                                  ["export", "p.geojson", "--mavlink", "m.waypoints", "--simplify", "nan"],
+                                  ["plan", "missing.tif", "-o", "p.gpkg"]],
+                         ids=["plan-speed", "plan-robot-width", "plan-turn-speed", "export-simplify", "plan-missing"])
 def test_a_bad_option_is_refused_before_the_pipeline_is_imported(tmp_path, args):
     """A fresh ``deepway`` process refuses a bad value without importing the pipeline (numba,
     shapely, ...: about a second before any check ran), so the real command answers at once."""

@@ -26,6 +26,7 @@ from rasterio.windows import Window
 from .. import georef
 from ..config import DEFAULT, Config
 from ..errors import InputError
+from ..options import check_raster_exists, is_gdal_virtual  # (the CLI's too, before rasterio is imported)
 from ..types import FieldInfo, Occupancy
 
 MIN_SIDE_PX = 16  # a row-crop mask smaller than this has no room for a few rows
@@ -62,10 +63,6 @@ def _fail(path: Path, message: str) -> InputError:
     return InputError(f"{path}: {message}")
 
 
-def is_gdal_virtual(path: Path | str) -> bool:
-    """A GDAL virtual file system name (/vsigzip/f.tif.gz, /vsizip/a.zip/f.tif, /vsicurl/...):
-    no local file of that name, GDAL opens it."""
-    return str(path).startswith("/vsi")
 
 
 def gdal_name(path: Path | str) -> str:
@@ -95,8 +92,7 @@ def _open(path: Path):
     """rasterio.open with the reasons a file is not a raster turned into InputErrors, and
     GDAL's block cache bounded to GDAL_CACHE_MB while the file is open."""
     virtual = is_gdal_virtual(path)
-    if not virtual and not path.exists():
-        raise _fail(path, "no such file")
+    check_raster_exists(path)
     if not virtual and path.is_dir():
         raise _fail(path, "is a directory, not a GeoTIFF")
     if not virtual and path.stat().st_size == 0:

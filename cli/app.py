@@ -50,7 +50,7 @@ def main() -> None:
     use_shipped_target()  # before numba is imported: the shipped compiled kernels load, none compiles
     import sys
 
-    try:  # (Typer 0.29 carries its own click, and keeps Abort in typer.exceptions)
+    try:  # (Typer 0.26 and later carry their own click, and keep Abort in typer.exceptions)
         from typer._click import exceptions as click
         from typer.exceptions import Abort
     except ImportError:  # pragma: no cover

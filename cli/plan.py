@@ -115,8 +115,6 @@ def plan(
         check_mission(vehicle, altitude, speed, None)
         check_turn_speed(turn_speed, speed)
         check_value_options(threshold, rows_value, invert)
-        if len(fields) == 1:  # (a batch plans the others and reports this one failed)
-            check_raster_exists(fields[0])
         vehicle_robot = _robot(robot, robot_width, margin, clearance, turning_radius, reverse)
         if planner not in (None, "grid", "vehicle"):
             raise InputError(f"--planner must be grid or vehicle, got {planner}")
@@ -130,6 +128,8 @@ def plan(
             # (DO_SET_REVERSE is ArduPilot Rover's: a copter skips it and flies the leg nose first)
             warn("--reverse with --vehicle copter: the missions' DO_SET_REVERSE items are Rover commands, "
                  "which a copter ignores")
+        if len(fields) == 1:  # (a batch plans the others and reports this one failed)
+            check_raster_exists(fields[0])
 
         from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters
         from deepway_gis.pipeline import MissionSettings, Outputs, raise_if_incomplete

@@ -270,9 +270,14 @@ def all_or_nothing() -> Iterator[None]:
     if _PENDING.get() is not None:
         yield
         return
-    with staged() as pending:
-        yield
-    commit(pending)
+    pending: list = []
+    try:
+        with staged() as pending:
+            yield
+        commit(pending)
+    except BaseException:  # (a signal between the block's end and the renames: nothing stays staged)
+        discard(pending)
+        raise
 
 
 def write_bytes(target: Path | str, data: bytes, overwrite: bool = False) -> None:

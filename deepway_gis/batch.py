@@ -494,21 +494,30 @@ def _write_raster(job: RasterJob, done: list[Done], overwrite: bool, key: str | 
     if not plans or not job.vector_outputs():
         discard(field_files)
         return reports
+    vectors: list = []
     try:
         with staged() as vectors:
             written = write_plans(plans, job.path or job.waypoints, job.waypoints if job.path else None,
                                   overwrite=overwrite)
     except DeepwayError as exc:
         return failed(exc)
-    paths = tuple(str(p) for p in written)
-    reports = [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
+    except BaseException:
+        # (a signal as ``staged`` ends: its vector files were staged, and nothing removed them;
+        # their folder has this process's id, which no sweep removes: one CI run in a few)
+        discard(vectors)
+        raise
     try:
+        paths = tuple(str(p) for p in written)
+        reports = [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
         with _SignalsDeferred():
             _write_manifest(job, reports, key)
             commit(field_files + vectors)  # the vector files last: they mark the raster done
     except DeepwayError as exc:
         discard(vectors)
         return failed(exc)
+    except BaseException:  # a signal before the renames: the staged vector files go
+        discard(vectors)
+        raise
     return reports
 
 

@@ -297,3 +297,29 @@ def test_console_lists_a_few_lanes_left_out_and_the_report_all():
     doc = json.loads(report_json([FieldReport("f.tif", "f", "incomplete", 40, 0, message=short,
                                               left_out=tuple(reasons))], 1.0))
     assert doc["fields"][0]["left_out"] == reasons
+
+
+def test_a_signal_between_staging_and_renames_leaves_no_temporary_folder(tmp_path, monkeypatch):
+    """A SIGTERM after a raster's vector files were staged in the parent, before they were
+    renamed into place, left their temporary folder, named with the parent's id, which no
+    sweep removes (one CI run in a few of tests/test_reliability_signals.py). They now go."""
+    from deepway_gis import batch
+    from deepway_gis.atomic import atomic_path
+    from deepway_gis.batch import Done, _write_raster
+    from deepway_gis.export import vector
+
+    def write_plans(plans, path, waypoints, overwrite=False):
+        with atomic_path(path, overwrite) as tmp:
+            tmp.write_text("a plan")
+        return [path]
+
+    def interrupted(*args, **kwargs):  # the signal, as the reports are completed
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(vector, "write_plans", write_plans)
+    monkeypatch.setattr(batch, "replace", interrupted)
+    job = RasterJob(str(tmp_path / "a.tif"), tmp_path / "a.gpkg", None)
+    done = [Done(0, 0, FieldReport("a.tif", "a", "ok"), plan=object())]
+    with pytest.raises(KeyboardInterrupt):
+        _write_raster(job, done, overwrite=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

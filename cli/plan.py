@@ -128,7 +128,7 @@ def plan(
             # (DO_SET_REVERSE is ArduPilot Rover's: a copter skips it and flies the leg nose first)
             warn("--reverse with --vehicle copter: the missions' DO_SET_REVERSE items are Rover commands, "
                  "which a copter ignores")
-        if len(fields) == 1:  # (a batch plans the others and reports this one failed)
+        if len(fields) == 1 and not out.is_dir():  # (a batch, -o a folder, reports it failed: --report)
             check_raster_exists(fields[0])
 
         from deepway_gis.batch import PlanRequest, Settings, exit_status, plan_rasters

@@ -39,23 +39,42 @@ _PENDING: ContextVar[list | None] = ContextVar("deepway_atomic_pending", default
 
 
 @contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM are held (blocked, then delivered) while the block runs: the
-    renames into place and the removal of temporary folders finish before a Ctrl-C or a
-    SIGTERM raises (one during the removal left an empty temporary folder behind in an
-    interrupted batch). Where signals cannot be blocked, the block just runs."""
-    import signal
+def signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM are held while the block runs, then delivered: the renames into
+    place and the removal of temporary folders finish before a Ctrl-C or a SIGTERM raises
+    (one during the removal left an empty temporary folder behind in an interrupted batch).
 
-    held = {getattr(signal, name) for name in ("SIGINT", "SIGTERM") if hasattr(signal, name)}
+    The handlers are swapped for one that records the signal, which is raised again when the
+    block ends. Blocking the signals (``pthread_sigmask``, as before) held them in the main
+    thread only: the kernel gave them to another thread (numpy's OpenBLAS starts some), and
+    Python ran the handler in the main thread inside the block anyway (a review: a Ctrl-C
+    after the first of three renames left one output in place). Python runs signal handlers
+    in the main thread only, so a block in another thread is not interrupted by them, and
+    runs as it is. Blocks nest (the innermost records, the outermost raises)."""
+    import signal
+    import threading
+
+    sigs = [getattr(signal, name) for name in ("SIGINT", "SIGTERM") if hasattr(signal, name)]
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = {}
     try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, OSError, ValueError):
+        for sig in sigs:
+            old[sig] = signal.signal(sig, lambda signum, frame: got.append(signum))
+    except (ValueError, OSError):  # (an embedding that does not let Python handle signals)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
         yield
         return
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if got:  # delivered now, to the handler it was meant for
+            signal.raise_signal(got[0])
 
 
 def sidecars(path: Path) -> list[Path]:
@@ -103,28 +122,31 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
     target = Path(target)
     check_writable([target], overwrite)
     remove_stale_temporaries(target.parent)
-    with _signals_held():  # (the folder made and its removal armed, or neither)
-        tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
-                                       dir=target.parent))
+    tmpdir = None
+    deferred = False
+    try:
+        # (the folder made and its removal armed together: a signal as the block ends, held
+        # while it ran, is raised inside this try, whose ``finally`` removes the folder)
+        with signals_held():
+            tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
+                                           dir=target.parent))
         tmp = tmpdir / target.name
         pending = _PENDING.get()
-        deferred = False
-    try:
         try:
             yield tmp
         except _environment_errors() as exc:
             raise write_error(target, exc) from None
         if not tmp.exists():
             raise OutputError(f"nothing was written for {target}")
-        with _signals_held():
+        with signals_held():
             if pending is None:
                 _replace(tmp, target, overwrite)
             else:
                 pending.append((tmpdir, tmp, target, overwrite))
                 deferred = True
     finally:
-        if not deferred:
-            with _signals_held():
+        if tmpdir is not None and not deferred:
+            with signals_held():
                 shutil.rmtree(tmpdir, ignore_errors=True)
 
 
@@ -231,14 +253,17 @@ def staged() -> Iterator[list]:
     folders when it ends: it yields the list of them (picklable: a batch worker sends it to
     the parent), for ``commit`` or ``discard`` later. If the block raises, they are removed."""
     pending: list = []
-    token = _PENDING.set(pending)
+    token = None
     try:
+        with signals_held():  # (set, and its reset armed: a held signal raises inside the try)
+            token = _PENDING.set(pending)
         yield pending
     except BaseException:
-        _PENDING.reset(token)
         discard(pending)
         raise
-    _PENDING.reset(token)
+    finally:
+        if token is not None:
+            _PENDING.reset(token)
 
 
 def commit(pending: list) -> None:
@@ -247,7 +272,7 @@ def commit(pending: list) -> None:
     try:
         for _, _, target, overwrite in pending:
             check_writable([target], overwrite)
-        with _signals_held():  # (all renamed, or none past the one that failed)
+        with signals_held():  # (all renamed, or none past the one that failed)
             for _, tmp, target, overwrite in pending:
                 _replace(Path(tmp), Path(target), overwrite)
     finally:
@@ -256,7 +281,7 @@ def commit(pending: list) -> None:
 
 def discard(pending: list) -> None:
     """Remove the temporary folders of staged outputs (the targets are untouched)."""
-    with _signals_held():
+    with signals_held():
         for tmpdir, *_ in pending:
             shutil.rmtree(tmpdir, ignore_errors=True)
 

@@ -462,23 +462,12 @@ def remove_leftovers(job: RasterJob) -> None:
     manifest_path(job).unlink(missing_ok=True)
 
 
-class _SignalsDeferred:
-    """SIGINT and SIGTERM wait (blocked, not lost) until the block ends: for the renames
-    that put one raster's files into place, which must not stop halfway."""
-
-    def __enter__(self):
-        self.old = signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT, signal.SIGTERM])
-
-    def __exit__(self, *exc) -> None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, self.old)
-
-
 def _write_raster(job: RasterJob, done: list[Done], overwrite: bool, key: str | None = None) -> list[FieldReport]:
     """Put one raster's files into place: its vector files from its fields' plans (parts'
     order), the manifest, then its fields' own files (staged by the workers) and the vector
     files, renamed together. Returns the reports of its fields, with the vector files added
     to ``written`` (or failed when the files cannot be written)."""
-    from .atomic import commit, discard, staged
+    from .atomic import commit, discard, signals_held, staged
     from .export.vector import write_plans
 
     done = sorted(done, key=lambda d: d.index)
@@ -509,7 +498,7 @@ def _write_raster(job: RasterJob, done: list[Done], overwrite: bool, key: str | 
     try:
         paths = tuple(str(p) for p in written)
         reports = [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
-        with _SignalsDeferred():
+        with signals_held():  # (the renames that put one raster's files into place do not stop halfway)
             _write_manifest(job, reports, key)
             commit(field_files + vectors)  # the vector files last: they mark the raster done
     except DeepwayError as exc:

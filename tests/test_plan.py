@@ -429,3 +429,16 @@ def test_the_path_starts_in_the_part_of_the_free_space_with_most_lanes():
     assert sorted(path.driven) == list(range(1, len(a)))
     assert path.left_out == ["lane 0: no collision-free path reaches it"]
     assert_collision_free(fence, path.xy, 1.0)
+
+
+def test_a_lane_without_a_corridor_through_such_a_passage_is_driven():
+    """A lane with no corridor (waypoints ordered elsewhere) whose ends only the rescued
+    search joins was left out as closed, while the same two points as a headland move were
+    driven (a review): its free search is rescued too."""
+    clearance = 1.624
+    _, net, clear = _walled_rooms()
+    size = net.shape[0]
+    p, q = np.array([5.5, size / 2]), np.array([size - 5.5, size / 2])
+    waypoints = OrderedWaypoints(np.array([p, q]), np.ones(2), np.array([GROUP_A, GROUP_B]), np.array([0, 0]))
+    path = plan_ordered(net, waypoints, clearance_px=clearance, clear=clear)
+    assert path.driven == (0,) and path.left_out == []

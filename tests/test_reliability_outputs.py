@@ -259,3 +259,58 @@ def test_an_unknown_format_and_a_vector_file_for_several_rasters_are_refused(tmp
     res = deepway("plan", field, field, "-o", tmp_path / "one.geojson", "--model", model)
     one_line(res, 2, "-o must name a folder", "one.geojson")
     assert files(tmp_path) == ["vineyard.tif"]
+
+
+HELD_SIGNAL = """
+import os, signal, sys, tempfile, time
+from pathlib import Path
+import numpy  # its OpenBLAS threads: a signal may go to one of them
+from deepway_gis import atomic
+
+d = Path(sys.argv[1])
+where = sys.argv[2]
+calls = []
+if where == "renames":
+    orig = atomic._replace
+    def replace_then_signal(tmp, target, overwrite):
+        orig(tmp, target, overwrite)
+        calls.append(target.name)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C as the first rename is done
+            time.sleep(0.05)
+    atomic._replace = replace_then_signal
+else:
+    orig = tempfile.mkdtemp
+    def mkdtemp_then_signal(*a, **k):
+        out = orig(*a, **k)
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C as the temporary folder is made
+        time.sleep(0.05)
+        return out
+    atomic.tempfile.mkdtemp = mkdtemp_then_signal
+try:
+    with atomic.all_or_nothing():
+        for n in ("a.txt", "b.txt", "c.txt"):
+            atomic.write_text(d / n, n)
+    print("no interrupt")
+except KeyboardInterrupt:
+    print("interrupted")
+print(" ".join(sorted(p.name for p in d.iterdir())))
+"""
+
+
+@pytest.mark.parametrize("where", ["renames", "mkdtemp"])
+def test_a_signal_held_while_outputs_are_renamed_waits_for_the_block(tmp_path, where):
+    """Signals were "held" by blocking them in the main thread only: the kernel gave a Ctrl-C
+    to another thread (numpy's OpenBLAS), and Python raised it in the main thread mid-block:
+    after the first of three renames one output stood alone, and a Ctrl-C as a temporary folder
+    was made left the folder (a review). Held now by a handler that records the signal and
+    raises it as the block ends: all three outputs, or none, and no temporary folder."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", HELD_SIGNAL, str(tmp_path), where], capture_output=True, text=True,
+                         timeout=120, check=False)
+    lines = res.stdout.splitlines()
+    assert lines[0] == "interrupted", (res.stdout, res.stderr)
+    expected = "a.txt b.txt c.txt" if where == "renames" else ""
+    assert (lines[1] if len(lines) > 1 else "") == expected, res.stdout

@@ -250,9 +250,9 @@ def _move_into_place(work, out, existing: bool, n: int, options) -> None:
     held throughout."""
     import os
 
-    from ..atomic import _signals_held
+    from ..atomic import signals_held
 
-    with _signals_held():
+    with signals_held():
         if not existing:
             umask = os.umask(0)
             os.umask(umask)

@@ -524,6 +524,8 @@ def _lane_path(grid: Grid, p: np.ndarray, q: np.ndarray, lanes: LaneMap | None, 
     free_search = cells is None  # a search outside the lane's corridor and band
     if cells is None:
         cells = grid.segment(p, q, weight, whole_grid=label <= 0, parts=lanes is not None)
+    if cells is None and label <= 0:  # (no corridor: its path is the free search's, rescued as the headland's)
+        cells = _rescue_segment(grid, p, q, weight)
     if cells is None:
         return None, "none"
     if label > 0 and in_other_lane(cells, lanes, label, p, q):

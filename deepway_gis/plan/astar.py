@@ -259,6 +259,7 @@ class Grid:
         self._done = np.zeros(n, np.int64)
         self._token = 0
         self._used = np.zeros(1, np.int64)
+        self.rescues_failed: set = set()  # (walk part, walk part) pairs ``_rescue_segment`` could not join
         # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``; with
         # ``budget`` only: the grid planner's field grid, not the vehicle planner's windows)
         self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n)) if budget else np.iinfo(np.int64).max
@@ -572,9 +573,15 @@ def _rescue_segment(grid: Grid, p, q, weight: float) -> Rescued | None:
     s, g = grid._ends(p, q, grid.blocked)
     if s is None or g is None or grid.part[s[0], s[1]] != grid.part[g[0], g[1]]:
         return None
-    if grid.walk_part[s[0], s[1]] == grid.walk_part[g[0], g[1]]:
+    key = (int(grid.walk_part[s[0], s[1]]), int(grid.walk_part[g[0], g[1]]))
+    if key[0] == key[1]:
         return None  # (the plain search could walk it: not the moves' checks)
-    return _revertex(grid, grid._search(s, g, grid.blocked, (0, 0, *grid.shape), weight, moves_checked=False))
+    if key in grid.rescues_failed:
+        return None  # (its passages refused once: a path stuck in a pocket asks for every lane left)
+    cells = _revertex(grid, grid._search(s, g, grid.blocked, (0, 0, *grid.shape), weight, moves_checked=False))
+    if cells is None:
+        grid.rescues_failed.add(key)
+    return cells
 
 
 def _revertex(grid: Grid, cells: np.ndarray | None) -> Rescued | None:

@@ -57,6 +57,10 @@ def main() -> None:
         from click import exceptions as click
         from click.exceptions import Abort
 
+    empty = _empty_argument(sys.argv[1:])
+    if empty:
+        print(f"deepway: error: {empty}", file=sys.stderr, flush=True)
+        raise SystemExit(2)
     try:
         status = app(standalone_mode=False)
     except click.UsageError as exc:
@@ -72,4 +76,29 @@ def main() -> None:
         raise SystemExit(exc.exit_code) from None
     except Abort:
         raise KeyboardInterrupt from None
+    except OSError as exc:
+        # the terminal's output could not be written (stdout to /dev/full or a full disk: a
+        # traceback before; a reader gone away is Typer's exit 1): one line, as an output error
+        import os
+
+        sys.stdout = open(os.devnull, "w")  # (nothing more to flush at exit)
+        try:
+            print(f"deepway: error: cannot write the output: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        except OSError:
+            pass
+        raise SystemExit(2) from None
     raise SystemExit(status if isinstance(status, int) else 0)
+
+
+def _empty_argument(args: list[str]) -> str | None:
+    """The message for an empty argument (``-o ""``, ``--report=``), else None. Typer reads
+    an empty path as ".", the current folder: ``plan f.tif -o ""`` wrote ./f.gpkg, and
+    ``export --isoxml ""`` its files into the current folder (a QA review); no option of
+    deepway takes an empty value."""
+    for k, arg in enumerate(args):
+        if arg.startswith("--") and arg.endswith("=") and len(arg) > 3:
+            return f"{arg[:-1]} is given an empty value"
+        if arg == "":
+            after = f" after {args[k - 1]}" if k > 0 else ""
+            return f"an empty argument{after} (an empty path would name the current folder)"
+    return None

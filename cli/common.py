@@ -37,16 +37,15 @@ def warn(message: str) -> None:
 
 def run(fn: Callable[[], T], verbose: bool = False) -> T:
     """Run a command body; typed library errors become one line and their exit status."""
-    from deepway_gis.errors import (EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED, DeepwayError, PlanIncomplete,
-                                    Terminated)
+    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, DeepwayError, PlanIncomplete, Terminated
 
     verbose = verbose or bool(os.environ.get("DEEPWAY_VERBOSE"))
     _terminate_like_ctrl_c()
     try:
         return fn()
-    except Terminated:
-        error_line("terminated (SIGTERM); no partial outputs were left")
-        raise typer.Exit(EXIT_TERMINATED) from None
+    except Terminated as exc:
+        error_line(f"terminated ({exc.signame}); no partial outputs were left")
+        raise typer.Exit(exc.exit_code) from None
     except DeepwayError as exc:
         if verbose and not isinstance(exc, PlanIncomplete):  # (an outcome, not a failure: no traceback)
             import traceback
@@ -76,8 +75,10 @@ def _terminate_like_ctrl_c() -> None:
 
     from deepway_gis.errors import Terminated
 
-    def handler(_signum, _frame):
-        raise Terminated()
+    def handler(signum, _frame):
+        raise Terminated(signal.Signals(signum).name, 128 + signum)
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, handler)
+        if hasattr(signal, "SIGHUP"):  # the terminal or ssh session closed: it left temporary folders (a QA review)
+            signal.signal(signal.SIGHUP, handler)

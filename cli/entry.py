@@ -23,17 +23,18 @@ def main() -> None:
         # an interrupt outside a command's body (``common.run`` says what it left otherwise):
         # while starting, parsing, or after the outputs were written; SIGTERM raises
         # ``errors.Terminated``, a KeyboardInterrupt, once the command installed its handler
-        from deepway_gis.errors import EXIT_TERMINATED, Terminated
+        from deepway_gis.errors import Terminated
 
         terminated = isinstance(exc, Terminated)
-        print(f"deepway: error: {'terminated (SIGTERM)' if terminated else 'interrupted'}", file=sys.stderr, flush=True)
-        raise SystemExit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None
+        print(f"deepway: error: {f'terminated ({exc.signame})' if terminated else 'interrupted'}", file=sys.stderr,
+              flush=True)
+        raise SystemExit(exc.exit_code if terminated else EXIT_INTERRUPTED) from None
 
 
 def _ignore_signals() -> None:
     import signal
 
-    for name in ("SIGINT", "SIGTERM"):
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
         try:
             signal.signal(getattr(signal, name), signal.SIG_IGN)
         except (ValueError, OSError, AttributeError):  # (not the main thread, or no such signal)

@@ -54,7 +54,7 @@ def signals_held() -> Iterator[None]:
     import signal
     import threading
 
-    sigs = [getattr(signal, name) for name in ("SIGINT", "SIGTERM") if hasattr(signal, name)]
+    sigs = [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)]
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -128,8 +128,11 @@ def atomic_path(target: Path | str, overwrite: bool = False) -> Iterator[Path]:
         # (the folder made and its removal armed together: a signal as the block ends, held
         # while it ran, is raised inside this try, whose ``finally`` removes the folder)
         with signals_held():
-            tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
-                                           dir=target.parent))
+            try:
+                tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp",
+                                               dir=target.parent))
+            except OSError as exc:  # (a folder os.access lets pass: /sys, FUSE, NFS root_squash: exit 3 before)
+                raise write_error(target, exc) from None
         tmp = tmpdir / target.name
         pending = _PENDING.get()
         try:
@@ -224,10 +227,10 @@ def write_error(target: Path | str, exc: BaseException) -> OutputError:
     except OSError:
         free_mb, free = None, "free space unknown"
     code = exc.errno if isinstance(exc, OSError) else None
-    if code in (errno.ENOSPC, errno.EDQUOT) or (free_mb is not None and free_mb < LOW_SPACE_MB):
-        hint = "; free some space or choose another folder"
-    elif code in (errno.EACCES, errno.EPERM, errno.EROFS):
+    if code in (errno.EACCES, errno.EPERM, errno.EROFS):  # (first: /sys says 0 MB free)
         hint = "; choose a folder you can write to"
+    elif code in (errno.ENOSPC, errno.EDQUOT) or (free_mb is not None and free_mb < LOW_SPACE_MB):
+        hint = "; free some space or choose another folder"
     else:
         hint = ""
     return OutputError(f"cannot write {target} in folder {folder} ({free}): {cause}{hint}")

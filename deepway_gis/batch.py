@@ -720,7 +720,7 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
     """``deepway plan``: check every output before any work, plan every raster (one raster that
     is one field in this process, anything else through ``run_batch``), write the report.
     Returns one report per field; raises the library's typed errors for bad input."""
-    from .atomic import check_folder, check_writable
+    from .atomic import all_or_nothing, check_folder, check_writable
     from .detect.onnx import model_file
     from .export.formats import VECTOR_FORMATS
     from .options import check_output_names, check_output_suffixes
@@ -757,13 +757,16 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
             raise OutputError(f"{req.fields[0]} holds {len(parts)} blocks or parcels: --rows, --lanes and --left-out "
                               "take one field; a .gpkg or .kml -o holds the rows, lanes and lanes left out of every block")
         if len(parts) == 1:
-            reports = [run_field(req.fields[0], outputs, s.config, s.missions, s.invert, s.model_path, s.overwrite,
-                                 progress=progress.stage, part=parts[0], info=info)]
-            if req.dask:  # (it was ignored without a word)
-                reports = [replace(r, warnings=r.warnings + (f"--dask {req.dask} is not used: one field is planned "
-                                                             "in this process",)) for r in reports]
-            if req.report:
-                write_report(req.report, reports, time.perf_counter() - t0, s.overwrite)
+            # the report is renamed into place with the field's outputs: a Ctrl-C between them left
+            # the outputs, no report, and "no partial outputs were left" (a QA review)
+            with all_or_nothing():
+                reports = [run_field(req.fields[0], outputs, s.config, s.missions, s.invert, s.model_path,
+                                     s.overwrite, progress=progress.stage, part=parts[0], info=info)]
+                if req.dask:  # (it was ignored without a word)
+                    reports = [replace(r, warnings=r.warnings + (f"--dask {req.dask} is not used: one field is "
+                                                                 "planned in this process",)) for r in reports]
+                if req.report:
+                    write_report(req.report, reports, time.perf_counter() - t0, s.overwrite)
             return reports
         jobs = [RasterJob(str(req.fields[0]), req.out, req.waypoints, n, parts=tuple(parts))]
     else:
@@ -781,6 +784,11 @@ def plan_rasters(req: PlanRequest, progress: PlanProgress = PlanProgress()) -> l
         if twice:
             raise InputError(f"several inputs are named {', '.join(twice)}; their outputs in {req.out} would "
                              "collide (rename them or run them separately)")
+        from .detect.onnx import get_detector
+
+        # a model that does not load, before any folder is made or field planned (each field
+        # failed alone, and with -q only "3 of 3 fields failed" was said: a QA review)
+        get_detector(s.model_path, s.detector_threads)
         made = not req.out.exists()
         try:
             req.out.mkdir(parents=True, exist_ok=True)

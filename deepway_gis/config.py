@@ -48,6 +48,11 @@ class Config:
     # a row spacing outside this many metres gets a warning: vineyards are 1.5-3.5 m apart,
     # orchards 3-8 m (issue 15)
     row_spacing_warn_m: tuple[float, float] = (0.8, 12.0)
+    # an estimated row spacing outside this many metres is refused (exit 2, before any work):
+    # the georeference is wrong (a pixel size of 1e-6 m planned 0.3 m of clearance as 300,000
+    # px, a MemoryError of 5.7 TiB; 1e-4 m ran for minutes: a QA review); the upper bound is
+    # --row-spacing's own
+    row_spacing_refuse_m: tuple[float, float] = (0.1, 50.0)
     # warn "mask looks inverted" above this occupied share of valid pixels; measured: rows
     # are 1.3-22 % of the pixels on the public datasets, their inverse 78-99 %
     inverted_warn_fraction: float = 0.6

@@ -48,5 +48,10 @@ class PlanIncomplete(DeepwayError):
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread by the CLI's handler: every clean-up that Ctrl-C
-    runs (``except KeyboardInterrupt``) runs for it too."""
+    """SIGTERM (or SIGHUP: the terminal or ssh session closed), raised in the main thread by
+    the CLI's handler: every clean-up that Ctrl-C runs (``except KeyboardInterrupt``) runs for
+    it too. ``signame`` and ``exit_code`` (128 + the signal's number) say which."""
+
+    def __init__(self, signame: str = "SIGTERM", exit_code: int = EXIT_TERMINATED):
+        super().__init__(signame)
+        self.signame, self.exit_code = signame, exit_code

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -400,7 +401,9 @@ def _read_layers(file: Path):
     name = gdal_name(file)
     try:
         names = [str(n) for n, g in pyogrio.list_layers(name) if g is not None]
-        frames = [(n, pyogrio.read_dataframe(name, layer=n)) for n in names]
+        with warnings.catch_warnings():  # (shapely warns of NaN coordinates, which are refused below)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            frames = [(n, pyogrio.read_dataframe(name, layer=n)) for n in names]
     except (DataSourceError, OSError, ValueError) as exc:
         raise InputError(f"cannot read {file} as a vector file: {exc}") from None
     except ShapelyError as exc:  # e.g. a LineString of one vertex

@@ -224,8 +224,21 @@ def write_dataset(
                     progress(done)
         else:
             # the workers leave a Ctrl-C to this process, which ends them (each printed a
-            # KeyboardInterrupt traceback)
-            with get_context("spawn").Pool(workers, initializer=_ignore_sigint) as pool:
+            # KeyboardInterrupt traceback); SIGINT stays blocked while they start, until they
+            # ignore it (one still starting printed its traceback: a QA review)
+            import signal
+            from multiprocessing import resource_tracker
+
+            # (started first: launching it unblocks SIGINT, and the pool's locks launch it)
+            resource_tracker.ensure_running()
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT])
+            try:
+                pool = get_context("spawn").Pool(workers, initializer=_ignore_sigint)
+            except BaseException:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+                raise
+            with pool:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)  # (one held meanwhile raises here: the pool ends)
                 for done, rec in enumerate(pool.imap(_write_one, jobs, chunksize=8), 1):
                     records.append(rec)
                     if progress:
@@ -277,6 +290,7 @@ def _ignore_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])  # (blocked by the parent while starting it)
 
 
 def _write_one(job):

@@ -186,6 +186,11 @@ def choose_scale(info: FieldInfo, detector, config: Config,
     factor = scale_rule(spacing.spacing_px, detector, config)
     _refuse_resampling(info, spacing.spacing_px, target_px, finer="is --row-spacing right, or is this a mask of rows?",
                        coarser="use --row-spacing")
+    lo_m, hi_m = config.row_spacing_refuse_m  # (after the px checks: their message is the one for a raster's px)
+    if config.row_spacing_m is None and not lo_m <= spacing_m <= hi_m:
+        raise InputError(f"{info.path}: rows {spacing_m:.3g} m apart by its georeference ({spacing_m / spacing.spacing_px:.3g} "
+                         f"m/px), outside the {lo_m:g}-{hi_m:g} m any row crop is planted at: is the georeference "
+                         "right? (--row-spacing M sets the spacing)")
     height, width = shape or (info.height, info.width)
     net_pixels = width * height * factor * factor
     if net_pixels > MAX_NET_PIXELS:

@@ -1,0 +1,114 @@
+"""What session 19's QA review of the command line found (each test names the fault)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import rasterio
+from hostile import child_env, cli, deepway, deepway_exe, files, one_line
+from rasterio.transform import Affine
+from test_plan_cli import tiny_model  # skips this module without onnx
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_fields" / "straight_utm32n.tif"
+
+
+def _one_line(res: subprocess.CompletedProcess, status: int, *fragments: str) -> None:
+    assert res.returncode == status, (res.returncode, res.stderr)
+    assert "Traceback" not in res.stderr and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith("deepway: error: "), res.stderr
+    for f in fragments:
+        assert f in res.stderr, (f, res.stderr)
+
+
+@pytest.mark.parametrize("args", [["plan", str(SAMPLE), "-o", ""], ["plan", "", "-o", "p.gpkg"],
+                                  ["export", "p.geojson", "--isoxml", ""], ["plan", str(SAMPLE), "--out="]])
+def test_an_empty_argument_is_refused(tmp_path, args):
+    """An empty path is "." to Typer: ``plan f.tif -o ""`` wrote ./f.gpkg, and ``export
+    --isoxml ""`` its files into the current folder."""
+    res = cli(*args, cwd=tmp_path, env=child_env(), timeout=60)
+    _one_line(res, 2, "empty")
+    assert files(tmp_path) == []
+
+
+def test_output_to_a_full_device_is_one_line():
+    """``deepway info f.tif > /dev/full`` (or --help) printed a traceback ending in OSError."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    for args in (["info", str(SAMPLE)], ["plan", "--help"]):
+        with open("/dev/full", "w") as full:
+            res = subprocess.run([deepway_exe(), *args], stdout=full, stderr=subprocess.PIPE, text=True, timeout=60,
+                                 env=child_env(), check=False)
+        _one_line(res, 2, "cannot write the output")
+
+
+@pytest.mark.parametrize("m_per_px", [1e-6, 1e-4])
+def test_a_georeference_of_a_few_micrometres_per_px_is_refused_before_any_work(tmp_path, m_per_px):
+    """A pixel size of 1e-6 m: 0.3 m of clearance became 300,000 px, a MemoryError of 5.7 TiB
+    (exit 3); 1e-4 m ran for minutes."""
+    with rasterio.open(SAMPLE) as src:
+        profile, data, t = src.profile, src.read(), src.transform
+    profile.update(transform=Affine(m_per_px, 0, t.c, 0, -m_per_px, t.f))
+    field = tmp_path / "tiny.tif"
+    with rasterio.open(field, "w", **profile) as dst:
+        dst.write(data)
+    t0 = time.perf_counter()
+    res = deepway("plan", field, "-o", tmp_path / "p.geojson")
+    one_line(res, 2, "m apart by its georeference", "is the georeference right?")
+    assert time.perf_counter() - t0 < 30
+    assert files(tmp_path) == ["tiny.tif"]
+
+
+def test_a_folder_that_refuses_the_temporary_file_is_an_output_error(tmp_path):
+    """os.access lets /sys pass, mkdtemp then fails: "internal error: PermissionError", exit 3."""
+    if not Path("/sys/kernel").is_dir():
+        pytest.skip("no /sys")
+    path = tmp_path / "p.geojson"
+    res = deepway("plan", SAMPLE, "-o", path, "-q")
+    assert res.exit_code in (0, 1), res.output
+    res = deepway("export", path, "--mavlink", "/sys/m.waypoints")
+    one_line(res, 2, "cannot write /sys/m.waypoints", "choose a folder you can write to")
+
+
+def test_a_batch_with_a_model_that_does_not_load_is_refused_before_any_field(tmp_path):
+    """Each field failed alone, and with -q only "3 of 3 fields failed" was said; the -o
+    folder it made stayed behind."""
+    junk = tmp_path / "junk.onnx"
+    junk.write_text("junk\n")
+    fields = [tmp_path / f"{k}.tif" for k in "ab"]
+    for f in fields:
+        f.write_bytes(SAMPLE.read_bytes())
+    res = deepway("plan", *fields, "-o", tmp_path / "out", "--model", junk, "-q")
+    one_line(res, 2, "cannot load model", "junk.onnx")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_sighup_cleans_up_like_sigterm(tmp_path, tmp_path_factory):
+    """The terminal or ssh session closed (SIGHUP): the run left its temporary folder, with no
+    word. Now as SIGTERM: one line, exit 129, nothing left."""
+    model = tiny_model(tmp_path_factory.mktemp("model") / "tiny.onnx")
+    out = tmp_path / "out"
+    out.mkdir()
+    proc = subprocess.Popen([deepway_exe(), "plan", str(SAMPLE), "-o", str(out / "p.gpkg"), "--model", str(model),
+                             "--preview", str(out / "p.png"), "-q"], stderr=subprocess.PIPE, text=True,
+                            env=child_env())
+    time.sleep(1.0)  # (the command's handlers installed: well inside the planning)
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode in (0, 1):
+        pytest.skip("the run ended before the signal")
+    assert proc.returncode == 129, (proc.returncode, err)
+    assert "Traceback" not in err and err.strip().endswith("terminated (SIGHUP); no partial outputs were left"), err
+    assert files(out) == []
+
+
+def test_terminated_names_its_signal():
+    from deepway_gis.errors import EXIT_TERMINATED, Terminated
+
+    assert Terminated().exit_code == EXIT_TERMINATED and Terminated().signame == "SIGTERM"
+    assert Terminated("SIGHUP", 129).exit_code == 129
+    assert isinstance(Terminated(), KeyboardInterrupt)

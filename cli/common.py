@@ -14,7 +14,7 @@ T = TypeVar("T")
 EXIT_HELP = (
     "Exit status: 0 success; 1 planning incomplete (some lanes or blocks left out, "
     "the rest written; some fields of a batch failed); 2 bad input or usage (every field of a "
-    "batch failed); 3 internal error; 130 interrupted (Ctrl-C); 143 terminated (SIGTERM)."
+    "batch failed); 3 internal error; 130 interrupted (Ctrl-C); 143 terminated (SIGTERM); 129 hung up (SIGHUP)."
 )
 
 from .options import (Clearance, ConfThreshold, Model, Overwrite, Quiet, RowSpacing, RowsValue, Threshold, Verbose,

@@ -189,7 +189,7 @@ def _move_parts(blocked, forbid, out):  # pragma: no cover
     ``forbid`` refuses (moves are refused both ways: the same segment between two vertices).
     Returns the number of labels."""
     h, w = blocked.shape
-    stack = np.empty(h * w, np.int64)
+    stack = np.empty(h * w, np.int32)  # (a field is at most MAX_NET_PIXELS, 25 M cells: int32 is half the memory)
     n = 0
     for start in range(h * w):
         sy = start // w
@@ -198,8 +198,7 @@ def _move_parts(blocked, forbid, out):  # pragma: no cover
             continue
         n += 1
         out[sy, sx] = n
-        top = 0
-        stack[0] = start
+        stack[0] = np.int32(start)
         top = 1
         while top > 0:
             top -= 1
@@ -216,7 +215,7 @@ def _move_parts(blocked, forbid, out):  # pragma: no cover
                 if _DY[k] != 0 and _DX[k] != 0 and (blocked[cy, nx] or blocked[ny, cx]):
                     continue
                 out[ny, nx] = n
-                stack[top] = ny * w + nx
+                stack[top] = np.int32(ny * w + nx)
                 top += 1
     return n
 

@@ -112,3 +112,15 @@ def test_terminated_names_its_signal():
     assert Terminated().exit_code == EXIT_TERMINATED and Terminated().signame == "SIGTERM"
     assert Terminated("SIGHUP", 129).exit_code == 129
     assert isinstance(Terminated(), KeyboardInterrupt)
+
+
+def test_a_path_of_no_length_is_refused_by_export(tmp_path):
+    """Two vertices at one place exported a mission of three items at one spot, exit 0."""
+    import json
+
+    path = tmp_path / "dup.geojson"
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {}, "geometry": {"type": "LineString",
+                                                           "coordinates": [[8.05, 44.7], [8.05, 44.7]]}}]}))
+    one_line(deepway("export", path, "--mavlink", tmp_path / "m.waypoints"), 2, "has no length")
+    assert files(tmp_path) == ["dup.geojson"]

@@ -497,6 +497,9 @@ def _check_lonlat(file: Path, lonlat: np.ndarray, name: str) -> None:
     if (np.abs(lon) > 180).any():
         raise InputError(f"{file}: path {name} has a longitude of {lon[np.argmax(np.abs(lon))]:g}, outside -180 to "
                          "180 (is its CRS right?)")
+    if len(lonlat) and (lonlat == lonlat[0]).all():
+        # (two vertices at one place exported a mission of three items at one spot, exit 0: a QA review)
+        raise InputError(f"{file}: path {name} has no length (all its {len(lonlat)} vertices at one place)")
 
 
 def read_waypoints(file: Path | str) -> dict[str, np.ndarray]:

@@ -44,7 +44,7 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
     try:
         return fn()
     except Terminated as exc:
-        error_line(f"terminated ({exc.signame}); no partial outputs were left")
+        error_line(f"terminated ({exc.signame}); {_left(exc)}")
         raise typer.Exit(exc.exit_code) from None
     except DeepwayError as exc:
         if verbose and not isinstance(exc, PlanIncomplete):  # (an outcome, not a failure: no traceback)
@@ -53,8 +53,8 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
             traceback.print_exc()
         error_line(str(exc))
         raise typer.Exit(exc.exit_code) from None
-    except KeyboardInterrupt:
-        error_line("interrupted; no partial outputs were left")
+    except KeyboardInterrupt as exc:
+        error_line(f"interrupted; {_left(exc)}")
         raise typer.Exit(EXIT_INTERRUPTED) from None
     except typer.Exit:
         raise
@@ -65,6 +65,15 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
             traceback.print_exc()
         error_line(f"internal error: {type(exc).__name__}: {exc} (run with --verbose for details)")
         raise typer.Exit(EXIT_INTERNAL) from None
+
+
+def _left(exc: KeyboardInterrupt) -> str:
+    """What an interrupted command left: nothing partial; in a batch, the rasters it finished."""
+    kept = getattr(exc, "rasters_kept", 0)
+    if kept:
+        return (f"the {kept} raster{'s' if kept > 1 else ''} planned before are kept (the same command plans "
+                "the rest); no partial outputs were left")
+    return "no partial outputs were left"
 
 
 def _terminate_like_ctrl_c() -> None:

@@ -594,10 +594,14 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
             if len(results[res.job_id]) == expected[res.job_id]:
                 finished[res.job_id] = _write_raster(jobs[res.job_id], results[res.job_id], settings.overwrite,
                                                      settings_key(settings, jobs[res.job_id]))
-    except BaseException:  # Ctrl-C, SIGTERM (the CLI raises errors.Terminated), or a bug here
+    except BaseException as exc:  # Ctrl-C, SIGTERM (the CLI raises errors.Terminated), or a bug here
         executor.abort()
         discard_unfinished(results, finished)
         _sweep(jobs)
+        if isinstance(exc, KeyboardInterrupt):
+            # the rasters whose files are in place: the CLI says they were kept (it said "no partial
+            # outputs were left" only, of a folder holding them: a QA review)
+            exc.rasters_kept = len(finished)
         raise
     executor.close()
     return [r for j in sorted(finished) for r in finished[j]]

@@ -110,6 +110,8 @@ def test_a_signal_mid_batch_leaves_a_resumable_batch(tmp_path, fields, sig):
     assert "Traceback" not in err, err
     last = err.strip().splitlines()[-1]
     assert last.startswith("deepway: error: ") and ("interrupted" if sig == signal.SIGINT else "terminated") in last
+    # (it said "no partial outputs were left" only, of a folder holding the rasters planned: a QA review)
+    assert "planned before are kept (the same command plans the rest)" in last, last
     _no_batch_process_alive(proc.pid)
     _check_leftovers(out)
     _rerun_completes(fields, out)
@@ -143,8 +145,15 @@ def test_ctrl_c_while_the_command_starts_is_one_line_not_a_traceback(monkeypatch
         raise KeyboardInterrupt
 
     monkeypatch.setitem(sys.modules, "deepway_gis.cli.app", types.SimpleNamespace(main=interrupted))
-    with pytest.raises(SystemExit) as exit_:
-        entry.main()
+    # (entry.main ignores the signals as it ends: this process, and every later test's children,
+    # then ignored Ctrl-C, and test_plan_cli's Ctrl-C test failed when it ran after this one)
+    held = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        with pytest.raises(SystemExit) as exit_:
+            entry.main()
+    finally:
+        for sig, handler in held.items():
+            signal.signal(sig, handler)
     assert exit_.value.code == 130
     assert capsys.readouterr().err == "deepway: error: interrupted\n"
 

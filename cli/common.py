@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from collections.abc import Callable
@@ -37,7 +38,7 @@ def warn(message: str) -> None:
 
 def run(fn: Callable[[], T], verbose: bool = False) -> T:
     """Run a command body; typed library errors become one line and their exit status."""
-    from deepway_gis.errors import EXIT_INTERNAL, EXIT_INTERRUPTED, DeepwayError, PlanIncomplete, Terminated
+    from deepway_gis.errors import EXIT_INTERRUPTED, DeepwayError, PlanIncomplete, Terminated
 
     verbose = verbose or bool(os.environ.get("DEEPWAY_VERBOSE"))
     _terminate_like_ctrl_c()
@@ -58,13 +59,33 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     except typer.Exit:
         raise
+    except OSError as exc:
+        if exc.errno not in _OUTPUT_ERRNOS:
+            return _internal(exc, verbose)
+        # the terminal's output could not be written (stdout to /dev/full: "internal error" from
+        # export and evaluate, a review); every file is written through ``atomic``, whose errors
+        # are OutputErrors, so this is stdout or stderr
+        sys.stdout = open(os.devnull, "w")  # (nothing more to flush at exit)
+        error_line(f"cannot write the output: {exc.strerror or exc}")
+        raise typer.Exit(2) from None
     except Exception as exc:  # a bug: still one line unless --verbose
-        if verbose:
-            import traceback
+        return _internal(exc, verbose)
 
-            traceback.print_exc()
-        error_line(f"internal error: {type(exc).__name__}: {exc} (run with --verbose for details)")
-        raise typer.Exit(EXIT_INTERNAL) from None
+
+# what writing the terminal's output fails with: a full disk or device, an I/O error, a closed stream
+_OUTPUT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EPIPE, errno.EBADF}
+
+
+def _internal(exc: Exception, verbose: bool):
+    """A bug: one line (exit 3), the traceback with --verbose (called while handling ``exc``)."""
+    from deepway_gis.errors import EXIT_INTERNAL
+
+    if verbose:
+        import traceback
+
+        traceback.print_exc()
+    error_line(f"internal error: {type(exc).__name__}: {exc} (run with --verbose for details)")
+    raise typer.Exit(EXIT_INTERNAL) from None
 
 
 def _left(exc: KeyboardInterrupt) -> str:
@@ -88,6 +109,9 @@ def _terminate_like_ctrl_c() -> None:
         raise Terminated(signal.Signals(signum).name, 128 + signum)
 
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, handler)
-        if hasattr(signal, "SIGHUP"):  # the terminal or ssh session closed: it left temporary folders (a QA review)
-            signal.signal(signal.SIGHUP, handler)
+        # SIGHUP: the terminal or ssh session closed (it left temporary folders: a QA review); a
+        # signal ignored already (nohup, ``trap '' HUP``) stays ignored (a review)
+        for name in ("SIGTERM", "SIGHUP"):
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
+                signal.signal(sig, handler)

@@ -213,7 +213,7 @@ def info(
 ) -> None:
     """Describe field rasters: size, CRS, ground resolution, nodata, occupancy, row spacing, rows
     (count, total length, spacing mean and spread) and block areas."""
-    from deepway_gis.errors import EXIT_INCOMPLETE, EXIT_INTERRUPTED, EXIT_TERMINATED
+    from deepway_gis.errors import EXIT_INCOMPLETE
 
     results, failed = [], 0
     for path in fields:
@@ -221,7 +221,7 @@ def info(
         try:
             d = run(partial(_describe_named, path, errors, invert, threshold, rows_value), verbose)
         except typer.Exit as exc:
-            if len(fields) == 1 or exc.exit_code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+            if len(fields) == 1 or exc.exit_code >= 128:  # 128 + a signal: Ctrl-C, SIGTERM, SIGHUP
                 raise  # (a Ctrl-C went on to the next file)
             failed = max(failed, exc.exit_code)
             results.append({"file": str(path), "error": errors[0] if errors else True})

@@ -38,43 +38,77 @@ LOW_SPACE_MB = 64
 _PENDING: ContextVar[list | None] = ContextVar("deepway_atomic_pending", default=None)
 
 
+# Held signals (``signals_held``): a dispatcher, installed once for each of these signals, records
+# them while the main thread holds a block, and otherwise hands them to the handler it replaced.
+_HELD_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+_held_depth = [0]  # the main thread's held blocks, nested
+_held_got: list[int] = []  # the signals that came while held
+_held_original: dict = {}  # signal -> the handler the dispatcher stands in for
+
+
+def _dispatch(signum, frame) -> None:
+    if _held_depth[0] > 0:
+        _held_got.append(signum)
+        return
+    _held_got.clear()  # (a new signal, not held: delivered now, and nothing older after it)
+    _deliver(signum, frame)
+
+
+def _deliver(signum, frame) -> None:
+    import signal
+
+    handler = _held_original.get(signum, signal.SIG_DFL)
+    if callable(handler):
+        handler(signum, frame)
+    elif handler == signal.SIG_DFL:  # the default action (the process ends)
+        signal.signal(signum, signal.SIG_DFL)
+        signal.raise_signal(signum)
+
+
 @contextmanager
 def signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM are held while the block runs, then delivered: the renames into
-    place and the removal of temporary folders finish before a Ctrl-C or a SIGTERM raises
+    """SIGINT, SIGTERM and SIGHUP are held while the block runs, then delivered: the renames
+    into place and the removal of temporary folders finish before a Ctrl-C or a SIGTERM raises
     (one during the removal left an empty temporary folder behind in an interrupted batch).
 
-    The handlers are swapped for one that records the signal, which is raised again when the
-    block ends. Blocking the signals (``pthread_sigmask``, as before) held them in the main
-    thread only: the kernel gave them to another thread (numpy's OpenBLAS starts some), and
-    Python ran the handler in the main thread inside the block anyway (a review: a Ctrl-C
-    after the first of three renames left one output in place). Python runs signal handlers
-    in the main thread only, so a block in another thread is not interrupted by them, and
-    runs as it is. Blocks nest (the innermost records, the outermost raises)."""
+    A dispatcher takes each signal's handler over (once, and again whenever the handler was
+    changed since): while a block runs it records the signal, which goes to the handler it
+    stands in for when the outermost block ends; otherwise it hands it on at once. Blocking
+    the signals (``pthread_sigmask``, before session 19) held them in the main thread only:
+    the kernel gave them to another thread (numpy's OpenBLAS starts some), and Python ran the
+    handler in the main thread inside the block anyway (a review: a Ctrl-C after the first of
+    three renames left one output in place). Swapping the handlers in and out at each block
+    left one recording for good when a signal came while they were swapped (CPython runs a
+    pending handler before it sets another: 113 of 3,801 interrupts in a review's storm of
+    SIGINTs); entering and leaving a block now only counts. Python runs signal handlers in the
+    main thread only, so a block in another thread is not interrupted by them, and runs as
+    it is. An ignored signal is left alone (a worker's SIGINT)."""
     import signal
     import threading
 
-    sigs = [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)]
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    got: list[int] = []
-    old = {}
     try:
-        for sig in sigs:
-            old[sig] = signal.signal(sig, lambda signum, frame: got.append(signum))
-    except (ValueError, OSError):  # (an embedding that does not let Python handle signals)
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        yield
-        return
+        for name in _HELD_SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is None:
+                continue
+            current = signal.getsignal(sig)
+            if current is not _dispatch and current is not signal.SIG_IGN and current is not None:
+                _held_original[sig] = current
+                signal.signal(sig, _dispatch)  # (a signal pending here is delivered by its own handler: before the block)
+    except (ValueError, OSError):  # (an embedding that does not let Python handle signals: the block just runs)
+        pass
+    _held_depth[0] += 1
     try:
         yield
     finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if got:  # delivered now, to the handler it was meant for
-            signal.raise_signal(got[0])
+        _held_depth[0] -= 1
+        if _held_depth[0] == 0 and _held_got:
+            signum = _held_got[0]
+            _held_got.clear()
+            _deliver(signum, None)
 
 
 def sidecars(path: Path) -> list[Path]:

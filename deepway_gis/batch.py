@@ -601,7 +601,7 @@ def run_batch(jobs: Sequence[RasterJob], settings: Settings = Settings(), worker
         if isinstance(exc, KeyboardInterrupt):
             # the rasters whose files are in place: the CLI says they were kept (it said "no partial
             # outputs were left" only, of a folder holding them: a QA review)
-            exc.rasters_kept = len(finished)
+            exc.rasters_kept = sum(1 for reports in finished.values() if any(r.written for r in reports))
         raise
     executor.close()
     return [r for j in sorted(finished) for r in finished[j]]

@@ -34,15 +34,24 @@ def test_an_empty_argument_is_refused(tmp_path, args):
     assert files(tmp_path) == []
 
 
-def test_output_to_a_full_device_is_one_line():
-    """``deepway info f.tif > /dev/full`` (or --help) printed a traceback ending in OSError."""
+def test_output_to_a_full_device_is_one_line(tmp_path):
+    """``deepway info f.tif > /dev/full`` (or --help) printed a traceback ending in OSError, and
+    ``export`` (whose line is echoed inside the command's body) said "internal error"."""
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")
-    for args in (["info", str(SAMPLE)], ["plan", "--help"]):
-        with open("/dev/full", "w") as full:
-            res = subprocess.run([deepway_exe(), *args], stdout=full, stderr=subprocess.PIPE, text=True, timeout=60,
-                                 env=child_env(), check=False)
-        _one_line(res, 2, "cannot write the output")
+    path = tmp_path / "p.geojson"
+    res = deepway("plan", SAMPLE, "-o", path, "-q")
+    assert res.exit_code in (0, 1), res.output
+    for args in (["info", str(SAMPLE)], ["plan", "--help"],  # (export echoes inside the command's body)
+                 ["export", str(path), "--mavlink", str(tmp_path / "m.waypoints")]):
+        _full_device(args)
+
+
+def _full_device(args):
+    with open("/dev/full", "w") as full:
+        res = subprocess.run([deepway_exe(), *args], stdout=full, stderr=subprocess.PIPE, text=True, timeout=60,
+                             env=child_env(), check=False)
+    _one_line(res, 2, "cannot write the output")
 
 
 @pytest.mark.parametrize("m_per_px", [1e-6, 1e-4])
@@ -87,21 +96,24 @@ def test_a_batch_with_a_model_that_does_not_load_is_refused_before_any_field(tmp
 
 
 @pytest.mark.slow
-def test_sighup_cleans_up_like_sigterm(tmp_path, tmp_path_factory):
+def test_sighup_cleans_up_like_sigterm(tmp_path):
     """The terminal or ssh session closed (SIGHUP): the run left its temporary folder, with no
-    word. Now as SIGTERM: one line, exit 129, nothing left."""
-    model = tiny_model(tmp_path_factory.mktemp("model") / "tiny.onnx")
+    word. Now as SIGTERM: one line, exit 129, nothing left. (As test_plan_cli's Ctrl-C test: a
+    slow model on several tiles, the signal once the first tile is done.)"""
+    from test_plan_cli import _field
+
+    slow = tiny_model(tmp_path / "slow.onnx", slow_layers=3)
+    field = _field(tmp_path, h=1200, w=1200)
     out = tmp_path / "out"
     out.mkdir()
-    proc = subprocess.Popen([deepway_exe(), "plan", str(SAMPLE), "-o", str(out / "p.gpkg"), "--model", str(model),
-                             "--preview", str(out / "p.png"), "-q"], stderr=subprocess.PIPE, text=True,
-                            env=child_env())
-    time.sleep(1.0)  # (the command's handlers installed: well inside the planning)
+    proc = subprocess.Popen([deepway_exe(), "plan", str(field), "-o", str(out / "p.gpkg"), "--model", str(slow),
+                             "--preview", str(out / "p.png")], stderr=subprocess.PIPE, text=True,
+                            env=dict(child_env(), COLUMNS="200"))
+    first = proc.stderr.readline()  # the first tile is done: the run is in the middle of detection
+    assert first.startswith("detect"), first
     proc.send_signal(signal.SIGHUP)
-    _, err = proc.communicate(timeout=60)
-    if proc.returncode in (0, 1):
-        pytest.skip("the run ended before the signal")
-    assert proc.returncode == 129, (proc.returncode, err)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 129, err
     assert "Traceback" not in err and err.strip().endswith("terminated (SIGHUP); no partial outputs were left"), err
     assert files(out) == []
 
@@ -124,3 +136,67 @@ def test_a_path_of_no_length_is_refused_by_export(tmp_path):
                                                            "coordinates": [[8.05, 44.7], [8.05, 44.7]]}}]}))
     one_line(deepway("export", path, "--mavlink", tmp_path / "m.waypoints"), 2, "has no length")
     assert files(tmp_path) == ["dup.geojson"]
+
+
+def test_held_signals_wait_for_the_outermost_block_and_the_handlers_stay_in_charge():
+    """``atomic.signals_held``: a Ctrl-C in nested blocks raises as the outermost ends; a
+    handler set after the dispatcher took over (the CLI's SIGTERM one) is the one that runs; an
+    ignored signal stays ignored. (Swapping the handlers at each block left one recording for
+    good when a signal came mid-swap: a review's storm of SIGINTs.)"""
+    import os
+
+    from deepway_gis.atomic import signals_held
+
+    class Custom(Exception):
+        pass
+
+    def custom(signum, frame):
+        raise Custom(signum)
+
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        steps = []
+        with pytest.raises(KeyboardInterrupt):
+            with signals_held():
+                with signals_held():
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(0.01)
+                    steps.append("inner")
+                steps.append("outer")
+        assert steps == ["inner", "outer"]
+        signal.signal(signal.SIGTERM, custom)  # set after the dispatcher took SIGTERM over
+        with pytest.raises(Custom):
+            with signals_held():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.01)
+                steps.append("held")
+        assert steps[-1] == "held"
+        with pytest.raises(Custom):  # outside a block: at once
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        with signals_held():
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.01)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+@pytest.mark.slow
+def test_a_run_under_nohup_survives_sighup(tmp_path):
+    """SIGHUP now cleans up as SIGTERM; a run that ignores it (nohup) must keep ignoring it."""
+    from test_plan_cli import _field
+
+    slow = tiny_model(tmp_path / "slow.onnx", slow_layers=3)
+    field = _field(tmp_path, h=1200, w=1200)
+    proc = subprocess.Popen([deepway_exe(), "plan", str(field), "-o", str(tmp_path / "p.gpkg"), "--model", str(slow)],
+                            stderr=subprocess.PIPE, text=True, env=dict(child_env(), COLUMNS="200"),
+                            preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    first = proc.stderr.readline()
+    assert first.startswith("detect"), first
+    proc.send_signal(signal.SIGHUP)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) in (0, 1), err
+    assert (tmp_path / "p.gpkg").exists()

@@ -108,7 +108,9 @@ def test_sighup_cleans_up_like_sigterm(tmp_path):
     out.mkdir()
     proc = subprocess.Popen([deepway_exe(), "plan", str(field), "-o", str(out / "p.gpkg"), "--model", str(slow),
                              "--preview", str(out / "p.png")], stderr=subprocess.PIPE, text=True,
-                            env=dict(child_env(), COLUMNS="200"))
+                            env=dict(child_env(), COLUMNS="200"),
+                            # (a test run under nohup passes SIGHUP on ignored, and ignored it stays)
+                            preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
     first = proc.stderr.readline()  # the first tile is done: the run is in the middle of detection
     assert first.startswith("detect"), first
     proc.send_signal(signal.SIGHUP)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from . import evaluate, export, info, plan, qgis, synth, train
-from .common import EXIT_HELP
+from .common import EXIT_HELP, output_lost
 
 app = typer.Typer(
     name="deepway",
@@ -77,15 +77,9 @@ def main() -> None:
     except Abort:
         raise KeyboardInterrupt from None
     except OSError as exc:
-        # the terminal's output could not be written (stdout to /dev/full or a full disk: a
-        # traceback before; a reader gone away is Typer's exit 1): one line, as an output error
-        import os
-
-        sys.stdout = open(os.devnull, "w")  # (nothing more to flush at exit)
-        try:
-            print(f"deepway: error: cannot write the output: {exc.strerror or exc}", file=sys.stderr, flush=True)
-        except OSError:
-            pass
+        # the terminal's output could not be written outside a command's body (help, --version,
+        # info's listing to /dev/full: a traceback before; a reader gone away is Typer's exit 1)
+        output_lost(exc)
         raise SystemExit(2) from None
     raise SystemExit(status if isinstance(status, int) else 0)
 

@@ -62,14 +62,22 @@ def run(fn: Callable[[], T], verbose: bool = False) -> T:
     except OSError as exc:
         if exc.errno not in _OUTPUT_ERRNOS:
             return _internal(exc, verbose)
-        # the terminal's output could not be written (stdout to /dev/full: "internal error" from
-        # export and evaluate, a review); every file is written through ``atomic``, whose errors
-        # are OutputErrors, so this is stdout or stderr
-        sys.stdout = open(os.devnull, "w")  # (nothing more to flush at exit)
-        error_line(f"cannot write the output: {exc.strerror or exc}")
+        # (stdout to /dev/full: "internal error" from export and evaluate, a review); every file
+        # is written through ``atomic``, whose errors are OutputErrors, so this is stdout or stderr
+        output_lost(exc)
         raise typer.Exit(2) from None
     except Exception as exc:  # a bug: still one line unless --verbose
         return _internal(exc, verbose)
+
+
+def output_lost(exc: OSError) -> None:
+    """The terminal's output could not be written: say so in one line (stdout then goes to
+    the null device: nothing more to flush at exit); the caller exits 2."""
+    sys.stdout = open(os.devnull, "w")
+    try:
+        error_line(f"cannot write the output: {exc.strerror or exc}")
+    except OSError:  # (stderr too)
+        pass
 
 
 # what writing the terminal's output fails with: a full disk or device, an I/O error, a closed stream

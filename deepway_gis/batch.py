@@ -488,14 +488,6 @@ def _write_raster(job: RasterJob, done: list[Done], overwrite: bool, key: str | 
         with staged() as vectors:
             written = write_plans(plans, job.path or job.waypoints, job.waypoints if job.path else None,
                                   overwrite=overwrite)
-    except DeepwayError as exc:
-        return failed(exc)
-    except BaseException:
-        # (a signal as ``staged`` ends: its vector files were staged, and nothing removed them;
-        # their folder has this process's id, which no sweep removes: one CI run in a few)
-        discard(vectors)
-        raise
-    try:
         paths = tuple(str(p) for p in written)
         reports = [r if r.status == "failed" else replace(r, written=r.written + paths) for r in reports]
         with signals_held():  # (the renames that put one raster's files into place do not stop halfway)
@@ -504,7 +496,9 @@ def _write_raster(job: RasterJob, done: list[Done], overwrite: bool, key: str | 
     except DeepwayError as exc:
         discard(vectors)
         return failed(exc)
-    except BaseException:  # a signal before the renames: the staged vector files go
+    except BaseException:
+        # a signal once the vector files were staged, before their renames: nothing else
+        # removes them (their folder has this process's id, which no sweep removes: one CI run in a few)
         discard(vectors)
         raise
     return reports

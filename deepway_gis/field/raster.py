@@ -63,8 +63,6 @@ def _fail(path: Path, message: str) -> InputError:
     return InputError(f"{path}: {message}")
 
 
-
-
 def gdal_name(path: Path | str) -> str:
     """The name GDAL opens for ``path``. A virtual name's absolute path loses its second
     slash in a ``Path`` (/vsigzip//data/f.tif.gz becomes /vsigzip/data/f.tif.gz, which GDAL

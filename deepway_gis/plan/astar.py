@@ -351,8 +351,12 @@ class Grid:
         self.budget -= int(self._used[0])
         return cells if len(cells) else None
 
+    def snap_point(self, p, blocked: np.ndarray) -> np.ndarray | None:
+        """``snap`` of the cell holding the point p (x, y px)."""
+        return self.snap(np.floor(np.asarray(p, float)[::-1]).astype(int), blocked)
+
     def _ends(self, p, q, blocked):
-        return self.snap(np.floor(p[::-1]).astype(int), blocked), self.snap(np.floor(q[::-1]).astype(int), blocked)
+        return self.snap_point(p, blocked), self.snap_point(q, blocked)
 
     def _obstacles(self) -> tuple[np.ndarray, ...]:
         return (self.blocked,)
@@ -554,7 +558,6 @@ def _rescue(grid: Grid, p, q, lanes: LaneMap, label: int, weight: float) -> Resc
     cells' points (centre + OFFSETS) are chosen anew by dynamic programming, the shortest
     sequence whose every point and segment keeps the clearance exactly. None when there is
     no such sequence (the lane is closed)."""
-
     if not isinstance(grid.clear, SourceRows) or grid.clearance <= 0:
         return None
     return _revertex(grid, grid.lane(p, q, lanes, label, weight, moves_checked=False, band=False))
@@ -641,7 +644,7 @@ def _enclosed(grid: Grid, p: np.ndarray) -> bool:
     """Whether the lane end p (x, y px) lies in a pocket of free space (no free cell near,
     or a part of it smaller than POCKET_SPACINGS2 square row spacings): nothing reaches it,
     where a lane from an end in the open whose own path fails is closed at the clearance."""
-    s = grid.snap(np.floor(np.asarray(p, float)[::-1]).astype(int), grid.blocked)
+    s = grid.snap_point(p, grid.blocked)
     return s is None or grid.part_cells[grid.part[s[0], s[1]]] < POCKET_SPACINGS2 * grid._centre[1] ** 2
 
 
@@ -656,19 +659,19 @@ def _start(grid: Grid, xy: np.ndarray, lane: np.ndarray) -> int:
         return 0
     part = np.zeros(len(xy), np.int64)  # 0: no free cell near (the rows' label)
     for i, p in enumerate(xy):
-        s = grid.snap(np.floor(np.asarray(p, float)[::-1]).astype(int), grid.blocked)
+        s = grid.snap_point(p, grid.blocked)
         if s is not None:
             part[i] = grid.part[s[0], s[1]]
-    counts: dict[int, int] = {}
-    first: dict[int, int] = {}
+    lanes_in: dict[int, tuple[int, int]] = {}  # part -> (its lanes, its first waypoint)
     for k in np.unique(lane):
         ends = np.flatnonzero(lane == k)
         if len(ends) == 2 and part[ends[0]] > 0 and part[ends[0]] == part[ends[1]]:
-            counts[int(part[ends[0]])] = counts.get(int(part[ends[0]]), 0) + 1
-            first[int(part[ends[0]])] = min(first.get(int(part[ends[0]]), len(xy)), int(ends[0]))
-    if not counts:
+            q = int(part[ends[0]])
+            n, first = lanes_in.get(q, (0, len(xy)))
+            lanes_in[q] = (n + 1, min(first, int(ends[0])))
+    if not lanes_in:
         return 0
-    best = max(counts, key=lambda q: (counts[q], -first[q]))
+    best = max(lanes_in, key=lambda q: (lanes_in[q][0], -lanes_in[q][1]))
     return int(np.flatnonzero(part == best)[0])
 
 

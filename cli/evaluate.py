@@ -179,6 +179,8 @@ def _print_table(res, scale: str | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from deepway_gis.learn.evaluate import PLAN_RADII_PX
+
     tc = res.conf_threshold
     ap = res.ap
     table = Table(title=f"{res.n_images} images, annotation {res.annotation}")
@@ -205,6 +207,9 @@ def _print_table(res, scale: str | None = None) -> None:
             f"coverage score CS: {res.coverage:.4f} (original code's lenient rule: {res.coverage_lenient:.4f}); "
             f"planning failed on {len(res.plan_failures)} images and left lanes out on {len(res.plan_incomplete)}"
         )
+        f1 = ", ".join(f"@{r:g} {res.plan_f1(r):.4f}" for r in PLAN_RADII_PX)
+        console.print(f"the plan's waypoints (the lanes driven, and the detected ends of those left out) against the labels, "
+                      f"mean F1 {f1}; lanes driven {res.lanes_driven_share():.4f} of those labelled")
     stages = ", ".join(
         f"{k} {res.stage_seconds[k] * 1000:.1f} / {res.stage_seconds_median[k] * 1000:.1f}"
         f" / {res.stage_seconds_max.get(k, 0.0) * 1000:.1f}" for k in res.stage_seconds

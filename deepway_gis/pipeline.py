@@ -226,7 +226,8 @@ def grid_vehicle_path(mask: np.ndarray, detections: Detections, config: Config, 
     # clearance allows (``plan.smooth.shortcut``), and simplifying it to the tolerance could cut
     # a corner by up to the tolerance, closer to a row than the clearance
     return VehiclePath(xy, np.arange(len(xy)), np.array(lanes, int).reshape(-1, 3), np.zeros(len(xy), bool), wp,
-                       planned.lanes_total, len(lanes), left_out, tuple(missed), planned.corridors)
+                       planned.lanes_total, len(lanes), left_out, tuple(missed), planned.corridors,
+                       planned.waypoints)
 
 
 def _waypoints_of(wp: OrderedWaypoints, lanes: set) -> OrderedWaypoints:
@@ -595,6 +596,7 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
     rows, lanes = field_lines(info, grid, rowmap) if rowmap is not None else ([], [])
     missed = [FieldLine(lonlat(xy), {"lane_id": int(lane), "reason": reason})
               for lane, xy, reason in planned.missed]
+    off = planned.left_out_waypoints()
     return FieldPlan(
         name=info.name,
         field_id=field_id or info.name,
@@ -612,6 +614,10 @@ def georeference(info: FieldInfo, grid: georef.NetGrid, planned: PlannedPath,
         rows=rows,
         lanes=lanes,
         left_out_lanes=missed,
+        left_out_wp_lonlat=lonlat(off.xy),
+        left_out_wp_group=np.where(np.asarray(off.group) == 0, "A", "B"),
+        left_out_wp_lane=np.asarray(off.lane, int),
+        left_out_wp_conf=np.asarray(off.conf, float),
     )
 
 

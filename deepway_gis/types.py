@@ -86,10 +86,25 @@ class PlannedPath:
     # the centre line (K >= 2, 2) px of each lane's corridor, by lane id (None: not known),
     # however the lane bends: the lanes and left_out layers are drawn along it
     corridors: tuple = ()
+    # the ordering's waypoints of every lane it found, driven or not (None: ``waypoints`` are)
+    ordered: OrderedWaypoints | None = None
 
     @property
     def complete(self) -> bool:
         return not self.left_out
+
+    def left_out_waypoints(self) -> OrderedWaypoints:
+        """The detected waypoints of the lanes left out (those of ``missed``), in the ordering's
+        order: lane ends the network found that the path does not drive (the waypoints layer
+        keeps them, ``driven`` false: a field's waypoints do not depend on the vehicle). An end
+        inferred from the corridor alone (confidence 0) is left out with its lane: no path
+        confirms it, and on the dev set most lay where a corridor pinched shut mid-lane (5 of 7
+        at 0.3 m clearance; the 41 detected ones all lay within 8 px of a label)."""
+        wp = self.ordered if self.ordered is not None else self.waypoints
+        lanes = {int(lane) for lane, _, _ in self.missed} - {int(lane) for lane in self.driven}
+        keep = np.isin(np.asarray(wp.lane, int), sorted(lanes)) & (np.asarray(wp.conf, float) > 0)
+        return OrderedWaypoints(np.asarray(wp.xy, float).reshape(-1, 2)[keep], np.asarray(wp.conf, float)[keep],
+                                np.asarray(wp.group)[keep], np.asarray(wp.lane, int)[keep])
 
 
 @dataclass(frozen=True)
@@ -132,6 +147,12 @@ class FieldPlan:
     rows: list[FieldLine] = field(default_factory=list)
     lanes: list[FieldLine] = field(default_factory=list)
     left_out_lanes: list[FieldLine] = field(default_factory=list)  # lane_id, reason (``PlannedPath.missed``)
+    # the waypoints of the lanes left out (``PlannedPath.left_out_waypoints``): lonlat (K, 2),
+    # group "A"/"B", lane, confidence; the waypoints layer holds them with ``driven`` false
+    left_out_wp_lonlat: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    left_out_wp_group: np.ndarray = field(default_factory=lambda: np.zeros(0, str))
+    left_out_wp_lane: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    left_out_wp_conf: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def status(self) -> str:

@@ -122,6 +122,14 @@ def test_the_planner_gets_confident_suppressed_detections_and_cs_is_scored(datas
     assert list(res.plan_failures) == ["img1"]
     assert res.plan_incomplete == {"img2": "lane 9: a note"}
     assert res.to_json()["coverage"] == pytest.approx(2 / 3)
+    # the plan's own waypoints against the labels, and the lanes it drives: img1 planned nothing
+    out = res.to_json()
+    assert out["plan_waypoint_f1_per_image"]["img0"] == {"4": 1.0, "8": 1.0}
+    assert out["plan_waypoint_f1_per_image"]["img1"] == {"4": 0.0, "8": 0.0}
+    assert out["plan_waypoint_f1"]["8"] == pytest.approx(2 / 3)
+    assert out["lanes_driven_per_image"]["img1"][0] == 0
+    n_lanes = [n - 1 for n in N_ROWS]
+    assert out["lanes_driven"] == pytest.approx((n_lanes[0] + n_lanes[2]) / sum(n_lanes))
 
 
 def test_placement_conversion_when_model_and_annotation_differ(dataset, monkeypatch):

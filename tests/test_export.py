@@ -125,13 +125,38 @@ def test_path_attributes(plans, tmp_path):
 def test_waypoint_attributes_and_order(plans, tmp_path):
     export.write_plans(plans, tmp_path / "p.gpkg")
     wps = gpd.read_file(tmp_path / "p.gpkg", layer="waypoints")
-    assert list(wps.columns[:-1]) == ["field_id", "order", "group", "lane", "confidence"]
+    assert list(wps.columns[:-1]) == ["field_id", "order", "group", "lane", "confidence", "driven"]
+    assert wps["driven"].all()  # no lane left out has waypoints here
     f1 = wps[wps.field_id == "f1"]
     assert list(f1["order"]) == list(range(8))
     assert list(f1["group"]) == ["A", "B", "B", "A", "A", "B", "B", "A"]
     np.testing.assert_allclose(f1["confidence"], plans[0].wp_conf)
     got = export.read_waypoints(tmp_path / "p.gpkg")
     np.testing.assert_allclose(got["f2"], plans[1].wp_lonlat, atol=1e-9)
+
+
+def test_waypoints_of_lanes_left_out(plans, tmp_path):
+    """The ends of a lane left out are in the waypoints layer, driven false and with no order
+    (a field's waypoints do not depend on the vehicle); missions keep only the path's."""
+    p = plans[0]
+    off = np.array([[LON0 + 0.0003, 44.70], [LON0 + 0.0003, 44.7004]])
+    p = FieldPlan(**{**p.__dict__, "left_out_wp_lonlat": off, "left_out_wp_group": np.array(["A", "B"]),
+                     "left_out_wp_lane": np.array([5, 5]), "left_out_wp_conf": np.array([0.8, 0.0])})
+    for ext in FORMATS:
+        target = tmp_path / f"w{ext}"
+        export.write_plans([p], tmp_path / f"p{ext}", None if ext in export.MULTI_LAYER else target)
+        wfile = tmp_path / f"p{ext}" if ext in export.MULTI_LAYER else target
+        wps = _layer(wfile, "Point")
+        assert len(wps) == len(p.wp_lonlat) + 2, ext
+        driven = wps["driven"].astype(str).str.lower().isin(["true", "1"]).to_numpy()
+        assert driven.tolist() == [True] * len(p.wp_lonlat) + [False, False], ext
+        assert wps["order"][~driven].isna().all() and list(wps["order"][driven]) == list(range(len(p.wp_lonlat))), ext
+        assert list(wps["lane"][~driven]) == [5, 5] and list(wps["group"][~driven]) == ["A", "B"], ext
+        if ext != ".kml":  # (OGR's KML reader types SimpleData from the schema: the order stays an integer)
+            assert pyogrio.read_info(wfile, layer="waypoints" if ext in export.MULTI_LAYER else None)["dtypes"][
+                1].startswith("int"), ext
+        got = export.read_waypoints(wfile)  # what deepway export keeps as lane ends: the path's
+        np.testing.assert_allclose(got["f1"], p.wp_lonlat, atol=1e-9, err_msg=ext)
 
 
 def test_geojson_is_rfc7946(plans, tmp_path):

@@ -7,6 +7,7 @@ from rowfields import SAMPLE_PLANNED
 
 from pathlib import Path
 
+import geopandas as gpd
 import numpy as np
 import pytest
 from kinematic import drive, row_edge_distance
@@ -208,6 +209,9 @@ def test_lanes_narrower_than_the_robot(tmp_path):
     assert any("no mission written" in w and "m.waypoints is from an earlier run" in w for w in report["warnings"])
     assert "no mission written" in r.output
     assert old.read_text() == "an earlier mission\n" and not (tmp_path / "m.plan").exists()
+    # the lanes' ends are still the field's waypoints: in the layer, driven false, with no order
+    wps = gpd.read_file(tmp_path / "p.gpkg", layer="waypoints")
+    assert len(wps) >= 2 * report["lanes_total"] - 2 and not wps["driven"].any() and wps["order"].isna().all()
 
 
 @pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")

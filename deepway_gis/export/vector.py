@@ -21,7 +21,8 @@ A ``.kml`` or ``.gpkg`` ``path_out`` always holds the path and waypoints layers;
 Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, status
 (complete or incomplete, as the table and the report say), then the
 plan's ``attrs`` (one that repeats one of these, in any case, is carried as
-``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence. A path with fewer than two points has no LineString
+``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence, driven (false: the end of a lane
+left out, with no order). A path with fewer than two points has no LineString
 and is left out of the path layer (its waypoints are still written).
 """
 
@@ -122,20 +123,22 @@ def _carried(attrs: dict, ours: dict) -> dict:
 
 
 def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
+    """The waypoints of every plan: those of the lanes driven, in route order (``order`` from 0,
+    ``driven`` true), then those of the lanes left out (no ``order``, ``driven`` false): a
+    field's lane ends, detected or inferred, whether or not this vehicle can drive them."""
     rows, coords = [], []
     for p in plans:
         wp = np.asarray(p.wp_lonlat, float).reshape(-1, 2)
+        off = np.asarray(p.left_out_wp_lonlat, float).reshape(-1, 2)
         for i in range(len(wp)):
-            rows.append(
-                {
-                    "field_id": str(p.field_id),
-                    "order": int(p.wp_order[i]),
-                    "group": str(p.wp_group[i]),
-                    "lane": int(p.wp_lane[i]),
-                    "confidence": _py(float(p.wp_conf[i])),
-                }
-            )
+            rows.append({"field_id": str(p.field_id), "order": int(p.wp_order[i]), "group": str(p.wp_group[i]),
+                         "lane": int(p.wp_lane[i]), "confidence": _py(float(p.wp_conf[i])), "driven": True})
             coords.append(wp[i])
+        for i in range(len(off)):
+            rows.append({"field_id": str(p.field_id), "order": None, "group": str(p.left_out_wp_group[i]),
+                         "lane": int(p.left_out_wp_lane[i]), "confidence": _py(float(p.left_out_wp_conf[i])),
+                         "driven": False})
+            coords.append(off[i])
     return _Layer(WAYPOINT_LAYER, "Point", rows, coords)
 
 
@@ -254,6 +257,9 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
             elif layer.geometry == "LineString":
                 _sub(pm, "name", str(row["field"]))
                 _sub(pm, "styleUrl", "#path")
+            elif row.get("order") is None:  # a lane left out: its end, with no place in the route
+                _sub(pm, "name", f"lane {row['lane']} {row['group']} (left out)")
+                _sub(pm, "styleUrl", f"#wp{row['group']}")
             else:
                 _sub(pm, "name", f"{row['order']} {row['group']}")
                 _sub(pm, "styleUrl", f"#wp{row['group']}")
@@ -279,16 +285,27 @@ def _frame(layer: _Layer, rename: dict[str, str] | None = None):
         geoms = [shapely.LineString(c) for c in layer.coords]
     else:
         geoms = list(shapely.points(np.asarray(layer.coords, float).reshape(-1, 2)))
-    columns = {f: [r.get(f) for r in layer.rows] for f in layer.fields}
+    columns = {f: _column([r.get(f) for r in layer.rows]) for f in layer.fields}
     if not layer.rows:  # an empty layer still gets its columns, typed
         columns = {f: [] for f in _EMPTY_FIELDS[layer.name]}
     df = gpd.GeoDataFrame(columns, geometry=geoms, crs="EPSG:4326")
     return df.rename(columns=rename or {})
 
 
+def _column(values: list):
+    """A column's values; integers with gaps (None) as pandas' nullable Int64, so that the
+    file's field stays an integer (a waypoint's ``order``, none for a lane left out)."""
+    import pandas as pd
+
+    present = [v for v in values if v is not None]
+    if len(present) < len(values) and present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+        return pd.array(values, dtype="Int64")
+    return values
+
+
 _EMPTY_FIELDS = {
     PATH_LAYER: ["field", "field_id", "length_m", "lanes", "lanes_planned", "lanes_left_out", "status"],
-    WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence"],
+    WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence", "driven"],
     ROW_LAYER: ["field_id", "row_id", "block", "length_m", "gaps"],
     LANE_LAYER: ["field_id", "lane_id", "order", "direction", "length_m", "width_m", "block"],
     LEFT_OUT_LAYER: ["field_id", "lane_id", "reason"],
@@ -502,6 +519,13 @@ def _check_lonlat(file: Path, lonlat: np.ndarray, name: str) -> None:
         raise InputError(f"{file}: path {name} has no length (all its {len(lonlat)} vertices at one place)")
 
 
+def _false(v) -> bool:
+    """Whether an attribute read back says false (a bool, 0, or "0" / "false" from a KML)."""
+    if isinstance(v, str):
+        return v.strip().lower() in ("0", "false")
+    return v is not None and v == v and not bool(v)
+
+
 def read_waypoints(file: Path | str) -> dict[str, np.ndarray]:
     """The Point features of a vector file, by field_id: {field_id: lonlat (N, 2)}.
 
@@ -514,6 +538,8 @@ def read_waypoints(file: Path | str) -> dict[str, np.ndarray]:
         pts = df[df.geometry.geom_type == "Point"] if len(df) else df
         if not len(pts):
             continue
+        if "driven" in pts:  # the ends of lanes left out are on no path
+            pts = pts[[not _false(v) for v in pts["driven"]]]
         fid = pts["field_id"].astype(str) if "field_id" in pts else ["" for _ in range(len(pts))]
         order = pts["order"].to_numpy(float) if "order" in pts else np.arange(len(pts), dtype=float)
         xy = np.column_stack([pts.geometry.x.to_numpy(), pts.geometry.y.to_numpy()])

@@ -32,7 +32,7 @@ from ..detect.decode import suppress
 from ..errors import DeepwayError, InputError
 from ..plan.smooth import SourceRows
 from ..rows.gaps import bridge_gaps
-from .metrics import APAccumulator, APResult, coverage_score, rows_between_lanes
+from .metrics import APAccumulator, APResult, coverage_score, match_points, rows_between_lanes
 from .placement import convert_placement
 from ..rows.scale import NO_RESAMPLE_TOLERANCE, resample_mask
 from ..rows.spacing import estimate_row_spacing
@@ -128,6 +128,24 @@ class EvalResult:
     spacing_px: dict[str, float | None] = field(default_factory=dict)
     factor: dict[str, float] = field(default_factory=dict)
     inverted: list[str] = field(default_factory=list)  # masks whose rows cover most of the image
+    # the plan's own waypoints (those the waypoints layer holds: the lanes driven and the ends of
+    # the lanes left out) against the labels, by image: (tp, fp, fn) at r_c = PLAN_RADII_PX
+    plan_matches: dict[str, dict[float, tuple[int, int, int]]] = field(default_factory=dict)
+    # lanes the plan drives and lanes the labels hold (their waypoints // 2), by image
+    lanes_driven: dict[str, tuple[int, int]] = field(default_factory=dict)
+
+    def plan_f1(self, radius: float) -> float | None:
+        """Mean over the images of the plan's waypoint F1 at ``radius`` (None: no planning)."""
+        if not self.plan_matches:
+            return None
+        return float(np.mean([_f1(*m[radius]) for m in self.plan_matches.values()]))
+
+    def lanes_driven_share(self) -> float | None:
+        """Lanes driven over lanes labelled, over all images (None: no planning)."""
+        if not self.lanes_driven:
+            return None
+        labelled = sum(n for _, n in self.lanes_driven.values())
+        return sum(d for d, _ in self.lanes_driven.values()) / labelled if labelled else 1.0
 
     def to_json(self) -> dict:
         """The issue's summary keys (n_images, ap, coverage, seconds_per_image) plus details."""
@@ -167,7 +185,21 @@ class EvalResult:
                                              for k, v in self.spacing_px.items()},
             "net_factor_per_image": self.factor,
             "masks_look_inverted": self.inverted,
+            "plan_waypoint_f1": {_key(r): self.plan_f1(r) for r in PLAN_RADII_PX} if self.plan_matches else None,
+            "plan_waypoint_f1_per_image": {k: {_key(r): _f1(*m[r]) for r in PLAN_RADII_PX}
+                                           for k, m in self.plan_matches.items()},
+            "lanes_driven": self.lanes_driven_share(),
+            "lanes_driven_per_image": {k: list(v) for k, v in self.lanes_driven.items()},
         }
+
+
+# r_c (px of the dataset) at which the plan's waypoints are matched to the labels
+PLAN_RADII_PX = (4.0, 8.0)
+
+
+def _f1(tp: int, fp: int, fn: int) -> float:
+    """F1 of a matching (1.0 when there is nothing to find and nothing was found)."""
+    return 1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn)
 
 
 def _key(r: float) -> str:
@@ -255,6 +287,7 @@ def evaluate_dataset(
     stages: dict[str, list[float]] = {k: [] for k in ("read", "resample", "spacing", "to_net", "bridge", "detect",
                                                       "placement", "plan", "metrics")}
     cs, cs_lenient, failures, incomplete = {}, {}, {}, {}
+    plan_matches, lanes_driven = {}, {}
     spacing_px, factors, inverted = {}, {}, []
     cpu: dict[str, list[float]] = {k: [] for k in stages}
     n = 0
@@ -306,6 +339,10 @@ def evaluate_dataset(
         if planner is not None:
             score, lenient = _coverage(rec.mask, None if path is None else _mapped(path, 1.0 / to_net), len(rec.xy))
             cs[rec.name], cs_lenient[rec.name] = score, lenient
+            ours = np.zeros((0, 2)) if path is None else np.vstack(
+                [np.asarray(path.waypoints.xy, float).reshape(-1, 2), path.left_out_waypoints().xy]) / to_net
+            plan_matches[rec.name] = {r: match_points(ours, rec.xy, r) for r in PLAN_RADII_PX}
+            lanes_driven[rec.name] = (0 if path is None else int(path.lanes_planned), len(rec.xy) // 2)
         t = _lap(stages, cpu, "metrics", t)
         n += 1
         if progress is not None:
@@ -338,6 +375,8 @@ def evaluate_dataset(
         spacing_px=spacing_px,
         factor=factors,
         inverted=inverted,
+        plan_matches=plan_matches,
+        lanes_driven=lanes_driven,
     )
 
 

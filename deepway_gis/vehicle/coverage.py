@@ -113,10 +113,12 @@ class VehiclePath:
     left_out: list[str] = field(default_factory=list)
     missed: tuple[tuple[int, np.ndarray, str], ...] = ()
     corridors: tuple = ()
+    ordered: OrderedWaypoints | None = None  # the ordering's waypoints of every lane (``PlannedPath.ordered``)
 
     def planned(self) -> PlannedPath:
         return PlannedPath(self.xy, self.waypoints, self.lanes_total, self.lanes_planned, list(self.left_out),
-                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed, self.corridors)
+                           tuple(sorted({int(lane) for lane in self.lanes[:, 0]})), self.missed, self.corridors,
+                           self.ordered)
 
 
 def _arclength(xy: np.ndarray) -> np.ndarray:
@@ -1053,6 +1055,7 @@ def plan_vehicle_path(
     return VehiclePath(
         xy, np.unique(np.array(keep, int)), np.array(driven, int).reshape(-1, 3), reverse_flags,
         wps, lanes_total, len(driven), notes, tuple(missed), () if lanes is None else lanes.lane_lines(),
+        waypoints,
     )
 
 
@@ -1176,12 +1179,14 @@ def _padded(pad: int, mask: np.ndarray, valid: np.ndarray | None, fine_rows: tur
 
 def _shifted(path: VehiclePath, by: float) -> VehiclePath:
     """``path`` with every point moved by ``by`` px on both axes."""
-    wp = path.waypoints
-    wps = OrderedWaypoints(wp.xy + by, wp.conf, wp.group, wp.lane, list(wp.left_out), list(wp.ignored))
-    return VehiclePath(path.xy + by, path.keep, path.lanes, path.reverse, wps, path.lanes_total,
+    def moved(wp: OrderedWaypoints) -> OrderedWaypoints:
+        return OrderedWaypoints(wp.xy + by, wp.conf, wp.group, wp.lane, list(wp.left_out), list(wp.ignored))
+
+    return VehiclePath(path.xy + by, path.keep, path.lanes, path.reverse, moved(path.waypoints), path.lanes_total,
                        path.lanes_planned, list(path.left_out),
                        tuple((lane, xy + by, reason) for lane, xy, reason in path.missed),
-                       tuple(None if line is None else line + by for line in path.corridors))
+                       tuple(None if line is None else line + by for line in path.corridors),
+                       None if path.ordered is None else moved(path.ordered))
 
 
 def plan_field_path(mask: np.ndarray, detections, config, metres_per_px: float,

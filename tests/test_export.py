@@ -125,7 +125,8 @@ def test_path_attributes(plans, tmp_path):
 def test_waypoint_attributes_and_order(plans, tmp_path):
     export.write_plans(plans, tmp_path / "p.gpkg")
     wps = gpd.read_file(tmp_path / "p.gpkg", layer="waypoints")
-    assert list(wps.columns[:-1]) == ["field_id", "order", "group", "lane", "confidence", "driven"]
+    assert list(wps.columns[:-1]) == ["field_id", "order", "group", "lane", "confidence", "driven", "inferred"]
+    assert not wps["inferred"].any()  # every one detected (confidence > 0)
     assert wps["driven"].all()  # no lane left out has waypoints here
     f1 = wps[wps.field_id == "f1"]
     assert list(f1["order"]) == list(range(8))
@@ -152,6 +153,8 @@ def test_waypoints_of_lanes_left_out(plans, tmp_path):
         assert driven.tolist() == [True] * len(p.wp_lonlat) + [False, False], ext
         assert wps["order"][~driven].isna().all() and list(wps["order"][driven]) == list(range(len(p.wp_lonlat))), ext
         assert list(wps["lane"][~driven]) == [5, 5] and list(wps["group"][~driven]) == ["A", "B"], ext
+        inferred = wps["inferred"].astype(str).str.lower().isin(["true", "1"]).to_numpy()
+        assert inferred.tolist() == [False] * (len(p.wp_lonlat) + 1) + [True], ext  # its confidence 0
         if ext != ".kml":  # (OGR's KML reader types SimpleData from the schema: the order stays an integer)
             assert pyogrio.read_info(wfile, layer="waypoints" if ext in export.MULTI_LAYER else None)["dtypes"][
                 1].startswith("int"), ext

@@ -22,7 +22,7 @@ Path features: field, field_id, length_m, lanes, lanes_planned, lanes_left_out, 
 (complete or incomplete, as the table and the report say), then the
 plan's ``attrs`` (one that repeats one of these, in any case, is carried as
 ``parcel_<key>``). Waypoint features: field_id, order, group (A/B), lane, confidence, driven (false: the end of a lane
-left out, with no order). A path with fewer than two points has no LineString
+left out, with no order), inferred (no detection: placed where the lane's corridor ends). A path with fewer than two points has no LineString
 and is left out of the path layer (its waypoints are still written).
 """
 
@@ -125,19 +125,21 @@ def _carried(attrs: dict, ours: dict) -> dict:
 def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
     """The waypoints of every plan: those of the lanes driven, in route order (``order`` from 0,
     ``driven`` true), then those of the lanes left out (no ``order``, ``driven`` false): a
-    field's lane ends, detected or inferred, whether or not this vehicle can drive them."""
+    field's lane ends whether or not this vehicle can drive them. ``inferred``: no detection
+    (confidence 0), an end the planner placed where the lane's corridor ends."""
     rows, coords = [], []
     for p in plans:
         wp = np.asarray(p.wp_lonlat, float).reshape(-1, 2)
         off = np.asarray(p.left_out_wp_lonlat, float).reshape(-1, 2)
         for i in range(len(wp)):
             rows.append({"field_id": str(p.field_id), "order": int(p.wp_order[i]), "group": str(p.wp_group[i]),
-                         "lane": int(p.wp_lane[i]), "confidence": _py(float(p.wp_conf[i])), "driven": True})
+                         "lane": int(p.wp_lane[i]), "confidence": _py(float(p.wp_conf[i])), "driven": True,
+                         "inferred": not float(p.wp_conf[i]) > 0})
             coords.append(wp[i])
         for i in range(len(off)):
             rows.append({"field_id": str(p.field_id), "order": None, "group": str(p.left_out_wp_group[i]),
                          "lane": int(p.left_out_wp_lane[i]), "confidence": _py(float(p.left_out_wp_conf[i])),
-                         "driven": False})
+                         "driven": False, "inferred": not float(p.left_out_wp_conf[i]) > 0})
             coords.append(off[i])
     return _Layer(WAYPOINT_LAYER, "Point", rows, coords)
 
@@ -305,7 +307,7 @@ def _column(values: list):
 
 _EMPTY_FIELDS = {
     PATH_LAYER: ["field", "field_id", "length_m", "lanes", "lanes_planned", "lanes_left_out", "status"],
-    WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence", "driven"],
+    WAYPOINT_LAYER: ["field_id", "order", "group", "lane", "confidence", "driven", "inferred"],
     ROW_LAYER: ["field_id", "row_id", "block", "length_m", "gaps"],
     LANE_LAYER: ["field_id", "lane_id", "order", "direction", "length_m", "width_m", "block"],
     LEFT_OUT_LAYER: ["field_id", "lane_id", "reason"],

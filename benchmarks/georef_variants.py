@@ -21,6 +21,13 @@ sets' resolution) in these variants, then each variant's folder is planned as on
 Prints, per variant, the lanes planned and found in all, and the fields whose lanes, status,
 row spacing (over 1 %) or path length (over 2 %) differ from ``utm``. The rasters go in OUT_DIR
 (outside the work tree: nothing from ../shared/datasets is committed).
+
+With ``--labels`` (the dataset's ``waypoints.csv``, or another annotation CSV of it), each
+variant is planned to GeoPackages and its waypoints layer (what a user gets: the lanes
+driven, and the detected ends of those left out) is matched to the labels on the ground,
+one to one within 0.97 and 1.94 m (4 and 8 px of the public sets): the mean waypoint F1 of
+the fields, and the lanes driven over the lanes labelled (their waypoints // 2), issues 15 and
+16's "waypoint F1" and "lanes driven".
 """
 
 from __future__ import annotations
@@ -105,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=0)
     ap.add_argument("--clearance", type=float, default=None)
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--labels", type=Path, default=None, help="the annotation CSV: score the waypoints layer")
     args = ap.parse_args(argv)
     names = [v for v in args.variants.split(",") if v]
     if "utm" not in names:
@@ -124,10 +132,11 @@ def main(argv=None) -> int:
                 _warp(args.out / "utm" / f"{png.stem}.tif", args.out / v / f"{png.stem}.tif", crs)
     reports = {}
     extra = [] if args.clearance is None else ["--clearance", str(args.clearance)]
+    fmt = "gpkg" if args.labels else "geojson"
     for v in names:
         report = args.out / f"report_{v}.json"
         cmd = ["deepway", "plan", *sorted(str(p) for p in (args.out / v).glob("*.tif")), "-o", str(args.out / f"out_{v}"),
-               "--format", "geojson", "--report", str(report), "-q", "--overwrite", *extra]
+               "--format", fmt, "--report", str(report), "-q", "--overwrite", *extra]
         subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         reports[v] = {f["field_id"]: f for f in json.loads(report.read_text())["fields"]}
     base = reports["utm"]
@@ -148,7 +157,51 @@ def main(argv=None) -> int:
         planned = sum(f["lanes_planned"] for f in rep.values())
         total = sum(f["lanes_total"] for f in rep.values())
         print(f"{v:<8} {planned} of {total} lanes; " + ("; ".join(diffs) or "the same as utm"))
+    if args.labels:
+        _score(args.labels, pngs, names, args.out, reports)
     return 0
+
+
+RADII_M = (4 * M, 8 * M)
+OWN_GROUND = ("wgs84", "merc60", "ncft", "rot30")  # the others lie on utm's ground
+
+
+def _score(labels: Path, pngs: list[Path], names: list[str], out: Path, reports: dict) -> None:
+    """Each variant's waypoints layers against the labels on the ground (see the docstring)."""
+    import pyogrio
+
+    from deepway_gis.learn.dataset import read_waypoints_csv
+    from deepway_gis.learn.metrics import match_points
+
+    xy_by, _ = read_waypoints_csv(labels)
+    print(f"waypoints layer against {labels.name}: mean F1 at {RADII_M[0]:.2f} / {RADII_M[1]:.2f} m; lanes driven / labelled")
+    for v in names:
+        f1s, driven, labelled = {r: [] for r in RADII_M}, 0, 0
+        for png in pngs:
+            gt = xy_by.get(png.stem, np.zeros((0, 2)))
+            rows = (cv2.imread(str(png), cv2.IMREAD_GRAYSCALE) < 128).astype(np.uint8)
+            _, crs, tr, _ = _variants(rows)[v if v in OWN_GROUND else "utm"]
+            to_ll = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+            gx, gy = tr * (gt[:, 0], gt[:, 1])  # continuous px (index + 0.5) -> the CRS
+            gll = np.column_stack(to_ll.transform(np.asarray(gx), np.asarray(gy)))
+            gpkg = out / f"out_{v}" / f"{png.stem}.gpkg"
+            pll = np.zeros((0, 2))
+            if gpkg.exists():
+                df = pyogrio.read_dataframe(gpkg, layer="waypoints")
+                pll = np.column_stack([df.geometry.x.to_numpy(), df.geometry.y.to_numpy()])
+            c = gll.mean(axis=0) if len(gll) else np.zeros(2)
+            local = Transformer.from_crs("EPSG:4326", f"+proj=aeqd +lat_0={c[1]} +lon_0={c[0]} +datum=WGS84",
+                                         always_xy=True)
+            g = np.column_stack(local.transform(gll[:, 0], gll[:, 1])) if len(gll) else np.zeros((0, 2))
+            p = np.column_stack(local.transform(pll[:, 0], pll[:, 1])) if len(pll) else np.zeros((0, 2))
+            for r in RADII_M:
+                tp, fp, fn = match_points(p, g, r)
+                f1s[r].append(1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn))
+            field = reports[v].get(png.stem)
+            driven += 0 if field is None else field["lanes_planned"]
+            labelled += len(gt) // 2
+        print(f"{v:<8} F1 {np.mean(f1s[RADII_M[0]]):.4f} / {np.mean(f1s[RADII_M[1]]):.4f}; "
+              f"lanes driven {driven} of {labelled} labelled ({driven / max(labelled, 1):.3f})")
 
 
 if __name__ == "__main__":

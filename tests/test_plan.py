@@ -97,6 +97,27 @@ def test_diagonal_squeeze_is_forbidden():
     assert not mask[cells[:, 0], cells[:, 1]].any()
 
 
+def test_a_route_that_exists_is_found_past_the_expansion_cap(monkeypatch):
+    """A search whose ends A*'s moves connect (``walk_part``) may expand their whole part: a long
+    field's one headland route round dead-end lanes took more than MAX_EXPAND expansions
+    (satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes). Ends that are not
+    connected are refused without a search."""
+    from deepway_gis.plan import astar
+
+    mask = np.zeros((60, 200), bool)
+    for x in range(10, 190, 6):  # a comb: dead-end slots open to the top, the way round at the bottom
+        mask[0:50, x] = True
+    start, goal = np.array([5.5, 2.5]), np.array([195.5, 2.5])
+    monkeypatch.setattr(astar, "MAX_EXPAND", 300)
+    monkeypatch.setattr(astar, "WINDOW_EXPAND_MIN", 300)
+    grid = Grid(mask, 0.0, 0.0, 6.0)
+    cells = grid.segment(start, goal, 1.0)
+    assert cells is not None and int(grid._used[0]) > 300 and not mask[cells[:, 0], cells[:, 1]].any()
+    mask[50:, 100] = True  # a wall across the way round: no route
+    grid = Grid(mask, 0.0, 0.0, 6.0)
+    assert grid.segment(start, goal, 1.0) is None
+
+
 def test_waypoint_inside_a_row_is_moved_out():
     mask, a, b = straight_field(angle_deg=0, spacing=12.0)
     rows_y = np.unique(np.nonzero(mask)[0])

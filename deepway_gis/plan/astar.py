@@ -278,6 +278,11 @@ class Grid:
         return out
 
     @cached_property
+    def walk_part_cells(self) -> np.ndarray:
+        """The number of cells of each part of ``walk_part``."""
+        return np.bincount(self.walk_part.ravel())
+
+    @cached_property
     def part_cells(self) -> np.ndarray:
         """The number of cells of each part of the free space (``part``'s labels)."""
         return np.bincount(self.part.ravel())
@@ -385,6 +390,15 @@ class Grid:
                 dist = float(np.hypot(*(g - s)))
                 if whole:
                     box, cap = (0, 0, *self.shape), MAX_EXPAND
+                    if blocked is self.blocked:
+                        # A*'s moves connect s and g or they do not (``walk_part``, labelled once,
+                        # when a window first failed): not, and the search is refused at once;
+                        # so, and it may expand the whole part, where the path is sure to lie (a
+                        # long field's one headland route round dead-end lanes took more than
+                        # MAX_EXPAND: satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes)
+                        part = int(self.walk_part[s[0], s[1]])
+                        if part and part == int(self.walk_part[g[0], g[1]]):
+                            cap = max(cap, int(self.walk_part_cells[part]))
                 else:
                     margin = int(WINDOW_FRACTION * dist) + MARGIN_PX
                     lo = np.maximum(np.minimum(s, g) - margin, 0)

@@ -162,6 +162,31 @@ def test_waypoints_of_lanes_left_out(plans, tmp_path):
         np.testing.assert_allclose(got["f1"], p.wp_lonlat, atol=1e-9, err_msg=ext)
 
 
+def test_order_stays_an_integer_with_no_lane_driven(plans, tmp_path):
+    """No lane driven: every waypoint is a left-out end with no order, and the field is still
+    an integer (a schema that does not depend on how the plan went; a QA review)."""
+    p = plans[0]
+    none = FieldPlan(**{**p.__dict__, "wp_lonlat": np.zeros((0, 2)), "wp_order": np.zeros(0, int),
+                        "wp_group": np.zeros(0, str), "wp_lane": np.zeros(0, int), "wp_conf": np.zeros(0),
+                        "left_out_wp_lonlat": p.wp_lonlat[:2], "left_out_wp_group": np.array(["A", "B"]),
+                        "left_out_wp_lane": np.array([0, 0]), "left_out_wp_conf": np.array([0.9, 0.8])})
+    for ext in (".gpkg", ".shp", ".kml"):
+        out = tmp_path / f"n{ext}"
+        export.write_plans([none], tmp_path / f"p{ext}", None if ext in export.MULTI_LAYER else out)
+        wfile = tmp_path / f"p{ext}" if ext in export.MULTI_LAYER else out
+        info = pyogrio.read_info(wfile, layer="waypoints" if ext in export.MULTI_LAYER else None)
+        assert info["dtypes"][list(info["fields"]).index("order")].startswith("int"), ext
+
+
+def test_a_shapefiles_logical_false_read_as_text_is_false():
+    """GDAL before 3.7 reads a Shapefile's logical field as "T" / "F": a left-out end read so is
+    no lane end of the mission (a QA review: 22 points kept, the mission's items reordered)."""
+    from deepway_gis.export.vector import _false
+
+    assert all(_false(v) for v in ("F", "f", "false", "0", "N", False, 0))
+    assert not any(_false(v) for v in ("T", "true", "1", True, 1, None, float("nan")))
+
+
 def test_geojson_is_rfc7946(plans, tmp_path):
     target = tmp_path / "p.geojson"
     export.write_plans(plans, target)
@@ -188,7 +213,7 @@ def test_kml_structure(plans, tmp_path):
     assert all(g.find("k:altitudeMode", ns).text == "clampToGround" for g in geoms)
     # KML 2.2 schema order in Document: name, Style, Schema, then the Folders
     tags = [c.tag.split("}")[1] for c in doc]
-    assert tags == ["name", "Style", "Style", "Style", "Schema", "Schema", "Folder", "Folder"]
+    assert tags == ["name", "Style", "Style", "Style", "Style", "Schema", "Schema", "Folder", "Folder"]
     assert [str(n) for n, _ in pyogrio.list_layers(target)] == ["path", "waypoints"]
 
 

@@ -24,6 +24,7 @@ from typer.testing import CliRunner
 import deepway_gis
 from deepway_gis.cli.app import app
 from deepway_gis.qgis_install import PLUGIN_SOURCE, set_ini_value
+from deepway_gis.export.styles import WAYPOINT_CATEGORY
 from deepway_gis.qgis_plugin import runner
 from test_styles import GROUPS, N_WAYPOINTS, sample_lane_ends, write_sample_layers
 
@@ -287,6 +288,16 @@ def describe(uri):
     if renderer.type() == "categorizedSymbol":
         info["attr"] = renderer.classAttribute()
         info["categories"] = [c.value() for c in renderer.categories()]
+        # each feature's category as QGIS evaluates the renderer's expression
+        from qgis.core import QgsExpression, QgsExpressionContext, QgsExpressionContextUtils
+        expr = QgsExpression(renderer.classAttribute())
+        ctx = QgsExpressionContext(QgsExpressionContextUtils.globalProjectLayerScopes(layer))
+        counts = {}
+        for feature in layer.getFeatures():
+            ctx.setFeature(feature)
+            value = str(expr.evaluate(ctx))
+            counts[value] = counts.get(value, 0) + 1
+        info["category_counts"] = counts
     if renderer.type() == "singleSymbol":
         symbol = renderer.symbol()
         info["symbol_layers"] = [
@@ -341,7 +352,11 @@ def _assert_styled(path_info: dict, waypoint_info: dict, n_waypoints: int) -> No
     assert path_info["count"] >= 1 and waypoint_info["count"] == n_waypoints
     assert path_info["symbol_layers"] == ["SimpleLine", "MarkerLine:filled_arrowhead"]
     assert waypoint_info["renderer"] == "categorizedSymbol"
-    assert waypoint_info["attr"] == "group" and waypoint_info["categories"] == ["A", "B"]
+    assert waypoint_info["attr"] == WAYPOINT_CATEGORY and waypoint_info["categories"] == ["A", "B", "left out"]
+    counts = waypoint_info["category_counts"]
+    assert set(counts) <= {"A", "B", "left out"} and sum(counts.values()) == n_waypoints, counts
+    if n_waypoints == N_WAYPOINTS + 2:  # ``_sample_plan``'s: two ends of a lane left out
+        assert counts["left out"] == 2, counts
     assert waypoint_info["labels"] == "order"
 
 
@@ -630,10 +645,14 @@ def _sample_plan():
     from deepway_gis.types import FieldPlan
 
     ends = sample_lane_ends()
+    # and the two detected ends of a fourth lane, left out (grey, no order)
+    off = ends[-2:] + [0.0001, 0.0]
     return FieldPlan(name="sample", field_id="sample", path_lonlat=ends, wp_lonlat=ends,
                      wp_order=np.arange(N_WAYPOINTS), wp_group=np.array(GROUPS),
                      wp_lane=np.arange(N_WAYPOINTS) // 2, wp_conf=np.full(N_WAYPOINTS, 0.95),
-                     length_m=100.0, lanes_total=3, lanes_planned=3)
+                     length_m=100.0, lanes_total=4, lanes_planned=3, left_out=["lane 3: closed"],
+                     left_out_wp_lonlat=off, left_out_wp_group=np.array(["A", "B"]),
+                     left_out_wp_lane=np.array([3, 3]), left_out_wp_conf=np.array([0.9, 0.8]))
 
 
 def _open_every_format(tmp_path: Path, write) -> None:

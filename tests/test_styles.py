@@ -109,10 +109,11 @@ def test_path_style_is_a_line_with_arrows():
 def test_waypoint_style_is_categorised_by_group_and_labelled_by_order():
     root = ET.fromstring(qml_for("waypoints").split("\n", 1)[1])
     renderer = root.find("renderer-v2")
-    assert (renderer.get("type"), renderer.get("attr")) == ("categorizedSymbol", "group")
-    assert [c.get("value") for c in renderer.iter("category")] == ["A", "B"]
+    # by group, and the ends of lanes left out (no order) grey
+    assert (renderer.get("type"), renderer.get("attr")) == ("categorizedSymbol", 'if("order" IS NULL, \'left out\', "group")')
+    assert [c.get("value") for c in renderer.iter("category")] == ["A", "B", "left out"]
     colours = {_options(l)["color"] for l in renderer.iter("layer")}
-    assert len(colours) == 2
+    assert len(colours) == 3
     assert root.get("labelsEnabled") == "1"
     assert root.find("labeling/settings/text-style").get("fieldName") == "order"
 

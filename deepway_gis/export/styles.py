@@ -127,14 +127,21 @@ def _line_renderer(root: ET.Element, color: str, width_mm: float, style: str) ->
     })
 
 
+# The waypoints' category: their group, or "left out" for the ends of a lane left out (no
+# ``order``; its ``driven``, a boolean, reads back as text from a Shapefile in GDAL < 3.7)
+WAYPOINT_CATEGORY = 'if("order" IS NULL, \'left out\', "group")'
+LEFT_OUT_WAYPOINT_COLOR = "150,150,150,255"  # grey: an end of a lane the vehicle does not drive
+
+
 def _waypoints_renderer(root: ET.Element) -> None:
-    renderer = ET.SubElement(root, "renderer-v2", type="categorizedSymbol", attr="group",
+    renderer = ET.SubElement(root, "renderer-v2", type="categorizedSymbol", attr=WAYPOINT_CATEGORY,
                              symbollevels="0", enableorderby="0", forceraster="0")
     categories = ET.SubElement(renderer, "categories")
     symbols = ET.SubElement(renderer, "symbols")
-    for i, (group, color) in enumerate(GROUP_COLORS.items()):
+    kinds = [*GROUP_COLORS.items(), ("left out", LEFT_OUT_WAYPOINT_COLOR)]
+    for i, (group, color) in enumerate(kinds):
         ET.SubElement(categories, "category", render="true", symbol=str(i), value=group,
-                      label=GROUP_LABELS[group])
+                      label=GROUP_LABELS.get(group, "an end of a lane left out"))
         _marker(symbols, str(i), "circle", color, WAYPOINT_SIZE_MM)
 
 

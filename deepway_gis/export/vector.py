@@ -186,8 +186,10 @@ def _write_geojson(target: Path, layers: list[_Layer], overwrite: bool) -> None:
     atomic.write_text(target, json.dumps(doc, allow_nan=False) + "\n", overwrite)
 
 
-def _kml_type(values: list) -> str:
+def _kml_type(values: list, name: str = "") -> str:
     vals = [v for v in values if v is not None]
+    if not vals and name in INTEGER_FIELDS:
+        return "int"
     if vals and all(isinstance(v, bool) for v in vals):
         return "bool"
     if vals and all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
@@ -231,7 +233,7 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
         line = _sub(_sub(doc, "Style", id=name), "LineStyle")
         _sub(line, "color", colour)
         _sub(line, "width", width)
-    for group, colour in (("A", "ff00ff00"), ("B", "ff0000ff")):  # green A, red B
+    for group, colour in (("A", "ff00ff00"), ("B", "ff0000ff"), ("LeftOut", "ff969696")):  # green A, red B, grey
         icon = _sub(_sub(doc, "Style", id=f"wp{group}"), "IconStyle")
         _sub(icon, "color", colour)
         _sub(icon, "scale", "0.6")
@@ -239,7 +241,7 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
     for layer in layers:
         schema = _sub(doc, "Schema", name=layer.name, id=layer.name)
         for f in layer.fields:
-            _sub(schema, "SimpleField", name=f, type=_kml_type([r.get(f) for r in layer.rows]))
+            _sub(schema, "SimpleField", name=f, type=_kml_type([r.get(f) for r in layer.rows], f))
     for layer in layers:
         folder = _sub(doc, "Folder")
         _sub(folder, "name", layer.name)
@@ -261,7 +263,7 @@ def _write_kml(target: Path, layers: list[_Layer], overwrite: bool) -> None:
                 _sub(pm, "styleUrl", "#path")
             elif row.get("order") is None:  # a lane left out: its end, with no place in the route
                 _sub(pm, "name", f"lane {row['lane']} {row['group']} (left out)")
-                _sub(pm, "styleUrl", f"#wp{row['group']}")
+                _sub(pm, "styleUrl", "#wpLeftOut")
             else:
                 _sub(pm, "name", f"{row['order']} {row['group']}")
                 _sub(pm, "styleUrl", f"#wp{row['group']}")
@@ -287,20 +289,26 @@ def _frame(layer: _Layer, rename: dict[str, str] | None = None):
         geoms = [shapely.LineString(c) for c in layer.coords]
     else:
         geoms = list(shapely.points(np.asarray(layer.coords, float).reshape(-1, 2)))
-    columns = {f: _column([r.get(f) for r in layer.rows]) for f in layer.fields}
+    columns = {f: _column(f, [r.get(f) for r in layer.rows]) for f in layer.fields}
     if not layer.rows:  # an empty layer still gets its columns, typed
         columns = {f: [] for f in _EMPTY_FIELDS[layer.name]}
     df = gpd.GeoDataFrame(columns, geometry=geoms, crs="EPSG:4326")
     return df.rename(columns=rename or {})
 
 
-def _column(values: list):
+# Columns that are integers even where every value is missing (no lane driven: no waypoint has
+# an ``order``), so that a file's schema does not depend on how the plan went
+INTEGER_FIELDS = frozenset({"order"})
+
+
+def _column(name: str, values: list):
     """A column's values; integers with gaps (None) as pandas' nullable Int64, so that the
     file's field stays an integer (a waypoint's ``order``, none for a lane left out)."""
     import pandas as pd
 
     present = [v for v in values if v is not None]
-    if len(present) < len(values) and present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+    ints = all(isinstance(v, int) and not isinstance(v, bool) for v in present)
+    if len(present) < len(values) and ints and (present or name in INTEGER_FIELDS):
         return pd.array(values, dtype="Int64")
     return values
 
@@ -522,9 +530,10 @@ def _check_lonlat(file: Path, lonlat: np.ndarray, name: str) -> None:
 
 
 def _false(v) -> bool:
-    """Whether an attribute read back says false (a bool, 0, or "0" / "false" from a KML)."""
+    """Whether an attribute read back says false: a bool, 0, or text ("0" / "false" from a KML,
+    "F" from a Shapefile's logical field, which GDAL before 3.7 reads as text)."""
     if isinstance(v, str):
-        return v.strip().lower() in ("0", "false")
+        return v.strip().lower() in ("0", "f", "false", "n", "no")
     return v is not None and v == v and not bool(v)
 
 

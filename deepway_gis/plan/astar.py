@@ -85,6 +85,12 @@ WINDOW_EXPAND_MIN = 20_000
 # spent, the lanes still to plan are left out ("the search budget is spent"). A field of open
 # lanes uses a fifth to a third of it (the sample field 0.3, satellite_curved_dev img141 0.8).
 FIELD_EXPAND_PER_CELL = 1.0
+# A whole-grid search between cells A*'s moves connect may expand this many nodes per px of
+# their distance (past MAX_EXPAND; ``Grid.segment``). satellite_curved_dev img141 at 0.06 m/px:
+# its one headland route, 410 px as the crow flies, took 155 k expansions; img124 at 0.03 m/px
+# spent its field's budget on two detours of 230 k between ends 46 and 100 px apart (and then
+# left 10 lanes out, against 4 when they fail at MAX_EXPAND).
+CONNECTED_EXPAND_PER_PX = 500
 FIELD_EXPAND_MIN = 300_000
 # A lane's path with more than this share of its cells in other lanes' corridors (and more
 # than in its own) drives those lanes, not its own (``in_other_lane``). On satellite_curved_dev
@@ -393,12 +399,13 @@ class Grid:
                     if blocked is self.blocked:
                         # A*'s moves connect s and g or they do not (``walk_part``, labelled once,
                         # when a window first failed): not, and the search is refused at once;
-                        # so, and it may expand the whole part, where the path is sure to lie (a
-                        # long field's one headland route round dead-end lanes took more than
-                        # MAX_EXPAND: satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes)
+                        # so, and it may expand up to CONNECTED_EXPAND_PER_PX per px of the way
+                        # (at most the part), where the path is sure to lie: a long field's one
+                        # headland route round dead-end lanes took more than MAX_EXPAND
+                        # (satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes)
                         part = int(self.walk_part[s[0], s[1]])
                         if part and part == int(self.walk_part[g[0], g[1]]):
-                            cap = max(cap, int(self.walk_part_cells[part]))
+                            cap = max(cap, min(int(self.walk_part_cells[part]), int(CONNECTED_EXPAND_PER_PX * dist)))
                 else:
                     margin = int(WINDOW_FRACTION * dist) + MARGIN_PX
                     lo = np.maximum(np.minimum(s, g) - margin, 0)

@@ -372,9 +372,15 @@ def test_a_failed_search_is_not_repeated_in_the_same_box(monkeypatch):
     monkeypatch.setattr(astar, "_astar", counted)
     monkeypatch.setattr(astar, "MAX_EXPAND", 10)
     monkeypatch.setattr(astar, "WINDOW_EXPAND_MIN", 10)
+    monkeypatch.setattr(astar, "CONNECTED_EXPAND_PER_PX", 0)  # (no larger cap for connected ends)
     grid = Grid(np.zeros((40, 40), bool), 0.0, DEFAULT.centre_cost, 10.0)
     assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is None  # capped
     assert calls == [10]
+    # ends A*'s moves connect: the whole grid's search may expand more, and finds the path
+    monkeypatch.setattr(astar, "CONNECTED_EXPAND_PER_PX", 500)
+    calls.clear()
+    assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is not None
+    assert calls == [10, 40 * 40]  # the window's cap, then the whole part
     monkeypatch.setattr(astar, "MAX_EXPAND", 100_000)
     calls.clear()
     assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is not None

@@ -98,7 +98,8 @@ def test_diagonal_squeeze_is_forbidden():
 
 
 def test_a_route_that_exists_is_found_past_the_expansion_cap(monkeypatch):
-    """A search whose ends A*'s moves connect (``walk_part``) may expand their whole part: a long
+    """A search of the grid planner's field grid whose ends A*'s moves connect (``walk_part``)
+    may expand past MAX_EXPAND (CONNECTED_EXPAND_PER_PX per px, at most their part): a long
     field's one headland route round dead-end lanes took more than MAX_EXPAND expansions
     (satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes). Ends that are not
     connected are refused without a search."""
@@ -110,11 +111,12 @@ def test_a_route_that_exists_is_found_past_the_expansion_cap(monkeypatch):
     start, goal = np.array([5.5, 2.5]), np.array([195.5, 2.5])
     monkeypatch.setattr(astar, "MAX_EXPAND", 300)
     monkeypatch.setattr(astar, "WINDOW_EXPAND_MIN", 300)
-    grid = Grid(mask, 0.0, 0.0, 6.0)
+    grid = Grid(mask, 0.0, 0.0, 6.0, budget=True)  # the grid planner's field grid
     cells = grid.segment(start, goal, 1.0)
     assert cells is not None and int(grid._used[0]) > 300 and not mask[cells[:, 0], cells[:, 1]].any()
+    assert Grid(mask, 0.0, 0.0, 6.0).segment(start, goal, 1.0) is None  # a vehicle planner's window: capped
     mask[50:, 100] = True  # a wall across the way round: no route
-    grid = Grid(mask, 0.0, 0.0, 6.0)
+    grid = Grid(mask, 0.0, 0.0, 6.0, budget=True)
     assert grid.segment(start, goal, 1.0) is None
 
 
@@ -372,14 +374,13 @@ def test_a_failed_search_is_not_repeated_in_the_same_box(monkeypatch):
     monkeypatch.setattr(astar, "_astar", counted)
     monkeypatch.setattr(astar, "MAX_EXPAND", 10)
     monkeypatch.setattr(astar, "WINDOW_EXPAND_MIN", 10)
-    monkeypatch.setattr(astar, "CONNECTED_EXPAND_PER_PX", 0)  # (no larger cap for connected ends)
     grid = Grid(np.zeros((40, 40), bool), 0.0, DEFAULT.centre_cost, 10.0)
     assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is None  # capped
     assert calls == [10]
-    # ends A*'s moves connect: the whole grid's search may expand more, and finds the path
-    monkeypatch.setattr(astar, "CONNECTED_EXPAND_PER_PX", 500)
+    # the grid planner's field grid (budgeted): ends A*'s moves connect may expand more
     calls.clear()
-    assert grid.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is not None
+    field = Grid(np.zeros((40, 40), bool), 0.0, DEFAULT.centre_cost, 10.0, budget=True)
+    assert field.segment(np.array([1.5, 1.5]), np.array([38.5, 38.5]), 1.2) is not None
     assert calls == [10, 40 * 40]  # the window's cap, then the whole part
     monkeypatch.setattr(astar, "MAX_EXPAND", 100_000)
     calls.clear()

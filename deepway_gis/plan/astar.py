@@ -268,6 +268,7 @@ class Grid:
         # node expansions left for this grid's searches (``FIELD_EXPAND_PER_CELL``; with
         # ``budget`` only: the grid planner's field grid, not the vehicle planner's windows)
         self.budget = max(FIELD_EXPAND_MIN, int(FIELD_EXPAND_PER_CELL * n)) if budget else np.iinfo(np.int64).max
+        self.budgeted = bool(budget)
 
     def set_spacing(self, spacing: float) -> None:
         """The row spacing (px) the step cost's centre line is found over (``cost``), when
@@ -396,13 +397,16 @@ class Grid:
                 dist = float(np.hypot(*(g - s)))
                 if whole:
                     box, cap = (0, 0, *self.shape), MAX_EXPAND
-                    if blocked is self.blocked:
+                    if blocked is self.blocked and self.budgeted:
                         # A*'s moves connect s and g or they do not (``walk_part``, labelled once,
                         # when a window first failed): not, and the search is refused at once;
                         # so, and it may expand up to CONNECTED_EXPAND_PER_PX per px of the way
                         # (at most the part), where the path is sure to lie: a long field's one
                         # headland route round dead-end lanes took more than MAX_EXPAND
-                        # (satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes)
+                        # (satellite_curved_dev img141 at 0.06 m/px planned 6 of 20 lanes).
+                        # The grid planner's field grid only (its searches share a budget): the
+                        # vehicle planner's sub-cell windows, unbudgeted, keep MAX_EXPAND (there,
+                        # dev img141's plan took 9.5 s against 4.2, and drove 2 lanes fewer)
                         part = int(self.walk_part[s[0], s[1]])
                         if part and part == int(self.walk_part[g[0], g[1]]):
                             cap = max(cap, min(int(self.walk_part_cells[part]), int(CONNECTED_EXPAND_PER_PX * dist)))

@@ -197,8 +197,8 @@ def _score(labels: Path, pngs: list[Path], names: list[str], out: Path, reports:
             for r in RADII_M:
                 tp, fp, fn = match_points(p, g, r)
                 f1s[r].append(1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn))
-            field = reports[v].get(png.stem)
-            driven += 0 if field is None else field["lanes_planned"]
+            field = reports[v].get(png.stem)  # (lanes the labels do not hold make up for none left out)
+            driven += 0 if field is None else min(field["lanes_planned"], len(gt) // 2)
             labelled += len(gt) // 2
         print(f"{v:<8} F1 {np.mean(f1s[RADII_M[0]]):.4f} / {np.mean(f1s[RADII_M[1]]):.4f}; "
               f"lanes driven {driven} of {labelled} labelled ({driven / max(labelled, 1):.3f})")

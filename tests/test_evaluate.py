@@ -130,6 +130,8 @@ def test_the_planner_gets_confident_suppressed_detections_and_cs_is_scored(datas
     assert out["lanes_driven_per_image"]["img1"][0] == 0
     n_lanes = [n - 1 for n in N_ROWS]
     assert out["lanes_driven"] == pytest.approx((n_lanes[0] + n_lanes[2]) / sum(n_lanes))
+    res.lanes_driven["img0"] = (n_lanes[0] + 5, n_lanes[0])  # lanes the labels do not hold count for none
+    assert res.lanes_driven_share() == pytest.approx((n_lanes[0] + n_lanes[2]) / sum(n_lanes))
 
 
 def test_placement_conversion_when_model_and_annotation_differ(dataset, monkeypatch):

@@ -141,11 +141,13 @@ class EvalResult:
         return float(np.mean([_f1(*m[radius]) for m in self.plan_matches.values()]))
 
     def lanes_driven_share(self) -> float | None:
-        """Lanes driven over lanes labelled, over all images (None: no planning)."""
+        """Lanes driven over lanes labelled, over all images, each image's lanes driven counted
+        up to its lanes labelled (a lane the labels do not hold, such as a pass along the outside
+        of an outer row, makes up for none left out); None: no planning."""
         if not self.lanes_driven:
             return None
         labelled = sum(n for _, n in self.lanes_driven.values())
-        return sum(d for d, _ in self.lanes_driven.values()) / labelled if labelled else 1.0
+        return sum(min(d, n) for d, n in self.lanes_driven.values()) / labelled if labelled else 1.0
 
     def to_json(self) -> dict:
         """The issue's summary keys (n_images, ap, coverage, seconds_per_image) plus details."""

@@ -120,6 +120,23 @@ def test_a_route_that_exists_is_found_past_the_expansion_cap(monkeypatch):
     assert grid.segment(start, goal, 1.0) is None
 
 
+def test_a_clearance_under_half_a_px_is_straightened_too():
+    """Rows far apart for their px (11 m at 0.93 m a net px) give the 0.3 m clearance 0.32 px:
+    the path was left as A* searched it, a staircase whose every leg turned (satellite_curved_dev
+    img118's mission: 664 items). It is straightened as at any clearance but 0, and keeps it."""
+    from kinematic import row_edge_distance
+
+    mask, a, b = straight_field(n_rows=5, spacing=12.0, angle_deg=23.0)
+    clearance = 0.32
+    path = plan_path(mask, _det(a, b), clearance_px=clearance)
+    assert path.complete
+    assert len(path.xy) <= 2 * path.lanes_planned + 4, len(path.xy)  # straight lanes: their two ends
+    pts = np.concatenate([p + np.linspace(0, 1, 50)[:, None] * (q - p) for p, q in zip(path.xy[:-1], path.xy[1:])])
+    assert row_edge_distance(pts, mask).min() >= clearance - 1e-9
+    staircase = plan_path(mask, _det(a, b), clearance_px=0.0)  # the paper's protocol: as searched
+    assert len(staircase.xy) > 3 * len(path.xy)
+
+
 def test_waypoint_inside_a_row_is_moved_out():
     mask, a, b = straight_field(angle_deg=0, spacing=12.0)
     rows_y = np.unique(np.nonzero(mask)[0])

@@ -926,9 +926,12 @@ def plan_ordered(
     vertices = np.concatenate([grid.clear.vertices(piece, grid.vertex) if xy is None else xy
                                for piece, xy in zip(pieces, given)])
     path, at_ends = _compress(vertices, np.concatenate([[0], ends]))
-    # the staircase straightened where the clearance allows (each waypoint stays a vertex);
-    # below half a px (the paper's protocol, a path through free pixels) it stays as searched
-    if grid.clearance >= 0.5:
+    # the staircase straightened where the clearance allows (each waypoint stays a vertex); at
+    # clearance 0 (the paper's protocol, a path through free pixels) it stays as searched. (It
+    # stayed so below half a px too: a field of rows 11 m apart, whose net px are 0.93 m, had a
+    # 0.3 m clearance of 0.32 px, and its path and mission were a staircase of 664 vertices,
+    # every leg turning by over 20 degrees: satellite_curved_dev img118)
+    if grid.clearance > 0:
         path = path[shortcut(path, at_ends, grid.clear, grid.clearance)]
     return PlannedPath(path, waypoints, lanes_total, len(driven), notes, tuple(sorted(driven)), missed, corridors)
 

@@ -363,3 +363,20 @@ def test_a_zig_zag_lane_line_is_smoothed_to_the_radius_or_left_out():
             tight[r, c] = False
     planner = coverage.CoveragePlanner(turns.drivable(tight, 0.0), 12.0, 12.0, False, 4.0, 1.2)
     assert planner._within_radius(zig) is None
+
+
+def test_a_turning_radius_far_under_the_spacing_plans_as_pivot_turns_do(monkeypatch):
+    """A vehicle drives out of a lane before turning by multiples of R, at least an eighth of
+    the row spacing: with 8 R of a radius far under the spacing it never left the lane, and
+    every lane but the first was "no turn at the turning radius reaches it" (an orchard of
+    rows 8 m apart at R = 0.1 m planned 1 of 9 lanes; R = 0 and R = 0.3 m plan all 9)."""
+    mask, a, b = straight_field(n_rows=6, spacing=12.0, thickness=4)
+    wps, lanes = order_field(mask, Detections(np.vstack([a, b]), np.ones(2 * len(a))))
+    clearance = 2.0
+    free = turns.drivable(mask, clearance)
+    path = coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.15, False, lanes)
+    assert path.lanes_planned == path.lanes_total == len(a)
+    pts = np.concatenate([p + np.linspace(0, 1, 50)[:, None] * (q - p) for p, q in zip(path.xy[:-1], path.xy[1:])])
+    assert row_edge_distance(pts, mask).min() >= clearance - 0.05  # the drivable sub-cells' margin
+    monkeypatch.setattr(coverage, "EXTEND_MIN_SPACINGS", 0.0)  # extensions in R only: the lanes are left out
+    assert coverage.plan_vehicle_path(free, wps, lanes.spacing, 0.15, False, lanes).lanes_planned < len(a)

@@ -67,6 +67,7 @@ HEADING_REACH_SPACINGS = 1.0  # a lane end's heading: its chord over this many s
 # straight runs out of / into a lane around a turn, in R: up to 8 R (a lane beside a short
 # row, or rows of ragged length; the sample field's need up to ~6 R)
 EXTEND_RADII = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
+EXTEND_MIN_SPACINGS = 0.125  # ... whose unit is at least this many row spacings
 # a lane's medial polyline (where no straight line fits): cross-sections this far apart (px)
 # and this far either side of the line between its ends (spacings)
 MEDIAL_STEP_PX = 1.0
@@ -814,7 +815,8 @@ class CoveragePlanner:
         """A drivable turn between two poses, or None.
 
         The vehicle may drive on straight out of the lane before turning and into the next
-        lane after it (by multiples of R in EXTEND_RADII, as far as that is drivable): a lane
+        lane after it (by multiples of R in EXTEND_RADII, R at least EXTEND_MIN_SPACINGS row
+        spacings there, as far as that is drivable): a lane
         beside a short row ends before its other row does, and a turn starting at a row's
         tip would sweep the neighbouring row's grown tip. Shortest extensions first."""
         key = (*map(float, start_pose), *map(float, goal_pose))
@@ -829,9 +831,13 @@ class CoveragePlanner:
         x1, y1, h1 = goal_pose
         p0, p1 = np.array([x0, y0], float), np.array([x1, y1], float)
         u0, u1 = np.array([np.cos(h0), np.sin(h0)]), np.array([np.cos(h1), np.sin(h1)])
-        limit = max(EXTEND_RADII) * self.radius
+        # (in R, or in EXTEND_MIN_SPACINGS row spacings where R is smaller: 8 R of a 0.1 m radius
+        # never left the lane, and every lane but the first was "no turn at the turning radius
+        # reaches it" on an orchard of rows 8 m apart, which R = 0 and R = 0.3 m plan whole)
+        unit = max(self.radius, EXTEND_MIN_SPACINGS * self.spacing)
+        limit = max(EXTEND_RADII) * unit
         r0, r1 = self._reach(p0, u0, limit), self._reach(p1, -u1, limit)
-        ext = np.array(EXTEND_RADII) * self.radius
+        ext = np.array(EXTEND_RADII) * unit
         combos = sorted(((e0, e1) for e0 in ext[ext <= r0] for e1 in ext[ext <= r1]), key=sum)
         for e0, e1 in combos:
             a, b = p0 + e0 * u0, p1 - e1 * u1

@@ -44,6 +44,9 @@ _HELD_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 _held_depth = [0]  # the main thread's held blocks, nested
 _held_got: list[int] = []  # the signals that came while held
 _held_original: dict = {}  # signal -> the handler the dispatcher stands in for
+# False in a pool's worker (``synth_files``' initializer): its parent writes the outputs into
+# place, and a worker whose SIGTERM a block held would outlive the pool's terminate()
+HOLD_SIGNALS = [True]
 
 
 def _dispatch(signum, frame) -> None:
@@ -86,7 +89,7 @@ def signals_held() -> Iterator[None]:
     import signal
     import threading
 
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or not HOLD_SIGNALS[0]:
         yield
         return
     try:

@@ -237,12 +237,22 @@ def write_dataset(
             except BaseException:
                 signal.pthread_sigmask(signal.SIG_SETMASK, old)
                 raise
-            with pool:
+            # done, the workers are let go (close, join: each ends at the queue's end); only an
+            # error or an interrupt terminates them (``with pool`` terminated them every time:
+            # its SIGTERMs once left a worker blocked on the pool's task queue, unended, and the
+            # pool's join waited for it for good, in a CI run of the test suite)
+            try:
                 signal.pthread_sigmask(signal.SIG_SETMASK, old)  # (one held meanwhile raises here: the pool ends)
                 for done, rec in enumerate(pool.imap(_write_one, jobs, chunksize=8), 1):
                     records.append(rec)
                     if progress:
                         progress(done)
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
         write_waypoints_csv(work / "waypoints.csv", records)
         meta = {"generator": "deepway synth", "n": n, "seed": seed, **asdict(options)}
         write_text(work / "synth.json", json.dumps(meta, indent=1) + "\n")
@@ -289,6 +299,9 @@ MAX_GAP_RATE = 1.0  # gaps per row spacing of row: at 1, most of a row is gaps (
 def _ignore_sigint() -> None:
     import signal
 
+    from .. import atomic
+
+    atomic.HOLD_SIGNALS[0] = False  # (a worker's files go into the parent's temporary folder: SIGTERM ends it at once)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])  # (blocked by the parent while starting it)
 

@@ -171,7 +171,7 @@ def _score(labels: Path, pngs: list[Path], names: list[str], out: Path, reports:
     import pyogrio
 
     from deepway_gis.learn.dataset import read_waypoints_csv
-    from deepway_gis.learn.metrics import match_points
+    from deepway_gis.learn.metrics import f1_score, match_points
 
     xy_by, _ = read_waypoints_csv(labels)
     print(f"waypoints layer against {labels.name}: mean F1 at {RADII_M[0]:.2f} / {RADII_M[1]:.2f} m; lanes driven / labelled")
@@ -195,8 +195,7 @@ def _score(labels: Path, pngs: list[Path], names: list[str], out: Path, reports:
             g = np.column_stack(local.transform(gll[:, 0], gll[:, 1])) if len(gll) else np.zeros((0, 2))
             p = np.column_stack(local.transform(pll[:, 0], pll[:, 1])) if len(pll) else np.zeros((0, 2))
             for r in RADII_M:
-                tp, fp, fn = match_points(p, g, r)
-                f1s[r].append(1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn))
+                f1s[r].append(f1_score(*match_points(p, g, r)))
             field = reports[v].get(png.stem)  # (lanes the labels do not hold make up for none left out)
             driven += 0 if field is None else min(field["lanes_planned"], len(gt) // 2)
             labelled += len(gt) // 2

@@ -129,18 +129,15 @@ def _waypoint_layer(plans: list[FieldPlan]) -> _Layer:
     (confidence 0), an end the planner placed where the lane's corridor ends."""
     rows, coords = [], []
     for p in plans:
-        wp = np.asarray(p.wp_lonlat, float).reshape(-1, 2)
-        off = np.asarray(p.left_out_wp_lonlat, float).reshape(-1, 2)
-        for i in range(len(wp)):
-            rows.append({"field_id": str(p.field_id), "order": int(p.wp_order[i]), "group": str(p.wp_group[i]),
-                         "lane": int(p.wp_lane[i]), "confidence": _py(float(p.wp_conf[i])), "driven": True,
-                         "inferred": not float(p.wp_conf[i]) > 0})
-            coords.append(wp[i])
-        for i in range(len(off)):
-            rows.append({"field_id": str(p.field_id), "order": None, "group": str(p.left_out_wp_group[i]),
-                         "lane": int(p.left_out_wp_lane[i]), "confidence": _py(float(p.left_out_wp_conf[i])),
-                         "driven": False, "inferred": not float(p.left_out_wp_conf[i]) > 0})
-            coords.append(off[i])
+        for lonlat, order, group, lane, conf in (
+                (p.wp_lonlat, p.wp_order, p.wp_group, p.wp_lane, p.wp_conf),
+                (p.left_out_wp_lonlat, None, p.left_out_wp_group, p.left_out_wp_lane, p.left_out_wp_conf)):
+            lonlat = np.asarray(lonlat, float).reshape(-1, 2)
+            for i in range(len(lonlat)):
+                rows.append({"field_id": str(p.field_id), "order": None if order is None else int(order[i]),
+                             "group": str(group[i]), "lane": int(lane[i]), "confidence": _py(float(conf[i])),
+                             "driven": order is not None, "inferred": not float(conf[i]) > 0})
+                coords.append(lonlat[i])
     return _Layer(WAYPOINT_LAYER, "Point", rows, coords)
 
 

@@ -32,7 +32,7 @@ from ..detect.decode import suppress
 from ..errors import DeepwayError, InputError
 from ..plan.smooth import SourceRows
 from ..rows.gaps import bridge_gaps
-from .metrics import APAccumulator, APResult, coverage_score, match_points, rows_between_lanes
+from .metrics import APAccumulator, APResult, coverage_score, f1_score, match_points, rows_between_lanes
 from .placement import convert_placement
 from ..rows.scale import NO_RESAMPLE_TOLERANCE, resample_mask
 from ..rows.spacing import estimate_row_spacing
@@ -138,7 +138,7 @@ class EvalResult:
         """Mean over the images of the plan's waypoint F1 at ``radius`` (None: no planning)."""
         if not self.plan_matches:
             return None
-        return float(np.mean([_f1(*m[radius]) for m in self.plan_matches.values()]))
+        return float(np.mean([f1_score(*m[radius]) for m in self.plan_matches.values()]))
 
     def lanes_driven_share(self) -> float | None:
         """Lanes driven over lanes labelled, over all images, each image's lanes driven counted
@@ -188,7 +188,7 @@ class EvalResult:
             "net_factor_per_image": self.factor,
             "masks_look_inverted": self.inverted,
             "plan_waypoint_f1": {_key(r): self.plan_f1(r) for r in PLAN_RADII_PX} if self.plan_matches else None,
-            "plan_waypoint_f1_per_image": {k: {_key(r): _f1(*m[r]) for r in PLAN_RADII_PX}
+            "plan_waypoint_f1_per_image": {k: {_key(r): f1_score(*m[r]) for r in PLAN_RADII_PX}
                                            for k, m in self.plan_matches.items()},
             "lanes_driven": self.lanes_driven_share(),
             "lanes_driven_per_image": {k: list(v) for k, v in self.lanes_driven.items()},
@@ -197,11 +197,6 @@ class EvalResult:
 
 # r_c (px of the dataset) at which the plan's waypoints are matched to the labels
 PLAN_RADII_PX = (4.0, 8.0)
-
-
-def _f1(tp: int, fp: int, fn: int) -> float:
-    """F1 of a matching (1.0 when there is nothing to find and nothing was found)."""
-    return 1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn)
 
 
 def _key(r: float) -> str:

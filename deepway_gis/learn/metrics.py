@@ -89,6 +89,11 @@ def match_points(pred_xy: np.ndarray, gt_xy: np.ndarray, radius: float) -> tuple
     return tp, len(np.reshape(pred_xy, (-1, 2))) - tp, len(np.reshape(gt_xy, (-1, 2))) - tp
 
 
+def f1_score(tp: int, fp: int, fn: int) -> float:
+    """F1 of a matching (``match_points``): 1.0 when there is nothing to find and nothing was found."""
+    return 1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn)
+
+
 def _precision(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray) -> np.ndarray:
     n_pred = tp + fp
     n_gt = tp + fn
